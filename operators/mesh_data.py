@@ -1,0 +1,157 @@
+"""Move mesh data between Blender and numpy arrays, and read and write mesh files.
+
+Only ``foreach_get`` / ``foreach_set``: a 27k-vertex head round-trips in milliseconds.
+Files are read and written with Blender's own importers and exporters, with no axis
+conversion, so a file's coordinates are the mesh's coordinates.
+"""
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+MESH_SUFFIXES = (".ply", ".obj")
+
+
+class MeshFileError(ValueError):
+    """A mesh file cannot be read; the message names the file and the reason."""
+
+
+def mesh_vertices(mesh):
+    """Vertex coordinates of a ``bpy.types.Mesh`` as a float64 (n, 3) array."""
+    coords = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", coords)
+    return coords.reshape(-1, 3).astype(np.float64)
+
+
+def mesh_faces(mesh):
+    """Faces as an int64 (f, 3) array, or (f, 4) padded with -1 if any face is a quad.
+
+    Raises
+    ------
+    MeshFileError
+        If a polygon has more than four corners (n-gons are triangulated by the caller
+        with Blender's own tools first).
+    """
+    sizes = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    corners = np.empty(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", corners)
+    if len(sizes) and sizes.max() > 4:
+        raise MeshFileError(f"mesh '{mesh.name}' has polygons with more than 4 corners")
+    return _padded_faces(sizes, corners)
+
+
+def mesh_uv(mesh):
+    """Per-corner UVs: ``(uv (u, 2), uv_faces)`` with ``uv_faces`` shaped like the faces.
+
+    Returns ``(None, None)`` when the mesh has no UV map.
+    """
+    layer = mesh.uv_layers.active
+    if layer is None:
+        return None, None
+    uv = np.empty(len(mesh.loops) * 2, dtype=np.float32)
+    layer.data.foreach_get("uv", uv)
+    sizes = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    loop_indices = np.arange(len(mesh.loops), dtype=np.int64)
+    return uv.reshape(-1, 2).astype(np.float64), _padded_faces(sizes, loop_indices)
+
+
+def _padded_faces(sizes, corners):
+    """Pack flat polygon corners into (f, 3) or -1 padded (f, 4) rows."""
+    width = 4 if len(sizes) and sizes.max() == 4 else 3
+    faces = np.full((len(sizes), width), -1, dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    for corner in range(width):
+        has_corner = sizes > corner
+        faces[has_corner, corner] = corners[starts[has_corner] + corner]
+    return faces
+
+
+def new_mesh(name, vertices, faces, uv=None, uv_faces=None):
+    """Create a ``bpy.types.Mesh`` from arrays (faces (f, 3) or -1 padded (f, 4))."""
+    vertices = np.asarray(vertices, dtype=np.float32)
+    faces = np.asarray(faces, dtype=np.int64)
+    used = faces >= 0
+    sizes = used.sum(axis=1).astype(np.int32)
+    corners = faces[used].astype(np.int32)
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(vertices))
+    mesh.vertices.foreach_set("co", vertices.reshape(-1))
+    mesh.loops.add(len(corners))
+    mesh.loops.foreach_set("vertex_index", corners)
+    mesh.polygons.add(len(faces))
+    mesh.polygons.foreach_set("loop_start", np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int32))
+    mesh.polygons.foreach_set("loop_total", sizes)
+    if uv is not None:
+        layer = mesh.uv_layers.new(name="UVMap")
+        corner_uv = np.asarray(uv, dtype=np.float32)[np.asarray(uv_faces)[used]]
+        layer.data.foreach_set("uv", corner_uv.reshape(-1))
+    mesh.update()
+    mesh.validate(clean_customdata=False)
+    return mesh
+
+
+def new_object(name, mesh, collection=None):
+    """Link a new object holding ``mesh`` into ``collection`` (default: the scene's)."""
+    obj = bpy.data.objects.new(name, mesh)
+    (collection or bpy.context.scene.collection).objects.link(obj)
+    return obj
+
+
+def set_vertex_coordinates(mesh, vertices):
+    """Overwrite the vertex positions of ``mesh`` from an (n, 3) array."""
+    mesh.vertices.foreach_set("co", np.asarray(vertices, dtype=np.float32).reshape(-1))
+    mesh.update()
+
+
+def import_mesh_file(path):
+    """Import a PLY or OBJ file as one new object with no axis conversion; return it.
+
+    Raises
+    ------
+    MeshFileError
+        If the file is missing, has an unsupported suffix, or holds no mesh.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MeshFileError(f"scan file '{path}' does not exist")
+    suffix = path.suffix.lower()
+    if suffix not in MESH_SUFFIXES:
+        raise MeshFileError(f"'{path}': unsupported mesh format {suffix!r} (use .ply or .obj)")
+    before = set(bpy.data.objects)
+    axes = {"forward_axis": "Y", "up_axis": "Z"}
+    try:
+        if suffix == ".ply":
+            bpy.ops.wm.ply_import(filepath=str(path), **axes)
+        else:
+            bpy.ops.wm.obj_import(filepath=str(path), use_split_objects=False,
+                                  use_split_groups=False, **axes)
+    except RuntimeError as error:
+        raise MeshFileError(f"'{path}' could not be read: {error}") from error
+    added = [obj for obj in bpy.data.objects if obj not in before]
+    meshes = [obj for obj in added if obj.type == "MESH"]
+    if len(meshes) != 1:
+        for obj in added:
+            bpy.data.objects.remove(obj)
+        raise MeshFileError(f"'{path}' holds {len(meshes)} meshes, expected one")
+    return meshes[0]
+
+
+def export_mesh_file(obj, path):
+    """Write ``obj`` alone to a PLY (binary) or OBJ file with no axis conversion."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for other in bpy.context.view_layer.objects:
+        other.select_set(False)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    axes = {"forward_axis": "Y", "up_axis": "Z"}
+    if path.suffix.lower() == ".ply":
+        bpy.ops.wm.ply_export(filepath=str(path), export_selected_objects=True, ascii_format=False,
+                              export_normals=False, export_colors="NONE", export_uv=False,
+                              export_attributes=False, **axes)
+    else:
+        bpy.ops.wm.obj_export(filepath=str(path), export_selected_objects=True, export_uv=True,
+                              export_normals=False, export_materials=False, **axes)

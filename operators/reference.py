@@ -1,0 +1,34 @@
+"""Reference heads in Blender: landmarks as vertex indices, regions as vertex groups."""
+
+from . import landmarks, mesh_data
+
+REFERENCE_PROPERTY = "facemorph_reference"
+UNITS_PROPERTY = "facemorph_units"
+
+
+def mark_reference(obj, landmark_indices, regions, units):
+    """Make ``obj`` a reference: store its landmarks, regions (vertex groups) and units."""
+    landmarks.set_reference_landmarks(obj, landmark_indices)
+    for name, indices in regions.items():
+        group = obj.vertex_groups.get(name) or obj.vertex_groups.new(name=name)
+        group.add([int(i) for i in indices], 1.0, "REPLACE")
+    obj[REFERENCE_PROPERTY] = True
+    obj[UNITS_PROPERTY] = units
+
+
+def import_reference(path, name, info, collection=None):
+    """Import a reference head file and mark it with ``info`` (a samples ``Reference``)."""
+    obj = mesh_data.import_mesh_file(path)
+    obj.name = name
+    obj.data.name = name
+    if collection is not None:
+        for owner in list(obj.users_collection):
+            owner.objects.unlink(obj)
+        collection.objects.link(obj)
+    mark_reference(obj, info.landmarks, info.regions, info.units)
+    return obj
+
+
+def is_reference(obj):
+    return obj is not None and obj.type == "MESH" and bool(obj.get(REFERENCE_PROPERTY))
+

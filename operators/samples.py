@@ -1,0 +1,180 @@
+"""The bundled samples: a generated reference head and virtual scans of sample heads.
+
+``blender -c facemorph make-samples -o samples`` writes them deterministically from
+a seed (the same seed gives byte-identical files). Layout of a sample folder::
+
+    reference/head_closed.obj, reference/head_open.obj   reference heads, same topology
+    reference/reference.json    units, landmarks (name -> vertex index), regions
+    scans/scans.json            every scan: person, expression, units, pose
+    scans/NAME.ply              the scan (its own topology, holes, noise, outliers)
+    scans/NAME.landmarks.json   name -> xyz on the scan, with placement noise
+    scans/NAME.truth.npy        (n_reference, 3) true position of every reference vertex
+    scans/NAME.visible.npy      (n_reference,) bool: that position was seen by the scanner
+
+All files use Blender's frame (Z up, the face looking along -Y) with no axis conversion.
+"""
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ..facemorph_addon.files import atomic_path, write_text_atomic
+from ..facemorph_addon.landmark_file import read_landmarks, write_landmarks
+from ..facemorph_addon.synthetic import face_variation, reference_head, scanner
+from . import mesh_data
+from .progress import progress
+
+BUNDLED_SAMPLES = Path(__file__).resolve().parent.parent / "samples"
+DEFAULT_SEED = 2006
+
+CORE_TO_BLENDER = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+"""The synthetic heads are Y up facing +Z; Blender is Z up with the front view along +Y."""
+
+SAMPLE_SCANS = (
+    ("anna", "neutral", 1.0), ("anna", "smile", 1.0), ("anna", "surprise", 1.0),
+    ("ben", "neutral", 1.0), ("ben", "anger", 1.0),
+    ("chen", "neutral", 1.0),
+)
+"""(person, expression, intensity) of each sample scan."""
+
+
+@dataclass
+class Reference:
+    """A reference head read from a sample folder (Blender frame, ``units``)."""
+
+    closed_path: Path
+    open_path: Path
+    units: str
+    landmarks: dict
+    regions: dict
+
+
+@dataclass
+class SampleScan:
+    """One sample scan's files and metadata."""
+
+    name: str
+    person: str
+    expression: str
+    units: str
+    mesh_path: Path
+    landmarks_path: Path
+    truth_path: Path
+    visible_path: Path
+
+    def landmarks(self):
+        return read_landmarks(self.landmarks_path)
+
+    def truth(self):
+        return np.load(self.truth_path)
+
+    def visible(self):
+        return np.load(self.visible_path)
+
+
+def to_blender_frame(vertices):
+    """Rotate (n, 3) synthetic-head coordinates into Blender's frame."""
+    return np.asarray(vertices) @ CORE_TO_BLENDER.T
+
+
+def read_reference(folder=BUNDLED_SAMPLES):
+    """The reference head described by ``folder/reference/reference.json``."""
+    folder = Path(folder) / "reference"
+    info = json.loads((folder / "reference.json").read_text(encoding="utf-8"))
+    regions = {name: np.array(indices, dtype=np.int64) for name, indices in info["regions"].items()}
+    return Reference(folder / "head_closed.obj", folder / "head_open.obj", info["units"],
+                     dict(info["landmarks"]), regions)
+
+
+def read_scans(folder=BUNDLED_SAMPLES):
+    """Every sample scan listed in ``folder/scans/scans.json``, in order."""
+    folder = Path(folder) / "scans"
+    listing = json.loads((folder / "scans.json").read_text(encoding="utf-8"))
+    return [SampleScan(entry["name"], entry["person"], entry["expression"], entry["units"],
+                       folder / f"{entry['name']}.ply", folder / f"{entry['name']}.landmarks.json",
+                       folder / f"{entry['name']}.truth.npy", folder / f"{entry['name']}.visible.npy")
+            for entry in listing["scans"]]
+
+
+def write_samples(out_dir, seed=DEFAULT_SEED, report=print):
+    """Generate the reference heads and the sample scans into ``out_dir``."""
+    out_dir = Path(out_dir)
+    rng = np.random.default_rng(seed)
+    closed = reference_head.reference_head(mouth="closed")
+    write_reference(out_dir / "reference", closed, reference_head.reference_head(mouth="open"))
+    report(f"reference head: {len(closed.vertices)} vertices, {len(closed.faces)} faces")
+    identities = {}
+    entries = []
+    for person, expression, intensity in SAMPLE_SCANS:
+        if person not in identities:
+            identities[person] = face_variation.random_identity(rng)
+        weights = None if expression == "neutral" else {expression: intensity}
+        head = to_blender_frame(face_variation.synthetic_head(identities[person], weights))
+        virtual = scanner.scan(head, closed.faces, rng, landmarks=closed.landmarks)
+        name = f"{person}_{expression}"
+        write_scan(out_dir / "scans", name, virtual)
+        entries.append({"name": name, "person": person, "expression": expression,
+                        "intensity": intensity, "identity": [round(float(v), 6) for v in identities[person]],
+                        "units": virtual.units, "scale": float(virtual.scale),
+                        "rotation": np.round(virtual.rotation, 9).tolist(),
+                        "translation": np.round(virtual.translation, 9).tolist()})
+        report(f"scan {name}: {len(virtual.vertices)} vertices in {virtual.units}, "
+               f"{int(virtual.visible.sum())} of {len(head)} reference vertices seen")
+    write_text_atomic(out_dir / "scans" / "scans.json",
+                      json.dumps({"seed": seed, "scans": entries}, indent=1) + "\n")
+
+
+def write_reference(folder, closed, opened):
+    """Write both reference variants as OBJ and their landmarks and regions as JSON."""
+    for head, filename in ((closed, "head_closed.obj"), (opened, "head_open.obj")):
+        mesh = mesh_data.new_mesh(Path(filename).stem, to_blender_frame(head.vertices), head.faces,
+                                  head.uv, head.uv_faces)
+        write_object(mesh, folder / filename)
+    info = {"units": closed.units,
+            "landmarks": {name: int(index) for name, index in closed.landmarks.items()},
+            "regions": {name: np.flatnonzero(mask).tolist() for name, mask in closed.regions.items()}}
+    write_text_atomic(folder / "reference.json", json.dumps(info) + "\n")
+
+
+def write_scan(folder, name, virtual):
+    """Write one virtual scan: mesh, landmarks, ground truth and visibility."""
+    write_object(mesh_data.new_mesh(name, virtual.vertices, virtual.faces), folder / f"{name}.ply")
+    write_landmarks(folder / f"{name}.landmarks.json", virtual.landmarks)
+    write_array(folder / f"{name}.truth.npy", virtual.truth.astype(np.float64))
+    write_array(folder / f"{name}.visible.npy", virtual.visible.astype(bool))
+
+
+def write_object(mesh, path):
+    """Export ``mesh`` through a temporary object, atomically, then remove both."""
+    obj = mesh_data.new_object(mesh.name, mesh)
+    try:
+        with atomic_path(path) as temporary:
+            mesh_data.export_mesh_file(obj, temporary)
+    finally:
+        bpy.data.objects.remove(obj)
+        bpy.data.meshes.remove(mesh)
+
+
+def write_array(path, array):
+    """Save one array as ``.npy`` atomically (deterministic bytes)."""
+    with atomic_path(path) as temporary:
+        np.save(temporary, array)
+
+
+def run(args):
+    write_samples(args.output, seed=args.seed, report=progress)
+    progress(f"samples written to {args.output}")
+    return 0
+
+
+def add_command(subparsers):
+    parser = subparsers.add_parser(
+        "make-samples", help="generate the reference head and virtual sample scans",
+        description="Generate the bundled samples (reference heads, virtual scans, landmarks, "
+                    "ground truth) deterministically from a seed.")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="random seed (default %(default)s)")
+    parser.set_defaults(run=run)

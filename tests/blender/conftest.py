@@ -1,0 +1,55 @@
+"""Blender-layer tests run against the extension as users get it.
+
+A session fixture builds the platform zips with Blender's own tool, validates them
+and installs this platform's zip into a temporary Blender user folder (set before bpy
+is imported, so nothing reaches the real user folder), enabled. Tests use the
+installed module, never the source tree.
+"""
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import pytest
+
+USER_FOLDER = Path(tempfile.mkdtemp(prefix="facemorph-blender-user-"))
+os.environ["BLENDER_USER_RESOURCES"] = str(USER_FOLDER)
+
+import bpy  # noqa: E402  (must follow BLENDER_USER_RESOURCES)
+
+import facemorph_cli  # noqa: E402
+from tools import extension  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def built_zips(tmp_path_factory):
+    """Every platform zip, built and validated in this session."""
+    return extension.build(tmp_path_factory.mktemp("dist"))
+
+
+@pytest.fixture(scope="session")
+def platform_zip(built_zips):
+    """The zip for this machine's platform."""
+    return extension.platform_zip(built_zips, facemorph_cli.blender_platform())
+
+
+@pytest.fixture(scope="session")
+def facemorph(platform_zip):
+    """The installed, enabled extension module (``bl_ext.user_default.facemorph``)."""
+    module = facemorph_cli.install_zip(platform_zip)
+    yield module
+    shutil.rmtree(USER_FOLDER, ignore_errors=True)
+
+
+@pytest.fixture
+def empty_scene(facemorph):
+    """A fresh empty scene with the extension still enabled."""
+    facemorph.operators.scene.empty_scene()
+    return bpy.context.scene
+
+
+@pytest.fixture
+def cli(facemorph):
+    """Call ``blender -c facemorph ARGS`` in-process; returns the exit code."""
+    return lambda *args: facemorph.operators.cli.main([str(arg) for arg in args])
