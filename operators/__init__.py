@@ -2,18 +2,32 @@
 
 Thin by design: convert Blender data to arrays, call ``facemorph_addon``, write the
 results back. No algorithm lives here.
+
+Each module in ``MODULES`` may define ``CLASSES`` (registered in order, unregistered in
+reverse) and ``register_properties()`` / ``unregister_properties()``. Subcommands of the
+command line are listed in ``cli.COMMANDS``.
 """
 
 import bpy
 
-from . import cli
+from . import cli, properties
 
+MODULES = (properties,)
 CLI_COMMAND = "facemorph"
 _cli_handle = None
 
 
+def _classes():
+    return [cls for module in MODULES for cls in getattr(module, "CLASSES", ())]
+
+
 def register():
     global _cli_handle
+    for cls in _classes():
+        bpy.utils.register_class(cls)
+    for module in MODULES:
+        if hasattr(module, "register_properties"):
+            module.register_properties()
     _cli_handle = bpy.utils.register_cli_command(CLI_COMMAND, cli.main)
 
 
@@ -22,3 +36,8 @@ def unregister():
     if _cli_handle is not None:
         bpy.utils.unregister_cli_command(_cli_handle)
         _cli_handle = None
+    for module in reversed(MODULES):
+        if hasattr(module, "unregister_properties"):
+            module.unregister_properties()
+    for cls in reversed(_classes()):
+        bpy.utils.unregister_class(cls)

@@ -6,6 +6,7 @@ is imported, so nothing reaches the real user folder), enabled. Tests use the
 installed module, never the source tree.
 """
 
+import importlib
 import os
 import shutil
 import tempfile
@@ -53,3 +54,9 @@ def empty_scene(facemorph):
 def cli(facemorph):
     """Call ``blender -c facemorph ARGS`` in-process; returns the exit code."""
     return lambda *args: facemorph.operators.cli.main([str(arg) for arg in args])
+
+
+@pytest.fixture
+def core(facemorph):
+    """Import a module of the installed extension's core: ``core("surface_distance")``."""
+    return lambda name: importlib.import_module(f"{facemorph.__name__}.facemorph_addon.{name}")
