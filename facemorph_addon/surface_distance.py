@@ -1,0 +1,193 @@
+"""Exact distances from points to a triangle or quad mesh surface.
+
+Distances are in the mesh's units. Candidate triangles are found with a
+``scipy.spatial.cKDTree`` on the mesh vertices: the nearest vertex, at
+distance ``d0``, bounds the distance to the surface, and every point of a
+triangle lies within ``L / sqrt(3)`` of one of its corners (``L`` the longest
+edge of the mesh), so every triangle closer than ``d0`` has a corner within
+``d0 + L / sqrt(3)`` of the query and the search is exact.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .mesh import check_faces, check_vertices, triangulate
+
+
+@dataclass(frozen=True)
+class SurfaceDistance:
+    """Closest surface points of :func:`point_surface_distance`.
+
+    Attributes
+    ----------
+    distance : ndarray, shape (m,)
+        Euclidean distance to the surface; ``inf`` past ``max_distance``.
+    closest : ndarray, shape (m, 3)
+        Closest point on the surface; NaN past ``max_distance``.
+    triangle : ndarray, shape (m,), int64
+        Index into ``triangulate(faces)`` of the triangle holding the closest
+        point; -1 past ``max_distance``.
+    """
+
+    distance: np.ndarray
+    closest: np.ndarray
+    triangle: np.ndarray
+
+
+def closest_point_on_triangles(points, a, b, c):
+    """Closest points of triangles ``(a, b, c)`` to ``points``, pairwise.
+
+    Parameters
+    ----------
+    points, a, b, c : array_like, shape (m, 3)
+        Query points and triangle corners, one triangle per point.
+
+    Returns
+    -------
+    ndarray, shape (m, 3)
+        The closest point of each triangle (exact, also for degenerate
+        triangles, which are treated as segments or points).
+    """
+    p, a, b, c = (np.asarray(x, dtype=np.float64) for x in (points, a, b, c))
+    ab, ac, ap = b - a, c - a, p - a
+    bp, cp = p - b, p - c
+    d1, d2 = _dot(ab, ap), _dot(ac, ap)
+    d3, d4 = _dot(ab, bp), _dot(ac, bp)
+    d5, d6 = _dot(ab, cp), _dot(ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    denominator = va + vb + vc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        v = vb / denominator
+        w = vc / denominator
+        face = a + ab * v[:, None] + ac * w[:, None]
+        edge_ab = a + ab * (d1 / (d1 - d3))[:, None]
+        edge_ac = a + ac * (d2 / (d2 - d6))[:, None]
+        edge_bc = b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None]
+    regions = [
+        (d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (d6 >= 0) & (d5 <= d6),
+        (vc <= 0) & (d1 >= 0) & (d3 <= 0), (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+        (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
+    ]
+    choices = [a, b, c, edge_ab, edge_ac, edge_bc]
+    result = np.select([r[:, None] for r in regions], choices, default=face)
+    normal = np.cross(ab, ac)
+    flat = _dot(normal, normal) <= 1e-24 * _dot(ab, ab) * _dot(ac, ac)
+    degenerate = flat | ~np.isfinite(result).all(axis=1)
+    if degenerate.any():
+        result[degenerate] = _closest_on_degenerate(p[degenerate], a[degenerate],
+                                                    b[degenerate], c[degenerate])
+    return result
+
+
+def point_surface_distance(points, vertices, faces, max_distance=np.inf, chunk_size=1 << 20):
+    """Exact distance from each point to the mesh surface.
+
+    Parameters
+    ----------
+    points : array_like, shape (m, 3)
+        Query points, in mesh units.
+    vertices : array_like, shape (n, 3)
+    faces : array_like, shape (f, 3) or (f, 4)
+        Triangles or quads (-1 padded); quads are split as in
+        :func:`facemorph_addon.mesh.triangulate`.
+    max_distance : float
+        Points farther than this from the surface get ``inf``; a finite value
+        keeps the search cheap for points far from the mesh.
+    chunk_size : int
+        Maximum number of (point, triangle) pairs evaluated at once.
+
+    Returns
+    -------
+    SurfaceDistance
+    """
+    vertices = check_vertices(vertices, "surface")
+    triangles = triangulate(check_faces(faces, len(vertices), "surface"))
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    tree = cKDTree(vertices)
+    nearest, _ = tree.query(points)
+    longest = _longest_edge(vertices, triangles)
+    radius = np.minimum(nearest, max_distance) + longest / np.sqrt(3.0)
+    pair_point, pair_triangle = _candidate_pairs(tree, points, radius, triangles, len(vertices))
+    return _nearest_of_pairs(points, vertices, triangles, pair_point, pair_triangle,
+                             max_distance, chunk_size)
+
+
+def _candidate_pairs(tree, points, radius, triangles, n_vertices):
+    """(point, triangle) pairs whose triangle has a vertex within ``radius`` of the point."""
+    neighbours = tree.query_ball_point(points, radius, return_sorted=False)
+    counts = np.fromiter((len(n) for n in neighbours), dtype=np.int64, count=len(points))
+    near_vertex = np.fromiter((i for n in neighbours for i in n), dtype=np.int64,
+                              count=int(counts.sum()))
+    near_point = np.repeat(np.arange(len(points)), counts)
+    owner_order = np.argsort(triangles.ravel(), kind="stable")
+    owner_triangle = owner_order // 3
+    per_vertex = np.bincount(triangles.ravel(), minlength=n_vertices)
+    start = np.concatenate([[0], np.cumsum(per_vertex)])
+    fan = per_vertex[near_vertex]
+    pair_point = np.repeat(near_point, fan)
+    first = np.repeat(start[near_vertex], fan)
+    within = np.arange(len(pair_point)) - np.repeat(np.cumsum(fan) - fan, fan)
+    pair_triangle = owner_triangle[first + within]
+    pairs = np.unique(pair_point * len(triangles) + pair_triangle)
+    return pairs // len(triangles), pairs % len(triangles)
+
+
+def _nearest_of_pairs(points, vertices, triangles, pair_point, pair_triangle, max_distance,
+                      chunk_size):
+    """Reduce candidate pairs to the closest triangle per point."""
+    m = len(points)
+    best = np.full(m, np.inf)
+    closest = np.full((m, 3), np.nan)
+    owner = np.full(m, -1, dtype=np.int64)
+    for start in range(0, len(pair_point), chunk_size):
+        p_idx = pair_point[start:start + chunk_size]
+        t_idx = pair_triangle[start:start + chunk_size]
+        corners = vertices[triangles[t_idx]]
+        q = closest_point_on_triangles(points[p_idx], corners[:, 0], corners[:, 1], corners[:, 2])
+        d = np.linalg.norm(q - points[p_idx], axis=1)
+        order = np.lexsort((t_idx, d, p_idx))
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = p_idx[order][1:] != p_idx[order][:-1]
+        win = order[first]
+        better = d[win] < best[p_idx[win]]
+        target = p_idx[win][better]
+        best[target] = d[win][better]
+        closest[target] = q[win][better]
+        owner[target] = t_idx[win][better]
+    far = best > max_distance
+    best[far] = np.inf
+    closest[far] = np.nan
+    owner[far] = -1
+    return SurfaceDistance(best, closest, owner)
+
+
+def _closest_on_degenerate(p, a, b, c):
+    """Closest points on the three sides of collinear or collapsed triangles."""
+    candidates = np.stack([_closest_on_segment(p, a, b), _closest_on_segment(p, b, c),
+                           _closest_on_segment(p, c, a)])
+    distance = np.linalg.norm(candidates - p, axis=2)
+    return candidates[np.argmin(distance, axis=0), np.arange(len(p))]
+
+
+def _closest_on_segment(p, a, b):
+    """Closest points of segments ``a b`` to ``p``, pairwise; a point if a == b."""
+    ab = b - a
+    length2 = _dot(ab, ab)
+    t = np.divide(_dot(p - a, ab), length2, out=np.zeros(len(p)), where=length2 > 0)
+    return a + ab * np.clip(t, 0.0, 1.0)[:, None]
+
+
+def _longest_edge(vertices, triangles):
+    """Longest triangle edge, in mesh units."""
+    corners = vertices[triangles]
+    edges = corners - np.roll(corners, 1, axis=1)
+    return float(np.linalg.norm(edges, axis=2).max())
+
+
+def _dot(u, v):
+    """Row-wise dot product of (m, 3) arrays."""
+    return np.einsum("ij,ij->i", u, v)
