@@ -10,9 +10,9 @@ command line are listed in ``cli.COMMANDS``.
 
 import bpy
 
-from . import cli, properties
+from . import cli, fill_holes, panels, properties
 
-MODULES = (properties,)
+MODULES = (properties, fill_holes, panels)
 CLI_COMMAND = "facemorph"
 _cli_handle = None
 

@@ -155,3 +155,66 @@ def export_mesh_file(obj, path):
     else:
         bpy.ops.wm.obj_export(filepath=str(path), export_selected_objects=True, export_uv=True,
                               export_normals=False, export_materials=False, **axes)
+
+
+NO_DATA_ATTRIBUTE = "facemorph_no_data"
+"""Boolean point attribute that registration writes: True where the scan had no data."""
+
+
+def bool_attribute(mesh, name):
+    """A boolean point attribute as an (n,) array, or None if the mesh lacks it."""
+    attribute = mesh.attributes.get(name)
+    if attribute is None or attribute.domain != "POINT":
+        return None
+    values = np.empty(len(mesh.vertices), dtype=bool)
+    attribute.data.foreach_get("value", values)
+    return values
+
+
+def vertex_group_mask(obj, group_name):
+    """(n,) bool mask of the vertices in vertex group ``group_name`` of ``obj``.
+
+    Uses Blender's own vertex-group selection (no per-vertex Python loop) and restores
+    the mesh's selection and the object's mode afterwards.
+
+    Raises
+    ------
+    ValueError
+        If ``obj`` has no vertex group of that name.
+    """
+    group = obj.vertex_groups.get(group_name)
+    if group is None:
+        raise ValueError(f"object '{obj.name}' has no vertex group '{group_name}'")
+    mesh = obj.data
+    saved = np.empty(len(mesh.vertices), dtype=bool)
+    mesh.vertices.foreach_get("select", saved)
+    view_layer = bpy.context.view_layer
+    active, mode = view_layer.objects.active, obj.mode
+    view_layer.objects.active = obj
+    active_group = obj.vertex_groups.active_index
+    select_mode = tuple(bpy.context.tool_settings.mesh_select_mode)
+    obj.vertex_groups.active_index = group.index
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_mode(type="VERT")
+    bpy.ops.mesh.select_all(action="DESELECT")
+    bpy.ops.object.vertex_group_select()
+    bpy.ops.object.mode_set(mode="OBJECT")
+    mask = np.empty(len(mesh.vertices), dtype=bool)
+    mesh.vertices.foreach_get("select", mask)
+    mesh.vertices.foreach_set("select", saved)
+    obj.vertex_groups.active_index = active_group
+    bpy.context.tool_settings.mesh_select_mode = select_mode
+    bpy.ops.object.mode_set(mode=mode)
+    view_layer.objects.active = active
+    return mask
+
+
+def add_shape_key(obj, name, vertices, value=1.0):
+    """Add shape key ``name`` holding ``vertices`` (n, 3) (a Basis is created first if needed)."""
+    if obj.data.shape_keys is None:
+        obj.shape_key_add(name="Basis", from_mix=False)
+    key = obj.shape_key_add(name=name, from_mix=False)
+    key.data.foreach_set("co", np.asarray(vertices, dtype=np.float32).reshape(-1))
+    key.value = value
+    obj.data.update()
+    return key
