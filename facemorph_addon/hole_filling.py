@@ -35,7 +35,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import splu
 
-from .mesh import polygon_edges
+from .mesh import unique_edges
 from .ppca import infer, reconstruct
 
 UNREACHABLE_POLICIES = ("raise", "guide")
@@ -114,7 +114,7 @@ def unreachable_vertices(laplacian, missing):
 
 def hole_border_edges(faces, missing):
     """Polygon edges joining a known vertex to a missing one, shape (b, 2), known vertex first."""
-    edges = np.unique(np.sort(polygon_edges(faces), axis=1), axis=0)
+    edges = unique_edges(faces)
     crossing = missing[edges[:, 0]] != missing[edges[:, 1]]
     edges = edges[crossing]
     flip = missing[edges[:, 0]]
