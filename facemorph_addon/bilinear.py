@@ -220,7 +220,7 @@ def infer_bilinear(model, shape, observed=None, sigma2=None, max_iterations=100,
         linear = components @ a_id
         a_xp = posterior_coefficients(by_identity, noise, residual - linear)
         value = _objective(residual, linear + by_identity @ a_xp, noise, a_id, a_xp)
-        if previous - value <= tolerance * previous:
+        if previous - value <= tolerance * value:
             break
         previous = value
     return BilinearFit(identity_coefficients=a_id, expression_coefficients=a_xp,
