@@ -38,7 +38,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from facemorph_addon.hole_filling import (HoleFiller, hole_border_edges,  # noqa: E402
                                           statistical_guide)
-from facemorph_addon.ict import CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
+from facemorph_addon.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
+                                 load_ict_facekit)
 from facemorph_addon.laplacian import mesh_laplacian  # noqa: E402
 from facemorph_addon.mesh import vertex_normals  # noqa: E402
 from facemorph_addon.ppca import fit_ppca  # noqa: E402
@@ -64,7 +65,7 @@ def parse_args(argv=None):
     """Command-line options."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="smaller run, under a minute")
-    parser.add_argument("--faces", type=int, help="number of generated faces (default 200, quick 50)")
+    parser.add_argument("--faces", type=int, help="generated faces (default 200, quick 50)")
     parser.add_argument("--folds", type=int, help="cross-validation folds (default 10, quick 5)")
     parser.add_argument("--components-fraction", type=float, default=0.7,
                         help="PPCA components k as a fraction of the training rank m - 1")
@@ -150,11 +151,17 @@ def reconstruct_all(test, missing, model, fillers):
 
 
 def errors(result, truth, missing, faces, border):
-    """Errors of one reconstruction: hole vertex error (mm), normal error (deg), border jump (mm)."""
+    """Errors of one reconstruction: hole vertex error (mm), normal error (deg), border jump (mm).
+
+    The border jump of an edge from known vertex i to missing vertex j is
+    ``|(r_j - r_i) - (t_j - t_i)|`` for reconstruction r and truth t.
+    """
     position = np.linalg.norm(result[missing] - truth[missing], axis=1) * CENTIMETRES_TO_MILLIMETRES
-    cosine = np.sum(vertex_normals(result, faces)[missing] * vertex_normals(truth, faces)[missing], axis=1)
+    normals = vertex_normals(result, faces)[missing], vertex_normals(truth, faces)[missing]
+    cosine = np.sum(normals[0] * normals[1], axis=1)
     normal = np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))
-    steps = (result[border[:, 1]] - result[border[:, 0]]) - (truth[border[:, 1]] - truth[border[:, 0]])
+    known, hole = border[:, 0], border[:, 1]
+    steps = (result[hole] - result[known]) - (truth[hole] - truth[known])
     jump = np.linalg.norm(steps, axis=1) * CENTIMETRES_TO_MILLIMETRES
     return {"position": position, "normal": normal, "border": jump}
 
@@ -183,7 +190,8 @@ def cross_validate(ict, faces, holes, n_folds, components_fraction, rng):
             border = hole_border_edges(mesh_faces, missing)
             for method, shapes in results.items():
                 for result, truth in zip(shapes, test):
-                    for metric, values in errors(result, truth, missing, mesh_faces, border).items():
+                    found = errors(result, truth, missing, mesh_faces, border)
+                    for metric, values in found.items():
                         pooled[hole][method][metric].append(values)
         print(f"fold {fold + 1}/{n_folds}: {len(train)} training faces, k = {k}, "
               f"sigma2 = {model.sigma2:.3g} cm^2", flush=True)
@@ -213,24 +221,23 @@ def check_findings(methods):
     """Compare the nose results with the thesis's conclusions (section 3.5)."""
     mean = {method: {metric: float(np.mean(values)) for metric, values in metrics.items()}
             for method, metrics in methods.items()}
-    poisson, stat = mean["poisson_variance"], mean["statistical"]
-    lines = [
+    claims = [
         ("Poisson (statistical guide) beats statistical on position error",
-         poisson["position"] < stat["position"], f"{poisson['position']:.3f} vs {stat['position']:.3f} mm"),
+         "poisson_variance", "statistical", "position", "mm"),
         ("Poisson (statistical guide) beats statistical on normal error",
-         poisson["normal"] < stat["normal"], f"{poisson['normal']:.3f} vs {stat['normal']:.3f} deg"),
+         "poisson_variance", "statistical", "normal", "deg"),
         ("Poisson has a smaller border jump than statistical",
-         poisson["border"] < stat["border"], f"{poisson['border']:.3f} vs {stat['border']:.3f} mm"),
+         "poisson_variance", "statistical", "border", "mm"),
         ("the guide matters (statistical guide beats the mean)",
-         poisson["position"] < mean["poisson_mean"]["position"],
-         f"{poisson['position']:.3f} vs {mean['poisson_mean']['position']:.3f} mm"),
+         "poisson_variance", "poisson_mean", "position", "mm"),
         ("edge-variance weights beat umbrella weights",
-         poisson["position"] < mean["poisson_umbrella"]["position"],
-         f"{poisson['position']:.3f} vs {mean['poisson_umbrella']['position']:.3f} mm"),
+         "poisson_variance", "poisson_umbrella", "position", "mm"),
     ]
     print("\nthesis findings on the nose (3.5):")
-    for claim, holds, numbers in lines:
-        print(f"  [{'yes' if holds else 'NO '}] {claim}: {numbers}")
+    for claim, better, worse, metric, unit in claims:
+        ours, theirs = mean[better][metric], mean[worse][metric]
+        print(f"  [{'yes' if ours < theirs else 'NO '}] {claim}: "
+              f"{ours:.3f} vs {theirs:.3f} {unit}")
 
 
 def histogram_panel(draw, box, values, edges, colour, label):
@@ -260,8 +267,8 @@ def save_histograms(out, hole, methods):
         edges = np.linspace(0.0, upper, 41)
         image = Image.new("RGB", (640, 40 + 110 * len(methods)), "white")
         draw = ImageDraw.Draw(image)
-        draw.text((10, 8), f"{hole}: {label} ({unit}), 0 .. {upper:.2f}, values beyond in the last bin",
-                  fill=(0, 0, 0))
+        title = f"{hole}: {label} ({unit}), 0 .. {upper:.2f}, values beyond in the last bin"
+        draw.text((10, 8), title, fill=(0, 0, 0))
         for row, (method, metrics) in enumerate(methods.items()):
             mean, median, p95 = statistics(metrics[metric])
             box = (20, 40 + 110 * row, 620, 140 + 110 * row)
@@ -272,10 +279,11 @@ def save_histograms(out, hole, methods):
 
 
 def time_full_head(ict, n_missing=2000, repeats=5):
-    """Seconds to fill ``n_missing`` vertices near the nose tip of the full head (26,719 vertices)."""
+    """Seconds to fill ``n_missing`` vertices near the nose tip of the full head (26,719)."""
     vertices = ict.head(np.full(10, 0.5))
     nose_tip = vertices[ict.landmarks_multipie68[30]]
-    nearest = np.argsort(np.linalg.norm(vertices[:FACE_VERTEX_COUNT] - nose_tip, axis=1))[:n_missing]
+    distances = np.linalg.norm(vertices[:FACE_VERTEX_COUNT] - nose_tip, axis=1)
+    nearest = np.argsort(distances)[:n_missing]
     missing = np.zeros(len(vertices), dtype=bool)
     missing[nearest] = True
     start = time.perf_counter()

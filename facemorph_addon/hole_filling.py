@@ -16,7 +16,10 @@ are always returned exactly as given:
 
 The thesis enforces the known vertices with a large penalty ``Lambda >> 1``;
 here they are eliminated instead, which is the limit ``Lambda -> inf``: only
-the missing vertices are unknowns, ``(I - K)_mm X_m = K_mk X_k``. One sparse LU
+the missing vertices are unknowns, ``(I - K)_mm X_m = K_mk X_k``. This is the
+symmetric system ``(D - W)_mm X_m = W_mk X_k`` scaled by ``D^-1`` (``W`` the edge
+weights ``phi``, ``D`` their row sums), so the fill minimises the weighted
+membrane energy ``sum phi_ij |x_i - x_j|^2`` over the hole. One sparse LU
 factorization of ``(I - K)_mm`` serves x, y and z and every later call with the
 same mask (:class:`HoleFiller`).
 
@@ -151,10 +154,11 @@ class HoleFiller:
         self.missing = check_missing(missing, laplacian.shape[0])
         self.unreachable = unreachable_vertices(laplacian, self.missing)
         if unreachable == "raise" and self.unreachable.any():
+            first = np.flatnonzero(self.unreachable)[0]
             raise HoleFillingError(
-                f"{int(self.unreachable.sum())} missing vertices (first {np.flatnonzero(self.unreachable)[0]}) "
-                "belong to parts of the mesh with no known vertex; there is no data to fill them "
-                'from (use unreachable="guide" to put them on a guide surface)')
+                f"{int(self.unreachable.sum())} missing vertices (first {first}) belong to parts "
+                "of the mesh with no known vertex; there is no data to fill them from "
+                '(use unreachable="guide" to put them on a guide surface)')
         self._known = np.flatnonzero(~self.missing)
         self._solved = np.flatnonzero(self.missing & ~self.unreachable)
         rows = laplacian[self._solved]
@@ -255,8 +259,8 @@ def statistical_guide(model, vertices, missing):
     missing = check_missing(missing, n_vertices)
     vertices = np.asarray(vertices, dtype=np.float64)
     if vertices.shape[-2:] != (n_vertices, 3) or vertices.ndim > 3:
-        raise HoleFillingError(f"vertices must have shape ({n_vertices}, 3) or (b, {n_vertices}, 3) "
-                               f"for this model, got {vertices.shape}")
+        raise HoleFillingError(f"vertices must have shape ({n_vertices}, 3) or "
+                               f"(b, {n_vertices}, 3) for this model, got {vertices.shape}")
     shapes = vertices.reshape(vertices.shape[:-2] + (-1,))
     coefficients = infer(model, shapes, observed=~missing)
     return reconstruct(model, coefficients).reshape(vertices.shape)

@@ -102,7 +102,8 @@ def inverse_variance_weights(examples, edges, variance_floor=1e-3):
     if reference <= 0.0:
         reference = variances.max()
     if reference <= 0.0:
-        raise MeshError("no edge length varies over the examples; inverse-variance weights are undefined")
+        raise MeshError("no edge length varies over the examples; "
+                        "inverse-variance weights are undefined")
     return 1.0 / np.maximum(variances, variance_floor * reference)
 
 

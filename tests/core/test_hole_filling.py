@@ -318,7 +318,8 @@ def test_ict_nose_outside_the_span_has_no_border_jump(ict, ict_nose):
     face, missing = ict_nose["test_face"], ict_nose["missing"]
     face = face + 0.3 * ict.identity_deltas[40, :len(face)]      # a mode the model lacks
     guide = statistical_guide(ict_nose["model"], face, missing)
-    poisson = poisson_reconstruction(mesh_laplacian(ict_nose["faces"], len(face)), face, missing, guide)
+    K = mesh_laplacian(ict_nose["faces"], len(face))
+    poisson = poisson_reconstruction(K, face, missing, guide)
     statistical = statistical_reconstruction(ict_nose["model"], face, missing)
     edges = hole_border_edges(ict_nose["faces"], missing)
     true_length = np.linalg.norm(face[edges[:, 0]] - face[edges[:, 1]], axis=1)

@@ -63,7 +63,8 @@ def test_inverse_variance_accepts_shape_vectors():
     rng = np.random.default_rng(0)
     examples = QUAD_AND_TRIANGLE_VERTICES + 0.1 * rng.standard_normal((5, 6, 3))
     _, stacked = edge_weights(QUAD_AND_TRIANGLE, 6, "inverse_variance", examples=examples)
-    _, flat = edge_weights(QUAD_AND_TRIANGLE, 6, "inverse_variance", examples=examples.reshape(5, -1))
+    _, flat = edge_weights(QUAD_AND_TRIANGLE, 6, "inverse_variance",
+                           examples=examples.reshape(5, -1))
     np.testing.assert_array_equal(stacked, flat)
 
 
@@ -87,12 +88,13 @@ def test_non_manifold_edge_counts_once():
 def test_umbrella_laplacian_vanishes_on_a_regular_plane():
     n = 5
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    vertices = np.stack([i.ravel(), j.ravel(), 0.3 * i.ravel() - 0.2 * j.ravel()], axis=1).astype(float)
-    index = (i * n + j)
-    faces = np.stack([index[:-1, :-1], index[1:, :-1], index[1:, 1:], index[:-1, 1:]], axis=-1).reshape(-1, 4)
+    vertices = np.stack([i.ravel(), j.ravel(), 0.3 * i.ravel() - 0.2 * j.ravel()], axis=1)
+    index = i * n + j
+    faces = np.stack([index[:-1, :-1], index[1:, :-1], index[1:, 1:], index[:-1, 1:]], axis=-1)
+    faces = faces.reshape(-1, 4)
     K = mesh_laplacian(faces, n * n)
     interior = ((i > 0) & (i < n - 1) & (j > 0) & (j < n - 1)).ravel()
-    laplace = K @ vertices - vertices
+    laplace = K @ vertices - vertices.astype(float)
     np.testing.assert_allclose(laplace[interior], 0.0, atol=1e-12)
     assert np.abs(laplace[~interior]).max() > 0.1      # boundary vertices are not at their centroid
 
