@@ -71,7 +71,7 @@ class FlowResult:
 
 def optical_flow(reference_image, moving_image, reference_void=None, moving_void=None, *,
                  channel_weights=None, levels=4, window_size=5, iterations=2, order=1,
-                 contrast_threshold=0.05, stiffness=1.0, cg_maxiter=50, cg_rtol=1e-6):
+                 contrast_threshold=0.05, stiffness=0.3, cg_maxiter=50, cg_rtol=1e-6):
     """Coarse-to-fine optical flow on Laplacian pyramids (thesis algorithm 1).
 
     Parameters
@@ -137,7 +137,7 @@ def optical_flow(reference_image, moving_image, reference_void=None, moving_void
     return FlowResult(flow, valid, confidence)
 
 
-def smooth_flow(flow, tensor, threshold, *, stiffness=1.0, maxiter=50, rtol=1e-6):
+def smooth_flow(flow, tensor, threshold, *, stiffness=0.3, maxiter=50, rtol=1e-6):
     """Mass-spring smoothing of a flow field (thesis appendix A.3).
 
     Minimises ``E_s + E_m`` where the springs ``E_s = 1/2 sum |v(p + e) - v(p)|^2``

@@ -190,3 +190,32 @@ def test_input_errors_are_named():
         optical_flow(image, image, levels=0)
     with pytest.raises(FlowError, match="order must be 1"):
         optical_flow(image, image, order=2)
+
+
+def test_flow_on_face_normals_follows_the_vertex_correspondence(ict):
+    """Reference head vs another ICT identity, both projected: the flow on the normals
+    moves each reference vertex most of the way to where the same vertex is projected."""
+    from facemorph_addon.cylindrical import cylinder_frame, project
+    from facemorph_addon.ict import FACE_VERTEX_COUNT
+
+    faces = ict.face_faces()
+    reference_head = ict.head()[:FACE_VERTEX_COUNT]
+    moving_head = ict.head(identity=np.random.default_rng(3).normal(size=20))[:FACE_VERTEX_COUNT]
+    frame = cylinder_frame(reference_head, faces, max_side=256)
+    reference, moving = project(frame, reference_head, faces), project(frame, moving_head, faces)
+    result = optical_flow(np.nan_to_num(reference.normals), np.nan_to_num(moving.normals),
+                          reference.void, moving.void)
+
+    start, _ = frame.to_image(reference_head)
+    end, _ = frame.to_image(moving_head)
+    rows_cols = (start[:, ::-1] - 0.5).T
+    truth = (end - start)[:, ::-1]
+    flow = np.stack([ndimage.map_coordinates(result.flow[..., k], rows_cols, order=1)
+                     for k in range(2)], axis=-1)
+    depth = ndimage.distance_transform_edt(~reference.void)
+    inner = ndimage.map_coordinates(depth, rows_cols, order=0) > MARGIN
+    error = np.linalg.norm(flow - truth, axis=1)[inner]
+    displacement = np.linalg.norm(truth, axis=1)[inner]
+    assert np.median(displacement) > 2.0
+    assert np.median(error) < 0.3 * np.median(displacement)
+    assert error.mean() < 0.35 * displacement.mean()
