@@ -10,9 +10,9 @@ command line are listed in ``cli.COMMANDS``.
 
 import bpy
 
-from . import cli, fill_holes, panels, properties
+from . import build_model, cli, fill_holes, panels, properties, sliders
 
-MODULES = (properties, fill_holes, panels)
+MODULES = (properties, panels, build_model, sliders, fill_holes)
 CLI_COMMAND = "facemorph"
 _cli_handle = None
 

@@ -9,9 +9,9 @@ import argparse
 import sys
 import traceback
 
-from . import demo, fill_holes, samples
+from . import build_model, demo, fill_holes, samples
 
-COMMANDS = (demo, samples, fill_holes)
+COMMANDS = (demo, samples, build_model, fill_holes)
 """Modules that each add one subcommand with ``add_command(subparsers)``."""
 
 EXIT_OK = 0

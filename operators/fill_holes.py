@@ -15,6 +15,7 @@ from ..facemorph_addon.files import atomic_path
 from ..facemorph_addon.fill_holes import FILL_METHODS, fill_holes
 from ..facemorph_addon.model_file import check_topology
 from . import mesh_data, model_cache
+from .panels import FacemorphPanel
 from .progress import progress
 
 METHOD_ITEMS = [
@@ -105,7 +106,15 @@ class FACEMORPH_OT_fill_holes(bpy.types.Operator):
         return {"FINISHED"}
 
 
-CLASSES = (FACEMORPH_OT_fill_holes,)
+class FACEMORPH_PT_fill_holes(FacemorphPanel, bpy.types.Panel):
+    bl_label = "Hole Filling"
+    bl_parent_id = "FACEMORPH_PT_main"
+
+    def draw(self, context):
+        self.layout.operator("facemorph.fill_holes")
+
+
+CLASSES = (FACEMORPH_OT_fill_holes, FACEMORPH_PT_fill_holes)
 
 
 def read_missing(path, n_vertices):

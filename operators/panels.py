@@ -17,14 +17,7 @@ class FACEMORPH_PT_main(FacemorphPanel, bpy.types.Panel):
         layout = self.layout
         layout.prop(settings, "reference")
         layout.prop(settings, "model_path")
+        layout.prop(settings, "units")
 
 
-class FACEMORPH_PT_fill_holes(FacemorphPanel, bpy.types.Panel):
-    bl_label = "Hole Filling"
-    bl_parent_id = "FACEMORPH_PT_main"
-
-    def draw(self, context):
-        self.layout.operator("facemorph.fill_holes")
-
-
-CLASSES = (FACEMORPH_PT_main, FACEMORPH_PT_fill_holes)
+CLASSES = (FACEMORPH_PT_main,)

@@ -10,7 +10,18 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
         poll=lambda self, obj: obj.type == "MESH")
     model_path: bpy.props.StringProperty(
         name="Model", subtype="FILE_PATH",
-        description="The facemorph model file (.npz) used for fitting and hole filling")
+        description="The facemorph model file (.npz): written by Build Model, used for fitting and hole filling")
+    examples: bpy.props.PointerProperty(
+        name="Examples", type=bpy.types.Collection,
+        description="Meshes in one topology (e.g. registered scans) to build the model from")
+    identity_components: bpy.props.IntProperty(
+        name="Components", min=0, default=0,
+        description="Identity components to keep (0: decide by Variance)")
+    identity_variance: bpy.props.FloatProperty(
+        name="Variance", min=0.01, max=1.0, default=1.0,
+        description="Fraction of the identity variance to keep when Components is 0 (1: all, plain PCA)")
+    units: bpy.props.StringProperty(
+        name="Units", default="mm", description="Length unit of the scans and models, e.g. mm")
 
 
 CLASSES = (FacemorphSceneSettings,)

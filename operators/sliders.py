@@ -1,0 +1,182 @@
+"""Operators and panel of the model head's sliders: random face, reset, fit, remove and
+transfer expression."""
+
+import bpy
+import numpy as np
+
+from ..facemorph_addon.coefficients import fit_coefficients
+from . import mesh_data, model_head
+from .panels import FacemorphPanel
+
+
+class ModelHeadOperator:
+    """Operators that act on the active model head."""
+
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if not model_head.is_model_head(context.active_object):
+            cls.poll_message_set("Make a model head active (Build Model creates one)")
+            return False
+        return True
+
+    def model_or_report(self, context):
+        try:
+            return model_head.head_model(context.active_object)
+        except (ValueError, OSError) as error:
+            self.report({"ERROR"}, str(error))
+            return None
+
+
+def other_selected_mesh(context):
+    """The one selected mesh other than the active object, or None."""
+    others = [obj for obj in context.selected_objects if obj is not context.active_object and obj.type == "MESH"]
+    return others[0] if len(others) == 1 else None
+
+
+class FACEMORPH_OT_random_face(ModelHeadOperator, bpy.types.Operator):
+    """Draw random identity coefficients from the model's prior"""
+
+    bl_idname = "facemorph.random_face"
+    bl_label = "Random Face"
+
+    seed: bpy.props.IntProperty(name="Seed", default=0, min=0)
+
+    def execute(self, context):
+        obj = context.active_object
+        count = len(model_head.prefixed_keys(obj, model_head.IDENTITY_PREFIX))
+        model_head.set_coefficients(obj, model_head.IDENTITY_PREFIX,
+                                    np.random.default_rng(self.seed).standard_normal(count))
+        return {"FINISHED"}
+
+
+class FACEMORPH_OT_reset_identity(ModelHeadOperator, bpy.types.Operator):
+    """Set the identity sliders back to zero: the mean face"""
+
+    bl_idname = "facemorph.reset_identity"
+    bl_label = "Reset Identity"
+
+    def execute(self, context):
+        obj = context.active_object
+        count = len(model_head.prefixed_keys(obj, model_head.IDENTITY_PREFIX))
+        model_head.set_coefficients(obj, model_head.IDENTITY_PREFIX, np.zeros(count))
+        return {"FINISHED"}
+
+
+class FACEMORPH_OT_remove_expression(ModelHeadOperator, bpy.types.Operator):
+    """Set every expression slider to zero, keeping the identity: the expression-free face
+    (thesis fig. 5.3)"""
+
+    bl_idname = "facemorph.remove_expression"
+    bl_label = "Remove Expression"
+
+    def execute(self, context):
+        model = self.model_or_report(context)
+        if model is None:
+            return {"CANCELLED"}
+        model_head.clear_expression(context.active_object, model)
+        return {"FINISHED"}
+
+
+class FACEMORPH_OT_fit_to_selected(ModelHeadOperator, bpy.types.Operator):
+    """Set the sliders to the model's coefficients of the other selected mesh"""
+
+    bl_idname = "facemorph.fit_to_selected"
+    bl_label = "Fit to Selected"
+
+    @classmethod
+    def poll(cls, context):
+        if not super().poll(context):
+            return False
+        if other_selected_mesh(context) is None:
+            cls.poll_message_set("Select one mesh in the model's topology, then the model head (active)")
+            return False
+        return True
+
+    def execute(self, context):
+        obj, target = context.active_object, other_selected_mesh(context)
+        model = self.model_or_report(context)
+        if model is None:
+            return {"CANCELLED"}
+        try:
+            fit = fit_coefficients(model, mesh_data.mesh_vertices(target.data), name=f"'{target.name}'")
+        except ValueError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        model_head.apply_fit(obj, fit)
+        self.report({"INFO"}, f"fitted '{target.name}': residual {fit.rms:.4g} {model.units} RMS")
+        return {"FINISHED"}
+
+
+class FACEMORPH_OT_transfer_expression(ModelHeadOperator, bpy.types.Operator):
+    """Give the active model head the expression of the other selected model head"""
+
+    bl_idname = "facemorph.transfer_expression"
+    bl_label = "Transfer Expression"
+
+    @classmethod
+    def poll(cls, context):
+        if not super().poll(context):
+            return False
+        if not model_head.is_model_head(other_selected_mesh(context)):
+            cls.poll_message_set("Select the source model head, then the target model head (active)")
+            return False
+        return True
+
+    def execute(self, context):
+        target, source = context.active_object, other_selected_mesh(context)
+        if source[model_head.MODEL_PATH_PROPERTY] != target[model_head.MODEL_PATH_PROPERTY]:
+            self.report({"ERROR"}, f"'{source.name}' and '{target.name}' use different models")
+            return {"CANCELLED"}
+        model = self.model_or_report(context)
+        if model is None:
+            return {"CANCELLED"}
+        model_head.set_coefficients(target, model_head.EXPRESSION_PREFIX,
+                                    model_head.coefficients(source, model_head.EXPRESSION_PREFIX))
+        source_keys = source.data.shape_keys.key_blocks
+        for name in [model_head.EXPRESSION_MEAN_KEY, *model.named_expressions]:
+            if name in source_keys:
+                model_head.set_key_value(target, name, source_keys[name].value)
+        return {"FINISHED"}
+
+
+class FACEMORPH_PT_sliders(FacemorphPanel, bpy.types.Panel):
+    bl_label = "Model Head"
+    bl_parent_id = "FACEMORPH_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        return model_head.is_model_head(context.active_object)
+
+    def draw(self, context):
+        obj = context.active_object
+        layout = self.layout
+        row = layout.row(align=True)
+        row.operator("facemorph.random_face")
+        row.operator("facemorph.reset_identity")
+        row.operator("facemorph.remove_expression", text="Reset Expression")
+        row = layout.row(align=True)
+        row.operator("facemorph.fit_to_selected")
+        row.operator("facemorph.remove_expression")
+        row.operator("facemorph.transfer_expression")
+        for title, prefix in (("Identity", model_head.IDENTITY_PREFIX),
+                              ("Expression", model_head.EXPRESSION_PREFIX)):
+            keys = model_head.prefixed_keys(obj, prefix)
+            if keys:
+                column = layout.column(align=True)
+                column.label(text=title)
+                for key in keys:
+                    column.prop(key, "value", text=key.name, slider=True)
+        named = [key for key in obj.data.shape_keys.key_blocks
+                 if key.name != "Basis" and not key.name.startswith((model_head.IDENTITY_PREFIX,
+                                                                     model_head.EXPRESSION_PREFIX))]
+        if named:
+            column = layout.column(align=True)
+            column.label(text="Named expressions")
+            for key in named:
+                column.prop(key, "value", text=key.name, slider=True)
+
+
+CLASSES = (FACEMORPH_OT_random_face, FACEMORPH_OT_reset_identity, FACEMORPH_OT_remove_expression,
+           FACEMORPH_OT_fit_to_selected, FACEMORPH_OT_transfer_expression, FACEMORPH_PT_sliders)
