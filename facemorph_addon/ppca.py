@@ -136,8 +136,13 @@ def _blocks(count, block_length):
 
 
 def _centred(examples, mean, rows, columns):
-    """Float64 block ``examples[rows][:, columns] - mean[columns]``."""
-    return np.asarray(examples[rows][:, columns], dtype=np.float64) - mean[columns]
+    """Float64 block ``examples[rows][:, columns] - mean[columns]``, allocated once.
+
+    ``columns`` is a slice or an index array; a contiguous index array is read as a slice.
+    """
+    if not isinstance(columns, slice) and len(columns) and columns[-1] - columns[0] + 1 == len(columns):
+        columns = slice(int(columns[0]), int(columns[-1]) + 1)
+    return np.subtract(examples[rows][:, columns], mean[columns], dtype=np.float64)
 
 
 def check_examples(examples, name="examples"):
@@ -346,7 +351,7 @@ def assemble(examples, decomposition, n_retained):
     mean = examples.mean(axis=0, dtype=np.float64)
     components = np.empty((d, n_retained))
     for block in _blocks(d, m):
-        components[block] = _centred(examples, mean, slice(None), block).T @ weights
+        np.matmul(_centred(examples, mean, slice(None), block).T, weights, out=components[block])
     return PPCAModel(mean=mean, components=components, sigma2=sigma2,
                      variances=variances.copy(), spectrum=spectrum.copy())
 
