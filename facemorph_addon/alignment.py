@@ -219,10 +219,12 @@ def match_landmarks(source, target):
     source, target = _as_dict(source, "source"), _as_dict(target, "target")
     names = sorted(set(source) & set(target))
     if len(names) < MIN_POINTS:
+        source_only = sorted(set(source) - set(target))
+        target_only = sorted(set(target) - set(source))
         raise LandmarkError(
             f"need at least {MIN_POINTS} landmarks common to source and target, found "
-            f"{len(names)} ({', '.join(names) or 'none'}); source only: "
-            f"{sorted(set(source) - set(target))}, target only: {sorted(set(target) - set(source))}")
+            f"{len(names)} ({', '.join(names) or 'none'}); source only: {source_only}, "
+            f"target only: {target_only}")
     return names, _positions(source, names, "source"), _positions(target, names, "target")
 
 
@@ -251,12 +253,14 @@ def landmark_positions(landmark_vertices, vertices):
     owner = {}
     for name, index in landmark_vertices.items():
         if not isinstance(index, (int, np.integer)) or isinstance(index, bool):
-            raise LandmarkError(f"landmark {name!r}: vertex index must be an integer, got {index!r}")
+            raise LandmarkError(f"landmark {name!r}: vertex index must be an integer, "
+                                f"got {index!r}")
         if not 0 <= index < len(vertices):
             raise LandmarkError(f"landmark {name!r}: vertex index {index} is out of range "
                                 f"for {len(vertices)} vertices")
         if index in owner:
-            raise LandmarkError(f"landmarks {owner[index]!r} and {name!r} are both on vertex {index}")
+            raise LandmarkError(f"landmarks {owner[index]!r} and {name!r} are both on "
+                                f"vertex {index}")
         owner[index] = name
     return {name: vertices[index].copy() for name, index in landmark_vertices.items()}
 

@@ -15,6 +15,14 @@ Conventions
 - The flow lives on the reference grid: ``reference(p) ~ moving(p + flow(p))``,
   so the point of the scan corresponding to a reference pixel ``p`` is
   ``p + flow(p)`` (the thesis's ``p'_i = p_i + Delta(p_i)``).
+- ``p`` is an array index ``(row, col)``: pixel centres are at integers. An
+  image position ``xy = (column, row)`` of :mod:`facemorph_addon.cylindrical`
+  (centres at integer + 0.5) is the index ``xy[::-1] - 0.5``.
+
+Algorithm 1 warps the reference and solves the flow from the warped
+reference to the scan; here the moving image (the scan) is warped onto the
+reference grid instead, so the flow is obtained directly at the reference
+pixels where the registration reads it.
 
 Per pyramid level (coarse to fine) the moving image is warped by the current
 flow ``psi``, a windowed least-squares (Lucas-Kanade) flow ``phi`` is solved
@@ -36,7 +44,7 @@ MIN_LEVEL_SIZE = 8
 """The coarsest pyramid level keeps at least this many pixels along each axis."""
 
 PYRAMID_SIGMA = 2.0 / 3.0
-"""Gaussian smoothing of the pyramids, in pixels of each level (scikit-image's default for a factor of 2)."""
+"""Gaussian smoothing of the pyramids, pixels of each level (scikit-image's default for 2)."""
 
 VOID_TOLERANCE = 0.01
 """Largest void fraction of a pyramid value's support for the value to count as data."""
@@ -88,19 +96,21 @@ def optical_flow(reference_image, moving_image, reference_void=None, moving_void
     levels : int
         Number of pyramid levels, capped so that the coarsest level keeps
         at least ``MIN_LEVEL_SIZE`` pixels per axis. Displacements of up to
-        about ``2 ** (levels - 1)`` pixels are recovered.
+        about ``2 ** (levels - 1)`` pixels are recovered (somewhat more on
+        coarse textures); 4 levels as in the thesis's figure 4.3.
     window_size : int
         Side, in pixels, of the square window of the least-squares solve.
     iterations : int
         Warp-solve-smooth passes per level (the thesis uses 1; 2 recovers
         shifts of several pixels per level reliably).
     order : int
-        Spline order of the warp of the moving image: 1 (bilinear, about
-        0.02 px bias on sharp textures) or 3 (cubic, more accurate, slower).
+        Spline order of the warp of the moving image: 1 (bilinear, a few
+        hundredths of a pixel of bias) or 3 (cubic, more accurate, slower).
     contrast_threshold : float
-        Threshold ``s`` of appendix A.3 relative to the mean largest
-        eigenvalue of the windowed structure tensor at each level: a flow
-        direction is fixed by the data where its eigenvalue exceeds it.
+        Threshold ``s`` of appendix A.3, relative to the mean largest
+        eigenvalue of the windowed structure tensor at each level (so it does
+        not depend on the units of the channels): a flow direction is fixed
+        by the data where its eigenvalue exceeds it.
     stiffness : float
         Constant ``t`` of the mass potential, relative to the unit springs.
     cg_maxiter : int
@@ -246,7 +256,7 @@ def _as_channels(image, name):
 
 
 def _channel_weights(channel_weights, channels):
-    """Square roots of the inner-product weights, shape (C,): scaling by them weights every product."""
+    """Square roots (C,) of the inner-product weights: scaling channels by them weights products."""
     if channel_weights is None:
         return np.ones(channels)
     weights = np.asarray(channel_weights, dtype=np.float64)
@@ -326,7 +336,7 @@ def _warp(image, valid, coordinates, order):
 
 
 def _warp_valid(valid, coordinates):
-    """True where ``coordinates`` are inside the image and all their bilinear neighbours non-void."""
+    """True where ``coordinates`` are inside the image with all bilinear neighbours non-void."""
     fraction = ndimage.map_coordinates(valid.astype(np.float64), coordinates, order=1,
                                        mode="constant", cval=0.0)
     return fraction > 1.0 - 1e-6
@@ -422,7 +432,7 @@ def _path_laplacian(n):
 
 
 def _smooth(flow, anchors, stiffness, maxiter, rtol):
-    """Equilibrium of the mass-spring system ``(L + 2 t P) v = 2 t P v0``; see :func:`smooth_flow`."""
+    """Mass-spring equilibrium ``(L + 2 t P) v = 2 t P v0``; see :func:`smooth_flow`."""
     shape = flow.shape[:2]
     laplacian = _grid_laplacian(shape)
     potential = 2.0 * stiffness * anchors.reshape(-1, 2, 2)

@@ -98,7 +98,8 @@ def test_inverse_and_matrix():
     rng = np.random.default_rng(8)
     transform = random_similarity(rng, 3.0)
     points = face_points(rng)
-    np.testing.assert_allclose(transform.inverse().apply(transform.apply(points)), points, atol=1e-9)
+    round_trip = transform.inverse().apply(transform.apply(points))
+    np.testing.assert_allclose(round_trip, points, atol=1e-9)
     homogeneous = np.c_[points, np.ones(len(points))] @ transform.matrix().T
     np.testing.assert_allclose(homogeneous[:, :3], transform.apply(points), atol=1e-12)
 

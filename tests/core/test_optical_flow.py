@@ -11,7 +11,7 @@ MARGIN = 16
 
 
 def texture(channels=6, sigma=2.5, seed=0, size=SIZE):
-    """Smooth random multi-channel texture, unit standard deviation, shape (size, size, channels)."""
+    """Smooth random texture (size, size, channels) of unit standard deviation."""
     rng = np.random.default_rng(seed)
     noise = rng.normal(size=(size, size, channels))
     image = ndimage.gaussian_filter(noise, (sigma, sigma, 0), mode="wrap")
@@ -77,7 +77,7 @@ def test_voids_do_not_corrupt_the_flow_near_them():
     moving[moving_void] = 1e3
     result = optical_flow(reference, moving, reference_void, moving_void)
 
-    moving_void_on_reference = pull(moving_void[..., None].astype(float), constant(shift))[..., 0] > 0.5
+    moving_void_on_reference = pull(moving_void[..., None] * 1.0, constant(shift))[..., 0] > 0.5
     any_void = reference_void | moving_void_on_reference
     near = ~any_void & (ndimage.distance_transform_edt(~any_void) <= 6)
     near[:MARGIN] = near[-MARGIN:] = near[:, :MARGIN] = near[:, -MARGIN:] = False
@@ -109,8 +109,9 @@ def test_channel_weights_silence_an_unmatched_channel():
     reference[..., 2] = texture(channels=1, seed=7)[..., 0]
     weighted = optical_flow(reference, moving, channel_weights=[1.0, 1.0, 0.0])
     plain = optical_flow(reference, moving)
-    assert interior(flow_error(weighted, shift)).mean() < 0.1
-    assert interior(flow_error(plain, shift)).mean() > 2 * interior(flow_error(weighted, shift)).mean()
+    weighted_error = interior(flow_error(weighted, shift)).mean()
+    assert weighted_error < 0.1
+    assert interior(flow_error(plain, shift)).mean() > 2 * weighted_error
 
 
 def test_identical_images_give_zero_flow_and_full_confidence():
