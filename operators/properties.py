@@ -20,6 +20,9 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
     identity_variance: bpy.props.FloatProperty(
         name="Variance", min=0.01, max=1.0, default=1.0,
         description="Fraction of the identity variance to keep when Components is 0 (1: all, plain PCA)")
+    mask_group: bpy.props.StringProperty(
+        name="Mask", default="facemorph_mask",
+        description="Vertex group of each scan that marks regions to exclude (hair, clothes, mouth interior)")
     units: bpy.props.StringProperty(
         name="Units", default="mm", description="Length unit of the scans and models, e.g. mm")
 

@@ -1,0 +1,61 @@
+"""Landmarks in Blender: clicks (ray casts) onto scans and references, JSON round trips."""
+
+import bpy
+import numpy as np
+import pytest
+
+
+@pytest.fixture
+def tools(facemorph):
+    return facemorph.operators.landmark_tool
+
+
+@pytest.fixture
+def sphere(empty_scene):
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=10.0, location=(5.0, 0.0, 0.0))
+    obj = bpy.context.active_object
+    obj.name = "scan"
+    return obj
+
+
+def test_clicks_place_landmarks_on_a_scan_and_survive_a_reload(tools, facemorph, sphere, tmp_path):
+    hit = tools.hit_on_object(sphere, origin=(5.0, -50.0, 0.0), direction=(0.0, 1.0, 0.0))
+    np.testing.assert_allclose(hit, (0.0, -10.0, 0.0), atol=0.2)
+    assert tools.hit_on_object(sphere, origin=(50.0, -50.0, 0.0), direction=(0.0, 1.0, 0.0)) is None
+    tools.place_landmark(sphere, "nose_tip", hit)
+    tools.place_landmark(sphere, "chin", (0.0, -9.0, -3.0))
+    tools.place_landmark(sphere, "nose_tip", (0.0, -9.5, 1.0))
+    path = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    placed = facemorph.operators.landmarks.scan_landmarks(bpy.data.objects["scan"])
+    assert set(placed) == {"chin", "nose_tip"}
+    np.testing.assert_allclose(placed["nose_tip"], (0.0, -9.5, 1.0), atol=1e-6)
+    tools.remove_landmark(bpy.data.objects["scan"], "chin")
+    assert set(facemorph.operators.landmarks.scan_landmarks(bpy.data.objects["scan"])) == {"nose_tip"}
+
+
+def test_reference_landmarks_are_nearest_vertex_indices(tools, facemorph, sphere):
+    bpy.context.view_layer.objects.active = sphere
+    assert bpy.ops.facemorph.make_reference() == {"FINISHED"}
+    assert bpy.context.scene.facemorph.reference == sphere
+    assert tools.missing_required(sphere) == list(tools.REQUIRED_LANDMARKS)
+    vertices = facemorph.operators.mesh_data.mesh_vertices(sphere.data)
+    tools.place_landmark(sphere, "nose_tip", vertices[17] + 0.01)
+    assert facemorph.operators.landmarks.reference_landmarks(sphere) == {"nose_tip": 17}
+    assert "nose_tip" not in tools.missing_required(sphere)
+    assert tools.landmark_order(bpy.context) == ["nose_tip"]
+
+
+def test_landmark_json_import_export(tools, facemorph, sphere, tmp_path):
+    path = tmp_path / "landmarks.json"
+    path.write_text('{"nose_tip": [0, -10, 0], "chin": [0, -8, -5]}')
+    bpy.context.view_layer.objects.active = sphere
+    assert bpy.ops.facemorph.import_landmarks(filepath=str(path)) == {"FINISHED"}
+    out = tmp_path / "out.json"
+    assert bpy.ops.facemorph.export_landmarks(filepath=str(out)) == {"FINISHED"}
+    from_file = facemorph.facemorph_addon.landmark_file.read_landmarks(out)
+    np.testing.assert_allclose(from_file["chin"], (0, -8, -5))
+    path.write_text('{"nose_tip": [0, "x", 0]}')
+    with pytest.raises(RuntimeError, match="three finite numbers"):
+        bpy.ops.facemorph.import_landmarks(filepath=str(path))
