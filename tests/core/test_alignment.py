@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from skimage.transform import SimilarityTransform
 
 from facemorph_addon.alignment import (LandmarkError, Similarity, align_landmarks, fit_rigid,
                                        fit_similarity, landmark_positions, match_landmarks)
@@ -61,6 +62,14 @@ def test_residuals_are_in_target_units():
     assert fit.residuals.argmax() == 2
     assert fit.rms == pytest.approx(np.sqrt(np.mean(fit.residuals ** 2)))
     assert 0.5 < fit.residuals[2] < 3.0
+
+
+def test_noisy_fit_matches_scikit_image_umeyama():
+    rng = np.random.default_rng(10)
+    source, target = face_points(rng, 12), face_points(rng, 12) * 3.0 + 7.0
+    expected = SimilarityTransform.from_estimate(source, target).params
+    np.testing.assert_allclose(fit_similarity(source, target).transform.matrix(), expected,
+                               atol=1e-9)
 
 
 def test_weights_ignore_an_outlier():
