@@ -160,8 +160,9 @@ def smooth_flow(flow, tensor, threshold, *, stiffness=0.3, maxiter=50, rtol=1e-6
 
     with ``lambda_1 >= lambda_2`` and ``a_1`` the eigenvalues and leading
     eigenvector of the structure tensor ``W``. The equilibrium solves the
-    sparse system ``(L + 2 t P) v = 2 t P v0`` by Jacobi-preconditioned
-    conjugate gradients started at ``v0``.
+    sparse system ``(L + 2 t P) v = 2 t P v0``, with ``L`` the graph Laplacian
+    of the pixel grid and ``P`` the per-pixel projector onto the fixed
+    directions, by Jacobi-preconditioned conjugate gradients started at ``v0``.
 
     Parameters
     ----------
