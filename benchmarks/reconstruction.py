@@ -67,7 +67,7 @@ def parse_args(argv=None):
     parser.add_argument("--quick", action="store_true", help="smaller run, under a minute")
     parser.add_argument("--faces", type=int, help="generated faces (default 200, quick 50)")
     parser.add_argument("--folds", type=int, help="cross-validation folds (default 10, quick 5)")
-    parser.add_argument("--components-fraction", type=float, default=0.7,
+    parser.add_argument("--components-fraction", type=float, default=0.95,
                         help="PPCA components k as a fraction of the training rank m - 1")
     parser.add_argument("--detail-mm", type=float, default=1.0,
                         help="standard deviation of each detail bump's height, mm")
