@@ -107,7 +107,7 @@ def estimate_correspondence(approximation, faces, scan, *, visible=None, norm_co
     frame = scan.frame
     approximation = np.asarray(approximation, dtype=np.float64)
     n = len(approximation)
-    allowed = np.ones(n, dtype=bool) if visible is None else np.asarray(visible, dtype=bool)
+    allowed = np.ones(n, dtype=bool) if visible is None else np.array(visible, dtype=bool)
     own = project(frame, approximation, faces, colors=approximation_colors)
     use_colors = own.colors is not None and scan.colors is not None
     channels = 3 + (scan.colors.shape[-1] if use_colors else 0)

@@ -1,0 +1,629 @@
+"""Registration of a novel face scan to a reference head (thesis chapter 4, fig. 4.1).
+
+:func:`register` deforms the reference so that it fits a scan of any
+identity and expression, with holes, in any pose and units, while every
+reference vertex keeps its meaning:
+
+1. checks the scan (degenerate triangles dropped, non-manifold edges and
+   excluded vertices handled) and its landmarks;
+2. aligns the scan to the reference with the landmark similarity (4.2.1,
+   A.1), which also converts its units;
+3. rasterizes it on the reference's cylinder (4.2.1) and fits the morphable
+   model to it (4.3), unless ``no_rec``;
+4. repeats ``iterations`` times: optical-flow correspondence from the
+   current approximation to the scan (4.4), residual rigid motion (4.5.1),
+   adaptive-smoothness energy (4.5.2), whose solution is the next
+   approximation; vertices without a correspondence are filled from the
+   model fit as in chapter 3;
+5. pulls the vertices with data onto the scan surface (:mod:`surface_fit`);
+6. measures the result (4.7) and maps it back to the scan's coordinates.
+
+It refuses (:class:`RegistrationError`) inputs it cannot register and
+scans it fails on (landmarks that do not fit the reference, too little of
+the face covered, a result far from the scan) instead of returning garbage.
+
+:func:`register_sequence` registers a list of scans with bootstrapping
+(4.2): each accepted result can join the model before the next scan.
+
+Results are in the scan's units and coordinates; internal tolerances are
+multiples of the reference's median edge length (its *spacing*).
+"""
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .alignment import LandmarkError, Similarity, align_landmarks, landmark_positions
+from .correspondence import FlowSettings, estimate_correspondence
+from .cylindrical import DEFAULT_PIXELS_PER_EDGE, ProjectionError, cylinder_frame, project
+from .laplacian import edge_lengths
+from .mesh import (MeshError, check_faces, check_vertices, edge_face_counts, triangle_areas,
+                   triangulate, unique_edges)
+from .model_file import FaceModel, ModelFileError, check_topology
+from .model_fit import FitOptions, fit_model, shape_basis
+from .ppca import ppca_from_components
+from .registration_energy import (EnergyOptions, RegistrationEnergy, adaptive_weights,
+                                  model_examples, residual_rigid_motion, stiffness_matrix)
+from .registration_quality import (caricature_bounds, displacement_smoothness,
+                                   surface_distances)
+from .surface_fit import SurfaceFitOptions, fit_to_surface
+
+
+class RegistrationError(ValueError):
+    """A scan cannot be registered, or its registration failed; the message says why."""
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The reference head (template) whose topology every result shares.
+
+    Attributes
+    ----------
+    vertices : ndarray, shape (n, 3)
+    faces : ndarray, shape (f, 3) or (f, 4)
+        Oriented outwards.
+    landmarks : dict of str to int
+        Landmark name to vertex index.
+    face_mask : ndarray, shape (n,), bool
+        The region registered to the scan; other vertices are always filled.
+    uv : ndarray, shape (u, 2), optional
+    uv_faces : ndarray, shape like ``faces``, optional
+    up : ndarray, shape (3,)
+        The head's up direction (the cylinder axis).
+    name : str
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    landmarks: dict
+    face_mask: np.ndarray
+    uv: np.ndarray = None
+    uv_faces: np.ndarray = None
+    up: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0, 0.0]))
+    name: str = "reference"
+
+    @classmethod
+    def from_mesh(cls, vertices, faces, landmarks, face_mask=None, *, uv=None, uv_faces=None,
+                  up=(0.0, 1.0, 0.0), name="reference"):
+        """Build and check a reference from any mesh.
+
+        Parameters
+        ----------
+        vertices : array_like, shape (n, 3)
+        faces : array_like, shape (f, 3) or (f, 4)
+        landmarks : mapping or sequence of (name, int) pairs
+            Landmark vertex indices; at least 3.
+        face_mask : array_like, shape (n,), bool, optional
+            Region to register (all vertices by default).
+        uv, uv_faces : array_like, optional
+        up : array_like, shape (3,)
+        name : str
+
+        Raises
+        ------
+        RegistrationError
+        """
+        try:
+            vertices = check_vertices(vertices, name)
+            faces = check_faces(faces, len(vertices), name)
+            positions = landmark_positions(landmarks, vertices)
+        except (MeshError, LandmarkError) as error:
+            raise RegistrationError(f"{name}: {error}") from error
+        if len(positions) < 3:
+            raise RegistrationError(f"{name}: needs at least 3 landmarks, got {len(positions)}")
+        mask = np.ones(len(vertices), dtype=bool) if face_mask is None else np.asarray(face_mask)
+        if mask.shape != (len(vertices),) or mask.dtype != bool or not mask.any():
+            raise RegistrationError(f"{name}: face_mask must be a non-empty bool mask of shape "
+                                    f"({len(vertices)},)")
+        landmarks = {key: int(value) for key, value in dict(landmarks).items()}
+        return cls(vertices, faces, landmarks, mask, uv, uv_faces,
+                   np.asarray(up, dtype=np.float64), name)
+
+
+@dataclass(frozen=True)
+class RegistrationOptions:
+    """Options of :func:`register` (the thesis's tool options, appendix B.4.2, and more).
+
+    Attributes
+    ----------
+    fsm_low, fsm_high, wsmooth, lambda_high, lambda_min : float
+        Adaptive data weights, see :class:`~facemorph_addon.registration_energy.EnergyOptions`.
+    norm_cos : float
+        Exclude scan areas seen at a grazing angle (cosine below this); 0 disables.
+    no_rec : bool
+        Skip the model fit: the reference itself is the approximation.
+    use_expression : bool
+        Fit the model's expression components too.
+    iterations : int
+        Correspondence / energy rounds.
+    resolution : float
+        Image pixels per reference edge length.
+    fit : FitOptions
+    flow : FlowSettings
+    surface : SurfaceFitOptions
+        ``surface.iterations = 0`` disables the final pull.
+    max_landmark_error : float
+        Largest RMS landmark residual of the alignment, as a fraction of the
+        landmarks' RMS spread, before the scan is refused as not matching.
+    landmark_surface_tolerance : float
+        Largest landmark distance from the scan surface, same unit.
+    min_coverage : float
+        Least fraction of the face region with data.
+    max_median_distance : float
+        Largest median distance from the result to the scan, in spacings.
+    debug : bool
+        Keep intermediate images in the result.
+    """
+
+    fsm_low: float = EnergyOptions.fsm_low
+    fsm_high: float = EnergyOptions.fsm_high
+    wsmooth: float = EnergyOptions.wsmooth
+    lambda_high: float = EnergyOptions.lambda_high
+    lambda_min: float = EnergyOptions.lambda_min
+    norm_cos: float = 0.0
+    no_rec: bool = False
+    use_expression: bool = True
+    iterations: int = 3
+    resolution: float = DEFAULT_PIXELS_PER_EDGE
+    fit: FitOptions = FitOptions()
+    flow: FlowSettings = FlowSettings()
+    surface: SurfaceFitOptions = SurfaceFitOptions()
+    max_landmark_error: float = 0.3
+    landmark_surface_tolerance: float = 0.15
+    min_coverage: float = 0.25
+    max_median_distance: float = 1.0
+    debug: bool = False
+
+    @property
+    def energy(self):
+        """The :class:`EnergyOptions` part."""
+        return EnergyOptions(self.fsm_low, self.fsm_high, self.lambda_high, self.wsmooth,
+                             self.lambda_min)
+
+
+@dataclass(frozen=True)
+class RegistrationResult:
+    """A registered scan.
+
+    Attributes
+    ----------
+    vertices : ndarray, shape (n, 3)
+        The deformed reference, in the scan's coordinates and units.
+    no_data : ndarray, shape (n,), bool
+        Vertices filled without scan data (holes, outside the scan, outside the face region).
+    distance : ndarray, shape (n,)
+        Exact distance to the scan surface, scan units (NaN where ``no_data``).
+    smoothness : ndarray, shape (n,)
+        Displacement smoothness from the reference (fig. 4.9).
+    caricature_lower, caricature_upper : ndarray, shape (t,)
+        Caricature bounds per triangle of ``triangulate(reference.faces)`` (fig. 4.11).
+    model_vertices : ndarray, shape (n, 3)
+        The result in the reference's frame and units without residual pose
+        (what a model is built from).
+    alignment : LandmarkFit
+        Landmark similarity from the scan to the reference.
+    pose : Similarity
+        Maps ``model_vertices`` to ``vertices``.
+    coefficients : ndarray, shape (k,)
+        Model coefficients of the approximation (empty without model fit).
+    approximation : ndarray, shape (n, 3)
+        The model fit, in the scan's coordinates.
+    timings : dict of str to float
+        Seconds per stage.
+    warnings : list of str
+        Repaired input problems (dropped triangles, non-manifold edges).
+    debug : dict or None
+        Intermediate images when ``options.debug``.
+    """
+
+    vertices: np.ndarray
+    no_data: np.ndarray
+    distance: np.ndarray
+    smoothness: np.ndarray
+    caricature_lower: np.ndarray
+    caricature_upper: np.ndarray
+    model_vertices: np.ndarray
+    alignment: object
+    pose: Similarity
+    coefficients: np.ndarray
+    approximation: np.ndarray
+    timings: dict
+    warnings: list
+    debug: dict = None
+
+
+@dataclass(frozen=True)
+class RegistrationSetup:
+    """Everything :func:`register` derives from the reference and the model, reusable."""
+
+    reference: Reference
+    model: FaceModel
+    frame: object
+    spacing: float
+    energy: RegistrationEnergy
+    basis: object
+
+
+def prepare(reference, model=None, options=RegistrationOptions()):
+    """Cylinder frame, stiffness and model basis of a reference (shared by many scans).
+
+    Parameters
+    ----------
+    reference : Reference
+    model : FaceModel, optional
+        In correspondence with the reference (same vertex count and faces).
+    options : RegistrationOptions
+
+    Returns
+    -------
+    RegistrationSetup
+
+    Raises
+    ------
+    RegistrationError
+        If the model's topology is not the reference's or the frame cannot be built.
+    """
+    n = len(reference.vertices)
+    if model is not None:
+        try:
+            check_topology(model, n, reference.faces, name=reference.name)
+        except ModelFileError as error:
+            raise RegistrationError(str(error)) from error
+    try:
+        frame = cylinder_frame(reference.vertices, reference.faces, reference.face_mask,
+                               up=reference.up, pixels_per_edge=options.resolution)
+    except ProjectionError as error:
+        raise RegistrationError(f"{reference.name}: {error}") from error
+    edges = unique_edges(reference.faces)
+    spacing = float(np.median(edge_lengths(reference.vertices, edges)))
+    examples = None if model is None else model_examples(model.identity, model.expression)
+    energy = RegistrationEnergy(stiffness_matrix(reference.faces, n, examples))
+    use_model = model is not None and not options.no_rec
+    basis = shape_basis(model if use_model else None, reference.vertices, options.use_expression)
+    return RegistrationSetup(reference, model, frame, spacing, energy, basis)
+
+
+@dataclass(frozen=True)
+class ScanMesh:
+    """A checked scan: finite vertices, non-degenerate triangles, per-vertex colours."""
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    colors: np.ndarray
+    warnings: list
+
+
+def check_scan(vertices, faces, colors=None, exclude=None, name="scan"):
+    """Validate and repair a scan mesh.
+
+    Degenerate triangles (repeated corners or zero area) are dropped and
+    reported; non-manifold edges are reported (every later stage handles
+    them); triangles touching an excluded vertex are removed.
+
+    Raises
+    ------
+    RegistrationError
+        No faces, bad shapes, NaN or infinite coordinates, a bad exclusion
+        mask or one that removes everything.
+    """
+    try:
+        vertices = check_vertices(vertices, name)
+        triangles = triangulate(check_faces(faces, len(vertices), name))
+    except MeshError as error:
+        raise RegistrationError(str(error)) from error
+    warnings = []
+    if exclude is not None:
+        exclude = np.asarray(exclude)
+        if exclude.shape != (len(vertices),) or exclude.dtype != bool:
+            raise RegistrationError(f"{name}: exclude must be a bool mask of shape "
+                                    f"({len(vertices)},), got {exclude.dtype} {exclude.shape}")
+        triangles = triangles[~exclude[triangles].any(axis=1)]
+        if len(triangles) == 0:
+            raise RegistrationError(f"{name}: the exclusion mask removes every face")
+    scale = np.ptp(vertices[np.unique(triangles)], axis=0).max()
+    area = triangle_areas(vertices, triangles)
+    repeated = ((triangles[:, 0] == triangles[:, 1]) | (triangles[:, 1] == triangles[:, 2])
+                | (triangles[:, 0] == triangles[:, 2]))
+    degenerate = repeated | (area <= 1e-12 * scale ** 2)
+    if degenerate.all():
+        raise RegistrationError(f"{name}: every triangle is degenerate (zero area)")
+    if degenerate.any():
+        warnings.append(f"{name}: dropped {int(degenerate.sum())} degenerate triangles")
+        triangles = triangles[~degenerate]
+    _, counts = edge_face_counts(triangles)
+    if (counts > 2).any():
+        warnings.append(f"{name}: {int((counts > 2).sum())} non-manifold edges")
+    if colors is not None:
+        colors = np.asarray(colors, dtype=np.float64)
+        if colors.ndim != 2 or len(colors) != len(vertices) or not np.isfinite(colors).all():
+            raise RegistrationError(f"{name}: scan_colors must be finite, shape "
+                                    f"({len(vertices)}, C), got {colors.shape}")
+    return ScanMesh(vertices, triangles, colors, warnings)
+
+
+def align_scan(scan, scan_landmarks, reference, options=RegistrationOptions(), name="scan"):
+    """Landmark similarity from the scan to the reference, after checking the landmarks.
+
+    Parameters
+    ----------
+    scan : ScanMesh
+    scan_landmarks : mapping or sequence of (name, xyz) pairs
+    reference : Reference
+    options : RegistrationOptions
+    name : str
+
+    Returns
+    -------
+    LandmarkFit
+
+    Raises
+    ------
+    RegistrationError
+        Fewer than 3 common landmarks, duplicated names, collinear
+        landmarks, landmarks far from the scan surface, or landmarks that no
+        similarity maps onto the reference's (not a face, or mislabelled).
+    """
+    reference_points = landmark_positions(reference.landmarks, reference.vertices)
+    try:
+        fit = align_landmarks(scan_landmarks, reference_points)
+    except LandmarkError as error:
+        raise RegistrationError(f"{name}: landmarks: {error}") from error
+    source = np.stack([np.asarray(dict(scan_landmarks)[key], dtype=np.float64)
+                       for key in fit.names])
+    spread = float(np.sqrt(np.mean(np.sum((source - source.mean(axis=0)) ** 2, axis=1))))
+    off = surface_distances(source, scan.vertices, scan.triangles)
+    far = off > options.landmark_surface_tolerance * spread
+    if far.any():
+        worst = int(np.argmax(off))
+        raise RegistrationError(
+            f"{name}: landmark {fit.names[worst]!r} is {off[worst]:.3g} scan units from the scan "
+            f"surface (tolerance {options.landmark_surface_tolerance * spread:.3g}); "
+            f"{int(far.sum())} landmarks are off the surface")
+    target_spread = spread * fit.transform.scale
+    if fit.rms > options.max_landmark_error * target_spread:
+        raise RegistrationError(
+            f"{name}: the landmarks do not match the reference's (RMS residual "
+            f"{fit.rms / target_spread:.0%} of their spread after the best similarity); "
+            f"the scan is not a face like the reference or the landmarks are mislabelled: "
+            f"{ {k: round(v, 3) for k, v in fit.residual_by_name.items()} }")
+    return fit
+
+
+def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *,
+             scan_colors=None, exclude=None, options=RegistrationOptions(), name="scan",
+             setup=None):
+    """Register a scan: deform the reference to fit it (thesis chapter 4).
+
+    Parameters
+    ----------
+    scan_vertices : array_like, shape (m, 3)
+        In any units and pose.
+    scan_faces : array_like, shape (g, 3) or (g, 4)
+    scan_landmarks : mapping or sequence of (name, xyz) pairs
+        Scan landmark positions; names matching ``reference.landmarks``
+        (at least 3 non-collinear).
+    reference : Reference
+    model : FaceModel, optional
+        Morphable model in correspondence with the reference; without it
+        only pose and anisotropic scale are fit and the smoothness uses the
+        umbrella operator.
+    scan_colors : array_like, shape (m, C), optional
+        Per-vertex colours (used by the flow when the approximation has
+        colours too; kept for the colour model).
+    exclude : array_like, shape (m,), bool, optional
+        Scan vertices to ignore (hair, clothes, mouth interior...).
+    options : RegistrationOptions
+    name : str
+        Name of the scan in messages.
+    setup : RegistrationSetup, optional
+        From :func:`prepare` for this reference, model and options, to reuse.
+
+    Returns
+    -------
+    RegistrationResult
+
+    Raises
+    ------
+    RegistrationError
+    """
+    timings = {}
+    clock = time.perf_counter()
+
+    def lap(stage):
+        nonlocal clock
+        now = time.perf_counter()
+        timings[stage] = now - clock
+        clock = now
+
+    setup = setup or prepare(reference, model, options)
+    scan = check_scan(scan_vertices, scan_faces, scan_colors, exclude, name)
+    alignment = align_scan(scan, scan_landmarks, reference, options, name)
+    aligned = alignment.transform.apply(scan.vertices)
+    lap("alignment")
+    frame, spacing, faces = setup.frame, setup.spacing, reference.faces
+    fit = _approximate(setup, aligned, scan, alignment, scan_landmarks, options)
+    pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
+    approximation = fit.approximation
+    lap("model_fit")
+    current, found, debug = approximation, None, {}
+    for _ in range(options.iterations):
+        in_model = pose.inverse().apply(aligned)
+        scan_image = project(frame, in_model, scan.triangles, colors=scan.colors)
+        correspondence = estimate_correspondence(current, faces, scan_image,
+                                                 visible=reference.face_mask,
+                                                 norm_cos=options.norm_cos, settings=options.flow)
+        found = correspondence.found
+        _check_coverage(found, reference.face_mask, options, name)
+        rigid = residual_rigid_motion(current, correspondence.points, found)
+        pose = _compose(pose, rigid)
+        targets = rigid.inverse().apply(correspondence.points)
+        lambdas, _ = adaptive_weights(current, targets, found, faces, options.energy)
+        current = setup.energy.solve(current, targets, lambdas)
+        debug = {"scan": scan_image, "correspondence": correspondence}
+    lap("correspondence_energy")
+    current, no_data = _pull_to_surface(setup, current, aligned, scan, pose, found, options)
+    lap("surface_fit")
+    result = _finish(setup, current, no_data, pose, alignment, scan, fit, approximation,
+                     timings, options, name, debug)
+    timings["measures"] = time.perf_counter() - clock
+    return result
+
+
+def _approximate(setup, aligned, scan, alignment, scan_landmarks, options):
+    """The model fit of :func:`register` (pose-only without a model, identity with no_rec)."""
+    reference = setup.reference
+    names = alignment.names
+    indices = [reference.landmarks[key] for key in names]
+    positions = alignment.transform.apply(np.stack([np.asarray(dict(scan_landmarks)[key],
+                                                               dtype=np.float64)
+                                                    for key in names]))
+    fit_options = options.fit if not options.no_rec else replace(options.fit, iterations=0)
+    scan_image = project(setup.frame, aligned, scan.triangles, colors=scan.colors)
+    return fit_model(scan_image, setup.basis, reference.faces, setup.frame, setup.spacing,
+                     mask=reference.face_mask, landmark_vertices=indices,
+                     landmark_positions=positions, options=fit_options)
+
+
+def _compose(pose, rigid):
+    """The similarity ``x -> pose(rigid(x))``."""
+    rotation = pose.rotation @ rigid.rotation
+    translation = pose.apply(rigid.translation)
+    return Similarity(pose.scale * rigid.scale, rotation, translation)
+
+
+def _check_coverage(found, face_mask, options, name):
+    """Refuse a registration where too little of the face region found a correspondence."""
+    coverage = found[face_mask].mean()
+    if coverage < options.min_coverage:
+        raise RegistrationError(
+            f"{name}: only {coverage:.0%} of the reference's face region found a corresponding "
+            f"point on the scan (need {options.min_coverage:.0%}); the scan does not look like "
+            f"the reference's face, or it covers too little of it")
+
+
+def _pull_to_surface(setup, current, aligned, scan, pose, found, options):
+    """Surface fit; returns the vertices and the no-data flags."""
+    if options.surface.iterations == 0:
+        return current, ~found
+    in_model = pose.inverse().apply(aligned)
+    scan_image = project(setup.frame, in_model, scan.triangles)
+    pulled = fit_to_surface(current, setup.reference.faces, setup.energy, scan_image,
+                            setup.spacing, allowed=setup.reference.face_mask,
+                            options=options.surface)
+    return pulled.vertices, ~(pulled.on_surface | found)
+
+
+def _finish(setup, current, no_data, pose, alignment, scan, fit, approximation, timings, options,
+            name, debug):
+    """Map back to scan coordinates, measure, and refuse results far from the scan."""
+    reference = setup.reference
+    to_scan = alignment.transform.inverse()
+    vertices = to_scan.apply(pose.apply(current))
+    distance = surface_distances(vertices, scan.vertices, scan.triangles, ~no_data)
+    scale = alignment.transform.scale
+    median = float(np.median(distance[~no_data])) * scale if (~no_data).any() else np.inf
+    if median > options.max_median_distance * setup.spacing:
+        raise RegistrationError(
+            f"{name}: the registration failed: the result is a median "
+            f"{median / setup.spacing:.2f} reference edge lengths from the scan (limit "
+            f"{options.max_median_distance}); the scan may not be a face like the reference")
+    smoothness = displacement_smoothness(current - reference.vertices, reference.vertices,
+                                         reference.faces)
+    lower, upper = caricature_bounds(current, reference.vertices, reference.faces)
+    return RegistrationResult(
+        vertices=vertices, no_data=no_data, distance=distance, smoothness=smoothness,
+        caricature_lower=lower, caricature_upper=upper, model_vertices=current,
+        alignment=alignment, pose=_compose(to_scan, pose), coefficients=fit.coefficients,
+        approximation=to_scan.apply(fit.vertices), timings=timings, warnings=scan.warnings,
+        debug=debug if options.debug else None)
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One input of :func:`register_sequence`; fields as the arguments of :func:`register`."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    landmarks: dict
+    colors: np.ndarray = None
+    exclude: np.ndarray = None
+    name: str = "scan"
+
+
+def extend_model(model, reference, shapes):
+    """A model whose identity part also spans registered shapes (bootstrapping, 4.2).
+
+    The identity covariance becomes ``C C^T + (1/m) sum_i d_i d_i^T`` with
+    ``d_i`` each shape minus the model mean: the new components are the old
+    ones followed by the deviations scaled by ``1 / sqrt(m)``. Without a
+    model the mean is the reference.
+
+    Parameters
+    ----------
+    model : FaceModel or None
+    reference : Reference
+    shapes : array_like, shape (m, n, 3)
+        Registered shapes in the reference frame (``RegistrationResult.model_vertices``).
+
+    Returns
+    -------
+    FaceModel
+    """
+    shapes = np.asarray(shapes, dtype=np.float64).reshape(len(shapes), -1)
+    if model is None:
+        mean, expression = reference.vertices.reshape(-1), None
+        components = np.zeros((len(mean), 0))
+        topology = {"landmarks": dict(reference.landmarks)}
+    else:
+        mean, components = model.identity.mean, model.identity.components
+        expression = model.expression
+        topology = {"landmarks": model.landmarks, "region_masks": model.region_masks,
+                    "units": model.units, "uv": model.uv, "uv_faces": model.uv_faces}
+    deviations = (shapes - mean).T / np.sqrt(len(shapes))
+    identity = ppca_from_components(mean.astype(np.float64),
+                                    np.hstack([components, deviations]))
+    return FaceModel(identity=identity, faces=reference.faces, expression=expression, **topology)
+
+
+def register_sequence(scans, reference, model=None, *, options=RegistrationOptions(),
+                      bootstrap=True, accept=None):
+    """Register scans one after the other, optionally growing the model (bootstrapping, 4.2).
+
+    Parameters
+    ----------
+    scans : iterable of Scan
+    reference : Reference
+    model : FaceModel, optional
+        Initial model; None starts from the reference alone.
+    options : RegistrationOptions
+    bootstrap : bool
+        Add each accepted result to the model before the next scan.
+    accept : callable, optional
+        ``accept(result) -> bool``; by default every successful result is accepted.
+
+    Returns
+    -------
+    results : list
+        A :class:`RegistrationResult` per scan, or the :class:`RegistrationError`
+        that refused it.
+    model : FaceModel or None
+        The final model.
+    """
+    results, accepted = [], []
+    initial = model
+    setup = prepare(reference, model, options)
+    for scan in scans:
+        try:
+            result = register(scan.vertices, scan.faces, scan.landmarks, reference, model,
+                              scan_colors=scan.colors, exclude=scan.exclude, options=options,
+                              name=scan.name, setup=setup)
+        except RegistrationError as error:
+            results.append(error)
+            continue
+        results.append(result)
+        if bootstrap and (accept is None or accept(result)):
+            accepted.append(result.model_vertices)
+            model = extend_model(initial, reference, accepted)
+            setup = prepare(reference, model, options)
+    return results, model
