@@ -240,13 +240,15 @@ def _inverse_sqrt(squares):
 
 
 def _top_eigenpairs(symmetric, count):
-    """The ``count`` largest eigenvalues (clipped at 0, decreasing) and their eigenvectors."""
-    size = symmetric.shape[0]
-    if count == 0:
-        return np.zeros(0), np.zeros((size, 0))
-    values, vectors = scipy.linalg.eigh(symmetric, subset_by_index=(size - count, size - 1),
-                                        overwrite_a=True, check_finite=False)
-    return np.clip(values[::-1], 0.0, None), vectors[:, ::-1]
+    """The ``count`` largest eigenvalues (clipped at 0, decreasing) and their eigenvectors.
+
+    The divide-and-conquer driver decomposes the whole matrix faster than a
+    partial decomposition would.
+    """
+    values, vectors = scipy.linalg.eigh(symmetric, driver="evd", overwrite_a=True,
+                                        check_finite=False)
+    order = np.argsort(values)[::-1][:count]
+    return np.clip(values[order], 0.0, None), vectors[:, order]
 
 
 def noise_variances(spectrum, dim):

@@ -84,7 +84,7 @@ def model_from_examples(identity_shapes, faces, expression_shapes=None, expressi
                                             "expression_shapes")
         expression = fit_expression_model(expression_vectors, neutral_vectors,
                                           expression_persons, sigma2=identity.sigma2)
-        if expression_names:
+        if len(expression_names):
             named = _named_means(expression_deltas(expression_vectors, neutral_vectors,
                                                    expression_persons), expression_names)
     model = FaceModel(identity=identity, expression=expression, faces=np.asarray(faces),
@@ -130,7 +130,7 @@ def model_from_modes(neutral, identity_deltas, faces, expression_deltas=None, un
     if expression_deltas is not None:
         deltas = _shape_vectors(expression_deltas, len(neutral), "expression_deltas")
         expression = ppca_from_components(np.zeros_like(mean), deltas.T)
-        if expression_names:
+        if len(expression_names):
             named = _named_means(deltas, expression_names)
     model = FaceModel(identity=identity, expression=expression, faces=np.asarray(faces),
                       units=units, expression_names=list(expression_names),
