@@ -92,10 +92,18 @@ def test_model_without_expression_or_uv_round_trips(tmp_path):
 
 
 def test_named_expressions_are_mean_labelled_deltas():
-    model = small_model()
+    rng = np.random.default_rng(5)
+    neutrals = grid(rng, 5)
+    persons = [0, 1, 2, 0]
+    expressions = neutrals[persons] + rng.standard_normal((4, 9, 3))
+    model = model_from_examples(neutrals, FACES, expressions, persons,
+                                expression_names=np.array(["smile", "frown", "smile", "smile"]))
+    deltas = (expressions - neutrals[persons]).reshape(4, -1)
     assert list(model.named_expressions) == ["smile", "frown"]
-    assert model.named_expressions["smile"].shape == (27,)
-    assert model.expression.dim == 27 and model.n_vertices == 9
+    np.testing.assert_allclose(model.named_expressions["smile"], deltas[[0, 2, 3]].mean(axis=0))
+    np.testing.assert_allclose(model.named_expressions["frown"], deltas[1])
+    np.testing.assert_allclose(model.expression.mean, deltas.mean(axis=0))
+    assert model.identity.n_components == 4 and model.expression.dim == 27
 
 
 def test_wrong_version_is_reported(tmp_path):

@@ -204,3 +204,11 @@ def test_reduced_model_matches_the_reduced_fit_and_extends_by_examples():
     left, singular, _ = np.linalg.svd(centred[:, rows], full_matrices=False)
     weights = left[:, :6] * np.sqrt(1 / 25 - reduced.sigma2 / singular[:6] ** 2)
     assert_same_columns(model.components, centred.T @ weights)
+
+
+def test_noisy_samples_add_the_isotropic_noise_variance():
+    model = fit_ppca(examples(30, 20, seed=16), 3)
+    clean = np.var(sample(model, rng=4, count=20000), axis=0).sum()
+    noisy = np.var(sample(model, rng=4, count=20000, noise=True), axis=0).sum()
+    assert model.sigma2 > 0
+    assert noisy - clean == pytest.approx(20 * model.sigma2, rel=0.05)
