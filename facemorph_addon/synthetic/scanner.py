@@ -359,11 +359,10 @@ def _seen(view, source, tolerance):
     fx, fy = xy[:, 0] - 0.5 - column, xy[:, 1] - 0.5 - row
     second = fx + fy > 1.0
     usable = inside & view.cells[row, column, second.astype(np.int64)]
-    d = view.depth
-    first_depth = d[row, column] + fx * (d[row, column + 1] - d[row, column]) \
-        + fy * (d[row + 1, column] - d[row, column])
-    second_depth = d[row + 1, column + 1] + (1 - fx) * (d[row + 1, column] - d[row + 1, column + 1]) \
-        + (1 - fy) * (d[row, column + 1] - d[row + 1, column + 1])
+    d00, d01 = view.depth[row, column], view.depth[row, column + 1]
+    d10, d11 = view.depth[row + 1, column], view.depth[row + 1, column + 1]
+    first_depth = d00 + fx * (d01 - d00) + fy * (d10 - d00)
+    second_depth = d11 + (1 - fx) * (d10 - d11) + (1 - fy) * (d01 - d11)
     surface = np.where(second, second_depth, first_depth)
     with np.errstate(invalid="ignore"):
         return usable & (np.abs(surface - depth) <= tolerance)

@@ -54,7 +54,7 @@ def edge_triangle_crossings(vertices, faces, buckets=4):
         near = tree.query_ball_point(centre, radius + half[edge_group].max())
         t = np.repeat(np.arange(len(triangles)), [len(n) for n in near])
         e = edge_group[np.concatenate([np.asarray(n, dtype=np.int64) for n in near])]
-        own = (triangles[t] == edges[e, :1]).any(axis=1) | (triangles[t] == edges[e, 1:]).any(axis=1)
+        own = ((triangles[t] == edges[e, :1]) | (triangles[t] == edges[e, 1:])).any(axis=1)
         crossings += _segment_hits(vertices, edges[e[~own]], triangles[t[~own]])
     return crossings
 
