@@ -1,0 +1,118 @@
+"""Push-pull fill of missing image values (thesis section 4.6, after [GGSC96], [DCOY03]).
+
+*Push*: the known values are averaged down an image pyramid, 2 x 2 blocks at
+a time; a coarse texel is known when any of its four children is, and holds
+their mean. *Pull*: from the coarsest level up, unknown texels take the
+bilinear upsampling of the filled coarser level, and a few Jacobi sweeps of
+the discrete Laplace equation (each unknown texel becomes the mean of its
+four neighbours, known texels stay fixed) smooth the blocky upsampling. This
+is the thesis's "repeating the push and pull steps with increasing
+bottom-scale resolutions": a coarse-to-fine solve of the membrane (diffusion)
+equation with the known texels as boundary values, so a linear ramp is filled
+with the ramp. Known texels are returned unchanged, bit for bit.
+
+With an approximation (the model texture of the approximation step, 4.3) the
+fill is applied to the residual ``image - approximation`` and added back, so
+the structure of the approximation survives inside the holes.
+
+Images are (H, W) or (H, W, C) float arrays in any unit; masks are (H, W) bool.
+"""
+
+import numpy as np
+from skimage.measure import block_reduce
+from skimage.transform import resize
+
+DEFAULT_SWEEPS = 8
+"""Jacobi sweeps of the Laplace equation per pyramid level."""
+
+
+def push_pull(image, known, approximation=None, sweeps=DEFAULT_SWEEPS):
+    """Fill the unknown texels of ``image`` by push-pull diffusion.
+
+    Parameters
+    ----------
+    image : array_like, shape (H, W) or (H, W, C)
+        Values; only those at ``known`` texels are read (others may be NaN).
+    known : array_like of bool, shape (H, W)
+        Texels whose value is given.
+    approximation : array_like, shape like ``image``, optional
+        A complete image whose structure is kept: the residual
+        ``image - approximation`` is diffused and added to it.
+    sweeps : int
+        Jacobi sweeps of the Laplace equation per pyramid level; more give a
+        smoother (closer to harmonic) fill.
+
+    Returns
+    -------
+    ndarray, shape like ``image``, float64
+        ``image`` at known texels; the filled values elsewhere. With no known
+        texel at all, ``approximation`` (or zeros).
+    """
+    image = np.asarray(image, dtype=np.float64)
+    known = np.asarray(known, dtype=bool)
+    if known.shape != image.shape[:2]:
+        raise ValueError(f"known must have shape {image.shape[:2]}, got {known.shape}")
+    base = np.zeros_like(image) if approximation is None else np.asarray(approximation,
+                                                                            dtype=np.float64)
+    if base.shape != image.shape:
+        raise ValueError(f"approximation must have shape {image.shape}, got {base.shape}")
+    channels = image.reshape(image.shape[:2] + (-1,))
+    residual = np.where(known[..., None], channels - base.reshape(channels.shape), 0.0)
+    filled = base + _fill(residual, known, sweeps).reshape(image.shape)
+    filled[known] = image[known]
+    return filled
+
+
+def _fill(values, known, sweeps):
+    """Push-pull fill of ``values`` (H, W, C), zero at unknown texels."""
+    if not known.any():
+        return np.zeros_like(values)
+    levels = _push(values, known)
+    coarse_values, coarse_known = levels[-1]
+    filled = np.where(coarse_known[..., None], coarse_values,
+                      coarse_values[coarse_known].mean(axis=0))
+    for level_values, level_known in reversed(levels[:-1]):
+        guess = _upsample(filled, level_known.shape)
+        filled = np.where(level_known[..., None], level_values, guess)
+        filled = _relax(filled, level_known, sweeps)
+    return filled
+
+
+def _push(values, known):
+    """Pyramid ``[(values, known), ...]`` from full size down to a 1 x 1 (or 1 x n) level."""
+    levels = [(values, known)]
+    while max(known.shape) > 1:
+        weight = known.astype(np.float64)
+        count = block_reduce(weight, (2, 2), np.sum)
+        total = block_reduce(values * weight[..., None], (2, 2, 1), np.sum)
+        coarse_known = count > 0
+        coarse = np.divide(total, count[..., None], out=np.zeros_like(total),
+                           where=coarse_known[..., None])
+        levels.append((coarse, coarse_known))
+        values, known = coarse, coarse_known
+    return levels
+
+
+def _upsample(values, shape):
+    """Bilinear upsampling of a coarse level (h, w, C) to the finer level ``shape`` (H, W).
+
+    The coarse level covers ``2h x 2w`` fine texels (zero padding past odd
+    sizes), so it is resized to that and cropped.
+    """
+    height, width = values.shape[:2]
+    doubled = resize(values, (2 * height, 2 * width, values.shape[2]), order=1, mode="edge",
+                     anti_aliasing=False)
+    return doubled[:shape[0], :shape[1]]
+
+
+def _relax(values, known, sweeps):
+    """Jacobi sweeps of the 4-neighbour Laplace equation on the unknown texels."""
+    unknown = ~known
+    if not unknown.any():
+        return values
+    for _ in range(sweeps):
+        padded = np.pad(values, ((1, 1), (1, 1), (0, 0)), mode="edge")
+        mean = 0.25 * (padded[:-2, 1:-1] + padded[2:, 1:-1] + padded[1:-1, :-2]
+                       + padded[1:-1, 2:])
+        values = np.where(unknown[..., None], mean, values)
+    return values

@@ -1,0 +1,213 @@
+"""Texture registration of one scan (thesis section 4.6).
+
+The steps of the thesis, in its order:
+
+1. locate every registered reference vertex on the scan surface and give it
+   the scan's texture coordinate there (:mod:`facemorph_addon.texture_warp`);
+2. *texture-coordinate reconstruction*: in a chosen region (e.g. the eyes,
+   where the scanner saw colour but no surface) the per-texel scan
+   coordinates are filled by push-pull, so the original image is used there
+   too;
+3. *texture warping*: every texel with a scan coordinate samples the scan
+   image;
+4. *texture reconstruction*: the remaining texels are filled by push-pull of
+   the residual to the approximation texture (:mod:`facemorph_addon.push_pull`).
+
+Scans coloured per vertex go through :func:`register_vertex_colors`: the scan
+colours are interpolated at the located points and then in the reference
+triangles, and filled in the same way.
+
+Textures are float (H, W, 3) images in the UV convention of
+:mod:`facemorph_addon.texture_warp` (Blender's: v up, row 0 at the top),
+colours in the units of the scan image (uint8 and uint16 become [0, 1]).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .push_pull import DEFAULT_SWEEPS, push_pull
+from .raster import interpolate
+from .texture_warp import (locate_on_surface, sample_texture, scan_texture_coordinates,
+                           vertex_color_texture, vertex_colors_on_surface, warp_texture)
+
+
+@dataclass(frozen=True)
+class RegisteredTexture:
+    """A scan's texture in the reference texture map.
+
+    Attributes
+    ----------
+    texture : ndarray, shape (H, W, 3)
+        Complete texture (every texel, including the margin outside the layout).
+    warped : ndarray, shape (H, W), bool
+        Texels sampled from the scan through the registered surface.
+    recovered : ndarray, shape (H, W), bool
+        Texels sampled from the scan image at reconstructed texture coordinates.
+    filled : ndarray, shape (H, W), bool
+        Texels of the reference layout filled by push-pull.
+    texel_uv : ndarray, shape (H, W, 2)
+        Scan texture coordinate of the warped and recovered texels, NaN elsewhere.
+    """
+
+    texture: np.ndarray
+    warped: np.ndarray
+    recovered: np.ndarray
+    filled: np.ndarray
+    texel_uv: np.ndarray
+
+
+def vertex_mask_texels(layout, mask):
+    """Texels (H, W) of the reference triangles with a corner in a vertex mask (n,)."""
+    mask = np.asarray(mask, dtype=bool)
+    raster = layout.raster
+    selected = mask[layout.triangles].any(axis=1)
+    return raster.covered & selected[np.maximum(raster.triangle, 0)]
+
+
+def fill_texture_coordinates(texel_uv, covered, region, sweeps=DEFAULT_SWEEPS):
+    """Reconstruct scan texture coordinates inside ``region`` by push-pull (thesis 4.6).
+
+    Parameters
+    ----------
+    texel_uv : array_like, shape (H, W, 2)
+        Scan coordinates of the ``covered`` texels.
+    covered : array_like of bool, shape (H, W)
+    region : array_like of bool, shape (H, W)
+        Where coordinates may be reconstructed: small holes of the scan
+        surface whose colour the scan image still holds (the eyes).
+    sweeps : int
+        See :func:`facemorph_addon.push_pull.push_pull`.
+
+    Returns
+    -------
+    texel_uv : ndarray, shape (H, W, 2)
+        With the reconstructed coordinates added.
+    recovered : ndarray, shape (H, W), bool
+        The texels of ``region`` that were not covered.
+    """
+    covered = np.asarray(covered, dtype=bool)
+    recovered = np.asarray(region, dtype=bool) & ~covered
+    if not covered.any():
+        return np.array(texel_uv, dtype=np.float64), np.zeros_like(covered)
+    filled = push_pull(texel_uv, covered, sweeps=sweeps)
+    return np.where(recovered[..., None], filled, texel_uv), recovered
+
+
+def register_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan_uv_faces, image, *,
+                     valid=None, approximation=None, coordinate_region=None,
+                     max_distance=np.inf, sweeps=DEFAULT_SWEEPS):
+    """Register the texture of a texture-mapped scan onto the reference map.
+
+    Parameters
+    ----------
+    layout : UVLayout
+        The reference layout at the output size
+        (:func:`facemorph_addon.texture_warp.uv_layout`).
+    points : array_like, shape (n, 3)
+        Registered reference vertices, in scan units and coordinates.
+    scan_vertices : array_like, shape (s, 3)
+    scan_faces : array_like, shape (g, 3) or (g, 4)
+    scan_uv : array_like, shape (q, 2)
+    scan_uv_faces : array_like, shape like ``scan_faces``
+    image : array_like, shape (h, w[, C])
+        The scan's texture image.
+    valid : array_like of bool, shape (n,), optional
+        Vertices with a correspondence on the scan; all by default.
+    approximation : array_like, shape (H, W, 3), optional
+        The model's approximation texture (thesis 4.3); its structure is kept
+        where the scan has no colour. Without it the fill is plain push-pull.
+    coordinate_region : array_like of bool, shape (H, W), optional
+        Texels whose scan coordinates may be reconstructed
+        (:func:`fill_texture_coordinates`, e.g. :func:`vertex_mask_texels`
+        of the eye region).
+    max_distance : float
+        Vertices (and seam texels) farther than this from the scan have no
+        correspondence, scan units.
+    sweeps : int
+        Push-pull smoothing sweeps per level.
+
+    Returns
+    -------
+    RegisteredTexture
+    """
+    located = locate_on_surface(points, scan_vertices, scan_faces, valid, max_distance)
+    texel_uv, warped = scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
+                                                scan_uv, scan_uv_faces, max_distance=max_distance)
+    recovered = np.zeros_like(warped)
+    if coordinate_region is not None:
+        texel_uv, recovered = fill_texture_coordinates(texel_uv, warped, coordinate_region, sweeps)
+    known = warped | recovered
+    sampled = warp_texture(texel_uv, known, image)
+    return _completed(layout, sampled, warped, recovered, texel_uv, approximation, sweeps)
+
+
+def register_vertex_colors(layout, points, scan_vertices, scan_faces, scan_colors, *, valid=None,
+                           approximation=None, max_distance=np.inf, sweeps=DEFAULT_SWEEPS):
+    """Register the colours of a per-vertex coloured scan onto the reference map.
+
+    The scan colours are interpolated at the closest points of the registered
+    vertices and then linearly inside each reference triangle, so the detail
+    is that of the reference's vertex spacing.
+
+    Parameters
+    ----------
+    layout, points, scan_vertices, scan_faces, valid, approximation, max_distance, sweeps
+        As for :func:`register_texture`.
+    scan_colors : array_like, shape (s, 3)
+        Scan vertex colours.
+
+    Returns
+    -------
+    RegisteredTexture
+        ``recovered`` is empty and ``texel_uv`` all NaN.
+    """
+    located = locate_on_surface(points, scan_vertices, scan_faces, valid, max_distance)
+    colors = vertex_colors_on_surface(located, scan_colors, scan_faces)
+    sampled, warped = vertex_color_texture(layout, colors)
+    nowhere = np.full(warped.shape + (2,), np.nan)
+    return _completed(layout, sampled, warped, np.zeros_like(warped), nowhere, approximation,
+                      sweeps)
+
+
+def _completed(layout, sampled, warped, recovered, texel_uv, approximation, sweeps):
+    """Fill the texels without colour by push-pull of the residual to ``approximation``."""
+    known = warped | recovered
+    texture = push_pull(sampled, known, approximation, sweeps)
+    filled = layout.inside & ~known
+    return RegisteredTexture(texture, warped, recovered, filled,
+                             np.where(known[..., None], texel_uv, np.nan))
+
+
+def vertex_colors_from_texture(texture, uv, uv_faces, faces, n_vertices):
+    """Per-vertex colours (n, C) read from a texture map at the vertices' coordinates.
+
+    A vertex on a UV seam has several coordinates; its colour is the mean of
+    the samples at all of them.
+
+    Parameters
+    ----------
+    texture : array_like, shape (H, W, C)
+    uv : array_like, shape (u, 2)
+    uv_faces : array_like, shape like ``faces``
+    faces : array_like, shape (f, 3) or (f, 4)
+    n_vertices : int
+
+    Returns
+    -------
+    ndarray, shape (n, C)
+        NaN for vertices used by no face.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    uv_faces = np.asarray(uv_faces, dtype=np.int64)
+    used = faces >= 0
+    samples = sample_texture(texture, np.asarray(uv, dtype=np.float64)[uv_faces[used]])
+    total = np.zeros((n_vertices, samples.shape[1]))
+    np.add.at(total, faces[used], samples)
+    count = np.bincount(faces[used], minlength=n_vertices)[:, None]
+    return np.divide(total, count, out=np.full_like(total, np.nan), where=count > 0)
+
+
+def texture_points(layout, vertices):
+    """3D point (H, W, 3) of each texel on a mesh in the reference topology; NaN outside."""
+    return interpolate(layout.raster, vertices, layout.triangles)

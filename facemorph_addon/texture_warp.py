@@ -1,0 +1,457 @@
+"""Texture warping onto the reference texture map (thesis section 4.6).
+
+UV convention (Blender's): texture coordinates ``(u, v)`` are in [0, 1] with
+the origin at the *bottom-left* corner of the image and ``v`` pointing up,
+while image arrays are stored row by row from the *top* (row 0 is the top
+edge, as PIL, imageio and scikit-image load them). Texel ``(row, column)`` of
+an (H, W) image is the square ``[column, column + 1) x [row, row + 1)`` in
+pixel units (as in :mod:`facemorph_addon.raster`) and its centre has
+
+    u = (column + 0.5) / W,    v = 1 - (row + 0.5) / H.
+
+Sampling is bilinear between texel centres and clamps at the image border.
+
+The warp follows the thesis. The reference's UV layout is rasterized once
+(:func:`uv_layout`): every texel knows the reference triangle it lies in and
+its barycentric coordinates there. Each registered vertex is located on the
+scan surface (closest point, :func:`locate_on_surface`), which gives it a
+texture coordinate of the scan's own image. A texel of a reference triangle
+whose three corners all have such a coordinate samples the scan image at the
+same barycentric combination of the three corner coordinates (eq. of 4.6,
+``T(p) = T'(p'_0 + b_1 p'_1 + b_2 p'_2)``). Because the reference triangles
+are rasterized in their own UV space, the reference's seams need no care.
+
+The scan's seams do: a point on a scan seam has one texture coordinate per
+side, and a reference triangle straddling the seam has corners on both. Such
+triangles are recognised because their corner coordinates disagree with the
+affine uv map of the scan triangle under one corner; each of their texels is
+then located on the scan on its own (closest point of the texel's 3D point on
+the registered surface), which puts it on the right side of the seam.
+
+Lengths are in the scan's units; colours in the image's, as floats (uint8
+and uint16 images are scaled to [0, 1]).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+from skimage.util import img_as_float
+
+from .mesh import check_faces, check_vertices, triangulate
+from .raster import interpolate, rasterize
+from .surface_distance import closest_point_on_triangles, point_surface_distance
+
+DEFAULT_TEXTURE_SIZE = 1024
+"""Side of the registered texture, texels (the thesis tool's ``--tsize``)."""
+
+NEAREST_VERTICES = 8
+"""Scan vertices whose triangles are searched for the closest point of a seam texel."""
+
+SEAM_CONSISTENCY = 0.5
+"""Relative uv mismatch above which a reference triangle is taken to straddle a scan seam."""
+
+
+@dataclass(frozen=True)
+class UVLayout:
+    """The reference's UV layout rasterized at a texture size.
+
+    Attributes
+    ----------
+    raster : Raster
+        Texel -> index into ``triangles`` (-1 outside the layout) and
+        barycentric coordinates, in UV space.
+    triangles : ndarray, shape (t, 3), int64
+        Vertex indices of the triangulated reference faces.
+    uv_triangles : ndarray, shape (t, 3), int64
+        Indices into ``uv`` of the same triangles.
+    uv : ndarray, shape (u, 2)
+        The reference texture coordinates.
+    """
+
+    raster: object
+    triangles: np.ndarray
+    uv_triangles: np.ndarray
+    uv: np.ndarray
+
+    @property
+    def shape(self):
+        """Texture shape ``(H, W)``."""
+        return self.raster.shape
+
+    @property
+    def inside(self):
+        """Texels (H, W) inside some reference triangle."""
+        return self.raster.covered
+
+
+@dataclass(frozen=True)
+class SurfacePoints:
+    """Points located on a triangle mesh.
+
+    Attributes
+    ----------
+    triangle : ndarray, shape (m,), int64
+        Index into ``triangulate(faces)`` of the triangle holding the closest
+        point; -1 for points not located.
+    barycentric : ndarray, shape (m, 3)
+        Barycentric coordinates of the closest point in that triangle; NaN
+        for points not located.
+    distance : ndarray, shape (m,)
+        Distance to the surface, mesh units; ``inf`` for points not located.
+    """
+
+    triangle: np.ndarray
+    barycentric: np.ndarray
+    distance: np.ndarray
+
+    @property
+    def located(self):
+        """Points (m,) that have a closest point."""
+        return self.triangle >= 0
+
+
+def uv_to_pixel(uv, shape):
+    """Pixel positions ``(x, y) = (column, row)`` (m, 2) of texture coordinates (m, 2).
+
+    Pixel centres are at integer + 0.5 (see the module docstring).
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    height, width = shape[:2]
+    return np.stack([uv[..., 0] * width, (1.0 - uv[..., 1]) * height], axis=-1)
+
+
+def pixel_to_uv(xy, shape):
+    """Texture coordinates (m, 2) of pixel positions ``(column, row)`` (m, 2); inverse of :func:`uv_to_pixel`."""
+    xy = np.asarray(xy, dtype=np.float64)
+    height, width = shape[:2]
+    return np.stack([xy[..., 0] / width, 1.0 - xy[..., 1] / height], axis=-1)
+
+
+def texel_uv_grid(shape):
+    """Texture coordinates (H, W, 2) of the texel centres of an (H, W) image."""
+    rows, columns = np.mgrid[0:shape[0], 0:shape[1]] + 0.5
+    return pixel_to_uv(np.stack([columns, rows], axis=-1), shape)
+
+
+def as_float_image(image):
+    """An image as float64 (H, W, 3): integers scaled to [0, 1], grey repeated, alpha dropped."""
+    image = img_as_float(np.asarray(image)).astype(np.float64)
+    if image.ndim == 2:
+        image = image[..., None]
+    if image.ndim != 3 or image.shape[2] not in (1, 2, 3, 4):
+        raise ValueError(f"expected an (H, W[, C]) image, got shape {image.shape}")
+    return np.repeat(image, 3, axis=2) if image.shape[2] < 3 else image[..., :3]
+
+
+def sample_texture(image, uv):
+    """Bilinear samples of ``image`` (H, W, C) at texture coordinates ``uv`` (..., 2).
+
+    Returns
+    -------
+    ndarray, shape uv.shape[:-1] + (C,)
+        NaN where ``uv`` is not finite; positions past the border are clamped.
+    """
+    image = np.asarray(image, dtype=np.float64)
+    uv = np.asarray(uv, dtype=np.float64)
+    xy = uv_to_pixel(uv.reshape(-1, 2), image.shape)
+    finite = np.isfinite(xy).all(axis=1)
+    coordinates = np.stack([xy[finite, 1] - 0.5, xy[finite, 0] - 0.5])
+    values = np.full((len(xy), image.shape[2]), np.nan)
+    for channel in range(image.shape[2]):
+        values[finite, channel] = ndimage.map_coordinates(image[..., channel], coordinates,
+                                                          order=1, mode="nearest")
+    return values.reshape(uv.shape[:-1] + (image.shape[2],))
+
+
+def uv_layout(uv, uv_faces, faces, size=DEFAULT_TEXTURE_SIZE):
+    """Rasterize the reference's UV layout.
+
+    Parameters
+    ----------
+    uv : array_like, shape (u, 2)
+        Reference texture coordinates (Blender convention).
+    uv_faces : array_like, shape like ``faces``
+        Indices into ``uv`` per face corner, -1 padded like ``faces``.
+    faces : array_like, shape (f, 3) or (f, 4)
+        Reference faces.
+    size : int or tuple of int
+        Texture side, or ``(H, W)``.
+
+    Returns
+    -------
+    UVLayout
+        Where UV triangles overlap the lowest triangle index wins.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    uv_faces = check_faces(uv_faces, len(uv), "reference uv_faces")
+    if uv_faces.shape != faces.shape or np.any((uv_faces < 0) != (faces < 0)):
+        raise ValueError("uv_faces must have the shape and -1 padding of faces")
+    shape = (size, size) if np.isscalar(size) else tuple(int(s) for s in size)
+    uv_triangles = triangulate(uv_faces)
+    corners = uv_to_pixel(uv[uv_triangles], shape)
+    raster = rasterize(corners, np.zeros(uv_triangles.shape), shape)
+    return UVLayout(raster, triangulate(faces), uv_triangles, uv)
+
+
+def locate_on_surface(points, vertices, faces, valid=None, max_distance=np.inf):
+    """Closest points of ``points`` on a mesh, as triangle and barycentric coordinates.
+
+    Parameters
+    ----------
+    points : array_like, shape (m, 3)
+        E.g. registered reference vertices, in the mesh's units.
+    vertices : array_like, shape (n, 3)
+    faces : array_like, shape (f, 3) or (f, 4)
+    valid : array_like of bool, shape (m,), optional
+        Points to locate (those with a correspondence); all by default.
+    max_distance : float
+        Points farther than this from the surface are not located.
+
+    Returns
+    -------
+    SurfacePoints
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    vertices = check_vertices(vertices, "scan")
+    triangles = triangulate(check_faces(faces, len(vertices), "scan"))
+    valid = np.ones(len(points), dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+    valid = valid & np.isfinite(points).all(axis=1)
+    triangle = np.full(len(points), -1, dtype=np.int64)
+    barycentric = np.full((len(points), 3), np.nan)
+    distance = np.full(len(points), np.inf)
+    if valid.any():
+        found = point_surface_distance(points[valid], vertices, faces, max_distance)
+        index = np.flatnonzero(valid)
+        triangle[index] = found.triangle
+        distance[index] = found.distance
+        hit = found.triangle >= 0
+        corners = vertices[triangles[found.triangle[hit]]]
+        barycentric[index[hit]] = triangle_barycentric(found.closest[hit], corners)
+    return SurfacePoints(triangle, barycentric, distance)
+
+
+def triangle_barycentric(points, corners):
+    """Barycentric coordinates (m, 3) of points (m, 3) in triangles ``corners`` (m, 3, 3).
+
+    Points off the plane are projected onto it; degenerate triangles give the
+    least-squares (minimum-norm) solution.
+    """
+    a = corners[:, 0]
+    edges = np.stack([corners[:, 1] - a, corners[:, 2] - a], axis=2)
+    offset = np.asarray(points, dtype=np.float64) - a
+    gram = np.einsum("mki,mkj->mij", edges, edges)
+    rhs = np.einsum("mki,mk->mi", edges, offset)
+    weights = np.einsum("mij,mj->mi", np.linalg.pinv(gram), rhs)
+    return np.concatenate([1.0 - weights.sum(axis=1, keepdims=True), weights], axis=1)
+
+
+def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces, scan_uv,
+                             scan_uv_faces, consistency=SEAM_CONSISTENCY, max_distance=np.inf):
+    """Scan texture coordinate of every reference texel whose triangle lies on the scan.
+
+    Parameters
+    ----------
+    layout : UVLayout
+        The reference layout (its ``triangles`` index ``points``).
+    points : array_like, shape (n, 3)
+        Registered reference vertices, in scan units.
+    located : SurfacePoints
+        ``points`` located on the scan (:func:`locate_on_surface`); the
+        triangles whose three corners are located are covered.
+    scan_vertices : array_like, shape (s, 3)
+    scan_faces : array_like, shape (g, 3) or (g, 4)
+    scan_uv : array_like, shape (q, 2)
+    scan_uv_faces : array_like, shape like ``scan_faces``
+        Indices into ``scan_uv`` per corner.
+    consistency : float
+        A triangle is interpolated from its corners when their coordinates
+        agree, within this fraction of the uv edge length, with the affine
+        map of the scan triangle under its first corner; otherwise (it
+        straddles a scan seam) each of its texels is located on its own.
+    max_distance : float
+        Texels located on their own farther than this from the scan (scan
+        units) stay uncovered.
+
+    Returns
+    -------
+    texel_uv : ndarray, shape (H, W, 2)
+        Coordinates in the scan image, NaN outside ``covered``.
+    covered : ndarray, shape (H, W), bool
+    """
+    scan_vertices = check_vertices(scan_vertices, "scan")
+    scan_triangles = triangulate(check_faces(scan_faces, len(scan_vertices), "scan"))
+    scan_uv = np.asarray(scan_uv, dtype=np.float64)
+    scan_uv_triangles = triangulate(check_faces(scan_uv_faces, len(scan_uv), "scan uv_faces"))
+    points = np.asarray(points, dtype=np.float64)
+    vertex_uv = _surface_uv(located.triangle, located.barycentric, scan_uv, scan_uv_triangles)
+    triangles = layout.triangles
+    whole = located.located[triangles].all(axis=1)
+    smooth = whole & _consistent(points[triangles], vertex_uv[triangles],
+                                 located.triangle[triangles[:, 0]], scan_vertices,
+                                 scan_triangles, scan_uv, scan_uv_triangles, consistency)
+    raster = layout.raster
+    texel_triangle = np.maximum(raster.triangle, 0)
+    texel_uv = interpolate(raster, np.where(smooth[:, None, None], vertex_uv[triangles], np.nan))
+    covered = raster.covered & smooth[texel_triangle]
+    seam = raster.covered & whole[texel_triangle] & ~smooth[texel_triangle]
+    if seam.any():
+        seam_uv = _locate_texels(raster, seam, points, triangles, scan_vertices, scan_triangles,
+                                 scan_uv, scan_uv_triangles, max_distance)
+        texel_uv[seam] = seam_uv
+        covered[seam] = np.isfinite(seam_uv).all(axis=1)
+    texel_uv[~covered] = np.nan
+    return texel_uv, covered
+
+
+def _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles):
+    """Texture coordinates (m, 2) of located points; NaN where not located."""
+    uv = np.full((len(triangle), 2), np.nan)
+    hit = triangle >= 0
+    uv[hit] = np.einsum("mc,mcd->md", barycentric[hit], scan_uv[scan_uv_triangles[triangle[hit]]])
+    return uv
+
+
+def _consistent(corner_points, corner_uv, anchor, scan_vertices, scan_triangles, scan_uv,
+                scan_uv_triangles, consistency):
+    """Triangles (t,) whose corner coordinates follow the affine uv map of the anchor triangle."""
+    anchor = np.maximum(anchor, 0)
+    corners = scan_vertices[scan_triangles[anchor]]
+    corner_scan_uv = scan_uv[scan_uv_triangles[anchor]]
+    edges = np.stack([corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]], axis=2)
+    uv_edges = np.stack([corner_scan_uv[:, 1] - corner_scan_uv[:, 0],
+                         corner_scan_uv[:, 2] - corner_scan_uv[:, 0]], axis=2)
+    jacobian = np.einsum("tij,tjk->tik", uv_edges, np.linalg.pinv(edges))
+    offsets = corner_points[:, 1:] - corner_points[:, :1]
+    predicted = np.einsum("tij,tcj->tci", jacobian, offsets)
+    actual = corner_uv[:, 1:] - corner_uv[:, :1]
+    error = np.linalg.norm(actual - predicted, axis=2)
+    scale = np.linalg.norm(predicted, axis=2).max(axis=1, keepdims=True)
+    with np.errstate(invalid="ignore"):
+        return np.all(error <= consistency * scale + 1e-12, axis=1)
+
+
+def _locate_texels(raster, texels, points, triangles, scan_vertices, scan_triangles, scan_uv,
+                   scan_uv_triangles, max_distance, neighbours=NEAREST_VERTICES,
+                   chunk_size=1 << 20):
+    """Scan coordinates (m, 2) of the ``texels`` mask, each located on the scan on its own.
+
+    The 3D point of each texel (on the registered surface) is matched against
+    the scan triangles around its ``neighbours`` nearest scan vertices: the
+    closest point is exact unless a farther vertex's triangle comes closer,
+    which only long sliver triangles allow.
+    """
+    owner = triangles[raster.triangle[texels]]
+    texel_points = np.einsum("mc,mcd->md", raster.barycentric[texels], points[owner])
+    _, nearest = cKDTree(scan_vertices).query(texel_points, k=min(neighbours, len(scan_vertices)))
+    start, incident = _vertex_triangles(scan_triangles, len(scan_vertices))
+    row, pair_triangle = _gather(start, incident, nearest.ravel())
+    pair_texel = row // nearest.shape[1]
+    best = np.full(len(texel_points), np.inf)
+    triangle = np.full(len(texel_points), -1, dtype=np.int64)
+    closest = np.full((len(texel_points), 3), np.nan)
+    for first in range(0, len(pair_texel), chunk_size):
+        texel = pair_texel[first:first + chunk_size]
+        candidate = pair_triangle[first:first + chunk_size]
+        corners = scan_vertices[scan_triangles[candidate]]
+        point = closest_point_on_triangles(texel_points[texel], corners[:, 0], corners[:, 1],
+                                           corners[:, 2])
+        distance = np.linalg.norm(point - texel_points[texel], axis=1)
+        np.minimum.at(best, texel, distance)
+        winner = distance <= best[texel]
+        triangle[texel[winner]] = candidate[winner]
+        closest[texel[winner]] = point[winner]
+    triangle[best > max_distance] = -1
+    hit = triangle >= 0
+    barycentric = np.full((len(triangle), 3), np.nan)
+    barycentric[hit] = triangle_barycentric(closest[hit],
+                                            scan_vertices[scan_triangles[triangle[hit]]])
+    return _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles)
+
+
+def _vertex_triangles(triangles, n_vertices):
+    """Vertex -> triangle incidence as CSR ``(start (n + 1,), triangle indices)``."""
+    order = np.argsort(triangles.ravel(), kind="stable")
+    start = np.searchsorted(triangles.ravel()[order], np.arange(n_vertices + 1))
+    return start, order // 3
+
+
+def _gather(start, incident, vertices):
+    """``(row, triangle)``: the triangles of each of ``vertices``, ``row`` indexing ``vertices``."""
+    count = start[vertices + 1] - start[vertices]
+    row = np.repeat(np.arange(len(vertices)), count)
+    offset = np.arange(len(row)) - np.repeat(np.cumsum(count) - count, count)
+    return row, incident[start[vertices][row] + offset]
+
+
+def warp_texture(texel_uv, covered, image):
+    """Warp the scan image onto the reference texture map (thesis 4.6).
+
+    Parameters
+    ----------
+    texel_uv : array_like, shape (H, W, 2)
+        Scan texture coordinate of each reference texel
+        (:func:`scan_texture_coordinates`).
+    covered : array_like of bool, shape (H, W)
+        Texels to sample.
+    image : array_like, shape (h, w[, C])
+        The scan's texture image (Blender UV convention, row 0 at the top).
+
+    Returns
+    -------
+    ndarray, shape (H, W, 3)
+        Bilinear samples of the image; NaN outside ``covered``.
+    """
+    covered = np.asarray(covered, dtype=bool)
+    return sample_texture(as_float_image(image), np.where(covered[..., None], texel_uv, np.nan))
+
+
+def vertex_colors_on_surface(located, scan_colors, scan_faces):
+    """Scan vertex colours interpolated at located points (per-vertex colour scans).
+
+    Parameters
+    ----------
+    located : SurfacePoints
+    scan_colors : array_like, shape (s, C)
+        Colours of the scan vertices.
+    scan_faces : array_like, shape (g, 3) or (g, 4)
+
+    Returns
+    -------
+    ndarray, shape (m, C)
+        NaN for points not located.
+    """
+    scan_colors = np.asarray(scan_colors, dtype=np.float64)
+    scan_triangles = triangulate(np.asarray(scan_faces, dtype=np.int64))
+    colors = np.full((len(located.triangle), scan_colors.shape[1]), np.nan)
+    hit = located.located
+    colors[hit] = np.einsum("mc,mcd->md", located.barycentric[hit],
+                            scan_colors[scan_triangles[located.triangle[hit]]])
+    return colors
+
+
+def vertex_color_texture(layout, colors):
+    """Texture map from per-reference-vertex colours, interpolated in each triangle.
+
+    Parameters
+    ----------
+    layout : UVLayout
+    colors : array_like, shape (n, C)
+        Colours of the reference vertices; NaN rows have no colour.
+
+    Returns
+    -------
+    texture : ndarray, shape (H, W, C)
+        NaN outside ``covered``.
+    covered : ndarray, shape (H, W), bool
+        Texels of triangles whose three corners have a colour.
+    """
+    colors = np.asarray(colors, dtype=np.float64)
+    known = np.isfinite(colors).all(axis=1)
+    raster = layout.raster
+    covered = raster.covered & known[layout.triangles].all(axis=1)[np.maximum(raster.triangle, 0)]
+    texture = interpolate(raster, np.nan_to_num(colors), layout.triangles)
+    texture[~covered] = np.nan
+    return texture, covered
