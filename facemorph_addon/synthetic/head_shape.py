@@ -206,7 +206,7 @@ def _neck_radius(directions, centre, shape):
     return radius * smoothstep((np.radians(10.0) - elevation) / np.radians(30.0))
 
 
-def _exit_radius(directions, centre, implicit, iterations=48):
+def _exit_radius(directions, centre, implicit, iterations=40):
     """Distance from ``centre`` along each ray where ``implicit`` reaches 1.
 
     ``centre`` must be inside (implicit < 1) and each ray must cross the

@@ -6,8 +6,9 @@ the jaw turned down (:mod:`facemorph_addon.synthetic.jaw`), which opens the
 lip slit onto the mouth pocket.
 
 Units are millimetres; Y is up, the face looks along +Z and X points to the
-subject's left (as in ICT-FaceKit). The head is about 152 mm wide and 230 mm
-from chin to crown, the neck is open at the bottom.
+subject's left (as in ICT-FaceKit). The head is about 149 mm wide above the
+ears (173 mm with the ears), 198 mm long and 228 mm from chin to crown; the
+neck is open at the bottom.
 """
 
 from dataclasses import dataclass, field
