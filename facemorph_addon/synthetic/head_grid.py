@@ -50,10 +50,12 @@ class HeadGrid:
 
     @property
     def n_columns(self):
+        """Vertices per ring."""
         return len(self.azimuth)
 
     @property
     def n_rings(self):
+        """Rings below the pole."""
         return len(self.elevation)
 
     @property
@@ -73,6 +75,7 @@ class HeadGrid:
 
     @property
     def n_vertices(self):
+        """All vertices: grid, lower lip duplicates and pocket loops."""
         lower = len(self.slit_columns) - 2
         return self.n_grid_vertices + lower + self.pocket_rings * self.loop_size
 
@@ -128,11 +131,13 @@ class HeadGrid:
                                self._back_wall_faces()])
 
     def _pole_faces(self):
+        """Triangle fan from the pole to the first ring."""
         j = np.arange(self.n_columns)
         return np.stack([np.zeros_like(j), self.ring_vertex(0, j), self.ring_vertex(0, j + 1),
                          np.full_like(j, -1)], axis=1)
 
     def _ring_faces(self):
+        """Quads between consecutive rings; below the slit they use the lower lip vertices."""
         ring, column = np.divmod(np.arange((self.n_rings - 1) * self.n_columns), self.n_columns)
         top_left = self.ring_vertex(ring, column)
         top_right = self.ring_vertex(ring, column + 1)
@@ -144,6 +149,7 @@ class HeadGrid:
                          self.ring_vertex(ring + 1, column + 1), top_right], axis=1)
 
     def _pocket_faces(self):
+        """Quads between consecutive pocket loops, from the slit inward."""
         quads = []
         for level in range(self.pocket_rings):
             outer, inner = self.pocket_loop(level), self.pocket_loop(level + 1)
@@ -188,6 +194,7 @@ class HeadGrid:
         return np.append(self.azimuth + np.pi, 2 * np.pi) / (2 * np.pi)
 
     def _ring_uv(self):
+        """Grid UVs with a duplicated seam column, and the ring quads' UV corners."""
         u, v = np.meshgrid(self._column_u(), self._ring_v())
         coordinates = np.stack([u.ravel(), v.ravel()], axis=1)
         ring, column = np.divmod(np.arange((self.n_rings - 1) * self.n_columns), self.n_columns)
@@ -197,6 +204,7 @@ class HeadGrid:
         return coordinates, corners
 
     def _pole_uv(self):
+        """One pole UV per fan triangle (top edge) and the first ring's UVs."""
         j = np.arange(self.n_columns)
         u = self._column_u()
         v_first = self._ring_v()[0]
