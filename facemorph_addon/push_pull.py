@@ -1,15 +1,19 @@
 """Push-pull fill of missing image values (thesis section 4.6, after [GGSC96], [DCOY03]).
 
 *Push*: the known values are averaged down an image pyramid, 2 x 2 blocks at
-a time; a coarse texel is known when any of its four children is, and holds
-their mean. *Pull*: from the coarsest level up, unknown texels take the
-bilinear upsampling of the filled coarser level, and a few Jacobi sweeps of
-the discrete Laplace equation (each unknown texel becomes the mean of its
-four neighbours, known texels stay fixed) smooth the blocky upsampling. This
-is the thesis's "repeating the push and pull steps with increasing
-bottom-scale resolutions": a coarse-to-fine solve of the membrane (diffusion)
-equation with the known texels as boundary values, so a linear ramp is filled
-with the ramp. Known texels are returned unchanged, bit for bit.
+a time; a coarse texel has a value when any of its four children has one,
+and holds their mean. *Pull*: from the coarsest level up, texels without a
+value take the bilinear upsampling of the filled coarser level, and a few
+Jacobi sweeps of the discrete Laplace equation smooth the upsampling: every
+texel that is not fixed becomes the mean of its four neighbours. At the full
+resolution the known texels are fixed; at coarser levels only the texels
+whose four children are all known are (a partly known block's mean sits off
+its centre, and fixing it would bend the fill), the others start from their
+mean and relax. This is the thesis's "repeating the push and pull steps with
+increasing bottom-scale resolutions": a coarse-to-fine solve of the membrane
+(diffusion) equation with the known texels as boundary values, so a linear
+ramp is filled with (nearly) the ramp. Known texels are returned unchanged,
+bit for bit.
 
 With an approximation (the model texture of the approximation step, 4.3) the
 fill is applied to the residual ``image - approximation`` and added back, so
@@ -22,7 +26,7 @@ import numpy as np
 from skimage.measure import block_reduce
 from skimage.transform import resize
 
-DEFAULT_SWEEPS = 8
+DEFAULT_SWEEPS = 12
 """Jacobi sweeps of the Laplace equation per pyramid level."""
 
 
@@ -68,19 +72,19 @@ def _fill(values, known, sweeps):
     if not known.any():
         return np.zeros_like(values)
     levels = _push(values, known)
-    coarse_values, coarse_known = levels[-1]
+    coarse_values, coarse_known, _ = levels[-1]
     filled = np.where(coarse_known[..., None], coarse_values,
                       coarse_values[coarse_known].mean(axis=0))
-    for level_values, level_known in reversed(levels[:-1]):
+    for level_values, level_known, level_fixed in reversed(levels[:-1]):
         guess = _upsample(filled, level_known.shape)
         filled = np.where(level_known[..., None], level_values, guess)
-        filled = _relax(filled, level_known, sweeps)
+        filled = _relax(filled, level_fixed, sweeps)
     return filled
 
 
 def _push(values, known):
-    """Pyramid ``[(values, known), ...]`` from full size down to a 1 x 1 (or 1 x n) level."""
-    levels = [(values, known)]
+    """Pyramid ``[(values, known, fixed), ...]`` from full size down to 1 x 1 (or 1 x n)."""
+    levels = [(values, known, known)]
     while max(known.shape) > 1:
         weight = known.astype(np.float64)
         count = block_reduce(weight, (2, 2), np.sum)
@@ -88,7 +92,7 @@ def _push(values, known):
         coarse_known = count > 0
         coarse = np.divide(total, count[..., None], out=np.zeros_like(total),
                            where=coarse_known[..., None])
-        levels.append((coarse, coarse_known))
+        levels.append((coarse, coarse_known, count == 4))
         values, known = coarse, coarse_known
     return levels
 
@@ -105,9 +109,9 @@ def _upsample(values, shape):
     return doubled[:shape[0], :shape[1]]
 
 
-def _relax(values, known, sweeps):
-    """Jacobi sweeps of the 4-neighbour Laplace equation on the unknown texels."""
-    unknown = ~known
+def _relax(values, fixed, sweeps):
+    """Jacobi sweeps of the 4-neighbour Laplace equation on the texels not ``fixed``."""
+    unknown = ~fixed
     if not unknown.any():
         return values
     for _ in range(sweeps):
