@@ -41,12 +41,17 @@ class FlowSettings:
     color_weight : float
         Weight ``w_c`` of the colour channels relative to the normals
         (``w_n = 1``), used when both images have colours.
+    min_confidence : float
+        Least flow confidence (0 low contrast, 0.5 an edge, 1 a corner,
+        bilinearly interpolated at the vertex) for a correspondence; 0 keeps
+        the smoothed flow everywhere, as the thesis does.
     """
 
     levels: int = 4
     window_size: int = 5
     iterations: int = 2
     color_weight: float = 0.5
+    min_confidence: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -119,7 +124,7 @@ def estimate_correspondence(approximation, faces, scan, *, visible=None, norm_co
     outermost, seen = sample_image(own.rho, own.void, xy)
     spacing = frame.pixel_size
     allowed &= seen & (rho >= outermost - spacing)
-    moved, flow_valid = _displace(xy, flow)
+    moved, flow_valid = _displace(xy, flow, settings.min_confidence)
     points, found = scan.sample(scan.points, moved)
     found &= allowed & flow_valid
     if norm_cos > 0:
@@ -129,11 +134,15 @@ def estimate_correspondence(approximation, faces, scan, *, visible=None, norm_co
     return Correspondence(points, found, moved, flow, own)
 
 
-def _displace(xy, flow):
-    """Image positions ``xy + Delta(xy)`` (m, 2) and where the flow is valid there."""
+def _displace(xy, flow, min_confidence):
+    """Image positions ``xy + Delta(xy)`` (m, 2) and where the flow is valid and confident there."""
     coordinates = np.stack([xy[:, 1] - 0.5, xy[:, 0] - 0.5])
     d_row = ndimage.map_coordinates(flow.flow[..., 0], coordinates, order=1, mode="nearest")
     d_col = ndimage.map_coordinates(flow.flow[..., 1], coordinates, order=1, mode="nearest")
     valid = ndimage.map_coordinates(flow.valid.astype(np.float64), coordinates, order=1,
                                     mode="constant", cval=0.0) > 1.0 - 1e-9
+    if min_confidence > 0:
+        confidence = ndimage.map_coordinates(flow.confidence, coordinates, order=1,
+                                             mode="constant", cval=0.0)
+        valid &= confidence >= min_confidence
     return xy + np.stack([d_col, d_row], axis=1), valid

@@ -33,8 +33,11 @@ from scipy import ndimage
 from .mesh import face_normals, triangulate, unique_edges, vertex_normals
 from .raster import interpolate, rasterize
 
-DEFAULT_PIXELS_PER_EDGE = 1.5
+DEFAULT_PIXELS_PER_EDGE = 2.5
 """Image pixels per median reference edge length."""
+
+DEFAULT_NORMAL_SMOOTHING = 1.0
+"""Gaussian smoothing (pixels) of the point image before the normals are computed."""
 
 MAX_REGION_ANGLE = 0.75 * np.pi
 """Largest angle from straight ahead at which the axis sees a point of the reference region."""
@@ -310,7 +313,8 @@ def sample_image(image, void, xy):
     return (values[:, 0] if image.ndim == 2 else values), valid
 
 
-def project(frame, vertices, faces, colors=None, uv=None, uv_faces=None):
+def project(frame, vertices, faces, colors=None, uv=None, uv_faces=None,
+            normal_smoothing=DEFAULT_NORMAL_SMOOTHING):
     """Rasterize a mesh onto the cylinder image, keeping the outermost surface.
 
     Parameters
@@ -325,6 +329,10 @@ def project(frame, vertices, faces, colors=None, uv=None, uv_faces=None):
         Per-vertex texture coordinates, or indexed by ``uv_faces``.
     uv_faces : array_like, shape like ``faces``, optional
         Per-corner indices into ``uv``.
+    normal_smoothing : float
+        Standard deviation, in pixels, of the void-aware Gaussian smoothing
+        of the point image before its derivatives are taken for the normals
+        (scanner noise would otherwise dominate them); 0 disables it.
 
     Returns
     -------
@@ -341,7 +349,8 @@ def project(frame, vertices, faces, colors=None, uv=None, uv_faces=None):
     raster = rasterize(corners, rho[triangles], frame.shape, keep="outermost")
     void = ~raster.covered
     points = interpolate(raster, vertices, triangles)
-    normals = _image_normals(points, interpolate(raster, vertex_normals(vertices, faces), triangles))
+    smoothed = _smoothed(points, void, normal_smoothing)
+    normals = _image_normals(smoothed, interpolate(raster, vertex_normals(vertices, faces), triangles))
     radial = np.full_like(points, np.nan)
     radial[~void] = frame.radial_directions(points[~void])
     facing = np.einsum("hwc,hwc->hw", normals, radial)
@@ -351,6 +360,18 @@ def project(frame, vertices, faces, colors=None, uv=None, uv_faces=None):
     uv_image = None if uv is None else _uv_image(raster, uv, triangles, uv_faces)
     return Projection(frame, void, points, rho_image, normals, facing, raster.triangle,
                       color_image, uv_image)
+
+
+def _smoothed(points, void, sigma):
+    """Void-aware (normalised) Gaussian smoothing of an (H, W, 3) point image; voids stay NaN."""
+    if sigma <= 0:
+        return points
+    weight = ndimage.gaussian_filter((~void).astype(np.float64), sigma, mode="constant")
+    filled = np.where(void[..., None], 0.0, points)
+    total = np.stack([ndimage.gaussian_filter(filled[..., k], sigma, mode="constant")
+                      for k in range(3)], axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(void[..., None], np.nan, total / weight[..., None])
 
 
 def _uv_image(raster, uv, triangles, uv_faces):

@@ -164,7 +164,7 @@ class RegistrationOptions:
     norm_cos: float = 0.0
     no_rec: bool = False
     use_expression: bool = True
-    iterations: int = 3
+    iterations: int = 1
     resolution: float = DEFAULT_PIXELS_PER_EDGE
     fit: FitOptions = FitOptions()
     flow: FlowSettings = FlowSettings()
@@ -446,7 +446,7 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
     approximation = fit.approximation
     lap("model_fit")
-    current, found, debug = approximation, None, {}
+    current, base, found, debug = approximation, approximation, None, {}
     for _ in range(options.iterations):
         in_model = pose.inverse().apply(aligned)
         scan_image = project(frame, in_model, scan.triangles, colors=scan.colors)
@@ -458,8 +458,8 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         rigid = residual_rigid_motion(current, correspondence.points, found)
         pose = _compose(pose, rigid)
         targets = rigid.inverse().apply(correspondence.points)
-        lambdas, _ = adaptive_weights(current, targets, found, faces, options.energy)
-        current = setup.energy.solve(current, targets, lambdas)
+        lambdas, _ = adaptive_weights(base, targets, found, faces, options.energy)
+        current = setup.energy.solve(base, targets, lambdas)
         debug = {"scan": scan_image, "correspondence": correspondence}
     lap("correspondence_energy")
     current, no_data = _pull_to_surface(setup, current, aligned, scan, pose, found, options)
