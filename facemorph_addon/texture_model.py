@@ -10,8 +10,8 @@ apply per vertex or per texel:
 
 :func:`fit_texture_and_color` is the texture half of the approximation step
 (4.3): it alternates the posterior texture coefficients ``beta`` given the
-colour transform and the least-squares colour transform ``gamma`` given the
-model texture, so that ``transform(T(beta))`` approximates the scan colours.
+colour transform ``gamma`` and the least-squares ``gamma`` given the model
+texture, so that ``transform(T(beta))`` approximates the scan colours.
 
 The texture-model file is a versioned ``.npz`` (no pickles), written
 atomically:
@@ -38,10 +38,10 @@ from pathlib import Path
 import numpy as np
 from skimage.transform import resize
 
-from .color_transform import (ColorTransform, apply_color_transform, fit_color_transform,
-                              invert_color_transform)
+from .color_transform import ColorTransform, apply_color_transform, fit_color_transform
 from .files import atomic_path
-from .ppca import PPCAModel, check_ppca_model, fit_ppca, infer, reconstruct
+from .ppca import (PPCAModel, check_ppca_model, fit_ppca, infer, posterior_coefficients,
+                   reconstruct)
 
 FORMAT_VERSION = 1
 """Version of the layout written by :func:`save_texture_model`."""
@@ -208,13 +208,15 @@ class TextureFit:
     texture: np.ndarray
 
 
-def fit_texture_and_color(model, target, observed=None, iterations=10, tolerance=1e-10):
+def fit_texture_and_color(model, target, observed=None, iterations=50, tolerance=1e-10):
     """Fit texture coefficients and the colour transform to a target (thesis 4.3).
 
-    Alternates ``beta`` = posterior coefficients of the target mapped back
-    through the inverse transform, and ``gamma`` = least-squares transform
-    of ``T(beta)`` onto the target, until the squared error stops improving
-    by more than ``tolerance`` (relative).
+    Minimises ``|| transform(T(beta)) - target ||^2`` (plus the PPCA prior of
+    ``beta``) over the observed colours by block coordinate descent: for a
+    fixed transform ``(A, a)`` the model is linear in ``beta`` with the
+    transformed components ``A C``, solved as a posterior (eq. 2.7); for a
+    fixed texture the transform is :func:`fit_color_transform`. Stops when the
+    squared error improves by less than ``tolerance`` (relative).
 
     Parameters
     ----------
@@ -222,7 +224,7 @@ def fit_texture_and_color(model, target, observed=None, iterations=10, tolerance
     target : array_like, shape ``texture_shape + (3,)``
         Scan colours at the reference vertices or texels.
     observed : array_like of bool, shape ``texture_shape``, optional
-        Where the target has colour.
+        Where the target has colour; by default where it is finite.
     iterations : int
         Maximum alternations.
     tolerance : float
@@ -232,22 +234,27 @@ def fit_texture_and_color(model, target, observed=None, iterations=10, tolerance
     TextureFit
     """
     target = np.asarray(target, dtype=np.float64)
-    observed = np.isfinite(target).all(axis=-1) if observed is None else \
-        np.asarray(observed, dtype=bool) & np.isfinite(target).all(axis=-1)
+    finite = np.isfinite(target).all(axis=-1)
+    observed = finite if observed is None else np.asarray(observed, dtype=bool) & finite
+    wanted = target[observed]
+    mean = model.ppca.mean.reshape(-1, 3)[observed.reshape(-1)]
+    components = model.ppca.components.reshape(-1, 3, model.n_components)[observed.reshape(-1)]
     transform = ColorTransform()
-    previous = np.inf
+    coefficients = np.zeros(model.n_components)
+    previous = None
     for _ in range(iterations):
-        normalised = np.where(observed[..., None], invert_color_transform(np.nan_to_num(target),
-                                                                          transform), 0.0)
-        coefficients = texture_coefficients(model, normalised, observed)
-        texture = model.texture(coefficients)
-        transform = fit_color_transform(texture[observed], target[observed])
-        error = float(np.sum((apply_color_transform(texture[observed], transform)
-                              - target[observed]) ** 2))
-        if previous - error <= tolerance * max(previous, 1e-300):
+        basis = np.einsum("ij,mjk->mik", transform.matrix, components).reshape(-1,
+                                                                                model.n_components)
+        residual = (wanted - apply_color_transform(mean, transform)).reshape(-1)
+        coefficients = posterior_coefficients(basis, model.ppca.sigma2, residual)
+        texture = mean + np.einsum("mjk,k->mj", components, coefficients)
+        transform = fit_color_transform(texture, wanted)
+        error = float(np.sum((apply_color_transform(texture, transform) - wanted) ** 2))
+        if previous is not None and previous - error <= tolerance * previous:
             break
         previous = error
-    return TextureFit(coefficients, transform, apply_color_transform(texture, transform))
+    return TextureFit(coefficients, transform,
+                      apply_color_transform(model.texture(coefficients), transform))
 
 
 def save_texture_model(path, model, compress=False):
