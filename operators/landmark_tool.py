@@ -20,7 +20,7 @@ REQUIRED_LANDMARKS = ("eye_outer_right", "eye_outer_left", "nose_tip",
                       "mouth_corner_right", "mouth_corner_left")
 """The thesis's five landmarks (section 4.2.1): every reference needs them."""
 OPTIONAL_LANDMARKS = ("eye_inner_right", "eye_inner_left", "nasion", "subnasale",
-                      "upper_lip", "lower_lip", "chin")
+                      "nose_ala_right", "nose_ala_left", "upper_lip_centre", "lower_lip_centre", "chin")
 
 
 def landmark_order(context):

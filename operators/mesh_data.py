@@ -143,8 +143,9 @@ def export_mesh_file(obj, path):
     """Write ``obj`` alone to a PLY (binary) or OBJ file with no axis conversion."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    for other in bpy.context.view_layer.objects:
-        other.select_set(False)
+    for other in bpy.context.view_layer.objects.selected:
+        if other is not None:
+            other.select_set(False)
     obj.select_set(True)
     bpy.context.view_layer.objects.active = obj
     axes = {"forward_axis": "Y", "up_axis": "Z"}

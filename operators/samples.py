@@ -23,7 +23,7 @@ import numpy as np
 
 from ..facemorph_addon.files import atomic_path, write_text_atomic
 from ..facemorph_addon.landmark_file import read_landmarks, write_landmarks
-from ..facemorph_addon.synthetic import face_variation, reference_head, scanner
+from ..facemorph_addon.synthetic import ScannerSettings, random_identity, reference_head, synthetic_head, virtual_scan
 from . import mesh_data
 from .progress import progress
 
@@ -104,28 +104,36 @@ def write_samples(out_dir, seed=DEFAULT_SEED, report=print):
     out_dir = Path(out_dir)
     write_text_atomic(out_dir / "README.md", samples_readme(seed))
     rng = np.random.default_rng(seed)
-    closed = reference_head.reference_head(mouth="closed")
-    write_reference(out_dir / "reference", closed, reference_head.reference_head(mouth="open"))
+    closed = reference_head(mouth="closed")
+    write_reference(out_dir / "reference", closed, reference_head(mouth="open"))
     report(f"reference head: {len(closed.vertices)} vertices, {len(closed.faces)} faces")
+    settings = ScannerSettings()
     identities = {}
     entries = []
-    for person, expression, intensity in SAMPLE_SCANS:
+    for index, (person, expression, intensity) in enumerate(SAMPLE_SCANS):
         if person not in identities:
-            identities[person] = face_variation.random_identity(rng)
+            identities[person] = random_identity(rng)
         weights = None if expression == "neutral" else {expression: intensity}
-        head = to_blender_frame(face_variation.synthetic_head(identities[person], weights))
-        virtual = scanner.scan(head, closed.faces, rng, landmarks=closed.landmarks)
+        head = synthetic_head(identities[person], weights)
+        virtual = virtual_scan(head, closed.faces, landmarks=closed.landmarks, settings=settings,
+                               seed=seed + index)
         name = f"{person}_{expression}"
         write_scan(out_dir / "scans", name, virtual)
-        entries.append({"name": name, "person": person, "expression": expression,
-                        "intensity": intensity, "identity": [round(float(v), 6) for v in identities[person]],
-                        "units": virtual.units, "scale": float(virtual.scale),
-                        "rotation": np.round(virtual.rotation, 9).tolist(),
-                        "translation": np.round(virtual.translation, 9).tolist()})
+        entries.append(scan_entry(name, person, expression, intensity, identities[person], virtual, settings))
         report(f"scan {name}: {len(virtual.vertices)} vertices in {virtual.units}, "
                f"{int(virtual.visible.sum())} of {len(head)} reference vertices seen")
     write_text_atomic(out_dir / "scans" / "scans.json",
                       json.dumps({"seed": seed, "scans": entries}, indent=1) + "\n")
+
+
+def scan_entry(name, person, expression, intensity, identity, virtual, settings):
+    """The ``scans.json`` record of one scan; the pose maps Blender-frame mm onto the scan."""
+    rotation = CORE_TO_BLENDER @ virtual.rotation @ CORE_TO_BLENDER.T
+    return {"name": name, "person": person, "expression": expression, "intensity": intensity,
+            "identity": [round(float(v), 6) for v in identity], "units": virtual.units,
+            "scale": float(virtual.scale), "rotation": np.round(rotation, 9).tolist(),
+            "translation": np.round(to_blender_frame(virtual.translation), 9).tolist(),
+            "noise_sigma": settings.noise_sigma * virtual.scale}
 
 
 def samples_readme(seed):
@@ -148,10 +156,12 @@ def write_reference(folder, closed, opened):
 
 
 def write_scan(folder, name, virtual):
-    """Write one virtual scan: mesh, landmarks, ground truth and visibility."""
-    write_object(mesh_data.new_mesh(name, virtual.vertices, virtual.faces), folder / f"{name}.ply")
-    write_landmarks(folder / f"{name}.landmarks.json", virtual.landmarks)
-    write_array(folder / f"{name}.truth.npy", virtual.truth.astype(np.float64))
+    """Write one virtual scan (rotated into Blender's frame): mesh, landmarks, ground truth."""
+    write_object(mesh_data.new_mesh(name, to_blender_frame(virtual.vertices), virtual.faces),
+                 folder / f"{name}.ply")
+    write_landmarks(folder / f"{name}.landmarks.json",
+                    {key: to_blender_frame(xyz) for key, xyz in virtual.landmarks.items()})
+    write_array(folder / f"{name}.truth.npy", to_blender_frame(virtual.truth).astype(np.float64))
     write_array(folder / f"{name}.visible.npy", virtual.visible.astype(bool))
 
 
