@@ -118,7 +118,8 @@ class SampleDecomposition:
         Non-zero eigenvalues ``Lambda = w^2 / m``, decreasing, ``r = min(m - 1, dim)``.
     weights : ndarray, shape (m, r)
         Right singular vectors ``V`` of the centred examples: principal
-        direction ``u_i = A^T v_i / w_i`` (zero columns for ``w_i = 0``).
+        direction ``u_i = A^T v_i / w_i`` (a column with ``w_i = 0`` spans no
+        direction and gets weight 0 in :func:`assemble`).
     dim : int
         Dimension ``d`` of the decomposed space (the rows used), which
         divides the discarded variance in eq. 2.5.
@@ -383,7 +384,6 @@ def fit_ppca(examples, n_components=None, target_sigma2=None):
     block: the examples are never copied whole, never a d x d matrix when
     ``d >= m``.
     """
-    examples = check_examples(examples)
     decomposition = decompose(examples)
     n_retained = select_components(decomposition.spectrum, decomposition.dim,
                                    n_components, target_sigma2)
@@ -449,7 +449,8 @@ def posterior_coefficients(components, sigma2, residual):
     Parameters
     ----------
     components : ndarray, shape (p, k)
-        ``Q``, the generative matrix restricted to the observed coordinates.
+        ``Q``, the generative matrix restricted to the observed coordinates
+        (float32 is promoted to float64).
     sigma2 : float
     residual : ndarray, shape (p,) or (b, p)
 
@@ -457,8 +458,8 @@ def posterior_coefficients(components, sigma2, residual):
     -------
     ndarray, shape (k,) or (b, k)
     """
-    k = components.shape[1]
-    if k == 0:
+    components = np.asarray(components, dtype=np.float64)
+    if components.shape[1] == 0:
         return np.zeros(residual.shape[:-1] + (0,))
     left, singular, right_t = np.linalg.svd(components, full_matrices=False)
     if sigma2 > 0:
