@@ -120,7 +120,8 @@ def fit_benchmark(ict, quick, rng):
 def quality_benchmark(ict, rng):
     """Compactness, generalization and specificity (mm) of a model of neutral ICT identities."""
     modes = ict.identity_deltas[:, :FACE_VERTEX_COUNT].reshape(len(ict.identity_deltas), -1)
-    faces = ict.neutral[:FACE_VERTEX_COUNT].reshape(-1) + rng.standard_normal((100, len(modes))) @ modes
+    neutral = ict.neutral[:FACE_VERTEX_COUNT].reshape(-1)
+    faces = neutral + rng.standard_normal((100, len(modes))) @ modes
     faces *= CENTIMETRES_TO_MILLIMETRES
     model = fit_ppca(faces, 0.95)
     curve = compactness(fit_ppca(faces))

@@ -158,8 +158,10 @@ def fit_bilinear(identity, neutrals, expressions, n_identity_modes=None, n_compo
 
 def bilinear_displacement(model, identity_coefficients, expression_coefficients):
     """Expression displacement ``T x2 [1, a_id[:j]] x3 a_xp``, shape (d,)."""
-    weights = _augmented(np.asarray(identity_coefficients, dtype=np.float64), model.n_identity_modes)
-    return np.tensordot(model.tensor, weights, axes=([1], [0])) @ np.asarray(expression_coefficients)
+    identity_coefficients = np.asarray(identity_coefficients, dtype=np.float64)
+    weights = _augmented(identity_coefficients, model.n_identity_modes)
+    by_identity = np.tensordot(model.tensor, weights, axes=([1], [0]))
+    return by_identity @ np.asarray(expression_coefficients, dtype=np.float64)
 
 
 def bilinear_shape(model, identity_coefficients, expression_coefficients):

@@ -38,7 +38,8 @@ def expression_deltas(expressions, neutrals, persons):
     neutrals = np.asarray(neutrals, dtype=np.float64)
     persons = np.asarray(persons)
     if neutrals.ndim != 2 or neutrals.shape[1] != expressions.shape[1]:
-        raise ValueError(f"neutrals must have shape (p, {expressions.shape[1]}), got {neutrals.shape}")
+        raise ValueError(f"neutrals must have shape (p, {expressions.shape[1]}), "
+                         f"got {neutrals.shape}")
     if persons.shape != (len(expressions),) or not np.issubdtype(persons.dtype, np.integer):
         raise ValueError(f"persons must be {len(expressions)} integer indices, got {persons.shape}")
     if persons.min() < 0 or persons.max() >= len(neutrals):

@@ -277,7 +277,8 @@ def _check_keys(arrays, name):
         if keys & group:
             missing |= group - keys
     if missing:
-        raise ModelFileError(f"{name}: missing arrays {sorted(missing)} (truncated or damaged file)")
+        raise ModelFileError(f"{name}: missing arrays {sorted(missing)} "
+                             f"(truncated or damaged file)")
     unknown = keys - _REQUIRED - set().union(*_OPTIONAL_GROUPS)
     if unknown:
         raise ModelFileError(f"{name}: unknown arrays {sorted(unknown)}")

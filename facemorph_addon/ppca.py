@@ -141,7 +141,9 @@ def _centred(examples, mean, rows, columns):
 
     ``columns`` is a slice or an index array; a contiguous index array is read as a slice.
     """
-    if not isinstance(columns, slice) and len(columns) and columns[-1] - columns[0] + 1 == len(columns):
+    contiguous = not isinstance(columns, slice) and len(columns) > 0 \
+        and columns[-1] - columns[0] + 1 == len(columns)
+    if contiguous:
         columns = slice(int(columns[0]), int(columns[-1]) + 1)
     return np.subtract(examples[rows][:, columns], mean[columns], dtype=np.float64)
 
@@ -170,7 +172,8 @@ def _selected_columns(rows, dim):
         return np.arange(dim)
     rows = np.asarray(rows)
     if rows.dtype != bool or rows.shape != (dim,):
-        raise ValueError(f"rows must be a bool mask of shape ({dim},), got {rows.dtype} {rows.shape}")
+        raise ValueError(f"rows must be a bool mask of shape ({dim},), "
+                         f"got {rows.dtype} {rows.shape}")
     if not rows.any():
         raise ValueError("rows selects no coordinate")
     return np.flatnonzero(rows)
@@ -311,7 +314,8 @@ def select_components(spectrum, dim, n_components=None, target_sigma2=None):
         return int(n_components)
     if isinstance(n_components, Real) and 0 < n_components <= 1:
         return _components_for_fraction(spectrum, float(n_components))
-    raise ValueError(f"n_components must be an int, a float in (0, 1] or None, got {n_components!r}")
+    raise ValueError(f"n_components must be an int, a float in (0, 1] or None, "
+                     f"got {n_components!r}")
 
 
 def _components_for_fraction(spectrum, fraction):

@@ -52,7 +52,8 @@ def test_expression_deltas_subtract_each_persons_neutral():
 
 def test_expression_k_is_the_one_whose_sigma2_is_closest():
     rng, mean, identity_basis, expression_basis = linear_faces(1)
-    neutrals = mean + rng.standard_normal((20, 6)) @ identity_basis.T + rng.standard_normal((20, 120))
+    neutrals = mean + rng.standard_normal((20, 6)) @ identity_basis.T
+    neutrals += rng.standard_normal((20, 120))
     persons = np.repeat([0, 1], 10)
     expressions = (neutrals[persons] + rng.standard_normal((20, 4)) @ expression_basis.T
                    + rng.standard_normal((20, 120)))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from facemorph_addon.ict import FACE_VERTEX_COUNT
-from facemorph_addon.model_file import (FORMAT_VERSION, FaceModel, ModelFileError,
+from facemorph_addon.model_file import (FORMAT_VERSION, ModelFileError,
                                         check_face_model, check_topology, load_model, save_model)
 from facemorph_addon.ppca import PPCAModel, fit_ppca, infer
 from facemorph_addon.shape_import import model_from_examples, model_from_ict
@@ -110,7 +110,8 @@ def test_wrong_version_is_reported(tmp_path):
     path, arrays = saved_arrays(tmp_path)
     arrays["format_version"] = np.array(FORMAT_VERSION + 1)
     rewrite(path, arrays)
-    with pytest.raises(ModelFileError, match=f"model.npz: format version .*reads version {FORMAT_VERSION}"):
+    message = f"model.npz: format version .*reads version {FORMAT_VERSION}"
+    with pytest.raises(ModelFileError, match=message):
         load_model(path)
 
 

@@ -26,7 +26,8 @@ def reference_pca(data):
 def assert_same_columns(actual, expected, rtol=1e-8):
     """Columns equal up to sign."""
     signs = np.sign(np.sum(actual * expected, axis=0))
-    np.testing.assert_allclose(actual * signs, expected, rtol=rtol, atol=rtol * np.abs(expected).max())
+    np.testing.assert_allclose(actual * signs, expected, rtol=rtol,
+                               atol=rtol * np.abs(expected).max())
 
 
 def brute_force(model, shape, observed=None):
@@ -159,7 +160,8 @@ def test_too_few_observed_vertices_give_minimum_norm_solution():
     observed[:2] = True
     shape = data[0]
     rows = np.repeat(observed, 3)
-    expected = np.linalg.lstsq(model.components[rows], shape[rows] - model.mean[rows], rcond=None)[0]
+    expected = np.linalg.lstsq(model.components[rows], shape[rows] - model.mean[rows],
+                               rcond=None)[0]
     np.testing.assert_allclose(infer(model, shape, observed), expected, rtol=1e-8, atol=1e-10)
 
 
