@@ -22,7 +22,7 @@ Textures are float (H, W, 3) images in the UV convention of
 colours in the units of the scan image (uint8 and uint16 become [0, 1]).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -94,6 +94,48 @@ def fill_texture_coordinates(texel_uv, covered, region, sweeps=DEFAULT_SWEEPS):
     return np.where(recovered[..., None], filled, texel_uv), recovered
 
 
+def sample_scan_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan_uv_faces, image,
+                        *, valid=None, coordinate_region=None, max_distance=np.inf,
+                        sweeps=DEFAULT_SWEEPS):
+    """Steps 1 - 3 of :func:`register_texture`: the texels with colour from the scan.
+
+    Returns
+    -------
+    RegisteredTexture
+        ``texture`` is NaN at the texels without colour, ``filled`` marks
+        those of the layout, to be filled by :func:`complete_texture`.
+    """
+    located = locate_on_surface(points, scan_vertices, scan_faces, valid, max_distance)
+    texel_uv, warped = scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
+                                                scan_uv, scan_uv_faces, max_distance=max_distance)
+    recovered = np.zeros_like(warped)
+    if coordinate_region is not None:
+        texel_uv, recovered = fill_texture_coordinates(texel_uv, warped, coordinate_region, sweeps)
+    known = warped | recovered
+    return RegisteredTexture(warp_texture(texel_uv, known, image), warped, recovered,
+                             layout.inside & ~known, np.where(known[..., None], texel_uv, np.nan))
+
+
+def complete_texture(sampled, approximation=None, sweeps=DEFAULT_SWEEPS):
+    """Step 4 of :func:`register_texture`: push-pull fill of the texels without colour.
+
+    Parameters
+    ----------
+    sampled : RegisteredTexture
+        From :func:`sample_scan_texture` (or :func:`register_vertex_colors`).
+    approximation : array_like, shape (H, W, 3), optional
+        The model's approximation texture; the residual to it is filled.
+    sweeps : int
+
+    Returns
+    -------
+    RegisteredTexture
+        With every texel of ``texture`` set.
+    """
+    known = sampled.warped | sampled.recovered
+    return replace(sampled, texture=push_pull(sampled.texture, known, approximation, sweeps))
+
+
 def register_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan_uv_faces, image, *,
                      valid=None, approximation=None, coordinate_region=None,
                      max_distance=np.inf, sweeps=DEFAULT_SWEEPS):
@@ -131,15 +173,11 @@ def register_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan_uv
     -------
     RegisteredTexture
     """
-    located = locate_on_surface(points, scan_vertices, scan_faces, valid, max_distance)
-    texel_uv, warped = scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
-                                                scan_uv, scan_uv_faces, max_distance=max_distance)
-    recovered = np.zeros_like(warped)
-    if coordinate_region is not None:
-        texel_uv, recovered = fill_texture_coordinates(texel_uv, warped, coordinate_region, sweeps)
-    known = warped | recovered
-    sampled = warp_texture(texel_uv, known, image)
-    return _completed(layout, sampled, warped, recovered, texel_uv, approximation, sweeps)
+    sampled = sample_scan_texture(layout, points, scan_vertices, scan_faces, scan_uv,
+                                  scan_uv_faces, image, valid=valid,
+                                  coordinate_region=coordinate_region, max_distance=max_distance,
+                                  sweeps=sweeps)
+    return complete_texture(sampled, approximation, sweeps)
 
 
 def register_vertex_colors(layout, points, scan_vertices, scan_faces, scan_colors, *, valid=None,
@@ -166,17 +204,9 @@ def register_vertex_colors(layout, points, scan_vertices, scan_faces, scan_color
     colors = vertex_colors_on_surface(located, scan_colors, scan_faces)
     sampled, warped = vertex_color_texture(layout, colors)
     nowhere = np.full(warped.shape + (2,), np.nan)
-    return _completed(layout, sampled, warped, np.zeros_like(warped), nowhere, approximation,
-                      sweeps)
-
-
-def _completed(layout, sampled, warped, recovered, texel_uv, approximation, sweeps):
-    """Fill the texels without colour by push-pull of the residual to ``approximation``."""
-    known = warped | recovered
-    texture = push_pull(sampled, known, approximation, sweeps)
-    filled = layout.inside & ~known
-    return RegisteredTexture(texture, warped, recovered, filled,
-                             np.where(known[..., None], texel_uv, np.nan))
+    partial = RegisteredTexture(sampled, warped, np.zeros_like(warped), layout.inside & ~warped,
+                                nowhere)
+    return complete_texture(partial, approximation, sweeps)
 
 
 def vertex_colors_from_texture(texture, uv, uv_faces, faces, n_vertices):

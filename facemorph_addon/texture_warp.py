@@ -41,13 +41,13 @@ from skimage.util import img_as_float
 
 from .mesh import check_faces, check_vertices, triangulate
 from .raster import interpolate, rasterize
-from .surface_distance import closest_point_on_triangles, point_surface_distance
+from .surface_distance import closest_point_on_triangles
 
 DEFAULT_TEXTURE_SIZE = 1024
 """Side of the registered texture, texels (the thesis tool's ``--tsize``)."""
 
 NEAREST_VERTICES = 8
-"""Scan vertices whose triangles are searched for the closest point of a seam texel."""
+"""Nearest scan vertices whose triangles are searched for a closest point."""
 
 SEAM_CONSISTENCY = 0.5
 """Relative uv mismatch above which a reference triangle is taken to straddle a scan seam."""
@@ -223,14 +223,70 @@ def locate_on_surface(points, vertices, faces, valid=None, max_distance=np.inf):
     barycentric = np.full((len(points), 3), np.nan)
     distance = np.full(len(points), np.inf)
     if valid.any():
-        found = point_surface_distance(points[valid], vertices, faces, max_distance)
+        found = closest_points(points[valid], vertices, triangles, max_distance=max_distance)
         index = np.flatnonzero(valid)
-        triangle[index] = found.triangle
-        distance[index] = found.distance
-        hit = found.triangle >= 0
-        corners = vertices[triangles[found.triangle[hit]]]
-        barycentric[index[hit]] = triangle_barycentric(found.closest[hit], corners)
+        triangle[index], barycentric[index], distance[index] = found
     return SurfacePoints(triangle, barycentric, distance)
+
+
+def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
+                   max_distance=np.inf, chunk_size=1 << 20):
+    """Closest points of ``points`` on the triangles around their nearest vertices.
+
+    Each point is matched against the triangles of its ``neighbours``
+    nearest mesh vertices (among those used by a triangle). This is the exact closest point unless a triangle
+    none of whose corners is among those vertices comes closer, which takes
+    long sliver triangles; it is much faster than the exact search of
+    :func:`facemorph_addon.surface_distance.point_surface_distance` on meshes
+    with a few long edges.
+
+    Parameters
+    ----------
+    points : array_like, shape (m, 3)
+    vertices : ndarray, shape (n, 3)
+    triangles : ndarray, shape (t, 3)
+    neighbours : int
+    max_distance : float
+        Points farther than this are not located.
+    chunk_size : int
+        Maximum (point, triangle) pairs evaluated at once.
+
+    Returns
+    -------
+    triangle : ndarray, shape (m,), int64
+        -1 for points not located.
+    barycentric : ndarray, shape (m, 3)
+        NaN for points not located.
+    distance : ndarray, shape (m,)
+        ``inf`` for points not located.
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    used = np.unique(triangles)
+    _, nearest = cKDTree(vertices[used]).query(points, k=min(neighbours, len(used)))
+    nearest = used[nearest.reshape(len(points), -1)]
+    start, incident = _vertex_triangles(triangles, len(vertices))
+    row, pair_triangle = _gather(start, incident, nearest.ravel())
+    pair_point = row // nearest.shape[1]
+    best = np.full(len(points), np.inf)
+    triangle = np.full(len(points), -1, dtype=np.int64)
+    closest = np.full((len(points), 3), np.nan)
+    for first in range(0, len(pair_point), chunk_size):
+        point = pair_point[first:first + chunk_size]
+        candidate = pair_triangle[first:first + chunk_size]
+        corners = vertices[triangles[candidate]]
+        on_triangle = closest_point_on_triangles(points[point], corners[:, 0], corners[:, 1],
+                                                 corners[:, 2])
+        distance = np.linalg.norm(on_triangle - points[point], axis=1)
+        np.minimum.at(best, point, distance)
+        winner = distance <= best[point]
+        triangle[point[winner]] = candidate[winner]
+        closest[point[winner]] = on_triangle[winner]
+    far = best > max_distance
+    triangle[far], best[far] = -1, np.inf
+    hit = triangle >= 0
+    barycentric = np.full((len(points), 3), np.nan)
+    barycentric[hit] = triangle_barycentric(closest[hit], vertices[triangles[triangle[hit]]])
+    return triangle, barycentric, best
 
 
 def triangle_barycentric(points, corners):
@@ -334,40 +390,16 @@ def _consistent(corner_points, corner_uv, anchor, scan_vertices, scan_triangles,
 
 
 def _locate_texels(raster, texels, points, triangles, scan_vertices, scan_triangles, scan_uv,
-                   scan_uv_triangles, max_distance, neighbours=NEAREST_VERTICES,
-                   chunk_size=1 << 20):
+                   scan_uv_triangles, max_distance):
     """Scan coordinates (m, 2) of the ``texels`` mask, each located on the scan on its own.
 
-    The 3D point of each texel (on the registered surface) is matched against
-    the scan triangles around its ``neighbours`` nearest scan vertices: the
-    closest point is exact unless a farther vertex's triangle comes closer,
-    which only long sliver triangles allow.
+    The 3D point of each texel on the registered surface is located with
+    :func:`closest_points`.
     """
     owner = triangles[raster.triangle[texels]]
     texel_points = np.einsum("mc,mcd->md", raster.barycentric[texels], points[owner])
-    _, nearest = cKDTree(scan_vertices).query(texel_points, k=min(neighbours, len(scan_vertices)))
-    start, incident = _vertex_triangles(scan_triangles, len(scan_vertices))
-    row, pair_triangle = _gather(start, incident, nearest.ravel())
-    pair_texel = row // nearest.shape[1]
-    best = np.full(len(texel_points), np.inf)
-    triangle = np.full(len(texel_points), -1, dtype=np.int64)
-    closest = np.full((len(texel_points), 3), np.nan)
-    for first in range(0, len(pair_texel), chunk_size):
-        texel = pair_texel[first:first + chunk_size]
-        candidate = pair_triangle[first:first + chunk_size]
-        corners = scan_vertices[scan_triangles[candidate]]
-        point = closest_point_on_triangles(texel_points[texel], corners[:, 0], corners[:, 1],
-                                           corners[:, 2])
-        distance = np.linalg.norm(point - texel_points[texel], axis=1)
-        np.minimum.at(best, texel, distance)
-        winner = distance <= best[texel]
-        triangle[texel[winner]] = candidate[winner]
-        closest[texel[winner]] = point[winner]
-    triangle[best > max_distance] = -1
-    hit = triangle >= 0
-    barycentric = np.full((len(triangle), 3), np.nan)
-    barycentric[hit] = triangle_barycentric(closest[hit],
-                                            scan_vertices[scan_triangles[triangle[hit]]])
+    triangle, barycentric, _ = closest_points(texel_points, scan_vertices, scan_triangles,
+                                              max_distance=max_distance)
     return _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles)
 
 

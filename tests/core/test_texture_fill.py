@@ -78,13 +78,14 @@ def test_texture_coordinate_fill_samples_the_original_colours_in_the_hole():
     eye = np.linalg.norm(vertices[:, :2] - [50.0, 50.0], axis=1) < 22.0
     region = vertex_mask_texels(layout, eye)
     result = register_texture(layout, vertices, vertices, scan_faces, uv, scan_faces, image,
-                              coordinate_region=region)
+                              coordinate_region=region, max_distance=0.1)
     assert result.recovered.sum() > 2000
     assert not (result.recovered & result.warped).any()
     recovered = result.recovered
     assert peak_signal_noise_ratio(image[recovered], result.texture[recovered],
                                    data_range=1.0) > 35.0
-    plain = register_texture(layout, vertices, vertices, scan_faces, uv, scan_faces, image)
+    plain = register_texture(layout, vertices, vertices, scan_faces, uv, scan_faces, image,
+                             max_distance=0.1)
     assert not plain.recovered.any()
     assert plain.filled.sum() >= recovered.sum()
     assert np.abs(plain.texture - image)[recovered].mean() > \

@@ -1,0 +1,420 @@
+"""Texture registration benchmark (thesis 4.6) against Blender's Cycles bake.
+
+Virtual textured scans with a known texture, from three sources:
+
+- ``synthetic``: heads of random identity from :mod:`facemorph_addon.synthetic`
+  with a procedural colour field of 3D position (mm);
+- ``ict``: ICT-FaceKit face region of random identity (converted to mm), the
+  same kind of procedural colour field;
+- ``facefuns``: the 12 facefuns composites with their real 1024^2 textures.
+
+Each scan is the ground-truth head (reference topology) subdivided 1 -> 4
+(same surface, another topology), with its UV layout rotated and shrunk and
+its own texture image (2048^2) painted in that layout, and with holes cut in
+its surface: the eyes (the image still has their colour: texture-coordinate
+reconstruction) and a cheek patch (filled by push-pull; for facefuns from the
+residual to a leave-one-out texture-model approximation, 4.3).
+
+Correspondence: ``facemorph_addon.registration.register`` (landmarks from the
+ground truth, no model) for the synthetic and ICT scans when it succeeds;
+ground truth otherwise and for facefuns (which has no landmarks): the output
+says which was used for each scan.
+
+Metrics, against the ground-truth texture in the reference UV layout (the
+colour field at each texel's ground-truth surface point, or the composite's
+own texture): PSNR and SSIM (scikit-image) over the texels warped from the
+scan ("covered"), reconstructed from filled texture coordinates
+("recovered") and filled by push-pull ("filled"), and seconds of
+``register_texture``. The peer is Blender's bake "Selected to Active"
+(Cycles, CPU, diffuse colour pass) from the scan onto the registered mesh at
+the same size (``benchmarks/texture_bake.py`` in a subprocess with
+``.venv/bin/python``), measured on the same covered texels.
+
+Run ``.venv/bin/python benchmarks/texture.py [--quick]`` from the repository
+root. Images go to ``out/benchmarks/``; the last line is one JSON object.
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from skimage import io
+from skimage.metrics import peak_signal_noise_ratio, structural_similarity
+from skimage.transform import resize
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from facemorph_addon.ict import CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402,E501
+from facemorph_addon.mesh import triangulate, unique_edges  # noqa: E402
+from facemorph_addon.push_pull import push_pull  # noqa: E402
+from facemorph_addon.registration import Reference, RegistrationError, register  # noqa: E402
+from facemorph_addon.synthetic import random_identity, reference_head, synthetic_head  # noqa: E402
+from facemorph_addon.texture import (register_texture, texture_points,  # noqa: E402
+                                     vertex_mask_texels)
+from facemorph_addon.texture_model import fit_texture_and_color, fit_texture_model  # noqa: E402
+from facemorph_addon.texture_warp import (as_float_image, sample_texture,  # noqa: E402
+                                          texel_uv_grid, uv_layout)
+
+DATA = REPO.parent / "shared" / "data"
+OUT = REPO / "out" / "benchmarks"
+BLENDER_PYTHON = REPO / ".venv" / "bin" / "python"
+SCAN_IMAGE_SIZE = 2048
+MODEL_SIZE = 256
+UV_ROTATION_DEGREES = 8.0
+UV_SCALE = 0.85
+
+
+@dataclass
+class Source:
+    """A reference (topology, UVs) and what is needed to make scans of it."""
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    uv: np.ndarray
+    uv_faces: np.ndarray
+    landmarks: dict
+    face_mask: np.ndarray
+    eyes: np.ndarray
+    cheek: np.ndarray
+
+
+@dataclass
+class Case:
+    """One scan: ground-truth vertices and either a colour field or a texture image."""
+
+    name: str
+    truth: np.ndarray
+    field: object = None
+    image: np.ndarray = None
+
+
+def colour_field(points):
+    """A procedural colour (..., 3) in [0.05, 0.95] of points (..., 3) in mm, 4 - 30 mm detail."""
+    waves = np.array([[0.21, 0.05, 0.13], [-0.09, 0.31, 0.07], [0.6, -0.4, 0.5],
+                      [0.05, 0.9, -0.7], [1.3, 0.2, 0.9]])
+    phase = points @ waves.T
+    weights = np.array([[0.2, 0.05, 0.1], [0.05, 0.18, 0.08], [0.08, 0.08, 0.05],
+                        [0.04, 0.05, 0.07], [0.03, 0.02, 0.04]])
+    return 0.5 + np.sin(phase) @ weights
+
+
+def near(vertices, centre, radius):
+    return np.linalg.norm(vertices - centre, axis=1) < radius
+
+
+def synthetic_source():
+    head = reference_head()
+    lm = head.landmarks
+    cheek_centre = 0.5 * (head.vertices[lm["eye_outer_left"]] + head.vertices[lm["mouth_corner_left"]])
+    eyes = head.regions["eyes"].copy()
+    for side in ("left", "right"):
+        middle = 0.5 * (head.vertices[lm[f"eye_outer_{side}"]] + head.vertices[lm[f"eye_inner_{side}"]])
+        eyes |= near(head.vertices, middle, 9.0)
+    return Source("synthetic", head.vertices, head.faces, head.uv, head.uv_faces, lm,
+                  head.regions["face"], eyes, near(head.vertices, cheek_centre, 14.0))
+
+
+def synthetic_cases(count, rng):
+    return [Case(f"synthetic_{i}", synthetic_head(random_identity(rng)), field=colour_field)
+            for i in range(count)]
+
+
+def ict_source(kit):
+    keep = (kit.faces < FACE_VERTEX_COUNT).all(axis=1)
+    vertices = kit.neutral[:FACE_VERTEX_COUNT] * CENTIMETRES_TO_MILLIMETRES
+    index = kit.landmarks_multipie68
+    landmarks = {f"multipie_{i}": int(v) for i, v in enumerate(index)}
+    eyes = np.zeros(len(vertices), dtype=bool)
+    for contour in (range(36, 42), range(42, 48)):
+        eyes |= near(vertices, vertices[index[list(contour)]].mean(axis=0), 14.0)
+    cheek = near(vertices, 0.5 * (vertices[index[2]] + vertices[index[31]]), 14.0)
+    return Source("ict", vertices, kit.faces[keep], kit.uv, kit.uv_faces[keep], landmarks,
+                  np.ones(len(vertices), dtype=bool), eyes, cheek)
+
+
+def ict_cases(kit, count, rng):
+    cases = []
+    for i in range(count):
+        head = kit.head(identity=rng.standard_normal(100))[:FACE_VERTEX_COUNT]
+        cases.append(Case(f"ict_{i}", head * CENTIMETRES_TO_MILLIMETRES, field=colour_field))
+    return cases
+
+
+def read_ply(path):
+    """Vertices (n, 3) and triangles (f, 3) of a binary little-endian triangle PLY."""
+    raw = path.read_bytes()
+    end = raw.index(b"end_header\n") + len(b"end_header\n")
+    header = raw[:end].decode("ascii").splitlines()
+    count = {line.split()[1]: int(line.split()[2]) for line in header if line.startswith("element")}
+    vertices = np.frombuffer(raw, "<f4", 3 * count["vertex"], end).reshape(-1, 3)
+    faces = np.frombuffer(raw, [("n", "u1"), ("i", "<i4", (3,))], count["face"],
+                          end + 12 * count["vertex"])
+    if not (faces["n"] == 3).all():
+        raise ValueError(f"{path}: only triangle PLY files are read")
+    return vertices.astype(np.float64), faces["i"].astype(np.int64)
+
+
+def read_obj_uv(path):
+    """Per-vertex texture coordinates (n, 2) of an OBJ whose ``vt`` follow its ``v``."""
+    return np.array([[float(x) for x in line.split()[1:3]]
+                     for line in path.read_text().splitlines() if line.startswith("vt ")])
+
+
+def uv_disc(uv, centre, radius):
+    return np.linalg.norm(uv - np.asarray(centre), axis=1) < radius
+
+
+def facefuns_source():
+    folder = DATA / "facefuns"
+    vertices, faces = read_ply(folder / "ply" / "f18.ply")
+    uv = read_obj_uv(folder / "obj" / "example.obj")
+    eyes = uv_disc(uv, (0.31, 0.50), 0.045) | uv_disc(uv, (0.53, 0.62), 0.045)
+    return Source("facefuns", vertices, faces, uv, faces, {}, np.ones(len(vertices), dtype=bool),
+                  eyes, uv_disc(uv, (0.36, 0.36), 0.05))
+
+
+def facefuns_cases(names):
+    folder = DATA / "facefuns"
+    return [Case(f"facefuns_{name}", read_ply(folder / "ply" / f"{name}.ply")[0],
+                 image=as_float_image(io.imread(folder / "png" / f"avg_{name}.png")))
+            for name in names]
+
+
+def subdivide(vertices, triangles, corner_uv):
+    """Midpoint subdivision 1 -> 4 of triangles with per-corner UVs; also the parent triangle."""
+    sides = np.stack([triangles[:, [1, 2]], triangles[:, [2, 0]], triangles[:, [0, 1]]], axis=1)
+    edges, inverse = np.unique(np.sort(sides.reshape(-1, 2), axis=1), axis=0, return_inverse=True)
+    middle = len(vertices) + inverse.reshape(-1, 3)
+    points = np.concatenate([vertices, vertices[edges].mean(axis=1)])
+    a, b, c = triangles.T
+    ma, mb, mc = middle.T  # opposite a, b, c
+    children = np.stack([np.stack([a, mc, mb], 1), np.stack([mc, b, ma], 1),
+                         np.stack([mb, ma, c], 1), np.stack([mc, ma, mb], 1)], axis=1)
+    ua, ub, uc = corner_uv[:, 0], corner_uv[:, 1], corner_uv[:, 2]
+    uma, umb, umc = 0.5 * (ub + uc), 0.5 * (uc + ua), 0.5 * (ua + ub)
+    child_uv = np.stack([np.stack([ua, umc, umb], 1), np.stack([umc, ub, uma], 1),
+                         np.stack([umb, uma, uc], 1), np.stack([umc, uma, umb], 1)], axis=1)
+    parent = np.repeat(np.arange(len(triangles)), 4)
+    return points, children.reshape(-1, 3), child_uv.reshape(-1, 3, 2), parent
+
+
+def uv_distortion():
+    """The scan layout's affine map ``uv' = A (uv - 0.5) + 0.5`` as ``(A, A^-1)``."""
+    angle = np.radians(UV_ROTATION_DEGREES)
+    matrix = UV_SCALE * np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    return matrix, np.linalg.inv(matrix)
+
+
+@dataclass
+class Scan:
+    vertices: np.ndarray
+    triangles: np.ndarray
+    corner_uv: np.ndarray
+    image: np.ndarray
+    landmarks: dict
+
+
+def make_scan(source, case, image_size):
+    """The virtual textured scan of a case (see the module docstring)."""
+    triangles = triangulate(source.faces)
+    corner_uv = source.uv[triangulate(source.uv_faces)]
+    points, children, child_uv, parent = subdivide(case.truth, triangles, corner_uv)
+    matrix, inverse = uv_distortion()
+    scan_uv = (child_uv - 0.5) @ matrix.T + 0.5
+    flat_faces = np.arange(children.size).reshape(-1, 3)
+    image = scan_image(points, children, scan_uv, flat_faces, case, inverse, image_size)
+    hole = (source.eyes | source.cheek)[triangles].any(axis=1)[parent]
+    landmarks = {name: case.truth[index] for name, index in source.landmarks.items()}
+    return Scan(points, children[~hole], scan_uv[~hole], image, landmarks)
+
+
+def scan_image(points, triangles, corner_uv, flat_faces, case, inverse, size):
+    """The scan's own texture image, painted in its (distorted) layout, with a margin."""
+    if case.image is not None:
+        original_uv = (texel_uv_grid((size, size)) - 0.5) @ inverse.T + 0.5
+        return sample_texture(case.image, original_uv)
+    layout = uv_layout(corner_uv.reshape(-1, 2), flat_faces, triangles, size)
+    colour = case.field(np.nan_to_num(texture_points(layout, points)))
+    return push_pull(colour, layout.inside)
+
+
+def truth_texture(layout, case):
+    if case.image is not None:
+        return resize_image(case.image, layout.shape[0])
+    return case.field(np.nan_to_num(texture_points(layout, case.truth)))
+
+
+def correspond(source, case, scan, reference, use_registration):
+    """Registered vertices, their validity and the method used."""
+    if use_registration and source.landmarks:
+        try:
+            result = register(scan.vertices, scan.triangles, scan.landmarks, reference)
+            return result.vertices, ~result.no_data, "registration"
+        except RegistrationError as error:
+            print(f"  {case.name}: registration refused ({error}); ground truth used")
+    return case.truth, None, "ground truth"
+
+
+def approximation_texture(models, case, target, known, size):
+    """Leave-one-out model approximation (4.3) of a facefuns texture, at ``size``, or None."""
+    model = models.get(case.name)
+    if model is None:
+        return None
+    small_target = resize_image(np.nan_to_num(target), MODEL_SIZE)
+    small_known = resize_image(known.astype(float)[..., None], MODEL_SIZE)[..., 0] > 0.999
+    fit = fit_texture_and_color(model, small_target, small_known)
+    return resize_image(fit.texture, size)
+
+
+def resize_image(image, size):
+    if image.shape[:2] == (size, size):
+        return image
+    return resize(image, (size, size, image.shape[2]), order=1, anti_aliasing=True)
+
+
+def facefuns_models(cases):
+    """For each facefuns case, a texture model of the other composites."""
+    textures = np.stack([resize_image(case.image, MODEL_SIZE) for case in cases])
+    return {case.name: fit_texture_model(np.delete(textures, i, axis=0))
+            for i, case in enumerate(cases)}
+
+
+def bake(scan, registered, source, size, extrusion):
+    """Blender's bake of the scan onto the registered mesh: (texture, bake seconds)."""
+    triangles = triangulate(source.faces)
+    with tempfile.TemporaryDirectory() as folder:
+        request, answer = Path(folder) / "in.npz", Path(folder) / "out.npz"
+        np.savez(request, scan_vertices=scan.vertices, scan_triangles=scan.triangles,
+                 scan_corner_uv=scan.corner_uv, scan_image=scan.image.astype(np.float32),
+                 target_vertices=registered, target_triangles=triangles,
+                 target_corner_uv=source.uv[triangulate(source.uv_faces)], size=size,
+                 cage_extrusion=extrusion, max_ray_distance=2 * extrusion, samples=1)
+        subprocess.run([str(BLENDER_PYTHON), str(REPO / "benchmarks" / "texture_bake.py"),
+                        str(request), str(answer)], check=True, capture_output=True)
+        with np.load(answer) as data:
+            return data["texture"].astype(np.float64), float(data["bake_seconds"])
+
+
+def region_scores(truth, texture, mask):
+    """PSNR (dB) and mean SSIM over a texel mask; NaN for an empty mask."""
+    if not mask.any():
+        return float("nan"), float("nan")
+    psnr = peak_signal_noise_ratio(truth[mask], np.clip(texture[mask], 0, 1), data_range=1.0)
+    _, ssim_map = structural_similarity(truth, np.clip(texture, 0, 1), channel_axis=2,
+                                        data_range=1.0, full=True)
+    return float(psnr), float(ssim_map[mask].mean())
+
+
+def save_images(name, **images):
+    OUT.mkdir(parents=True, exist_ok=True)
+    for label, image in images.items():
+        io.imsave(OUT / f"texture_{name}_{label}.png",
+                  (np.clip(np.nan_to_num(image), 0, 1) * 255).astype(np.uint8), check_contrast=False)
+
+
+def run_case(source, case, layout, reference, models, args):
+    scan = make_scan(source, case, args.scan_size)
+    registered, valid, method = correspond(source, case, scan, reference, args.registration)
+    spacing = median_edge(case.truth, source.faces)
+    truth = truth_texture(layout, case)
+    clock = time.perf_counter()
+    first = register_texture(layout, registered, scan.vertices, scan.triangles,
+                             scan.corner_uv.reshape(-1, 2),
+                             np.arange(scan.triangles.size).reshape(-1, 3), scan.image,
+                             valid=valid, coordinate_region=vertex_mask_texels(layout, source.eyes),
+                             max_distance=0.25 * spacing)
+    approximation = approximation_texture(models, case, first.texture, first.warped | first.recovered,
+                                          args.size)
+    result = first if approximation is None else register_texture(
+        layout, registered, scan.vertices, scan.triangles, scan.corner_uv.reshape(-1, 2),
+        np.arange(scan.triangles.size).reshape(-1, 3), scan.image, valid=valid,
+        approximation=approximation, coordinate_region=vertex_mask_texels(layout, source.eyes),
+        max_distance=0.25 * spacing)
+    seconds = time.perf_counter() - clock
+    baked, bake_seconds = bake(scan, registered, source, args.size, 0.5 * spacing)
+    scores = {"case": case.name, "correspondence": method, "seconds": seconds,
+              "bake_seconds": bake_seconds}
+    for label, mask in (("covered", result.warped), ("recovered", result.recovered),
+                        ("filled", result.filled)):
+        scores[f"psnr_{label}"], scores[f"ssim_{label}"] = region_scores(truth, result.texture, mask)
+    if approximation is not None:
+        scores["psnr_filled_plain"] = region_scores(truth, first.texture, first.filled)[0]
+    scores["bake_psnr_covered"], scores["bake_ssim_covered"] = region_scores(truth, baked,
+                                                                             result.warped)
+    save_images(case.name, ours=result.texture, bake=baked, truth=truth)
+    return scores
+
+
+def median_edge(vertices, faces):
+    edges = unique_edges(faces)
+    return float(np.median(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)))
+
+
+def sources_and_cases(args, rng):
+    chosen = [(synthetic_source(), synthetic_cases(args.scans, rng))]
+    if (DATA / "ict-facekit").is_dir():
+        kit = load_ict_facekit(DATA / "ict-facekit")
+        chosen.append((ict_source(kit), ict_cases(kit, args.scans, rng)))
+    else:
+        print(f"ICT-FaceKit absent ({DATA / 'ict-facekit'}): skipped")
+    if (DATA / "facefuns").is_dir():
+        names = sorted(p.stem for p in (DATA / "facefuns" / "ply").glob("*.ply"))
+        chosen.append((facefuns_source(), facefuns_cases(names)))
+    else:
+        print(f"facefuns absent ({DATA / 'facefuns'}): skipped")
+    return chosen
+
+
+def print_table(rows):
+    keys = ("psnr_covered", "ssim_covered", "bake_psnr_covered", "bake_ssim_covered",
+            "psnr_recovered", "psnr_filled", "psnr_filled_plain", "seconds", "bake_seconds")
+    print(f"{'case':<16} {'corr.':<13}" + "".join(f"{k:>19}" for k in keys))
+    for row in rows:
+        print(f"{row['case']:<16} {row['correspondence']:<13}"
+              + "".join(f"{row.get(k, float('nan')):>19.3f}" for k in keys))
+
+
+def summary(rows):
+    mean = lambda key: float(np.nanmean([row.get(key, np.nan) for row in rows]))
+    return {key: round(mean(key), 3) for key in
+            ("psnr_covered", "psnr_filled", "ssim_covered", "seconds", "bake_psnr_covered",
+             "bake_seconds", "psnr_recovered", "ssim_filled", "bake_ssim_covered")}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="one scan per source, 512^2")
+    parser.add_argument("--size", type=int, default=1024, help="registered texture size")
+    parser.add_argument("--scans", type=int, default=3, help="synthetic and ICT scans")
+    parser.add_argument("--no-registration", dest="registration", action="store_false",
+                        help="ground-truth correspondence everywhere")
+    args = parser.parse_args()
+    if args.quick:
+        args.scans, args.size = 1, 512
+    args.scan_size = 2 * args.size
+    rng = np.random.default_rng(0)
+    rows = []
+    for source, cases in sources_and_cases(args, rng):
+        models = facefuns_models(cases) if source.name == "facefuns" else {}
+        if args.quick:
+            cases = cases[:1]
+        layout = uv_layout(source.uv, source.uv_faces, source.faces, args.size)
+        reference = Reference.from_mesh(source.vertices, source.faces, source.landmarks,
+                                        source.face_mask) if source.landmarks else None
+        for case in cases:
+            rows.append(run_case(source, case, layout, reference, models, args))
+            print(f"  {case.name}: done ({rows[-1]['correspondence']})", flush=True)
+    print_table(rows)
+    print(json.dumps(summary(rows)))
+
+
+if __name__ == "__main__":
+    main()
