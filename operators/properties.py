@@ -2,6 +2,10 @@
 
 import bpy
 
+from ..facemorph_addon.registration import RegistrationOptions
+
+DEFAULT_OPTIONS = RegistrationOptions()
+
 
 class FacemorphSceneSettings(bpy.types.PropertyGroup):
     reference: bpy.props.PointerProperty(
@@ -23,6 +27,18 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
     mask_group: bpy.props.StringProperty(
         name="Mask", default="facemorph_mask",
         description="Vertex group of each scan that marks regions to exclude (hair, clothes, mouth interior)")
+    fsm_low: bpy.props.FloatProperty(
+        name="Smoothness Low", min=0.0, default=DEFAULT_OPTIONS.fsm_low,
+        description="Displacement smoothness below which a vertex follows the scan fully (--fsm-low)")
+    wsmooth: bpy.props.FloatProperty(
+        name="Smooth Weight", min=0.0, default=DEFAULT_OPTIONS.wsmooth,
+        description="Data weight of vertices of medium smoothness (--wsmooth)")
+    norm_cos: bpy.props.FloatProperty(
+        name="Grazing Cosine", min=0.0, max=1.0, default=DEFAULT_OPTIONS.norm_cos,
+        description="Ignore scan areas seen at a cosine below this (0: keep all) (--norm-cos)")
+    no_rec: bpy.props.BoolProperty(
+        name="No Model Fit", default=DEFAULT_OPTIONS.no_rec,
+        description="Skip the model fit: start from the reference itself (--no-rec)")
     units: bpy.props.StringProperty(
         name="Units", default="mm", description="Length unit of the scans and models, e.g. mm")
 

@@ -1,0 +1,242 @@
+"""Register Scan (operator) and ``blender -c facemorph register`` (batch command).
+
+Both turn Blender meshes into arrays and call :func:`facemorph_addon.registration.register`;
+the result is a new object ``<scan>_registered`` in the reference's topology, with its UVs
+and materials, the quality measures as attributes and a heatmap. The scan is never modified.
+"""
+
+import threading
+import time
+
+import bpy
+import numpy as np
+
+from ..facemorph_addon.heatmap import heatmap_colors
+from ..facemorph_addon.mesh import unique_edges
+from ..facemorph_addon.registration import Reference, RegistrationError, RegistrationOptions, register
+from . import landmarks, mesh_data, model_cache, reference
+from .landmark_tool import REQUIRED_LANDMARKS
+from .panels import FacemorphPanel
+
+REGISTERED_SUFFIX = "_registered"
+FACE_GROUP = "face"
+BLENDER_UP = (0.0, 0.0, 1.0)
+DISTANCE_ATTRIBUTE = "facemorph_distance"
+SMOOTHNESS_ATTRIBUTE = "facemorph_smoothness"
+HEATMAP_ATTRIBUTE = "facemorph_heatmap"
+HEATMAP_EDGE_FRACTION = 0.5
+"""Distance shown as full red in the heatmap, as a fraction of the reference's median edge."""
+
+
+def core_reference(obj):
+    """The registration :class:`Reference` of a reference object (Z up, Blender's frame).
+
+    Raises
+    ------
+    ValueError
+        If the object lacks any of the required landmarks.
+    """
+    stored = landmarks.reference_landmarks(obj)
+    lacking = [name for name in REQUIRED_LANDMARKS if name not in stored]
+    if lacking:
+        raise ValueError(f"reference '{obj.name}' lacks the landmarks {lacking}: "
+                         "place them with Place Landmarks")
+    vertices, faces = mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data)
+    uv, uv_faces = mesh_data.mesh_uv(obj.data)
+    face_mask = mesh_data.vertex_group_mask(obj, FACE_GROUP) if FACE_GROUP in obj.vertex_groups else None
+    return Reference.from_mesh(vertices, faces, stored, face_mask, uv=uv, uv_faces=uv_faces,
+                               up=BLENDER_UP, name=f"reference '{obj.name}'")
+
+
+def scan_inputs(obj, mask_group):
+    """``(vertices, faces, landmarks, exclude)`` of a scan object, in its local coordinates."""
+    placed = landmarks.scan_landmarks(obj)
+    if len(placed) < 3:
+        raise ValueError(f"scan '{obj.name}' has {len(placed)} landmarks, needs at least 3: "
+                         "place them with Place Landmarks")
+    exclude = mesh_data.vertex_group_mask(obj, mask_group) if mask_group in obj.vertex_groups else None
+    return mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data), placed, exclude
+
+
+def registration_options(settings):
+    """:class:`RegistrationOptions` from the scene settings."""
+    return RegistrationOptions(fsm_low=settings.fsm_low, wsmooth=settings.wsmooth,
+                               norm_cos=settings.norm_cos, no_rec=settings.no_rec)
+
+
+def heatmap_limit(reference_core, result):
+    """The distance (scan units) shown as full red: half the reference's median edge."""
+    edges = unique_edges(reference_core.faces)
+    lengths = np.linalg.norm(reference_core.vertices[edges[:, 0]] - reference_core.vertices[edges[:, 1]], axis=1)
+    return HEATMAP_EDGE_FRACTION * float(np.median(lengths)) / result.alignment.transform.scale
+
+
+def write_quality(mesh, result, limit):
+    """The quality measures as point attributes, and the distance heatmap as active colour."""
+    distance = np.where(result.no_data, 0.0, np.nan_to_num(result.distance))
+    for name, values in ((DISTANCE_ATTRIBUTE, distance), (SMOOTHNESS_ATTRIBUTE, result.smoothness)):
+        mesh.attributes.new(name, "FLOAT", "POINT").data.foreach_set("value", values.astype(np.float32))
+    mesh.attributes.new(mesh_data.NO_DATA_ATTRIBUTE, "BOOLEAN", "POINT").data.foreach_set(
+        "value", result.no_data.astype(bool))
+    colors = mesh.color_attributes.new(HEATMAP_ATTRIBUTE, "FLOAT_COLOR", "POINT")
+    colors.data.foreach_set("color", heatmap_colors(result.distance, limit, result.no_data)
+                            .astype(np.float32).ravel())
+    mesh.color_attributes.active_color = colors
+
+
+def copy_materials(source_mesh, target_mesh):
+    """Give ``target_mesh`` the material slots and per-face material indices of ``source_mesh``."""
+    for material in source_mesh.materials:
+        target_mesh.materials.append(material)
+    indices = np.empty(len(source_mesh.polygons), dtype=np.int32)
+    source_mesh.polygons.foreach_get("material_index", indices)
+    target_mesh.polygons.foreach_set("material_index", indices)
+
+
+def result_object(scan, reference_obj, reference_core, result):
+    """Create ``<scan>_registered``: the reference topology at the registered positions."""
+    name = f"{scan.name}{REGISTERED_SUFFIX}"
+    mesh = mesh_data.new_mesh(name, result.vertices, reference_core.faces, reference_core.uv,
+                              reference_core.uv_faces)
+    copy_materials(reference_obj.data, mesh)
+    write_quality(mesh, result, heatmap_limit(reference_core, result))
+    collection = scan.users_collection[0] if scan.users_collection else bpy.context.scene.collection
+    obj = mesh_data.new_object(name, mesh, collection)
+    obj.matrix_world = scan.matrix_world
+    obj["facemorph_scan"] = scan.name
+    return obj
+
+
+def add_morph_target(reference_obj, scan, result):
+    """A shape key on the reference holding the registered shape in the reference's frame."""
+    return mesh_data.add_shape_key(reference_obj, scan.name, result.model_vertices, value=0.0)
+
+
+def summary(result, seconds):
+    """One line of summary figures of a registration."""
+    with_data = ~result.no_data
+    median = float(np.median(result.distance[with_data])) if with_data.any() else float("nan")
+    return (f"{seconds:.1f} s, median distance to the scan {median:.3g} (scan units), "
+            f"{100 * result.no_data.mean():.0f}% of vertices without data")
+
+
+class RegistrationJob:
+    """Inputs gathered on the main thread, and the registration run (possibly in a thread)."""
+
+    def __init__(self, context):
+        settings = context.scene.facemorph
+        self.scan, self.reference_obj = context.active_object, settings.reference
+        self.reference = core_reference(self.reference_obj)
+        self.model = model_cache.scene_model(context, required=False)
+        self.inputs = scan_inputs(self.scan, settings.mask_group)
+        self.options = registration_options(settings)
+        self.result, self.error, self.started = None, None, time.perf_counter()
+
+    def run(self):
+        vertices, faces, placed, exclude = self.inputs
+        try:
+            self.result = register(vertices, faces, placed, self.reference, self.model, exclude=exclude,
+                                   options=self.options, name=f"scan '{self.scan.name}'")
+        except (ValueError, OSError) as error:
+            self.error = error
+
+    def finish(self, add_morph_target_key):
+        """Create the result object (main thread); return the report line."""
+        obj = result_object(self.scan, self.reference_obj, self.reference, self.result)
+        if add_morph_target_key:
+            add_morph_target(self.reference_obj, self.scan, self.result)
+        return obj, f"registered '{self.scan.name}' as '{obj.name}': " + summary(
+            self.result, time.perf_counter() - self.started)
+
+
+class FACEMORPH_OT_register_scan(bpy.types.Operator):
+    """Deform the reference onto the active scan; the scan is left untouched"""
+
+    bl_idname = "facemorph.register_scan"
+    bl_label = "Register Scan"
+    bl_options = {"REGISTER", "UNDO"}
+
+    morph_target: bpy.props.BoolProperty(
+        name="Morph Target", default=False,
+        description="Also add the registered shape as a shape key on the reference")
+
+    @classmethod
+    def poll(cls, context):
+        obj, ref = context.active_object, context.scene.facemorph.reference
+        if ref is None:
+            cls.poll_message_set("Choose the reference (Make Reference on a mesh with landmarks)")
+            return False
+        if obj is None or obj.type != "MESH" or obj == ref or reference.is_reference(obj):
+            cls.poll_message_set("Select the scan to register (not the reference)")
+            return False
+        if obj.mode != "OBJECT":
+            cls.poll_message_set("Switch to Object Mode first")
+            return False
+        return True
+
+    def prepare(self, context):
+        try:
+            return RegistrationJob(context)
+        except (ValueError, OSError) as error:
+            self.report({"ERROR"}, str(error))
+            return None
+
+    def execute(self, context):
+        job = self.prepare(context)
+        if job is None:
+            return {"CANCELLED"}
+        job.run()
+        return self.complete(job)
+
+    def complete(self, job):
+        if job.error is not None:
+            self.report({"ERROR"}, str(job.error))
+            return {"CANCELLED"}
+        obj, line = job.finish(self.morph_target)
+        self.report({"INFO"}, line)
+        return {"FINISHED"}
+
+    def invoke(self, context, event):
+        self.job = self.prepare(context)
+        if self.job is None:
+            return {"CANCELLED"}
+        self.thread = threading.Thread(target=self.job.run, daemon=True)
+        self.thread.start()
+        self.timer = context.window_manager.event_timer_add(0.2, window=context.window)
+        context.window_manager.modal_handler_add(self)
+        return {"RUNNING_MODAL"}
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self.stop(context)
+            self.report({"WARNING"}, f"registration of '{self.job.scan.name}' cancelled; nothing was changed")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        if self.thread.is_alive():
+            elapsed = time.perf_counter() - self.job.started
+            context.workspace.status_text_set(f"facemorph: registering '{self.job.scan.name}' "
+                                              f"({elapsed:.0f} s) - Esc to cancel")
+            return {"RUNNING_MODAL"}
+        self.stop(context)
+        return self.complete(self.job)
+
+    def stop(self, context):
+        context.window_manager.event_timer_remove(self.timer)
+        context.workspace.status_text_set(None)
+
+
+class FACEMORPH_PT_register(FacemorphPanel, bpy.types.Panel):
+    bl_label = "Registration"
+    bl_parent_id = "FACEMORPH_PT_main"
+
+    def draw(self, context):
+        settings = context.scene.facemorph
+        layout = self.layout
+        column = layout.column(align=True)
+        for name in ("fsm_low", "wsmooth", "norm_cos", "no_rec"):
+            column.prop(settings, name)
+        layout.operator("facemorph.register_scan")
+
+
+CLASSES = (FACEMORPH_OT_register_scan, FACEMORPH_PT_register)

@@ -1,0 +1,70 @@
+"""Register Scan on the installed extension, with the bundled samples."""
+
+import hashlib
+
+import bpy
+import numpy as np
+import pytest
+
+MM_TO = {"mm": 1.0, "cm": 0.1, "m": 0.001}
+
+
+def vertex_hash(obj):
+    values = np.empty(len(obj.data.vertices) * 3, dtype=np.float32)
+    obj.data.vertices.foreach_get("co", values)
+    return hashlib.sha256(values.tobytes()).hexdigest()
+
+
+@pytest.fixture
+def sample_scene(facemorph, empty_scene):
+    """The closed-mouth sample reference (scene reference) and the sample scan anna_smile."""
+    ops = facemorph.operators
+    info = ops.samples.read_reference()
+    ref = ops.reference.import_reference(info.closed_path, "reference", info)
+    bpy.context.scene.facemorph.reference = ref
+    sample = next(s for s in ops.samples.read_scans() if s.name == "anna_smile")
+    scan = ops.mesh_data.import_mesh_file(sample.mesh_path)
+    scan.name = sample.name
+    ops.landmarks.set_scan_landmarks(scan, sample.landmarks())
+    bpy.context.view_layer.objects.active = scan
+    return ref, scan, sample
+
+
+def median_error_mm(vertices, sample, measured):
+    """Median distance of ``vertices`` from the ground truth over ``measured`` vertices, in mm."""
+    errors = np.linalg.norm(vertices - sample.truth(), axis=1)[measured]
+    return float(np.median(errors)) / MM_TO[sample.units]
+
+
+def test_register_scan_creates_the_registered_object_and_leaves_the_scan_alone(facemorph, core, sample_scene):
+    ref, scan, sample = sample_scene
+    before = vertex_hash(scan)
+    assert bpy.ops.facemorph.register_scan(morph_target=True) == {"FINISHED"}
+    result = bpy.data.objects["anna_smile_registered"]
+    assert vertex_hash(scan) == before
+    assert len(result.data.vertices) == len(ref.data.vertices)
+    assert result.data.uv_layers.active is not None
+    for name in ("facemorph_distance", "facemorph_smoothness", "facemorph_no_data"):
+        assert name in result.data.attributes
+    assert result.data.color_attributes.active_color.name == "facemorph_heatmap"
+    assert "anna_smile" in ref.data.shape_keys.key_blocks
+    values = np.empty(len(result.data.vertices) * 3, dtype=np.float32)
+    result.data.vertices.foreach_get("co", values)
+    face = np.zeros(len(values) // 3, dtype=bool)
+    face[facemorph.operators.samples.read_reference().regions["face"]] = True
+    measured = face & sample.visible()
+    error = median_error_mm(values.reshape(-1, 3), sample, measured)
+    reference_vertices = facemorph.operators.mesh_data.mesh_vertices(ref.data)
+    targets = {name: reference_vertices[i] for name, i in facemorph.operators.landmarks.reference_landmarks(ref).items()}
+    aligned = core("alignment").align_landmarks(targets, sample.landmarks()).transform.apply(reference_vertices)
+    baseline = median_error_mm(aligned, sample, measured)
+    print(f"face-region median correspondence error {error:.2f} mm (landmark alignment alone: {baseline:.2f} mm)")
+    assert error < 3.0 and error < 0.95 * baseline
+
+
+def test_register_scan_refuses_a_scan_without_landmarks(facemorph, sample_scene):
+    _, scan, _ = sample_scene
+    facemorph.operators.landmarks.set_scan_landmarks(scan, {})
+    with pytest.raises(RuntimeError, match="has 0 landmarks, needs at least 3"):
+        bpy.ops.facemorph.register_scan()
+    assert "anna_smile_registered" not in bpy.data.objects
