@@ -63,6 +63,10 @@ class Correspondence:
     points : ndarray, shape (n, 3)
         The scan point ``w_i`` corresponding to each vertex, NaN where ``found`` is False.
     found : ndarray, shape (n,), bool
+        The vertex has a trusted correspondence (the data term uses it).
+    covered : ndarray, shape (n,), bool
+        The scan has data at ``p'_i`` (whether or not the flow there is
+        confident): the vertex is not in a hole.
     image_positions : ndarray, shape (n, 2)
         ``p'_i`` as (column, row), pixels.
     flow : FlowResult
@@ -72,6 +76,7 @@ class Correspondence:
 
     points: np.ndarray
     found: np.ndarray
+    covered: np.ndarray
     image_positions: np.ndarray
     flow: object
     approximation: object
@@ -124,25 +129,24 @@ def estimate_correspondence(approximation, faces, scan, *, visible=None, norm_co
     outermost, seen = sample_image(own.rho, own.void, xy)
     spacing = frame.pixel_size
     allowed &= seen & (rho >= outermost - spacing)
-    moved, flow_valid = _displace(xy, flow, settings.min_confidence)
-    points, found = scan.sample(scan.points, moved)
-    found &= allowed & flow_valid
+    moved, flow_valid, confidence = _displace(xy, flow)
+    points, covered = scan.sample(scan.points, moved)
+    covered &= allowed & flow_valid
     if norm_cos > 0:
         facing, _ = scan.sample(scan.facing, moved)
-        found &= np.nan_to_num(facing) >= norm_cos
+        covered &= np.nan_to_num(facing) >= norm_cos
+    found = covered & (confidence >= settings.min_confidence)
     points[~found] = np.nan
-    return Correspondence(points, found, moved, flow, own)
+    return Correspondence(points, found, covered, moved, flow, own)
 
 
-def _displace(xy, flow, min_confidence):
-    """Image positions ``xy + Delta(xy)`` (m, 2) and where the flow is valid and confident there."""
+def _displace(xy, flow):
+    """Image positions ``xy + Delta(xy)`` (m, 2), where the flow is valid, and its confidence."""
     coordinates = np.stack([xy[:, 1] - 0.5, xy[:, 0] - 0.5])
     d_row = ndimage.map_coordinates(flow.flow[..., 0], coordinates, order=1, mode="nearest")
     d_col = ndimage.map_coordinates(flow.flow[..., 1], coordinates, order=1, mode="nearest")
     valid = ndimage.map_coordinates(flow.valid.astype(np.float64), coordinates, order=1,
                                     mode="constant", cval=0.0) > 1.0 - 1e-9
-    if min_confidence > 0:
-        confidence = ndimage.map_coordinates(flow.confidence, coordinates, order=1,
-                                             mode="constant", cval=0.0)
-        valid &= confidence >= min_confidence
-    return xy + np.stack([d_col, d_row], axis=1), valid
+    confidence = ndimage.map_coordinates(flow.confidence, coordinates, order=1,
+                                         mode="constant", cval=0.0)
+    return xy + np.stack([d_col, d_row], axis=1), valid, confidence

@@ -251,7 +251,8 @@ class Projection:
     ----------
     frame : CylinderFrame
     void : ndarray, shape (H, W), bool
-        True where no triangle covers the pixel centre.
+        True where no triangle covers the pixel centre, and on the image's
+        two outermost pixel rows and columns.
     points : ndarray, shape (H, W, 3)
         Surface point seen in each pixel (outermost surface), NaN in voids.
     rho : ndarray, shape (H, W)
@@ -347,19 +348,30 @@ def project(frame, vertices, faces, colors=None, uv=None, uv_faces=None,
         frame.phi_range[1] - frame.phi_range[0])
     corners = np.where(seam[:, None, None], np.nan, corners)
     raster = rasterize(corners, rho[triangles], frame.shape, keep="outermost")
-    void = ~raster.covered
-    points = interpolate(raster, vertices, triangles)
+    void = ~raster.covered | _image_border(frame.shape)
+    points = np.where(void[..., None], np.nan, interpolate(raster, vertices, triangles))
     smoothed = _smoothed(points, void, normal_smoothing)
     normals = _image_normals(smoothed, interpolate(raster, vertex_normals(vertices, faces), triangles))
     radial = np.full_like(points, np.nan)
     radial[~void] = frame.radial_directions(points[~void])
     facing = np.einsum("hwc,hwc->hw", normals, radial)
+    triangle_image = np.where(void, -1, raster.triangle)
     rho_image = np.where(void, np.nan, np.linalg.norm(frame.to_local(points.reshape(-1, 3))[:, [0, 2]],
                                                       axis=1).reshape(void.shape))
-    color_image = None if colors is None else interpolate(raster, colors, triangles)
-    uv_image = None if uv is None else _uv_image(raster, uv, triangles, uv_faces)
-    return Projection(frame, void, points, rho_image, normals, facing, raster.triangle,
+    color_image = None if colors is None else _voided(interpolate(raster, colors, triangles), void)
+    uv_image = None if uv is None else _voided(_uv_image(raster, uv, triangles, uv_faces), void)
+    return Projection(frame, void, points, rho_image, normals, facing, triangle_image,
                       color_image, uv_image)
+
+
+def _image_border(shape, width=2):
+    """Mask (H, W) of the outermost ``width`` pixels: surfaces cut by the image edge end there.
+
+    Marking them void gives the image edge the same treatment as a hole border.
+    """
+    border = np.ones(shape, dtype=bool)
+    border[width:-width, width:-width] = False
+    return border
 
 
 def _smoothed(points, void, sigma):
@@ -372,6 +384,11 @@ def _smoothed(points, void, sigma):
                       for k in range(3)], axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(void[..., None], np.nan, total / weight[..., None])
+
+
+def _voided(image, void):
+    """``image`` (H, W, C) with NaN in the void pixels."""
+    return np.where(void[..., None], np.nan, image)
 
 
 def _uv_image(raster, uv, triangles, uv_faces):

@@ -158,6 +158,10 @@ class ModelFit:
         RMS point-to-plane residual of the used vertices, reference units.
     landmark_rms : float
         RMS landmark distance, reference units (NaN without landmarks).
+    residual_p90 : float
+        90th percentile of the absolute point-to-plane residual over every
+        vertex of the region that sees scan data, trimmed or not, reference
+        units: large when the scan is not a face like the model.
     color_coefficients : None
         Hook for the colour model (``beta``, ``gamma``), not fit yet.
     """
@@ -172,6 +176,7 @@ class ModelFit:
     used: np.ndarray
     rms: float
     landmark_rms: float
+    residual_p90: float
     color_coefficients: object = None
 
     def to_model(self, points):
@@ -221,7 +226,7 @@ def fit_model(scan, basis, faces, frame, spacing, *, mask=None, landmark_vertice
     state = _State(np.zeros(k), np.ones(2), np.eye(3), np.zeros(3))
     visible = np.ones(n, dtype=bool)
     distance = options.start_distance * spacing
-    used, residual = np.zeros(n, dtype=bool), np.zeros(0)
+    used, residual, seen = np.zeros(n, dtype=bool), np.zeros(0), np.zeros(0)
     for iteration in range(options.iterations):
         shape = basis.shape(state.alpha)
         scaled = _scale(frame, shape, state.scale)
@@ -232,6 +237,7 @@ def fit_model(scan, basis, faces, frame, spacing, *, mask=None, landmark_vertice
         residual_all = np.einsum("ij,ij->i", posed - target, normal)
         used = found & visible & (area > 0) & (np.abs(residual_all) <= distance)
         residual = residual_all[used]
+        seen = residual_all[found & visible & (area > 0)]
         distance = max(options.min_distance * spacing, 3.0 * _robust_sigma(residual)) \
             if len(residual) else distance
         step = _gauss_newton_step(state, basis, frame, centre, shape, scaled, used, normal,
@@ -244,8 +250,9 @@ def fit_model(scan, basis, faces, frame, spacing, *, mask=None, landmark_vertice
     rms = float(np.sqrt(np.mean(residual ** 2))) if len(residual) else np.nan
     landmark_rms = (float(np.sqrt(np.mean(np.sum((posed[landmark_vertices] - landmarks) ** 2, 1))))
                     if len(landmarks) else np.nan)
+    p90 = float(np.percentile(np.abs(seen), 90)) if len(seen) else np.inf
     return ModelFit(state.alpha, state.scale, state.rotation, state.translation, centre, scaled,
-                    posed, used, rms, landmark_rms)
+                    posed, used, rms, landmark_rms, p90)
 
 
 @dataclass(frozen=True)

@@ -150,6 +150,8 @@ class RegistrationOptions:
         Largest landmark distance from the scan surface, same unit.
     min_coverage : float
         Least fraction of the face region with data.
+    max_fit_residual : float
+        Largest 90th-percentile residual of the model fit, in spacings.
     max_median_distance : float
         Largest median distance from the result to the scan, in spacings.
     debug : bool
@@ -172,6 +174,7 @@ class RegistrationOptions:
     max_landmark_error: float = 0.3
     landmark_surface_tolerance: float = 0.15
     min_coverage: float = 0.25
+    max_fit_residual: float = 4.0
     max_median_distance: float = 1.0
     debug: bool = False
 
@@ -442,19 +445,21 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     aligned = alignment.transform.apply(scan.vertices)
     lap("alignment")
     frame, spacing, faces = setup.frame, setup.spacing, reference.faces
-    fit = _approximate(setup, aligned, scan, alignment, scan_landmarks, options)
+    fit = _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name)
     pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
     approximation = fit.approximation
     lap("model_fit")
-    current, base, found, debug = approximation, approximation, None, {}
+    n = len(approximation)
+    current, base, debug = approximation, approximation, {}
+    found, covered = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
     for _ in range(options.iterations):
         in_model = pose.inverse().apply(aligned)
         scan_image = project(frame, in_model, scan.triangles, colors=scan.colors)
         correspondence = estimate_correspondence(current, faces, scan_image,
                                                  visible=reference.face_mask,
                                                  norm_cos=options.norm_cos, settings=options.flow)
-        found = correspondence.found
-        _check_coverage(found, reference.face_mask, options, name)
+        found, covered = correspondence.found, correspondence.covered
+        _check_coverage(covered, reference.face_mask, options, name)
         rigid = residual_rigid_motion(current, correspondence.points, found)
         pose = _compose(pose, rigid)
         targets = rigid.inverse().apply(correspondence.points)
@@ -462,7 +467,7 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         current = setup.energy.solve(base, targets, lambdas)
         debug = {"scan": scan_image, "correspondence": correspondence}
     lap("correspondence_energy")
-    current, no_data = _pull_to_surface(setup, current, aligned, scan, pose, found, options)
+    current, no_data = _pull_to_surface(setup, current, aligned, scan, pose, covered, options)
     lap("surface_fit")
     result = _finish(setup, current, no_data, pose, alignment, scan, fit, approximation,
                      timings, options, name, debug)
@@ -470,7 +475,7 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     return result
 
 
-def _approximate(setup, aligned, scan, alignment, scan_landmarks, options):
+def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name="scan"):
     """The model fit of :func:`register` (pose-only without a model, identity with no_rec)."""
     reference = setup.reference
     names = alignment.names
@@ -480,9 +485,15 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options):
                                                     for key in names]))
     fit_options = options.fit if not options.no_rec else replace(options.fit, iterations=0)
     scan_image = project(setup.frame, aligned, scan.triangles, colors=scan.colors)
-    return fit_model(scan_image, setup.basis, reference.faces, setup.frame, setup.spacing,
-                     mask=reference.face_mask, landmark_vertices=indices,
-                     landmark_positions=positions, options=fit_options)
+    fit = fit_model(scan_image, setup.basis, reference.faces, setup.frame, setup.spacing,
+                    mask=reference.face_mask, landmark_vertices=indices,
+                    landmark_positions=positions, options=fit_options)
+    if fit_options.iterations and fit.residual_p90 > options.max_fit_residual * setup.spacing:
+        raise RegistrationError(
+            f"{name}: the model fit failed: 10% of the face region is more than "
+            f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
+            f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
+    return fit
 
 
 def _compose(pose, rigid):
@@ -492,9 +503,9 @@ def _compose(pose, rigid):
     return Similarity(pose.scale * rigid.scale, rotation, translation)
 
 
-def _check_coverage(found, face_mask, options, name):
-    """Refuse a registration where too little of the face region found a correspondence."""
-    coverage = found[face_mask].mean()
+def _check_coverage(covered, face_mask, options, name):
+    """Refuse a registration where too little of the face region has scan data."""
+    coverage = covered[face_mask].mean()
     if coverage < options.min_coverage:
         raise RegistrationError(
             f"{name}: only {coverage:.0%} of the reference's face region found a corresponding "
@@ -502,16 +513,16 @@ def _check_coverage(found, face_mask, options, name):
             f"the reference's face, or it covers too little of it")
 
 
-def _pull_to_surface(setup, current, aligned, scan, pose, found, options):
+def _pull_to_surface(setup, current, aligned, scan, pose, covered, options):
     """Surface fit; returns the vertices and the no-data flags."""
     if options.surface.iterations == 0:
-        return current, ~found
+        return current, ~covered
     in_model = pose.inverse().apply(aligned)
     scan_image = project(setup.frame, in_model, scan.triangles)
     pulled = fit_to_surface(current, setup.reference.faces, setup.energy, scan_image,
                             setup.spacing, allowed=setup.reference.face_mask,
                             options=options.surface)
-    return pulled.vertices, ~(pulled.on_surface | found)
+    return pulled.vertices, ~(pulled.on_surface | covered)
 
 
 def _finish(setup, current, no_data, pose, alignment, scan, fit, approximation, timings, options,
