@@ -56,8 +56,8 @@ from facemorph_addon.mesh import triangulate, unique_edges  # noqa: E402
 from facemorph_addon.push_pull import push_pull  # noqa: E402
 from facemorph_addon.registration import Reference, RegistrationError, register  # noqa: E402
 from facemorph_addon.synthetic import random_identity, reference_head, synthetic_head  # noqa: E402
-from facemorph_addon.texture import (register_texture, texture_points,  # noqa: E402
-                                     vertex_mask_texels)
+from facemorph_addon.texture import (complete_texture, sample_scan_texture,  # noqa: E402
+                                     texture_points, vertex_mask_texels)
 from facemorph_addon.texture_model import fit_texture_and_color, fit_texture_model  # noqa: E402
 from facemorph_addon.texture_warp import (as_float_image, sample_texture,  # noqa: E402
                                           texel_uv_grid, uv_layout)
@@ -263,15 +263,23 @@ def correspond(source, case, scan, reference, use_registration):
     return case.truth, None, "ground truth"
 
 
-def approximation_texture(models, case, target, known, size):
-    """Leave-one-out model approximation (4.3) of a facefuns texture, at ``size``, or None."""
+def approximation_texture(models, case, sampled, size):
+    """Leave-one-out model approximation (4.3) of a facefuns texture at ``size`` and its seconds.
+
+    The texture model and colour transform are fit to the sampled texels
+    (downsampled to the model size); None without a model for the case.
+    """
     model = models.get(case.name)
     if model is None:
-        return None
-    small_target = resize_image(np.nan_to_num(target), MODEL_SIZE)
-    small_known = resize_image(known.astype(float)[..., None], MODEL_SIZE)[..., 0] > 0.999
-    fit = fit_texture_and_color(model, small_target, small_known)
-    return resize_image(fit.texture, size)
+        return None, 0.0
+    clock = time.perf_counter()
+    known = (sampled.warped | sampled.recovered).astype(float)[..., None]
+    weight = resize_image(known, MODEL_SIZE)[..., 0]
+    target = resize_image(np.nan_to_num(sampled.texture) * known, MODEL_SIZE)
+    observed = weight > 0.999
+    target = np.where(observed[..., None], target / np.maximum(weight, 1e-9)[..., None], np.nan)
+    fit = fit_texture_and_color(model, target, observed)
+    return resize_image(fit.texture, size), time.perf_counter() - clock
 
 
 def resize_image(image, size):
@@ -326,27 +334,26 @@ def run_case(source, case, layout, reference, models, args):
     spacing = median_edge(case.truth, source.faces)
     truth = truth_texture(layout, case)
     clock = time.perf_counter()
-    first = register_texture(layout, registered, scan.vertices, scan.triangles,
-                             scan.corner_uv.reshape(-1, 2),
-                             np.arange(scan.triangles.size).reshape(-1, 3), scan.image,
-                             valid=valid, coordinate_region=vertex_mask_texels(layout, source.eyes),
-                             max_distance=0.25 * spacing)
-    approximation = approximation_texture(models, case, first.texture, first.warped | first.recovered,
-                                          args.size)
-    result = first if approximation is None else register_texture(
-        layout, registered, scan.vertices, scan.triangles, scan.corner_uv.reshape(-1, 2),
-        np.arange(scan.triangles.size).reshape(-1, 3), scan.image, valid=valid,
-        approximation=approximation, coordinate_region=vertex_mask_texels(layout, source.eyes),
-        max_distance=0.25 * spacing)
-    seconds = time.perf_counter() - clock
+    sampled = sample_scan_texture(layout, registered, scan.vertices, scan.triangles,
+                                  scan.corner_uv.reshape(-1, 2),
+                                  np.arange(scan.triangles.size).reshape(-1, 3), scan.image,
+                                  valid=valid,
+                                  coordinate_region=vertex_mask_texels(layout, source.eyes),
+                                  max_distance=0.25 * spacing)
+    sample_seconds = time.perf_counter() - clock
+    approximation, fit_seconds = approximation_texture(models, case, sampled, args.size)
+    clock = time.perf_counter()
+    result = complete_texture(sampled, approximation)
+    seconds = sample_seconds + time.perf_counter() - clock
     baked, bake_seconds = bake(scan, registered, source, args.size, 0.5 * spacing)
     scores = {"case": case.name, "correspondence": method, "seconds": seconds,
-              "bake_seconds": bake_seconds}
+              "bake_seconds": bake_seconds, "model_fit_seconds": fit_seconds}
     for label, mask in (("covered", result.warped), ("recovered", result.recovered),
                         ("filled", result.filled)):
         scores[f"psnr_{label}"], scores[f"ssim_{label}"] = region_scores(truth, result.texture, mask)
     if approximation is not None:
-        scores["psnr_filled_plain"] = region_scores(truth, first.texture, first.filled)[0]
+        plain = complete_texture(sampled)
+        scores["psnr_filled_plain"] = region_scores(truth, plain.texture, plain.filled)[0]
     scores["bake_psnr_covered"], scores["bake_ssim_covered"] = region_scores(truth, baked,
                                                                              result.warped)
     save_images(case.name, ours=result.texture, bake=baked, truth=truth)
@@ -375,7 +382,8 @@ def sources_and_cases(args, rng):
 
 def print_table(rows):
     keys = ("psnr_covered", "ssim_covered", "bake_psnr_covered", "bake_ssim_covered",
-            "psnr_recovered", "psnr_filled", "psnr_filled_plain", "seconds", "bake_seconds")
+            "psnr_recovered", "psnr_filled", "psnr_filled_plain", "seconds", "bake_seconds",
+            "model_fit_seconds")
     print(f"{'case':<16} {'corr.':<13}" + "".join(f"{k:>19}" for k in keys))
     for row in rows:
         print(f"{row['case']:<16} {row['correspondence']:<13}"

@@ -29,6 +29,9 @@ from skimage.transform import resize
 DEFAULT_SWEEPS = 12
 """Jacobi sweeps of the Laplace equation per pyramid level."""
 
+DENSE_FRACTION = 0.2
+"""Above this fraction of free texels a level is relaxed with whole-image operations."""
+
 
 def push_pull(image, known, approximation=None, sweeps=DEFAULT_SWEEPS):
     """Fill the unknown texels of ``image`` by push-pull diffusion.
@@ -110,13 +113,31 @@ def _upsample(values, shape):
 
 
 def _relax(values, fixed, sweeps):
-    """Jacobi sweeps of the 4-neighbour Laplace equation on the texels not ``fixed``."""
-    unknown = ~fixed
-    if not unknown.any():
+    """Jacobi sweeps of the 4-neighbour Laplace equation on the texels not ``fixed``.
+
+    Neighbours past the border are the border texel itself. With few free
+    texels only those are updated, through their flat indices, so the cost
+    follows the size of the holes; otherwise whole shifted images are used.
+    """
+    free = ~fixed
+    if not free.any():
         return values
+    if free.mean() > DENSE_FRACTION:
+        for _ in range(sweeps):
+            padded = np.pad(values, ((1, 1), (1, 1), (0, 0)), mode="edge")
+            mean = 0.25 * (padded[:-2, 1:-1] + padded[2:, 1:-1] + padded[1:-1, :-2]
+                           + padded[1:-1, 2:])
+            values = np.where(free[..., None], mean, values)
+        return values
+    height, width = fixed.shape
+    row, column = np.divmod(np.flatnonzero(free), width)
+    neighbours = [np.maximum(row - 1, 0) * width + column,
+                  np.minimum(row + 1, height - 1) * width + column,
+                  row * width + np.maximum(column - 1, 0),
+                  row * width + np.minimum(column + 1, width - 1)]
+    flat = values.reshape(height * width, -1).copy()
+    index = row * width + column
     for _ in range(sweeps):
-        padded = np.pad(values, ((1, 1), (1, 1), (0, 0)), mode="edge")
-        mean = 0.25 * (padded[:-2, 1:-1] + padded[2:, 1:-1] + padded[1:-1, :-2]
-                       + padded[1:-1, 2:])
-        values = np.where(unknown[..., None], mean, values)
-    return values
+        flat[index] = 0.25 * (flat[neighbours[0]] + flat[neighbours[1]] + flat[neighbours[2]]
+                              + flat[neighbours[3]])
+    return flat.reshape(values.shape)

@@ -40,8 +40,7 @@ from skimage.transform import resize
 
 from .color_transform import ColorTransform, apply_color_transform, fit_color_transform
 from .files import atomic_path
-from .ppca import (PPCAModel, check_ppca_model, fit_ppca, infer, posterior_coefficients,
-                   reconstruct)
+from .ppca import PPCAModel, check_ppca_model, fit_ppca, infer, reconstruct
 
 FORMAT_VERSION = 1
 """Version of the layout written by :func:`save_texture_model`."""
@@ -208,13 +207,14 @@ class TextureFit:
     texture: np.ndarray
 
 
-def fit_texture_and_color(model, target, observed=None, iterations=50, tolerance=1e-10):
+def fit_texture_and_color(model, target, observed=None, iterations=50, tolerance=1e-8):
     """Fit texture coefficients and the colour transform to a target (thesis 4.3).
 
     Minimises ``|| transform(T(beta)) - target ||^2`` (plus the PPCA prior of
     ``beta``) over the observed colours by block coordinate descent: for a
     fixed transform ``(A, a)`` the model is linear in ``beta`` with the
-    transformed components ``A C``, solved as a posterior (eq. 2.7); for a
+    transformed components ``A C``, solved as a posterior (eq. 2.7, through
+    the k x k normal equations); for a
     fixed texture the transform is :func:`fit_color_transform`. Stops when the
     squared error improves by less than ``tolerance`` (relative).
 
@@ -243,10 +243,9 @@ def fit_texture_and_color(model, target, observed=None, iterations=50, tolerance
     coefficients = np.zeros(model.n_components)
     previous = None
     for _ in range(iterations):
-        basis = np.einsum("ij,mjk->mik", transform.matrix, components).reshape(-1,
-                                                                                model.n_components)
-        residual = (wanted - apply_color_transform(mean, transform)).reshape(-1)
-        coefficients = posterior_coefficients(basis, model.ppca.sigma2, residual)
+        basis = np.einsum("ij,mjk->mik", transform.matrix, components)
+        residual = wanted - apply_color_transform(mean, transform)
+        coefficients = _posterior(basis, residual, model.ppca.sigma2)
         texture = mean + np.einsum("mjk,k->mj", components, coefficients)
         transform = fit_color_transform(texture, wanted)
         error = float(np.sum((apply_color_transform(texture, transform) - wanted) ** 2))
@@ -255,6 +254,16 @@ def fit_texture_and_color(model, target, observed=None, iterations=50, tolerance
         previous = error
     return TextureFit(coefficients, transform,
                       apply_color_transform(model.texture(coefficients), transform))
+
+
+def _posterior(basis, residual, sigma2):
+    """``argmin |basis beta - residual|^2 + sigma2 |beta|^2`` through the k x k normal equations.
+
+    ``basis`` is (m, 3, k) and ``residual`` (m, 3); the minimum-norm solution
+    when the system is singular.
+    """
+    gram = np.einsum("mjk,mjl->kl", basis, basis) + sigma2 * np.eye(basis.shape[2])
+    return np.linalg.lstsq(gram, np.einsum("mjk,mj->k", basis, residual), rcond=None)[0]
 
 
 def save_texture_model(path, model, compress=False):

@@ -266,7 +266,8 @@ def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
     nearest = used[nearest.reshape(len(points), -1)]
     start, incident = _vertex_triangles(triangles, len(vertices))
     row, pair_triangle = _gather(start, incident, nearest.ravel())
-    pair_point = row // nearest.shape[1]
+    pairs = np.unique(row // nearest.shape[1] * len(triangles) + pair_triangle)
+    pair_point, pair_triangle = np.divmod(pairs, len(triangles))
     best = np.full(len(points), np.inf)
     triangle = np.full(len(points), -1, dtype=np.int64)
     closest = np.full((len(points), 3), np.nan)
