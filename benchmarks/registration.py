@@ -1,0 +1,340 @@
+"""Registration benchmark: virtual scans of ICT-FaceKit heads with exact ground truth, real scans.
+
+Run ``.venv/bin/python benchmarks/registration.py [--quick] [--peer-scans N]``.
+
+Synthetic part: ICT-FaceKit heads of random identities (all 100 identity
+modes) with neutral and the six basic expressions composed from ICT
+blendshapes are scanned by the virtual range scanner
+(:mod:`facemorph_addon.synthetic.scanner`: three views, occlusion holes,
+noise, outlier blobs, cropping, random pose and units). The template is the
+ICT neutral face region (vertices 0..9408, cm) and the prior model only its
+first 20 identity modes without expressions, so no test face is in the
+model. Errors are against the scanner's exact ground truth, in mm, on the
+whole face region (visible and occluded vertices).
+
+The peer, ``trimesh.registration.nricp_amberg``, gets the same template,
+scans and landmarks, after the same landmark similarity (it cannot undo a
+change of units or a large rotation by itself); its ``distance_threshold``
+is chosen on the first scans from a grid and kept for all.
+
+Real part: MeshMonk ``DemoFace_10K.obj`` (5 landmarks) and menpo3d
+``james.obj`` (68 landmarks; aligned with the thesis's 5, the other 63 are
+compared with the registered ICT landmark vertices). PNG renders of input,
+result and distance heatmap go to ``out/benchmarks/``.
+
+The last line printed is one JSON object with the summary.
+"""
+
+import argparse
+import json
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import skimage.io
+import trimesh
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from facemorph_addon.alignment import align_landmarks  # noqa: E402
+from facemorph_addon.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
+from facemorph_addon.mesh import triangulate, vertex_normals  # noqa: E402
+from facemorph_addon.raster import interpolate, rasterize  # noqa: E402
+from facemorph_addon.registration import (Reference, RegistrationError,  # noqa: E402
+                                          prepare, register)
+from facemorph_addon.registration_quality import surface_distances  # noqa: E402
+from facemorph_addon.shape_import import model_from_ict  # noqa: E402
+from facemorph_addon.synthetic.scanner import ScannerSettings, virtual_scan  # noqa: E402
+
+DATA = ROOT.parent / "shared" / "data"
+OUT = ROOT / "out" / "benchmarks"
+
+THESIS_LANDMARKS = {"eye_inner_right": 39, "eye_inner_left": 42, "nose_tip": 30,
+                    "mouth_corner_right": 48, "mouth_corner_left": 54}
+"""The five landmarks (Multi-PIE 68 indices): inner eye corners, nose tip, mouth corners."""
+
+EXPRESSIONS = {
+    "neutral": {},
+    "joy": {"mouthSmile_L": 0.9, "mouthSmile_R": 0.9, "cheekSquint_L": 0.5,
+            "cheekSquint_R": 0.5, "eyeSquint_L": 0.3, "eyeSquint_R": 0.3},
+    "surprise": {"jawOpen": 0.6, "browInnerUp_L": 0.8, "browInnerUp_R": 0.8,
+                 "browOuterUp_L": 0.8, "browOuterUp_R": 0.8, "eyeWide_L": 0.6,
+                 "eyeWide_R": 0.6},
+    "anger": {"browDown_L": 0.9, "browDown_R": 0.9, "eyeSquint_L": 0.4, "eyeSquint_R": 0.4,
+              "noseSneer_L": 0.4, "noseSneer_R": 0.4, "mouthPress_L": 0.5,
+              "mouthPress_R": 0.5},
+    "sadness": {"browInnerUp_L": 0.7, "browInnerUp_R": 0.7, "mouthFrown_L": 0.7,
+                "mouthFrown_R": 0.7, "mouthShrugLower": 0.3},
+    "disgust": {"noseSneer_L": 0.8, "noseSneer_R": 0.8, "mouthUpperUp_L": 0.6,
+                "mouthUpperUp_R": 0.6, "browDown_L": 0.4, "browDown_R": 0.4,
+                "cheekSquint_L": 0.3, "cheekSquint_R": 0.3},
+    "fear": {"browInnerUp_L": 0.8, "browInnerUp_R": 0.8, "eyeWide_L": 0.7, "eyeWide_R": 0.7,
+             "mouthStretch_L": 0.6, "mouthStretch_R": 0.6, "jawOpen": 0.2},
+}
+
+JAMES_TO_IBUG = (list(range(17)) + list(range(29, 34)) + list(range(43, 48)) + list(range(34, 43))
+                 + list(range(17, 23)) + list(range(23, 29)) + list(range(48, 68)))
+"""james.ljson lists jaw, left eye, right eye, left brow, nose, right brow, mouth: row i of
+``points[JAMES_TO_IBUG]`` is the standard (Multi-PIE / iBUG) landmark i."""
+
+PEER_THRESHOLDS = (0.25, 0.5, 1.0, 2.0)
+"""Candidate ``distance_threshold`` values of the peer, template units (cm)."""
+
+MM_PER_CM = 10.0
+
+
+def scan_plan(count, identities):
+    """(identity, expression) pairs: every identity neutral once, expressions cycled."""
+    names = [name for name in EXPRESSIONS if name != "neutral"]
+    plan, index = [], 0
+    for identity in range(identities):
+        plan.append((identity, "neutral"))
+    while len(plan) < count:
+        plan.append((index % identities, names[index % len(names)]))
+        index += 1
+    return plan[:count]
+
+
+def summary(values):
+    """Mean, median and 95th percentile of finite values."""
+    values = np.asarray(values, dtype=np.float64)
+    values = values[np.isfinite(values)]
+    return {"mean": float(values.mean()), "median": float(np.median(values)),
+            "p95": float(np.percentile(values, 95))}
+
+
+def make_scans(ict, plan, seed):
+    """Virtual scans of ICT heads; returns a list of (label, expression, VirtualScan)."""
+    rng = np.random.default_rng(seed)
+    weights = rng.standard_normal((max(identity for identity, _ in plan) + 1, 100))
+    landmarks = {name: int(ict.landmarks_multipie68[i]) for name, i in THESIS_LANDMARKS.items()}
+    scans = []
+    for number, (identity, expression) in enumerate(plan):
+        head = ict.head(weights[identity], EXPRESSIONS[expression])
+        scan = virtual_scan(head, ict.faces, landmarks, ScannerSettings(), seed=seed + number,
+                            source_units="cm")
+        scans.append((f"id{identity:02d}-{expression}", expression, scan))
+    return scans
+
+
+def scan_errors(vertices, scan, ict):
+    """Correspondence and landmark errors (mm) of registered vertices in scan coordinates."""
+    to_mm = MM_PER_CM / scan.scale
+    truth = scan.truth[:FACE_VERTEX_COUNT]
+    error = np.linalg.norm(vertices - truth, axis=1) * to_mm
+    landmarks = ict.landmarks_multipie68[ict.landmarks_multipie68 < FACE_VERTEX_COUNT]
+    return error, float(error[landmarks].mean())
+
+
+def run_ours(reference, setup, scan, ict):
+    """Register one virtual scan with facemorph; returns a metrics dict."""
+    start, cpu = time.perf_counter(), time.process_time()
+    result = register(scan.vertices, scan.faces, scan.landmarks, reference, setup=setup)
+    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
+    error, landmark_error = scan_errors(result.vertices, scan, ict)
+    to_mm = MM_PER_CM / scan.scale
+    finite_lower = result.caricature_lower[np.isfinite(result.caricature_lower)]
+    finite_upper = result.caricature_upper[np.isfinite(result.caricature_upper)]
+    return {"error": summary(error), "visible_error": summary(error[scan.visible[:FACE_VERTEX_COUNT]]),
+            "surface_mm": float(np.nanmean(result.distance) * to_mm),
+            "landmark_mm": landmark_error, "no_data": float(result.no_data.mean()),
+            "smoothness": float(np.nanmean(result.smoothness)),
+            "caricature_lower_median": float(np.median(finite_lower)) if len(finite_lower) else None,
+            "caricature_upper_median": float(np.median(finite_upper)) if len(finite_upper) else None,
+            "seconds": seconds, "cpu_seconds": cpu, "scan_vertices": int(len(scan.vertices))}
+
+
+def run_peer(reference, scan, ict, threshold):
+    """nricp_amberg on the same inputs after the same landmark similarity; metrics dict."""
+    start, cpu = time.perf_counter(), time.process_time()
+    names = sorted(scan.landmarks)
+    fit = align_landmarks(scan.landmarks, {name: reference.vertices[reference.landmarks[name]]
+                                           for name in names})
+    target = trimesh.Trimesh(fit.transform.apply(scan.vertices), scan.faces, process=False)
+    source = trimesh.Trimesh(reference.vertices, triangulate(reference.faces), process=False)
+    indices = np.array([reference.landmarks[name] for name in fit.names])
+    positions = fit.transform.apply(np.stack([scan.landmarks[name] for name in fit.names]))
+    registered = trimesh.registration.nricp_amberg(source, target, source_landmarks=indices,
+                                                   target_positions=positions,
+                                                   distance_threshold=threshold)
+    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
+    vertices = fit.transform.inverse().apply(registered)
+    error, landmark_error = scan_errors(vertices, scan, ict)
+    return {"error": summary(error), "landmark_mm": landmark_error, "seconds": seconds,
+            "cpu_seconds": cpu, "surface_mm": float(np.nanmean(surface_distances(vertices, scan.vertices, scan.faces))
+                                * MM_PER_CM / scan.scale)}
+
+
+def render(vertices, faces, values=None, size=400, value_max=None):
+    """Orthographic z-buffer render (RGB uint8) looking along -z, Lambert shaded or a heatmap."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    triangles = triangulate(faces)
+    low, high = vertices[:, :2].min(axis=0), vertices[:, :2].max(axis=0)
+    scale = (size - 8) / (high - low).max()
+    xy = np.stack([(vertices[:, 0] - low[0]) * scale + 4,
+                   (high[1] - vertices[:, 1]) * scale + 4], axis=1)
+    raster = rasterize(xy[triangles], -vertices[triangles, 2], (size, size), keep="nearest")
+    shade = interpolate(raster, vertex_normals(vertices, triangles) @ np.array([0.3, 0.3, 0.9]),
+                        triangles, fill=0.0)
+    shade = np.clip(shade, 0.1, 1.0)[..., None]
+    if values is None:
+        colour = np.ones(3) * shade
+    else:
+        level = np.clip(interpolate(raster, np.nan_to_num(values, nan=0.0), triangles,
+                                    fill=0.0) / value_max, 0, 1)[..., None]
+        colour = (level * np.array([1.0, 0.1, 0.0]) + (1 - level) * np.array([0.1, 0.4, 1.0]))
+        colour = colour * (0.4 + 0.6 * shade)
+    colour[~raster.covered] = 0.0
+    return (np.clip(colour, 0, 1) * 255).astype(np.uint8)
+
+
+def save_renders(label, scan_vertices, scan_faces, result, reference, to_mm):
+    """Input, result and distance-heatmap PNGs in the template's front view."""
+    view = result.alignment.transform.apply
+    OUT.mkdir(parents=True, exist_ok=True)
+    skimage.io.imsave(OUT / f"{label}_input.png", render(view(scan_vertices), scan_faces),
+                      check_contrast=False)
+    skimage.io.imsave(OUT / f"{label}_result.png", render(view(result.vertices), reference.faces),
+                      check_contrast=False)
+    skimage.io.imsave(OUT / f"{label}_distance.png",
+                      render(view(result.vertices), reference.faces, result.distance * to_mm,
+                             value_max=2.0), check_contrast=False)
+
+
+def real_scans(reference, setup, ict, demoface=True):
+    """MeshMonk DemoFace and menpo3d james: surface distance and, for james, 63 landmarks."""
+    report = {"demoface": demoface_scan(reference, setup)} if demoface else {}
+    report["james"] = james_scan(reference, setup, ict)
+    return report
+
+
+def demoface_scan(reference, setup):
+    """MeshMonk DemoFace_10K (mm, 5 landmarks): surface distance of the result."""
+    demo = trimesh.load(DATA / "meshmonk" / "DemoFace_10K.obj", process=False, force="mesh")
+    points = np.loadtxt(DATA / "meshmonk" / "DemoFaceLandmarks.csv", delimiter=",")
+    landmarks = dict(zip(THESIS_LANDMARKS, points))
+    start = time.perf_counter()
+    result = register(demo.vertices, demo.faces, landmarks, reference, setup=setup,
+                      name="DemoFace_10K")
+    save_renders("demoface", demo.vertices, demo.faces, result, reference, 1.0)
+    return {"surface_mm": summary(result.distance), "no_data": float(result.no_data.mean()),
+            "seconds": time.perf_counter() - start}
+
+
+def james_scan(reference, setup, ict):
+    """menpo3d james: surface distance and the error of the 63 landmarks not used to align."""
+    james = trimesh.load(DATA / "menpo3d-james" / "james.obj", process=False, force="mesh")
+    ljson = json.loads((DATA / "menpo3d-james" / "james.ljson").read_text())
+    points = np.asarray(ljson["groups"]["LJSON"]["landmarks"]["points"],
+                        dtype=np.float64)[JAMES_TO_IBUG]
+    landmarks = {name: points[i] for name, i in THESIS_LANDMARKS.items()}
+    start = time.perf_counter()
+    result = register(james.vertices, james.faces, landmarks, reference, setup=setup,
+                      name="james")
+    to_mm = result.alignment.transform.scale * MM_PER_CM
+    others = [i for i in range(68) if i not in THESIS_LANDMARKS.values()
+              and ict.landmarks_multipie68[i] < FACE_VERTEX_COUNT]
+    registered = result.vertices[ict.landmarks_multipie68[others]]
+    landmark_error = np.linalg.norm(registered - points[others], axis=1) * to_mm
+    save_renders("james", james.vertices, james.faces, result, reference, to_mm)
+    return {"surface_mm": summary(result.distance * to_mm),
+            "landmarks_63_mm": summary(landmark_error), "no_data": float(result.no_data.mean()),
+            "seconds": time.perf_counter() - start,
+            "note": "mm assume the head has ICT-FaceKit's size (scan units unknown)"}
+
+
+def tune_peer(reference, scans, ict):
+    """The peer's distance_threshold with the lowest mean error on the given scans."""
+    scores = {}
+    for threshold in PEER_THRESHOLDS:
+        runs = [run_peer(reference, scan, ict, threshold) for _, _, scan in scans]
+        scores[threshold] = float(np.mean([run["error"]["mean"] for run in runs]))
+        print(f"peer tuning: distance_threshold {threshold} cm -> mean {scores[threshold]:.3f} mm",
+              flush=True)
+    return min(scores, key=scores.get), scores
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="3 scans, peer on 1 without tuning, james only")
+    parser.add_argument("--scans", type=int, default=35)
+    parser.add_argument("--identities", type=int, default=12)
+    parser.add_argument("--peer-scans", type=int, default=None,
+                        help="scans the peer runs on (default 10; 1 with --quick)")
+    parser.add_argument("--seed", type=int, default=2006)
+    args = parser.parse_args()
+    count, identities = (3, 2) if args.quick else (args.scans, args.identities)
+    peer_count = args.peer_scans if args.peer_scans is not None else (1 if args.quick else 10)
+    ict = load_ict_facekit(DATA / "ict-facekit")
+    landmarks = {name: int(ict.landmarks_multipie68[i]) for name, i in THESIS_LANDMARKS.items()}
+    reference = Reference.from_mesh(ict.neutral[:FACE_VERTEX_COUNT], ict.face_faces(), landmarks,
+                                    name="ICT neutral face")
+    model = model_from_ict(ict, n_identity=20, units="cm")
+    model.expression = None
+    setup = prepare(reference, model)
+    scans = make_scans(ict, scan_plan(count, identities), args.seed)
+    rows = []
+    print(f"{'scan':<18} {'verts':>6} {'mean':>6} {'med':>6} {'p95':>6} {'vis':>6} {'surf':>6} "
+          f"{'lmk':>6} {'nodata':>6} {'smooth':>6} {'s':>5} {'cpu':>5}", flush=True)
+    for label, expression, scan in scans:
+        try:
+            metrics = run_ours(reference, setup, scan, ict)
+        except RegistrationError as error:
+            print(f"{label:<18} refused: {error}", flush=True)
+            continue
+        rows.append((label, expression, metrics))
+        e = metrics["error"]
+        print(f"{label:<18} {metrics['scan_vertices']:>6} {e['mean']:6.2f} {e['median']:6.2f} "
+              f"{e['p95']:6.2f} {metrics['visible_error']['mean']:6.2f} "
+              f"{metrics['surface_mm']:6.3f} {metrics['landmark_mm']:6.2f} "
+              f"{metrics['no_data']:6.2f} {metrics['smoothness']:6.3f} {metrics['seconds']:5.1f} "
+              f"{metrics['cpu_seconds']:5.1f}",
+              flush=True)
+    threshold, tuning = (1.0, {}) if args.quick else tune_peer(reference, scans[:2], ict)
+    peer = []
+    for label, _, scan in scans[:peer_count]:
+        run = run_peer(reference, scan, ict, threshold)
+        peer.append(run)
+        print(f"peer {label:<13} mean {run['error']['mean']:6.2f} p95 {run['error']['p95']:6.2f} "
+              f"surf {run['surface_mm']:6.3f} lmk {run['landmark_mm']:6.2f} "
+              f"{run['seconds']:6.1f} s ({run['cpu_seconds']:.1f} cpu)", flush=True)
+    ours_on_peer = [metrics for label, _, metrics in rows[:peer_count]]
+    real = real_scans(reference, setup, ict, demoface=not args.quick)
+    for name, values in real.items():
+        print(name, json.dumps(values), flush=True)
+
+    def overall(selected, key):
+        return float(np.mean([metrics["error"][key] for _, _, metrics in selected]))
+
+    expressive = [row for row in rows if row[1] != "neutral"]
+    print(f"overall ours: mean {overall(rows, 'mean'):.3f} mm, median "
+          f"{overall(rows, 'median'):.3f}, p95 {overall(rows, 'p95'):.3f}; expressions mean "
+          f"{overall(expressive, 'mean'):.3f}; neutral mean "
+          f"{overall([r for r in rows if r[1] == 'neutral'], 'mean'):.3f}", flush=True)
+    print(f"ours on the peer's scans: mean "
+          f"{np.mean([m['error']['mean'] for m in ours_on_peer]):.3f} mm, "
+          f"{np.mean([m['seconds'] for m in ours_on_peer]):.2f} s; peer (threshold {threshold} cm"
+          f", tuning {tuning}): mean {np.mean([p['error']['mean'] for p in peer]):.3f} mm, "
+          f"{np.mean([p['seconds'] for p in peer]):.2f} s", flush=True)
+    result = {
+        "mean_mm": overall(rows, "mean"),
+        "p95_mm": overall(rows, "p95"),
+        "expr_mean_mm": overall(expressive, "mean"),
+        "surface_mm": float(np.mean([m["surface_mm"] for _, _, m in rows])),
+        "seconds_per_scan": float(np.mean([m["seconds"] for _, _, m in rows])),
+        "cpu_seconds_per_scan": float(np.mean([m["cpu_seconds"] for _, _, m in rows])),
+        "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "peer_mean_mm": float(np.mean([p["error"]["mean"] for p in peer])),
+        "peer_seconds_per_scan": float(np.mean([p["seconds"] for p in peer])),
+        "peer_cpu_seconds_per_scan": float(np.mean([p["cpu_seconds"] for p in peer])),
+        "james_lmk_mm": real["james"]["landmarks_63_mm"]["mean"],
+    }
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
