@@ -23,10 +23,11 @@ are rasterized in their own UV space, the reference's seams need no care.
 
 The scan's seams do: a point on a scan seam has one texture coordinate per
 side, and a reference triangle straddling the seam has corners on both. Such
-triangles are recognised because their corner coordinates disagree with the
-affine uv map of the scan triangle under one corner; each of their texels is
-then located on the scan on its own (closest point of the texel's 3D point on
-the registered surface), which puts it on the right side of the seam.
+triangles are recognised because their scan uv edges are much longer than
+the affine uv map of the scan triangle under one corner predicts; each of
+their texels is then located on the scan on its own (closest point of the
+texel's 3D point on the registered surface), which puts it on the right side
+of the seam.
 
 Lengths are in the scan's units; colours in the image's, as floats (uint8
 and uint16 images are scaled to [0, 1]).
@@ -46,11 +47,11 @@ from .surface_distance import closest_point_on_triangles
 DEFAULT_TEXTURE_SIZE = 1024
 """Side of the registered texture, texels (the thesis tool's ``--tsize``)."""
 
-NEAREST_VERTICES = 8
+NEAREST_VERTICES = 4
 """Nearest scan vertices whose triangles are searched for a closest point."""
 
-SEAM_CONSISTENCY = 0.5
-"""Relative uv mismatch above which a reference triangle is taken to straddle a scan seam."""
+SEAM_STRETCH = 4.0
+"""uv edge length, in predicted lengths, above which a triangle is taken to straddle a scan seam."""
 
 
 @dataclass(frozen=True)
@@ -306,7 +307,7 @@ def triangle_barycentric(points, corners):
 
 
 def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces, scan_uv,
-                             scan_uv_faces, consistency=SEAM_CONSISTENCY, max_distance=np.inf):
+                             scan_uv_faces, stretch=SEAM_STRETCH, max_distance=np.inf):
     """Scan texture coordinate of every reference texel whose triangle lies on the scan.
 
     Parameters
@@ -323,11 +324,12 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     scan_uv : array_like, shape (q, 2)
     scan_uv_faces : array_like, shape like ``scan_faces``
         Indices into ``scan_uv`` per corner.
-    consistency : float
-        A triangle is interpolated from its corners when their coordinates
-        agree, within this fraction of the uv edge length, with the affine
-        map of the scan triangle under its first corner; otherwise (it
-        straddles a scan seam) each of its texels is located on its own.
+    stretch : float
+        A triangle is interpolated from its corners unless one of its scan uv
+        edges is longer than ``stretch`` times the length predicted by the
+        affine uv map of the scan triangle under its first corner; such a
+        triangle straddles a scan seam, and each of its texels is located on
+        its own.
     max_distance : float
         Texels located on their own farther than this from the scan (scan
         units) stay uncovered.
@@ -348,7 +350,7 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     whole = located.located[triangles].all(axis=1)
     smooth = whole & _consistent(points[triangles], vertex_uv[triangles],
                                  located.triangle[triangles[:, 0]], scan_vertices,
-                                 scan_triangles, scan_uv, scan_uv_triangles, consistency)
+                                 scan_triangles, scan_uv, scan_uv_triangles, stretch)
     raster = layout.raster
     texel_triangle = np.maximum(raster.triangle, 0)
     texel_uv = interpolate(raster, np.where(smooth[:, None, None], vertex_uv[triangles], np.nan))
@@ -372,8 +374,15 @@ def _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles):
 
 
 def _consistent(corner_points, corner_uv, anchor, scan_vertices, scan_triangles, scan_uv,
-                scan_uv_triangles, consistency):
-    """Triangles (t,) whose corner coordinates follow the affine uv map of the anchor triangle."""
+                scan_uv_triangles, stretch):
+    """Triangles (t,) whose uv edges are at most ``stretch`` times the anchor map's prediction.
+
+    The prediction maps the triangle's 3D edges from its first corner through
+    the affine uv map of the scan triangle under that corner. Lengths, not
+    vectors, are compared: on irregular scans the neighbouring triangles'
+    maps differ in direction far more than in scale, while a seam jump is
+    many triangles long.
+    """
     anchor = np.maximum(anchor, 0)
     corners = scan_vertices[scan_triangles[anchor]]
     corner_scan_uv = scan_uv[scan_uv_triangles[anchor]]
@@ -382,12 +391,10 @@ def _consistent(corner_points, corner_uv, anchor, scan_vertices, scan_triangles,
                          corner_scan_uv[:, 2] - corner_scan_uv[:, 0]], axis=2)
     jacobian = np.einsum("tij,tjk->tik", uv_edges, np.linalg.pinv(edges))
     offsets = corner_points[:, 1:] - corner_points[:, :1]
-    predicted = np.einsum("tij,tcj->tci", jacobian, offsets)
-    actual = corner_uv[:, 1:] - corner_uv[:, :1]
-    error = np.linalg.norm(actual - predicted, axis=2)
-    scale = np.linalg.norm(predicted, axis=2).max(axis=1, keepdims=True)
+    predicted = np.linalg.norm(np.einsum("tij,tcj->tci", jacobian, offsets), axis=2)
+    actual = np.linalg.norm(corner_uv[:, 1:] - corner_uv[:, :1], axis=2)
     with np.errstate(invalid="ignore"):
-        return np.all(error <= consistency * scale + 1e-12, axis=1)
+        return actual.max(axis=1) <= stretch * predicted.max(axis=1) + 1e-12
 
 
 def _locate_texels(raster, texels, points, triangles, scan_vertices, scan_triangles, scan_uv,
