@@ -252,12 +252,12 @@ def truth_texture(layout, case):
     return case.field(np.nan_to_num(texture_points(layout, case.truth)))
 
 
-def correspond(source, case, scan, reference, use_registration):
-    """Registered vertices, their validity and the method used."""
-    if use_registration and source.landmarks:
+def correspond(case, scan, reference, method):
+    """Registered vertices, their validity (None: all) and the method actually used."""
+    if method == "registration":
         try:
             result = register(scan.vertices, scan.triangles, scan.landmarks, reference)
-            return result.vertices, ~result.no_data, "registration"
+            return result.vertices, ~result.no_data, method
         except RegistrationError as error:
             print(f"  {case.name}: registration refused ({error}); ground truth used")
     return case.truth, None, "ground truth"
@@ -288,11 +288,12 @@ def resize_image(image, size):
     return resize(image, (size, size, image.shape[2]), order=1, anti_aliasing=True)
 
 
-def facefuns_models(cases):
-    """For each facefuns case, a texture model of the other composites."""
-    textures = np.stack([resize_image(case.image, MODEL_SIZE) for case in cases])
-    return {case.name: fit_texture_model(np.delete(textures, i, axis=0))
-            for i, case in enumerate(cases)}
+def facefuns_models(cases, modelled):
+    """For each modelled facefuns case, a texture model of the other composites."""
+    textures = {case.name: resize_image(case.image, MODEL_SIZE) for case in cases}
+    return {case.name: fit_texture_model(np.stack([t for name, t in textures.items()
+                                                   if name != case.name]))
+            for case in modelled}
 
 
 def bake(scan, registered, source, size, extrusion):
@@ -328,9 +329,8 @@ def save_images(name, **images):
                   (np.clip(np.nan_to_num(image), 0, 1) * 255).astype(np.uint8), check_contrast=False)
 
 
-def run_case(source, case, layout, reference, models, args):
-    scan = make_scan(source, case, args.scan_size)
-    registered, valid, method = correspond(source, case, scan, reference, args.registration)
+def run_case(source, case, scan, layout, reference, models, method, args):
+    registered, valid, method = correspond(case, scan, reference, method)
     spacing = median_edge(case.truth, source.faces)
     truth = truth_texture(layout, case)
     clock = time.perf_counter()
@@ -339,7 +339,7 @@ def run_case(source, case, layout, reference, models, args):
                                   np.arange(scan.triangles.size).reshape(-1, 3), scan.image,
                                   valid=valid,
                                   coordinate_region=vertex_mask_texels(layout, source.eyes),
-                                  max_distance=0.25 * spacing)
+                                  max_distance=0.25 * spacing, normal_cos=0.0)
     sample_seconds = time.perf_counter() - clock
     approximation, fit_seconds = approximation_texture(models, case, sampled, args.size)
     clock = time.perf_counter()
@@ -356,7 +356,8 @@ def run_case(source, case, layout, reference, models, args):
         scores["psnr_filled_plain"] = region_scores(truth, plain.texture, plain.filled)[0]
     scores["bake_psnr_covered"], scores["bake_ssim_covered"] = region_scores(truth, baked,
                                                                              result.warped)
-    save_images(case.name, ours=result.texture, bake=baked, truth=truth)
+    save_images(f"{case.name}_{method.replace(' ', '_')}", ours=result.texture, bake=baked,
+                truth=truth)
     return scores
 
 
@@ -391,35 +392,51 @@ def print_table(rows):
 
 
 def summary(rows):
-    mean = lambda key: float(np.nanmean([row.get(key, np.nan) for row in rows]))
-    return {key: round(mean(key), 3) for key in
-            ("psnr_covered", "psnr_filled", "ssim_covered", "seconds", "bake_psnr_covered",
-             "bake_seconds", "psnr_recovered", "ssim_filled", "bake_ssim_covered")}
+    """The JSON summary: means over all scans, then per correspondence method."""
+    def mean(key, selected):
+        values = [row.get(key, np.nan) for row in selected]
+        return round(float(np.nanmean(values)), 3) if selected else None
+
+    keys = ("psnr_covered", "psnr_filled", "ssim_covered", "seconds", "bake_psnr_covered",
+            "bake_seconds", "psnr_recovered", "bake_ssim_covered")
+    result = {key: mean(key, rows) for key in keys}
+    for method in ("ground truth", "registration"):
+        selected = [row for row in rows if row["correspondence"] == method]
+        tag = method.replace(" ", "_")
+        for key in ("psnr_covered", "bake_psnr_covered"):
+            result[f"{key}_{tag}"] = mean(key, selected)
+    result["scans"] = len(rows)
+    return result
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="one scan per source, 512^2")
+    parser.add_argument("--quick", action="store_true",
+                        help="one scan per source, 512^2, registration on the synthetic one only")
     parser.add_argument("--size", type=int, default=1024, help="registered texture size")
     parser.add_argument("--scans", type=int, default=3, help="synthetic and ICT scans")
     parser.add_argument("--no-registration", dest="registration", action="store_false",
-                        help="ground-truth correspondence everywhere")
+                        help="ground-truth correspondence only")
     args = parser.parse_args()
     if args.quick:
         args.scans, args.size = 1, 512
     args.scan_size = 2 * args.size
     rng = np.random.default_rng(0)
     rows = []
-    for source, cases in sources_and_cases(args, rng):
-        models = facefuns_models(cases) if source.name == "facefuns" else {}
-        if args.quick:
-            cases = cases[:1]
+    for number, (source, cases) in enumerate(sources_and_cases(args, rng)):
+        chosen = cases[:1] if args.quick else cases
+        models = facefuns_models(cases, chosen) if source.name == "facefuns" else {}
+        methods = ["ground truth"]
+        if args.registration and source.landmarks and not (args.quick and number > 0):
+            methods.append("registration")
         layout = uv_layout(source.uv, source.uv_faces, source.faces, args.size)
         reference = Reference.from_mesh(source.vertices, source.faces, source.landmarks,
                                         source.face_mask) if source.landmarks else None
-        for case in cases:
-            rows.append(run_case(source, case, layout, reference, models, args))
-            print(f"  {case.name}: done ({rows[-1]['correspondence']})", flush=True)
+        for case in chosen:
+            scan = make_scan(source, case, args.scan_size)
+            for method in methods:
+                rows.append(run_case(source, case, scan, layout, reference, models, method, args))
+                print(f"  {case.name}: done ({rows[-1]['correspondence']})", flush=True)
     print_table(rows)
     print(json.dumps(summary(rows)))
 

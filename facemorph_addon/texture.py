@@ -26,6 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .mesh import vertex_normals
 from .push_pull import DEFAULT_SWEEPS, push_pull
 from .raster import interpolate
 from .texture_warp import (locate_on_surface, sample_texture, scan_texture_coordinates,
@@ -96,8 +97,10 @@ def fill_texture_coordinates(texel_uv, covered, region, sweeps=DEFAULT_SWEEPS):
 
 def sample_scan_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan_uv_faces, image,
                         *, valid=None, coordinate_region=None, max_distance=np.inf,
-                        sweeps=DEFAULT_SWEEPS):
+                        normal_cos=None, sweeps=DEFAULT_SWEEPS):
     """Steps 1 - 3 of :func:`register_texture`: the texels with colour from the scan.
+
+    Parameters are those of :func:`register_texture` but ``approximation``.
 
     Returns
     -------
@@ -105,15 +108,25 @@ def sample_scan_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan
         ``texture`` is NaN at the texels without colour, ``filled`` marks
         those of the layout, to be filled by :func:`complete_texture`.
     """
-    located = locate_on_surface(points, scan_vertices, scan_faces, valid, max_distance)
+    normals = _registered_normals(layout, points, normal_cos)
+    located = locate_on_surface(points, scan_vertices, scan_faces, valid, max_distance, normals,
+                                normal_cos or 0.0)
     texel_uv, warped = scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
-                                                scan_uv, scan_uv_faces, max_distance=max_distance)
+                                                scan_uv, scan_uv_faces, max_distance=max_distance,
+                                                normals=normals, normal_cos=normal_cos or 0.0)
     recovered = np.zeros_like(warped)
     if coordinate_region is not None:
         texel_uv, recovered = fill_texture_coordinates(texel_uv, warped, coordinate_region, sweeps)
     known = warped | recovered
     return RegisteredTexture(warp_texture(texel_uv, known, image), warped, recovered,
                              layout.inside & ~known, np.where(known[..., None], texel_uv, np.nan))
+
+
+def _registered_normals(layout, points, normal_cos):
+    """Unit vertex normals (n, 3) of the registered surface, or None when not matching normals."""
+    if normal_cos is None:
+        return None
+    return vertex_normals(np.asarray(points, dtype=np.float64), layout.triangles)
 
 
 def complete_texture(sampled, approximation=None, sweeps=DEFAULT_SWEEPS):
@@ -138,7 +151,7 @@ def complete_texture(sampled, approximation=None, sweeps=DEFAULT_SWEEPS):
 
 def register_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan_uv_faces, image, *,
                      valid=None, approximation=None, coordinate_region=None,
-                     max_distance=np.inf, sweeps=DEFAULT_SWEEPS):
+                     max_distance=np.inf, normal_cos=None, sweeps=DEFAULT_SWEEPS):
     """Register the texture of a texture-mapped scan onto the reference map.
 
     Parameters
@@ -166,6 +179,10 @@ def register_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan_uv
     max_distance : float
         Vertices (and seam texels) farther than this from the scan have no
         correspondence, scan units.
+    normal_cos : float, optional
+        Match only scan triangles whose normal is within this cosine of the
+        registered surface's (tells the walls of closed lips apart; both
+        meshes must be oriented alike). None matches regardless of facing.
     sweeps : int
         Push-pull smoothing sweeps per level.
 
@@ -176,7 +193,7 @@ def register_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan_uv
     sampled = sample_scan_texture(layout, points, scan_vertices, scan_faces, scan_uv,
                                   scan_uv_faces, image, valid=valid,
                                   coordinate_region=coordinate_region, max_distance=max_distance,
-                                  sweeps=sweeps)
+                                  normal_cos=normal_cos, sweeps=sweeps)
     return complete_texture(sampled, approximation, sweeps)
 
 

@@ -24,7 +24,8 @@ are rasterized in their own UV space, the reference's seams need no care.
 The scan's seams do: a point on a scan seam has one texture coordinate per
 side, and a reference triangle straddling the seam has corners on both. Such
 triangles are recognised because their scan uv edges are much longer than
-the affine uv map of the scan triangle under one corner predicts; each of
+the affine uv map of the scan triangle under a corner predicts, or because a
+corner sits exactly on a scan vertex with several coordinates; each of
 their texels is then located on the scan on its own (closest point of the
 texel's 3D point on the registered surface), which puts it on the right side
 of the seam.
@@ -40,7 +41,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 from skimage.util import img_as_float
 
-from .mesh import check_faces, check_vertices, triangulate
+from .mesh import check_faces, check_vertices, face_normals, triangulate
 from .raster import interpolate, rasterize
 from .surface_distance import closest_point_on_triangles
 
@@ -197,7 +198,8 @@ def uv_layout(uv, uv_faces, faces, size=DEFAULT_TEXTURE_SIZE):
     return UVLayout(raster, triangulate(faces), uv_triangles, uv)
 
 
-def locate_on_surface(points, vertices, faces, valid=None, max_distance=np.inf):
+def locate_on_surface(points, vertices, faces, valid=None, max_distance=np.inf, normals=None,
+                      normal_cos=0.0):
     """Closest points of ``points`` on a mesh, as triangle and barycentric coordinates.
 
     Parameters
@@ -210,6 +212,12 @@ def locate_on_surface(points, vertices, faces, valid=None, max_distance=np.inf):
         Points to locate (those with a correspondence); all by default.
     max_distance : float
         Points farther than this from the surface are not located.
+    normals : array_like, shape (m, 3), optional
+        Unit normals at the points (e.g. of the registered surface); with
+        them only triangles facing the same way (cosine >= ``normal_cos``)
+        are matched, so the two walls of a thin part (closed lips) are told
+        apart. Both meshes must be oriented alike.
+    normal_cos : float
 
     Returns
     -------
@@ -224,14 +232,16 @@ def locate_on_surface(points, vertices, faces, valid=None, max_distance=np.inf):
     barycentric = np.full((len(points), 3), np.nan)
     distance = np.full(len(points), np.inf)
     if valid.any():
-        found = closest_points(points[valid], vertices, triangles, max_distance=max_distance)
+        facing = None if normals is None else np.asarray(normals, dtype=np.float64)[valid]
+        found = closest_points(points[valid], vertices, triangles, max_distance=max_distance,
+                               normals=facing, normal_cos=normal_cos)
         index = np.flatnonzero(valid)
         triangle[index], barycentric[index], distance[index] = found
     return SurfacePoints(triangle, barycentric, distance)
 
 
 def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
-                   max_distance=np.inf, chunk_size=1 << 20):
+                   max_distance=np.inf, normals=None, normal_cos=0.0, chunk_size=1 << 20):
     """Closest points of ``points`` on the triangles around their nearest vertices.
 
     Each point is matched against the triangles of its ``neighbours``
@@ -249,6 +259,10 @@ def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
     neighbours : int
     max_distance : float
         Points farther than this are not located.
+    normals : ndarray, shape (m, 3), optional
+        Unit normals of the points: only triangles whose unit normal has a
+        cosine >= ``normal_cos`` with it are matched.
+    normal_cos : float
     chunk_size : int
         Maximum (point, triangle) pairs evaluated at once.
 
@@ -269,6 +283,11 @@ def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
     row, pair_triangle = _gather(start, incident, nearest.ravel())
     pairs = np.unique(row // nearest.shape[1] * len(triangles) + pair_triangle)
     pair_point, pair_triangle = np.divmod(pairs, len(triangles))
+    if normals is not None:
+        facing = face_normals(vertices, triangles)
+        facing /= np.maximum(np.linalg.norm(facing, axis=1, keepdims=True), 1e-300)
+        keep = np.einsum("pd,pd->p", facing[pair_triangle], normals[pair_point]) >= normal_cos
+        pair_point, pair_triangle = pair_point[keep], pair_triangle[keep]
     best = np.full(len(points), np.inf)
     triangle = np.full(len(points), -1, dtype=np.int64)
     closest = np.full((len(points), 3), np.nan)
@@ -307,7 +326,8 @@ def triangle_barycentric(points, corners):
 
 
 def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces, scan_uv,
-                             scan_uv_faces, stretch=SEAM_STRETCH, max_distance=np.inf):
+                             scan_uv_faces, stretch=SEAM_STRETCH, max_distance=np.inf,
+                             normals=None, normal_cos=0.0):
     """Scan texture coordinate of every reference texel whose triangle lies on the scan.
 
     Parameters
@@ -327,12 +347,18 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     stretch : float
         A triangle is interpolated from its corners unless one of its scan uv
         edges is longer than ``stretch`` times the length predicted by the
-        affine uv map of the scan triangle under its first corner; such a
-        triangle straddles a scan seam, and each of its texels is located on
-        its own.
+        affine uv map of the scan triangle under one of its corners, or one
+        of its corners lies exactly on a scan vertex with several texture
+        coordinates; such a triangle straddles a scan seam, and each of its
+        texels is located on its own.
     max_distance : float
         Texels located on their own farther than this from the scan (scan
         units) stay uncovered.
+    normals : array_like, shape (n, 3), optional
+        Unit vertex normals of the registered surface; seam texels then match
+        only scan triangles facing within ``normal_cos`` of the interpolated
+        normal (see :func:`locate_on_surface`).
+    normal_cos : float
 
     Returns
     -------
@@ -348,9 +374,10 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     vertex_uv = _surface_uv(located.triangle, located.barycentric, scan_uv, scan_uv_triangles)
     triangles = layout.triangles
     whole = located.located[triangles].all(axis=1)
-    smooth = whole & _consistent(points[triangles], vertex_uv[triangles],
-                                 located.triangle[triangles[:, 0]], scan_vertices,
-                                 scan_triangles, scan_uv, scan_uv_triangles, stretch)
+    on_seam = _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles)
+    smooth = whole & ~on_seam[triangles].any(axis=1) & _consistent(points[triangles], vertex_uv[triangles],
+                                 located.triangle[triangles], scan_vertices, scan_triangles,
+                                 scan_uv, scan_uv_triangles, stretch)
     raster = layout.raster
     texel_triangle = np.maximum(raster.triangle, 0)
     texel_uv = interpolate(raster, np.where(smooth[:, None, None], vertex_uv[triangles], np.nan))
@@ -358,7 +385,7 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     seam = raster.covered & whole[texel_triangle] & ~smooth[texel_triangle]
     if seam.any():
         seam_uv = _locate_texels(raster, seam, points, triangles, scan_vertices, scan_triangles,
-                                 scan_uv, scan_uv_triangles, max_distance)
+                                 scan_uv, scan_uv_triangles, max_distance, normals, normal_cos)
         texel_uv[seam] = seam_uv
         covered[seam] = np.isfinite(seam_uv).all(axis=1)
     texel_uv[~covered] = np.nan
@@ -373,41 +400,79 @@ def _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles):
     return uv
 
 
-def _consistent(corner_points, corner_uv, anchor, scan_vertices, scan_triangles, scan_uv,
-                scan_uv_triangles, stretch):
-    """Triangles (t,) whose uv edges are at most ``stretch`` times the anchor map's prediction.
+def _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles, tolerance=1e-9):
+    """Located points (m,) lying on a scan vertex that has several texture coordinates.
 
-    The prediction maps the triangle's 3D edges from its first corner through
-    the affine uv map of the scan triangle under that corner. Lengths, not
-    vectors, are compared: on irregular scans the neighbouring triangles'
-    maps differ in direction far more than in scale, while a seam jump is
-    many triangles long.
+    Such a point (a reference vertex on a seam vertex or a pole of the scan)
+    has one texture coordinate per side, and the one its closest triangle
+    gave it may belong to another side than its reference triangles.
     """
-    anchor = np.maximum(anchor, 0)
-    corners = scan_vertices[scan_triangles[anchor]]
-    corner_scan_uv = scan_uv[scan_uv_triangles[anchor]]
+    corner_uv = scan_uv[scan_uv_triangles].reshape(-1, 2)
+    corner_vertex = scan_triangles.ravel()
+    distinct = np.unique(np.column_stack([corner_vertex, corner_uv]), axis=0)
+    seam_vertex = np.bincount(distinct[:, 0].astype(np.int64),
+                              minlength=int(corner_vertex.max()) + 1) > 1
+    hit = np.flatnonzero(located.located)
+    corner = np.argmax(located.barycentric[hit], axis=1)
+    at_vertex = located.barycentric[hit, corner] >= 1.0 - tolerance
+    result = np.zeros(len(located.triangle), dtype=bool)
+    result[hit] = at_vertex & seam_vertex[scan_triangles[located.triangle[hit], corner]]
+    return result
+
+
+def _consistent(corner_points, corner_uv, corner_triangle, scan_vertices, scan_triangles,
+                scan_uv, scan_uv_triangles, stretch):
+    """Triangles (t,) whose uv edges are at most ``stretch`` times every corner map's prediction.
+
+    For each corner in turn, the triangle's 3D edges from that corner are
+    mapped through the affine uv map of the scan triangle under it. Lengths,
+    not vectors, are compared: on irregular scans the neighbouring
+    triangles' maps differ in direction far more than in scale, while a seam
+    jump is many triangles long. Every corner must agree, so that a corner
+    on a degenerate part of the map (a pole, where a tiny piece of surface
+    spans a wide strip of uv) cannot vouch for a jump.
+    """
+    consistent = np.ones(len(corner_points), dtype=bool)
+    for corner in range(3):
+        jacobian = _uv_jacobians(np.maximum(corner_triangle[:, corner], 0), scan_vertices,
+                                 scan_triangles, scan_uv, scan_uv_triangles)
+        offsets = np.delete(corner_points, corner, axis=1) - corner_points[:, corner:corner + 1]
+        predicted = np.linalg.norm(np.einsum("tij,tcj->tci", jacobian, offsets), axis=2)
+        actual = np.linalg.norm(np.delete(corner_uv, corner, axis=1)
+                                - corner_uv[:, corner:corner + 1], axis=2)
+        with np.errstate(invalid="ignore"):
+            consistent &= actual.max(axis=1) <= stretch * predicted.max(axis=1) + 1e-12
+    return consistent
+
+
+def _uv_jacobians(which, scan_vertices, scan_triangles, scan_uv, scan_uv_triangles):
+    """Affine uv maps (k, 2, 3) of scan triangles ``which``: uv offset per 3D offset in their plane."""
+    corners = scan_vertices[scan_triangles[which]]
+    corner_uv = scan_uv[scan_uv_triangles[which]]
     edges = np.stack([corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]], axis=2)
-    uv_edges = np.stack([corner_scan_uv[:, 1] - corner_scan_uv[:, 0],
-                         corner_scan_uv[:, 2] - corner_scan_uv[:, 0]], axis=2)
-    jacobian = np.einsum("tij,tjk->tik", uv_edges, np.linalg.pinv(edges))
-    offsets = corner_points[:, 1:] - corner_points[:, :1]
-    predicted = np.linalg.norm(np.einsum("tij,tcj->tci", jacobian, offsets), axis=2)
-    actual = np.linalg.norm(corner_uv[:, 1:] - corner_uv[:, :1], axis=2)
-    with np.errstate(invalid="ignore"):
-        return actual.max(axis=1) <= stretch * predicted.max(axis=1) + 1e-12
+    uv_edges = np.stack([corner_uv[:, 1] - corner_uv[:, 0], corner_uv[:, 2] - corner_uv[:, 0]],
+                        axis=2)
+    return np.einsum("tij,tjk->tik", uv_edges, np.linalg.pinv(edges))
 
 
 def _locate_texels(raster, texels, points, triangles, scan_vertices, scan_triangles, scan_uv,
-                   scan_uv_triangles, max_distance):
+                   scan_uv_triangles, max_distance, normals, normal_cos):
     """Scan coordinates (m, 2) of the ``texels`` mask, each located on the scan on its own.
 
-    The 3D point of each texel on the registered surface is located with
+    The 3D point (and, with ``normals``, the normalised interpolated normal)
+    of each texel on the registered surface is located with
     :func:`closest_points`.
     """
     owner = triangles[raster.triangle[texels]]
-    texel_points = np.einsum("mc,mcd->md", raster.barycentric[texels], points[owner])
+    weights = raster.barycentric[texels]
+    texel_points = np.einsum("mc,mcd->md", weights, points[owner])
+    texel_normals = None
+    if normals is not None:
+        texel_normals = np.einsum("mc,mcd->md", weights, np.asarray(normals)[owner])
+        texel_normals /= np.maximum(np.linalg.norm(texel_normals, axis=1, keepdims=True), 1e-300)
     triangle, barycentric, _ = closest_points(texel_points, scan_vertices, scan_triangles,
-                                              max_distance=max_distance)
+                                              max_distance=max_distance, normals=texel_normals,
+                                              normal_cos=normal_cos)
     return _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles)
 
 
