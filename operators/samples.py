@@ -149,7 +149,7 @@ def write_reference(folder, closed, opened):
         mesh = mesh_data.new_mesh(Path(filename).stem, to_blender_frame(head.vertices), head.faces,
                                   head.uv, head.uv_faces)
         write_object(mesh, folder / filename)
-    info = {"units": closed.units,
+    info = {"mesh": "head_closed.obj", "units": closed.units,
             "landmarks": {name: int(index) for name, index in closed.landmarks.items()},
             "regions": {name: np.flatnonzero(mask).tolist() for name, mask in closed.regions.items()}}
     write_text_atomic(folder / "reference.json", json.dumps(info) + "\n")

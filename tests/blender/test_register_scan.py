@@ -68,3 +68,13 @@ def test_register_scan_refuses_a_scan_without_landmarks(facemorph, sample_scene)
     with pytest.raises(RuntimeError, match="has 0 landmarks, needs at least 3"):
         bpy.ops.facemorph.register_scan()
     assert "anna_smile_registered" not in bpy.data.objects
+
+
+def test_register_scan_refuses_nan_coordinates(facemorph, sample_scene):
+    _, scan, _ = sample_scene
+    mesh_data = facemorph.operators.mesh_data
+    vertices = mesh_data.mesh_vertices(scan.data)
+    vertices[7] = np.nan
+    mesh_data.set_vertex_coordinates(scan.data, vertices)
+    with pytest.raises(RuntimeError, match="NaN or infinite coordinates"):
+        bpy.ops.facemorph.register_scan()

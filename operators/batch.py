@@ -1,0 +1,230 @@
+"""``blender -b -c facemorph register``: register folders of scans, fault-tolerant.
+
+For each scan file (``.ply`` / ``.obj``) with its landmark file (``<stem>.landmarks.json``
+beside it, or in ``--landmarks DIR``), write into OUTDIR::
+
+    <name>_registered.obj    the reference topology at the registered positions, with UVs
+    <name>_registered.npz    per-vertex no_data, distance, smoothness; per-triangle caricature bounds
+    <name>_registered.json   summary figures; written last, it marks the scan as done
+
+Every file is written atomically. A scan whose ``.json`` exists is skipped (resume after
+a kill); a bad scan is reported and the batch goes on; the exit code is 1 if any failed.
+"""
+
+import json
+import re
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ..facemorph_addon.files import atomic_path, write_text_atomic
+from ..facemorph_addon.landmark_file import read_landmarks
+from ..facemorph_addon.registration import Reference, RegistrationOptions, prepare, register
+from ..facemorph_addon.registration_debug import save_debug_pictures
+from . import mesh_data, model_cache
+from .landmark_tool import REQUIRED_LANDMARKS
+from .progress import progress
+from .registration import BLENDER_UP, FACE_GROUP, REGISTERED_SUFFIX
+
+PARTIAL_PATTERN = ".*.partial.*"
+"""Temporary files of :func:`atomic_path`; left behind only by a killed run."""
+
+
+@dataclass
+class Outcome:
+    """What happened to one scan of the batch."""
+
+    name: str
+    status: str
+    seconds: float = 0.0
+    median_distance: float = float("nan")
+    no_data_percent: float = float("nan")
+    message: str = ""
+
+
+def safe_name(stem):
+    """A file-name-safe version of a scan name (no path separators, no leading dots)."""
+    cleaned = re.sub(r"[^A-Za-z0-9._-]+", "_", stem).lstrip(".")
+    return cleaned or "scan"
+
+
+def unique_names(paths):
+    """Safe output names for scan paths, made unique with a numeric suffix where needed."""
+    names, used = [], set()
+    for path in paths:
+        base = name = safe_name(path.stem)
+        counter = 2
+        while name in used:
+            name, counter = f"{base}_{counter}", counter + 1
+        used.add(name)
+        names.append(name)
+    return names
+
+
+def scan_paths(inputs):
+    """Scan files from files and folders (every .ply / .obj in a folder), in order."""
+    paths = []
+    for item in inputs:
+        item = Path(item)
+        if item.is_dir():
+            paths += sorted(p for p in item.iterdir() if p.suffix.lower() in mesh_data.MESH_SUFFIXES)
+        else:
+            paths.append(item)
+    return paths
+
+
+def read_reference_file(path):
+    """``(Reference, units)`` from a reference JSON file.
+
+    The file names its mesh (``"mesh"``, relative to the file), ``"landmarks"``
+    (name -> vertex index), ``"units"`` and ``"regions"`` (name -> vertex indices; the
+    ``face`` region is registered). ``samples/reference/reference.json`` is one.
+    """
+    path = Path(path)
+    try:
+        info = json.loads(path.read_text(encoding="utf-8"))
+        mesh_path = path.parent / info["mesh"]
+        stored = {name: int(index) for name, index in info["landmarks"].items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
+        raise ValueError(f"reference file '{path}' is not usable: {error!r}") from error
+    lacking = [name for name in REQUIRED_LANDMARKS if name not in stored]
+    if lacking:
+        raise ValueError(f"reference file '{path}' lacks the landmarks {lacking}")
+    vertices, faces, uv, uv_faces = read_mesh_arrays(mesh_path)
+    face = info.get("regions", {}).get(FACE_GROUP)
+    face_mask = None
+    if face is not None:
+        face_mask = np.zeros(len(vertices), dtype=bool)
+        face_mask[np.asarray(face, dtype=np.int64)] = True
+    reference = Reference.from_mesh(vertices, faces, stored, face_mask, uv=uv, uv_faces=uv_faces,
+                                    up=BLENDER_UP, name=f"reference '{path}'")
+    return reference, str(info.get("units", "reference units"))
+
+
+def read_mesh_arrays(path):
+    """``(vertices, faces, uv, uv_faces)`` of a mesh file; the temporary object is removed."""
+    obj = mesh_data.import_mesh_file(path)
+    mesh = obj.data
+    try:
+        vertices, faces = mesh_data.mesh_vertices(mesh), mesh_data.mesh_faces(mesh)
+        uv, uv_faces = mesh_data.mesh_uv(mesh)
+    finally:
+        bpy.data.objects.remove(obj)
+        bpy.data.meshes.remove(mesh)
+    return vertices, faces, uv, uv_faces
+
+
+def landmark_path(scan_path, landmark_dir):
+    folder = Path(landmark_dir) if landmark_dir else scan_path.parent
+    return folder / f"{scan_path.stem}.landmarks.json"
+
+
+def output_paths(out_dir, name):
+    stem = Path(out_dir) / f"{name}{REGISTERED_SUFFIX}"
+    return {suffix: stem.with_suffix(suffix) for suffix in (".obj", ".npz", ".json")}
+
+
+def write_result(paths, reference, result, outcome):
+    """Write mesh, measures and (last) the summary of one registered scan, atomically."""
+    mesh = mesh_data.new_mesh(outcome.name, result.vertices, reference.faces, reference.uv, reference.uv_faces)
+    obj = mesh_data.new_object(outcome.name, mesh)
+    try:
+        with atomic_path(paths[".obj"]) as temporary:
+            mesh_data.export_mesh_file(obj, temporary)
+    finally:
+        bpy.data.objects.remove(obj)
+        bpy.data.meshes.remove(mesh)
+    with atomic_path(paths[".npz"]) as temporary:
+        np.savez_compressed(temporary, no_data=result.no_data, distance=result.distance,
+                            smoothness=result.smoothness, caricature_lower=result.caricature_lower,
+                            caricature_upper=result.caricature_upper)
+    summary = {"scan": outcome.name, "seconds": outcome.seconds, "median_distance_reference_units": outcome.median_distance,
+               "no_data_percent": outcome.no_data_percent, "landmark_rms": float(result.alignment.rms),
+               "timings": result.timings, "warnings": list(result.warnings)}
+    write_text_atomic(paths[".json"], json.dumps(summary, indent=1) + "\n")
+
+
+def register_one(path, name, args, reference, model, options, setup):
+    """Register one scan file and write its outputs; return its :class:`Outcome`."""
+    started = time.perf_counter()
+    placed = read_landmarks(landmark_path(path, args.landmarks))
+    vertices, faces, _, _ = read_mesh_arrays(path)
+    result = register(vertices, faces, placed, reference, model, options=options,
+                      name=f"scan '{path}'", setup=setup)
+    with_data = ~result.no_data
+    to_reference_units = result.alignment.transform.scale
+    median = float(np.median(result.distance[with_data])) * to_reference_units if with_data.any() else float("nan")
+    outcome = Outcome(name, "ok", time.perf_counter() - started, median, 100.0 * float(result.no_data.mean()))
+    write_result(output_paths(args.output, name), reference, result, outcome)
+    if result.debug:
+        save_debug_pictures(result.debug, Path(args.output) / "debug", name)
+    return outcome
+
+
+def remove_partial_files(out_dir):
+    """Delete temporary files a killed run left in ``out_dir``."""
+    for stale in Path(out_dir).glob(PARTIAL_PATTERN):
+        stale.unlink()
+
+
+def summary_table(outcomes, units):
+    """The batch summary as text, one row per scan; distances in the reference's ``units``."""
+    rows = [f"{'scan':<32} {'status':<8} {'seconds':>8} {'median dist':>12} {'no data %':>10}  message",
+            f"{'':<32} {'':<8} {'':>8} {f'({units})':>12}"]
+    for o in outcomes:
+        rows.append(f"{o.name:<32} {o.status:<8} {o.seconds:>8.1f} {o.median_distance:>12.4g} "
+                    f"{o.no_data_percent:>10.1f}  {o.message}")
+    counts = {status: sum(o.status == status for o in outcomes) for status in ("ok", "skipped", "failed")}
+    rows.append(f"{len(outcomes)} scans: {counts['ok']} registered, {counts['skipped']} already done, "
+                f"{counts['failed']} failed")
+    return "\n".join(rows)
+
+
+def run(args):
+    out_dir = Path(args.output)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    remove_partial_files(out_dir)
+    reference, units = read_reference_file(args.reference)
+    model = model_cache.load_cached(args.model) if args.model else None
+    options = RegistrationOptions(fsm_low=args.fsm_low, wsmooth=args.wsmooth, norm_cos=args.norm_cos,
+                                  no_rec=args.no_rec, debug=args.debug)
+    setup = prepare(reference, model, options)
+    paths = scan_paths(args.scans)
+    outcomes = []
+    for index, (path, name) in enumerate(zip(paths, unique_names(paths)), start=1):
+        if output_paths(out_dir, name)[".json"].is_file():
+            outcome = Outcome(name, "skipped", message="already registered")
+        else:
+            try:
+                outcome = register_one(path, name, args, reference, model, options, setup)
+            except (ValueError, OSError) as error:
+                outcome = Outcome(name, "failed", message=str(error))
+        outcomes.append(outcome)
+        progress(f"[{index}/{len(paths)}] {name}: {outcome.status}"
+                 + (f" in {outcome.seconds:.1f} s" if outcome.status == "ok" else f" ({outcome.message})"))
+    print(summary_table(outcomes, units), flush=True)
+    return 1 if any(o.status == "failed" for o in outcomes) else 0
+
+
+def add_command(subparsers):
+    defaults = RegistrationOptions()
+    parser = subparsers.add_parser(
+        "register", help="register scans onto a reference (batch, resumable)",
+        description="Register scans onto the reference: one registered mesh, measures and summary "
+                    "per scan in OUTDIR. Done scans are skipped; bad scans are reported and the batch "
+                    "goes on; the exit code is 1 if any scan failed.")
+    parser.add_argument("scans", nargs="+", type=Path, help="scan files or folders of them")
+    parser.add_argument("--reference", type=Path, required=True,
+                        help="reference JSON (mesh, landmarks, regions), e.g. samples/reference/reference.json")
+    parser.add_argument("--model", type=Path, help="face model (.npz) in the reference's topology")
+    parser.add_argument("--landmarks", type=Path, help="folder of <scan>.landmarks.json (default: beside each scan)")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+    parser.add_argument("--fsm-low", type=float, default=defaults.fsm_low)
+    parser.add_argument("--wsmooth", type=float, default=defaults.wsmooth)
+    parser.add_argument("--norm-cos", type=float, default=defaults.norm_cos)
+    parser.add_argument("--no-rec", action="store_true", help="skip the model fit")
+    parser.add_argument("--debug", action="store_true", help="keep the intermediate images")
+    parser.set_defaults(run=run)

@@ -1,0 +1,138 @@
+"""`blender -c facemorph register`: batches with bad scans, resume after SIGKILL, safe names."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+import facemorph_cli
+
+SAMPLES = facemorph_cli.ROOT / "samples"
+REFERENCE = SAMPLES / "reference" / "reference.json"
+
+
+def copy_scan(name, folder, new_name=None, landmarks=True):
+    new_name = new_name or name
+    shutil.copy(SAMPLES / "scans" / f"{name}.ply", folder / f"{new_name}.ply")
+    if landmarks:
+        shutil.copy(SAMPLES / "scans" / f"{name}.landmarks.json", folder / f"{new_name}.landmarks.json")
+
+
+def ascii_ply(path, vertices, faces=()):
+    lines = ["ply", "format ascii 1.0", f"element vertex {len(vertices)}",
+             "property float x", "property float y", "property float z",
+             f"element face {len(faces)}", "property list uchar int vertex_indices", "end_header"]
+    lines += [" ".join(str(v) for v in vertex) for vertex in vertices]
+    lines += [f"3 {a} {b} {c}" for a, b, c in faces]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def nan_scan(folder, facemorph):
+    """A real scan with one vertex at NaN, written by Blender's PLY exporter.
+
+    Blender's PLY importer reads such a vertex as (0, 0, 0), so the batch sees a stray
+    outlier vertex, which registration tolerates: this scan registers.
+    """
+    mesh_data = facemorph.operators.mesh_data
+    obj = mesh_data.import_mesh_file(SAMPLES / "scans" / "anna_smile.ply")
+    vertices = mesh_data.mesh_vertices(obj.data)
+    vertices[100, 1] = np.nan
+    mesh_data.set_vertex_coordinates(obj.data, vertices)
+    mesh_data.export_mesh_file(obj, folder / "nan_vertices.ply")
+    shutil.copy(SAMPLES / "scans" / "anna_smile.landmarks.json", folder / "nan_vertices.landmarks.json")
+
+
+def sphere_scan(folder, facemorph):
+    """A sphere (not a face) with the five landmarks placed where a face would have them."""
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=90.0, segments=96, ring_count=64)
+    obj = bpy.context.active_object
+    facemorph.operators.mesh_data.export_mesh_file(obj, folder / "sphere.ply")
+    info = json.loads(REFERENCE.read_text())
+    names = ["eye_outer_right", "eye_outer_left", "nose_tip", "mouth_corner_right", "mouth_corner_left"]
+    reference_obj = facemorph.operators.mesh_data.import_mesh_file(SAMPLES / "reference" / "head_closed.obj")
+    vertices = facemorph.operators.mesh_data.mesh_vertices(reference_obj.data)
+    points = {n: vertices[info["landmarks"][n]] for n in names}
+    (folder / "sphere.landmarks.json").write_text(json.dumps(
+        {n: (90.0 * p / np.linalg.norm(p)).tolist() for n, p in points.items()}))
+
+
+@pytest.fixture(scope="module")
+def bad_batch(facemorph, tmp_path_factory):
+    """A folder with one good scan and the bad cases, registered once."""
+    folder = tmp_path_factory.mktemp("scans")
+    copy_scan("anna_smile", folder)
+    copy_scan("ben_anger", folder, "no_landmarks", landmarks=False)
+    (folder / "unreadable.ply").write_bytes(os.urandom(4096))
+    shutil.copy(SAMPLES / "scans" / "anna_smile.landmarks.json", folder / "unreadable.landmarks.json")
+    ascii_ply(folder / "no_faces.ply", np.random.default_rng(0).normal(size=(50, 3)))
+    shutil.copy(SAMPLES / "scans" / "anna_smile.landmarks.json", folder / "no_faces.landmarks.json")
+    nan_scan(folder, facemorph)
+    sphere_scan(folder, facemorph)
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    out = tmp_path_factory.mktemp("out")
+    code = facemorph.operators.cli.main(["register", str(folder), "--reference", str(REFERENCE), "-o", str(out)])
+    return folder, out, code, before
+
+
+def test_a_bad_scan_never_stops_the_batch(bad_batch):
+    folder, out, code, before = bad_batch
+    assert code == 1
+    assert sorted(p.name for p in out.iterdir()) == [
+        f"{name}_registered{suffix}" for name in ("anna_smile", "nan_vertices") for suffix in (".json", ".npz", ".obj")]
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+    summary = json.loads((out / "anna_smile_registered.json").read_text())
+    assert summary["median_distance_reference_units"] < 0.5
+
+
+def test_each_failure_is_reported_with_its_reason(facemorph, bad_batch, capsys):
+    folder, out, _, _ = bad_batch
+    code = facemorph.operators.cli.main(["register", str(folder), "--reference", str(REFERENCE), "-o", str(out)])
+    text = capsys.readouterr().out
+    assert code == 1
+    reasons = {"no_landmarks": "landmark file", "unreadable": "could not be read", "no_faces": "has no faces",
+               "sphere": "not a face"}
+    table = {line.split()[0]: line for line in text.splitlines() if line.split() and line.split()[0] in
+             {*reasons, "anna_smile", "nan_vertices"}}
+    assert "skipped" in table["anna_smile"] and "skipped" in table["nan_vertices"]
+    for name, reason in reasons.items():
+        assert "failed" in table[name] and reason in table[name], table[name]
+    assert "6 scans: 0 registered, 2 already done, 4 failed" in text
+
+
+def test_resume_after_sigkill_redoes_no_finished_scan(tmp_path):
+    folder, out = tmp_path / "scans", tmp_path / "out"
+    folder.mkdir()
+    for name in ("anna_neutral", "ben_neutral", "chen_neutral"):
+        copy_scan(name, folder)
+    env = dict(os.environ, FACEMORPH_BLENDER_USER=str(tmp_path / "user"))
+    command = [sys.executable, "-m", "facemorph_cli", "register", str(folder), "--reference", str(REFERENCE),
+               "-o", str(out)]
+    process = subprocess.Popen(command, cwd=facemorph_cli.ROOT, env=env, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while not (out / "anna_neutral_registered.json").exists() and time.time() < deadline:
+        time.sleep(0.2)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    first = (out / "anna_neutral_registered.obj").stat().st_mtime_ns
+    result = subprocess.run(command, cwd=facemorph_cli.ROOT, env=env, capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout[-2000:]
+    assert "anna_neutral: skipped" in result.stdout
+    assert (out / "anna_neutral_registered.obj").stat().st_mtime_ns == first
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
+    assert len(list(out.glob("*_registered.json"))) == 3
+
+
+def test_output_names_cannot_leave_the_output_folder(facemorph):
+    batch = facemorph.operators.batch
+    assert batch.safe_name("../x") == "_x"
+    assert batch.safe_name("..") == "scan"
+    assert batch.unique_names([Path("a/s.ply"), Path("b/s.ply")]) == ["s", "s_2"]
