@@ -152,6 +152,10 @@ class RegistrationOptions:
         Least fraction of the face region with data.
     max_fit_residual : float
         Largest 90th-percentile residual of the model fit, in spacings.
+    max_correction_mad : float
+        Correspondences moving a vertex farther from the approximation than
+        the median plus this many robust standard deviations of all such
+        corrections are dropped (flow outliers); 0 keeps them all.
     max_median_distance : float
         Largest median distance from the result to the scan, in spacings.
     debug : bool
@@ -175,6 +179,7 @@ class RegistrationOptions:
     landmark_surface_tolerance: float = 0.15
     min_coverage: float = 0.25
     max_fit_residual: float = 4.0
+    max_correction_mad: float = 2.0
     max_median_distance: float = 1.0
     debug: bool = False
 
@@ -463,6 +468,8 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         rigid = residual_rigid_motion(current, correspondence.points, found)
         pose = _compose(pose, rigid)
         targets = rigid.inverse().apply(correspondence.points)
+        found = _trim_corrections(base, targets, found, options.max_correction_mad)
+        targets[~found] = np.nan
         lambdas, _ = adaptive_weights(base, targets, found, faces, options.energy)
         current = setup.energy.solve(base, targets, lambdas)
         debug = {"scan": scan_image, "correspondence": correspondence}
@@ -494,6 +501,18 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name=
             f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
             f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
     return fit
+
+
+def _trim_corrections(base, targets, found, mad_factor):
+    """Drop correspondences whose correction ``|w - a|`` is a robust outlier (0 disables)."""
+    if mad_factor <= 0 or not found.any():
+        return found
+    correction = np.linalg.norm(targets[found] - base[found], axis=1)
+    median = np.median(correction)
+    limit = median + mad_factor * 1.4826 * np.median(np.abs(correction - median))
+    kept = found.copy()
+    kept[np.flatnonzero(found)[correction > limit]] = False
+    return kept
 
 
 def _compose(pose, rigid):
