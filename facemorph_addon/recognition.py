@@ -27,7 +27,7 @@ Expression removal (fig. 5.3) and transfer are
 :func:`neutralize` only chains inference and removal for many faces.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -454,28 +454,39 @@ def sweep_identity_components(spectra, n_identity_values, gallery, gallery_names
     return rows
 
 
-def _projected_bilinear(model, shapes):
-    """The bilinear model and shapes restricted to the span of its columns.
+def _reduced_identity(identity, columns):
+    """The identity model in an orthonormal basis ``Q`` of ``span([C_id, columns])``.
 
-    Every model face lies in ``mean_id + span([C_id, T])``; with ``Q`` an
-    orthonormal basis of that span, ``||s - f||^2 = ||Q^T (s - mean) - Q^T
-    (f - mean)||^2 + const``, so inference on the projected model (dimension
-    ``k_id + (j + 1) k_xp``) gives the same coefficients at a fraction of the
-    cost.
+    For vectors ``s`` with ``s - mean_id`` in that span, ``Q^T (s - mean_id)``
+    keeps every inner product, so least-squares fits and posterior inference
+    of in-span models give the same coefficients in ``Q``'s coordinates
+    (dimension ``k_id + columns``) at a fraction of the cost.
+
+    Parameters
+    ----------
+    identity : PPCAModel
+    columns : ndarray, shape (d, c)
+
+    Returns
+    -------
+    reduced : PPCAModel
+        Mean zero, components ``Q^T C_id``, same ``sigma2`` and spectrum.
+    basis : ndarray, shape (d, r)
+        ``Q``.
     """
-    identity, tensor = model.identity, model.tensor
-    columns = np.hstack([identity.components, tensor.reshape(len(tensor), -1)])
-    basis, _ = np.linalg.qr(columns)
+    basis, _ = np.linalg.qr(np.hstack([identity.components, columns]))
     reduced = PPCAModel(mean=np.zeros(basis.shape[1]), components=basis.T @ identity.components,
                         sigma2=identity.sigma2, variances=identity.variances,
                         spectrum=identity.spectrum)
-    projected = np.tensordot(basis.T, tensor, axes=1)
-    return (BilinearModel(reduced, projected, model.training_expression_coefficients),
-            (shapes - identity.mean) @ basis)
+    return reduced, basis
 
 
 def bilinear_identity_features(model, shapes, max_iterations=100):
     """Identity coefficients (b, k_id) of shapes under a bilinear model (ALS inference).
+
+    Every model face lies in ``mean_id + span([C_id, T])``: the inference runs
+    in that span (see :func:`_reduced_identity`), with the same result as
+    :func:`~facemorph_addon.bilinear.infer_bilinear` on the full vectors.
 
     Parameters
     ----------
@@ -484,19 +495,31 @@ def bilinear_identity_features(model, shapes, max_iterations=100):
     max_iterations : int
         Alternating least-squares sweeps per face.
     """
-    reduced, projected = _projected_bilinear(model, shape_features(shapes))
-    return np.stack([infer_bilinear(reduced, shape, max_iterations=max_iterations)
-                     .identity_coefficients for shape in projected])
+    tensor = model.tensor
+    reduced, basis = _reduced_identity(model.identity, tensor.reshape(len(tensor), -1))
+    projected_model = BilinearModel(reduced, np.tensordot(basis.T, tensor, axes=1),
+                                    model.training_expression_coefficients)
+    return _bilinear_coefficients(projected_model,
+                                  (shape_features(shapes) - model.identity.mean) @ basis,
+                                  max_iterations)
 
 
-def _linear_fold(identity, neutrals, expressions, train):
-    """Features function of the combined linear model trained on persons ``train``."""
+def _bilinear_coefficients(model, shapes, max_iterations):
+    return np.stack([infer_bilinear(model, shape, max_iterations=max_iterations)
+                     .identity_coefficients for shape in shapes])
+
+
+def _linear_fold(identity, neutrals, expressions, train, dim):
+    """Features function of the combined linear model trained on persons ``train``.
+
+    ``dim`` is the length of the original shape vectors, which sets the
+    eq. 2.5 noise variance (and so ``k_xp``) when the data are reduced.
+    """
     p, e, d = expressions.shape
     persons = np.repeat(np.arange(len(train)), e)
     deltas = expression_deltas(expressions[train].reshape(-1, d), neutrals[train], persons)
-    decomposition = decompose(deltas)
-    k_xp = select_components(decomposition.spectrum, decomposition.dim,
-                             target_sigma2=identity.sigma2)
+    decomposition = replace(decompose(deltas), dim=dim)
+    k_xp = select_components(decomposition.spectrum, dim, target_sigma2=identity.sigma2)
     expression = assemble(deltas, decomposition, k_xp)
     return lambda shapes: combined_identity_features(identity, expression, shapes)
 
@@ -506,7 +529,7 @@ def _bilinear_fold(identity, neutrals, expressions, train, n_identity_modes, n_c
     """Features function of the bilinear model trained on persons ``train``."""
     model = fit_bilinear(identity, neutrals[train], expressions[train],
                          n_identity_modes=n_identity_modes, n_components=n_components)
-    return lambda shapes: bilinear_identity_features(model, shapes, max_iterations)
+    return lambda shapes: _bilinear_coefficients(model, shapes, max_iterations)
 
 
 def _check_grid(expressions, neutral_shape):
@@ -564,14 +587,20 @@ def leave_one_out(identity, neutrals, expressions, names, kind="bilinear", norm=
     names = _check_names(names, p, "names", unique=True)
     if p < 3:
         raise ValueError(f"leave-one-out needs at least 3 persons, got {p}")
+    e, d = expressions.shape[1:]
+    data = np.vstack([neutrals, expressions.reshape(-1, d)]) - identity.mean
+    reduced, basis = _reduced_identity(identity, data.T)
+    neutrals, expressions = data[:p] @ basis, (data[p:] @ basis).reshape(p, e, -1)
     rows = []
     for person in range(p):
         train = np.delete(np.arange(p), person)
         if kind == "linear":
-            features = _linear_fold(identity, neutrals, expressions, train)
+            features = _linear_fold(reduced, neutrals, expressions, train, d)
         else:
-            features = _bilinear_fold(identity, neutrals, expressions, train, n_identity_modes,
+            features = _bilinear_fold(reduced, neutrals, expressions, train, n_identity_modes,
                                       n_components, max_iterations)
-        rows.append(pairwise_distances(features(expressions[person]), features(neutrals), norm))
+        projected = features(np.vstack([expressions[person], neutrals]))
+        n_probes = expressions.shape[1]
+        rows.append(pairwise_distances(projected[:n_probes], projected[n_probes:], norm))
     probe_names = [name for name in names for _ in range(expressions.shape[1])]
     return identification_from_distances(np.vstack(rows), probe_names, names)

@@ -179,3 +179,21 @@ def test_leave_one_out_runs_and_recognises(kind):
     assert result.rank1 >= 0.9
     with pytest.raises(ValueError, match="expressions must have shape"):
         leave_one_out(model, neutrals, grid[:5], names(8), kind=kind)
+
+
+def test_leave_one_out_in_the_reduced_span_matches_the_full_computation():
+    from facemorph_addon.expression_model import fit_expression_model
+    from facemorph_addon.recognition import combined_identity_features
+
+    rng, identity, expression = world(6, expression_scale=4.0)
+    d1, _ = faces(rng, identity, expression, 60, 1)
+    model = fit_ppca(d1, K_ID)
+    neutrals, grid = faces(rng, identity, expression, 6, 3)
+    result = leave_one_out(model, neutrals, grid, names(6), kind="linear", norm="l2")
+    others = np.arange(1, 6)
+    full = fit_expression_model(grid[others].reshape(-1, D), neutrals[others],
+                                np.repeat(np.arange(5), 3), sigma2=model.sigma2)
+    probes = combined_identity_features(model, full, grid[0])
+    gallery = combined_identity_features(model, full, neutrals)
+    np.testing.assert_allclose(result.distances[:3], pairwise_distances(probes, gallery),
+                               rtol=1e-8, atol=1e-10)

@@ -1,0 +1,729 @@
+"""Face recognition across expressions on virtual scans of ICT-FaceKit heads (thesis 5.1).
+
+Reproduces tables 5.1 and 5.2 and figures 5.1 / 5.2 (identification rate
+against ``k_id``) with data sets shaped like the thesis's, generated from
+ICT-FaceKit (identity modes, ARKit blendshapes, millimetres):
+
+- D1-like: ``--training`` (200) persons, neutral: the identity model;
+- D2-like: 2 persons x 34 expressions (the six basic expressions at two
+  intensities and random blendshape mixes): the expression model;
+- D3-like: ``--test`` (31) other persons, a neutral (gallery) and six basic
+  expressions (probes): joy, surprise (open mouth), anger, sadness, disgust,
+  fear composed from blendshapes;
+- a larger gallery: D3 plus more persons up to ``--large`` (100) neutrals.
+
+Persons are made alike on purpose (coefficients drawn closer to the mean,
+families sharing part of their coefficients) and carry smooth per-person
+detail outside ICT's identity modes. Each person has an expression style:
+an intensity, a left/right asymmetry, random changes of every recipe weight
+and a few extra blendshapes of their own per expression.
+
+D3 (and the extra gallery neutrals) are scanned with the virtual range
+scanner (:mod:`facemorph_addon.synthetic.scanner`: full head, three views,
+noise, holes, crop, outliers, random pose and units) and registered with
+:func:`facemorph_addon.registration.register`, template the ICT neutral face
+region and a model built from the D1 and D2 ground truth (it contains no test
+person); registered faces are rigidly aligned to the template on the vertices
+expressions hardly move. D1 and D2 come from ground truth unless
+``--register-training``. Every experiment also runs on the ground-truth
+meshes. Registrations are cached under ``out/benchmarks/cache/``.
+
+Printed: registration error, the table 5.1 / 5.2 rows per condition, the
+``k_id`` sweep, the leave-one-out linear vs bilinear comparison, expression
+removal errors; CMC curves go to ``out/benchmarks/recognition_cmc_*.png``.
+Run ``python benchmarks/recognition.py [--quick]`` from the repository root.
+The last line is one JSON object (rates as fractions).
+"""
+
+import argparse
+import hashlib
+import json
+import multiprocessing
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from facemorph_addon.alignment import fit_rigid  # noqa: E402
+from facemorph_addon.expression_model import fit_expression_model  # noqa: E402
+from facemorph_addon.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
+                                 load_ict_facekit)
+from facemorph_addon.mesh import vertex_normals  # noqa: E402
+from facemorph_addon.model_file import FaceModel  # noqa: E402
+from facemorph_addon.ppca import fit_ppca, reconstruct  # noqa: E402
+from facemorph_addon.recognition import (evaluate, identity_features, leave_one_out,  # noqa: E402
+                                         neutralize, sweep_identity_components,
+                                         training_spectra)
+
+REPO = Path(__file__).resolve().parent.parent
+OUT = REPO / "out" / "benchmarks"
+CACHE = OUT / "cache"
+ICT_PATH = REPO.parent / "shared" / "data" / "ict-facekit"
+
+BASIC_EXPRESSIONS = {
+    "joy": {"mouthSmile": 1.0, "cheekSquint": 0.6, "cheekRaiser": 0.5, "eyeSquint": 0.4,
+            "mouthUpperUp": 0.2, "jawOpen": 0.1},
+    "surprise": {"jawOpen": 0.75, "browInnerUp": 1.0, "browOuterUp": 0.9, "eyeWide": 0.8,
+                 "mouthFunnel": 0.2},
+    "anger": {"browDown": 1.0, "eyeSquint": 0.5, "noseSneer": 0.5, "mouthPress": 0.6,
+              "mouthRollLower": 0.3, "jawForward": 0.2},
+    "sadness": {"browInnerUp": 0.9, "browDown": 0.3, "mouthFrown": 1.0, "mouthShrugLower": 0.5,
+                "mouthLowerDown": 0.2, "eyeBlink": 0.2},
+    "disgust": {"noseSneer": 1.0, "mouthUpperUp": 0.8, "browDown": 0.5, "cheekSquint": 0.5,
+                "mouthShrugUpper": 0.5, "mouthFrown": 0.3},
+    "fear": {"browInnerUp": 1.0, "browOuterUp": 0.4, "eyeWide": 1.0, "mouthStretch": 0.9,
+             "jawOpen": 0.25, "mouthLowerDown": 0.3},
+}
+"""Blendshape recipes (ARKit names without the _L/_R side) of the six basic expressions."""
+
+EXCLUDED_BLENDSHAPES = ("PupilDilate_L", "PupilDilate_R")
+INNER_LIPS = range(60, 68)
+"""Multi-PIE inner-lip landmarks: often hidden inside the mouth, so not placed on scans."""
+STABLE_DISPLACEMENT_MM = 0.5
+"""Vertices moved less than this by every blendshape anchor the rigid alignment."""
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Data-set sizes, population difficulty and experiment options.
+
+    Lengths in millimetres; coefficient scales in ICT standard deviations.
+    """
+
+    n_training: int = 200
+    n_expression_persons: int = 2
+    n_expression_examples: int = 34
+    n_test: int = 31
+    n_large: int = 100
+    identity_scale: float = 0.7
+    family_size: int = 3
+    family_share: float = 0.6
+    detail_mm: float = 0.4
+    detail_count: int = 30
+    expression_strength: float = 1.3
+    intensity_range: tuple = (0.7, 1.3)
+    asymmetry: float = 0.3
+    jitter: float = 0.3
+    style_blendshapes: int = 4
+    style_weight: float = 0.35
+    k_sweep: tuple = (10, 25, 50, 75, 100, 125, 150, 175, 199)
+    k_bilinear: int = 150
+    bilinear_iterations: int = 10
+    registration_identity: int = 40
+    registration_expression: int = 20
+    register: bool = True
+    register_training: bool = False
+    registered_persons: int = None
+    registered_labels: tuple = None
+    register_extra: bool = True
+    jobs: int = 2
+    seed: int = 0
+
+
+QUICK = dict(n_training=40, n_expression_examples=14, n_test=8, n_large=12,
+             k_sweep=(5, 10, 20, 39), k_bilinear=30, registration_identity=20,
+             registration_expression=10, registered_persons=4,
+             registered_labels=("neutral", "surprise"), register_extra=False)
+
+
+def parse_args(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small version (under a minute)")
+    parser.add_argument("--ground-truth-only", action="store_true",
+                        help="skip scanning and registration")
+    parser.add_argument("--register-training", action="store_true",
+                        help="also scan and register D1 and D2 (slow)")
+    parser.add_argument("--identity-scale", type=float, default=Settings.identity_scale)
+    parser.add_argument("--family-share", type=float, default=Settings.family_share)
+    parser.add_argument("--expression-strength", type=float,
+                        default=Settings.expression_strength)
+    parser.add_argument("--jobs", type=int, default=Settings.jobs)
+    parser.add_argument("--seed", type=int, default=Settings.seed)
+    return parser.parse_args(argv)
+
+
+def settings_from(args):
+    """Settings from the command line."""
+    values = dict(identity_scale=args.identity_scale, family_share=args.family_share,
+                  expression_strength=args.expression_strength, jobs=args.jobs, seed=args.seed,
+                  register=not args.ground_truth_only, register_training=args.register_training)
+    if args.quick:
+        values.update(QUICK)
+    return Settings(**values)
+
+
+# ---------------------------------------------------------------- population
+
+
+@dataclass(frozen=True)
+class Person:
+    """A synthetic person: ICT identity weights, smooth detail and an expression style.
+
+    Attributes
+    ----------
+    name : str
+    identity : ndarray, shape (100,)
+    detail : ndarray, shape (n_head, 3)
+        Offsets of every head vertex, mm.
+    intensity, asymmetry : float
+    jitter : ndarray, shape (6, 57)
+        Multiplicative change of each recipe weight per basic expression.
+    extra : ndarray, shape (6, 57)
+        Own additional blendshape weights per basic expression.
+    """
+
+    name: str
+    identity: np.ndarray
+    detail: np.ndarray
+    intensity: float
+    asymmetry: float
+    jitter: np.ndarray
+    extra: np.ndarray
+
+
+class Population:
+    """Generates persons and their heads from ICT-FaceKit."""
+
+    def __init__(self, ict, settings):
+        self.ict, self.settings = ict, settings
+        self.neutral_mm = ict.neutral * CENTIMETRES_TO_MILLIMETRES
+        self.normals = vertex_normals(self.neutral_mm, ict.faces)
+        names = ict.expression_names
+        self.recipes = np.stack([_recipe_weights(recipe, names)
+                                 for recipe in BASIC_EXPRESSIONS.values()])
+        self.left = np.array([name.endswith("_L") for name in names])
+        self.right = np.array([name.endswith("_R") for name in names])
+        self.usable = np.array([name not in EXCLUDED_BLENDSHAPES for name in names])
+
+    def persons(self, prefix, count, rng):
+        """``count`` persons in families of ``settings.family_size``."""
+        s = self.settings
+        n_modes = len(self.ict.identity_deltas)
+        families = rng.standard_normal((-(-count // s.family_size), n_modes))
+        shared = families[np.arange(count) // s.family_size]
+        own = rng.standard_normal((count, n_modes))
+        identities = s.identity_scale * (np.sqrt(s.family_share) * shared
+                                         + np.sqrt(1 - s.family_share) * own)
+        return [self._person(f"{prefix}{i:03d}", identity, rng)
+                for i, identity in enumerate(identities)]
+
+    def _person(self, name, identity, rng):
+        s = self.settings
+        n_expr, n_shapes = self.recipes.shape
+        extra = np.zeros((n_expr, n_shapes))
+        candidates = np.flatnonzero(self.usable)
+        for row in extra:
+            picked = rng.choice(candidates, s.style_blendshapes, replace=False)
+            row[picked] = rng.uniform(0, s.style_weight, s.style_blendshapes)
+        return Person(name, identity, self._detail(rng), rng.uniform(*s.intensity_range),
+                      rng.uniform(-s.asymmetry, s.asymmetry),
+                      rng.uniform(1 - s.jitter, 1 + s.jitter, (n_expr, n_shapes)), extra)
+
+    def _detail(self, rng):
+        """Sum of Gaussian bumps (widths 5 .. 15 mm) along the normals, offsets (n_head, 3)."""
+        s = self.settings
+        centres = self.neutral_mm[rng.integers(0, FACE_VERTEX_COUNT, s.detail_count)]
+        widths = rng.uniform(5.0, 15.0, s.detail_count)
+        heights = rng.normal(0.0, s.detail_mm, s.detail_count)
+        squared = np.sum((self.neutral_mm[:, None, :] - centres[None]) ** 2, axis=2)
+        height = np.exp(-squared / (2 * widths ** 2)) @ heights
+        return height[:, None] * self.normals
+
+    def basic_weights(self, person, index, intensity=1.0):
+        """Blendshape weights (57,) of basic expression ``index`` in the person's style."""
+        weights = self.recipes[index] * person.jitter[index]
+        weights = weights * np.where(self.left, 1 + person.asymmetry,
+                                     np.where(self.right, 1 - person.asymmetry, 1.0))
+        weights = (self.settings.expression_strength * person.intensity * weights
+                   + person.extra[index])
+        return np.clip(intensity * weights, 0.0, 1.5)
+
+    def random_weights(self, rng, low=0.3, high=1.0):
+        """A random mix of 3 .. 6 blendshapes, weights (57,)."""
+        weights = np.zeros(len(self.usable))
+        picked = rng.choice(np.flatnonzero(self.usable), rng.integers(3, 7), replace=False)
+        weights[picked] = rng.uniform(low, high, len(picked))
+        return weights
+
+    def head(self, person, weights=None):
+        """Whole head (n_head, 3) in mm."""
+        return self.ict.head(person.identity, weights) * CENTIMETRES_TO_MILLIMETRES \
+            + person.detail
+
+
+def _recipe_weights(recipe, names):
+    """(57,) weights of a recipe; sided names get both _L and _R."""
+    weights = np.zeros(len(names))
+    for key, value in recipe.items():
+        sides = [key] if key in names else [key + "_L", key + "_R"]
+        for name in sides:
+            weights[names.index(name)] = value
+    return weights
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One face to use: its person, label and whole-head ground truth (mm)."""
+
+    person: str
+    label: str
+    head: np.ndarray
+
+
+def evaluation_samples(population, persons, neutral_only=False):
+    """Neutral plus the six basic expressions of each person (gallery first within a person)."""
+    samples = []
+    for person in persons:
+        samples.append(Sample(person.name, "neutral", population.head(person)))
+        if not neutral_only:
+            samples += [Sample(person.name, label,
+                               population.head(person, population.basic_weights(person, i)))
+                        for i, label in enumerate(BASIC_EXPRESSIONS)]
+    return samples
+
+
+def expression_training(population, persons, count, rng):
+    """D2: each person's neutral and ``count`` expressions (basic at 1 and 0.5, random mixes)."""
+    samples = []
+    for person in persons:
+        samples.append(Sample(person.name, "neutral", population.head(person)))
+        weights = [population.basic_weights(person, i, scale)
+                   for scale in (1.0, 0.5) for i in range(len(BASIC_EXPRESSIONS))]
+        weights += [population.random_weights(rng) for _ in range(count - len(weights))]
+        samples += [Sample(person.name, f"xp{j:02d}", population.head(person, w))
+                    for j, w in enumerate(weights[:count])]
+    return samples
+
+
+# -------------------------------------------------------------- registration
+
+
+class Registrar:
+    """Scans heads and registers them (cached), returning face vertices in mm, scan frame."""
+
+    def __init__(self, ict, model, reference_vertices, jobs):
+        from facemorph_addon.registration import Reference, RegistrationOptions
+        from facemorph_addon.synthetic.scanner import ScannerSettings
+
+        landmarks = face_landmarks(ict)
+        self.faces, self.jobs = ict.faces, jobs
+        self.landmarks = {name: index for name, index in landmarks.items()
+                          if int(name.split("_")[1]) not in INNER_LIPS}
+        self.reference = Reference.from_mesh(reference_vertices, ict.face_faces(), landmarks)
+        self.model, self.options = model, RegistrationOptions()
+        digest = hashlib.sha1(np.ascontiguousarray(model.identity.components).tobytes())
+        digest.update(np.ascontiguousarray(model.expression.components).tobytes())
+        digest.update(repr((self.options, ScannerSettings(), sorted(self.landmarks.items()),
+                            self.reference.vertices.sum())).encode())
+        self.fingerprint = digest.hexdigest()
+
+    def key(self, sample):
+        digest = hashlib.sha1(self.fingerprint.encode())
+        digest.update(np.ascontiguousarray(sample.head, dtype=np.float32).tobytes())
+        return digest.hexdigest()[:24]
+
+    def register_all(self, samples):
+        """Registered face vertices (count, n_face, 3) or None per sample, and their stats."""
+        from facemorph_addon.registration import prepare
+
+        CACHE.mkdir(parents=True, exist_ok=True)
+        keys = [self.key(sample) for sample in samples]
+        todo = [i for i, key in enumerate(keys) if not (CACHE / f"{key}.npz").is_file()]
+        if todo:
+            _WORKER.update(registrar=self, setup=prepare(self.reference, self.model, self.options))
+            jobs = [(keys[i], samples[i].head, int(keys[i][:8], 16)) for i in todo]
+            started = time.perf_counter()
+            with multiprocessing.get_context("fork").Pool(self.jobs) as pool:
+                for done, _ in enumerate(pool.imap_unordered(_register_job, jobs), 1):
+                    if done % 20 == 0 or done == len(jobs):
+                        rate = (time.perf_counter() - started) / done
+                        print(f"  registered {done}/{len(jobs)} ({rate:.1f} s per scan)",
+                              file=sys.stderr, flush=True)
+        return [_load(CACHE / f"{key}.npz") for key in keys]
+
+
+_WORKER = {}
+
+
+def _register_job(job):
+    """Scan and register one head; writes the result to the cache."""
+    from facemorph_addon.registration import RegistrationError, register
+    from facemorph_addon.synthetic.scanner import MILLIMETRES_PER_UNIT, virtual_scan
+
+    key, head, seed = job
+    registrar, setup = _WORKER["registrar"], _WORKER["setup"]
+    scan = virtual_scan(head, registrar.faces, registrar.landmarks, seed=seed)
+    try:
+        result = register(scan.vertices, scan.faces, scan.landmarks, registrar.reference,
+                          registrar.model, options=registrar.options, name=key, setup=setup)
+    except RegistrationError as error:
+        np.savez(CACHE / f"{key}.npz", failure=str(error))
+        return key
+    to_mm = MILLIMETRES_PER_UNIT[scan.units]
+    vertices = result.vertices * to_mm
+    error = np.linalg.norm(vertices - scan.truth[:FACE_VERTEX_COUNT] * to_mm, axis=1)
+    np.savez(CACHE / f"{key}.npz", vertices=vertices.astype(np.float32),
+             error=error.astype(np.float32), no_data=result.no_data)
+    return key
+
+
+def _load(path):
+    with np.load(path) as data:
+        if "failure" in data:
+            return None, str(data["failure"])
+        return data["vertices"].astype(np.float64), {"error": data["error"],
+                                                     "no_data": data["no_data"]}
+
+
+# ------------------------------------------------------------------ datasets
+
+
+class Aligner:
+    """Rigid alignment of face vertices to the template on expression-stable vertices."""
+
+    def __init__(self, ict, template):
+        moved = np.linalg.norm(ict.expression_deltas[:, :FACE_VERTEX_COUNT], axis=2).max(axis=0)
+        self.stable = moved * CENTIMETRES_TO_MILLIMETRES < STABLE_DISPLACEMENT_MM
+        self.template = template
+
+    def __call__(self, vertices):
+        """Face vertices (n_face, 3) moved rigidly onto the template, flattened (3 n_face,)."""
+        fit = fit_rigid(vertices[self.stable], self.template[self.stable])
+        return fit.transform.apply(vertices).reshape(-1)
+
+
+@dataclass
+class TestSet:
+    """Gallery and probes as shape vectors (mm), with the true neutral of every probe."""
+
+    gallery: np.ndarray
+    gallery_names: list
+    probes: np.ndarray
+    probe_names: list
+    probe_labels: list
+    true_neutrals: np.ndarray
+
+
+def build_test_set(samples, shapes, truth_of):
+    """Split samples (neutral = gallery, others = probes); drops persons whose gallery failed."""
+    gallery = {s.person: shape for s, shape in zip(samples, shapes)
+               if s.label == "neutral" and shape is not None}
+    probes = [(s, shape) for s, shape in zip(samples, shapes)
+              if s.label != "neutral" and shape is not None and s.person in gallery]
+    names = list(gallery)
+    return TestSet(np.stack([gallery[n] for n in names]), names,
+                   np.stack([shape for _, shape in probes]) if probes else np.zeros((0, 0)),
+                   [s.person for s, _ in probes], [s.label for s, _ in probes],
+                   np.stack([truth_of[s.person] for s, _ in probes]) if probes else None)
+
+
+def registered_subset(samples, settings):
+    """The D3 samples to register: ``registered_persons`` first persons, ``registered_labels``."""
+    persons = list(dict.fromkeys(s.person for s in samples))[:settings.registered_persons]
+    return [s for s in samples if s.person in persons
+            and (settings.registered_labels is None or s.label in settings.registered_labels)]
+
+
+def face(head):
+    return head[:FACE_VERTEX_COUNT]
+
+
+# ---------------------------------------------------------------- experiments
+
+
+def table_rows(spectra, test, ks):
+    """Rows of table 5.1 / 5.2 and the k_id sweeps (fig. 5.1 / 5.2) for one test set."""
+    ks = list(dict.fromkeys(ks))
+    shape_rows = evaluate(test.gallery, test.gallery_names, test.probes, test.probe_names)
+    sweeps = {combined: sweep_identity_components(spectra, ks, test.gallery, test.gallery_names,
+                                                  test.probes, test.probe_names, combined)
+              for combined in (False, True)}
+    rows = list(shape_rows)
+    best = {}
+    for combined, sweep in sweeps.items():
+        by_k = {}
+        for row in sweep:
+            by_k.setdefault(row.n_identity, []).append(row)
+        best_k = max(by_k, key=lambda k: (max(r.rank1 for r in by_k[k]), -k))
+        best[combined] = best_k
+        for k in dict.fromkeys([max(ks), best_k]):
+            rows += by_k[k]
+    return rows, sweeps, best
+
+
+def print_table(title, rows):
+    print(f"\n{title}")
+    print(f"  {'vectors':<20} {'k_id':>5} {'k_xp':>5} {'sigma mm':>9} {'norm':>6} "
+          f"{'rank-1':>7} {'<own>':>9} {'<other>':>9}")
+    for row in rows:
+        k_id = "-" if row.n_identity is None else row.n_identity
+        k_xp = "-" if row.n_expression is None else row.n_expression
+        sigma = "-" if row.sigma is None else f"{row.sigma:.3g}"
+        print(f"  {row.features:<20} {k_id:>5} {k_xp:>5} {sigma:>9} {row.norm:>6} "
+              f"{row.rank1:>7.1%} {row.mean_same:>9.4g} {row.mean_other:>9.4g}")
+
+
+def print_sweep(title, sweeps):
+    print(f"\n{title}: rank-1 against k_id (fig. 5.2 identity-only, fig. 5.1 combined)")
+    print(f"  {'k_id':>5} {'sigma mm':>9} {'k_xp':>5} {'ID L2':>7} {'ID ang':>7} "
+          f"{'IDXP L2':>8} {'IDXP ang':>9}")
+    only, combined = sweeps[False], sweeps[True]
+    for i in range(0, len(only), 2):
+        print(f"  {only[i].n_identity:>5} {only[i].sigma:>9.3g} {combined[i].n_expression:>5} "
+              f"{only[i].rank1:>7.1%} {only[i + 1].rank1:>7.1%} {combined[i].rank1:>8.1%} "
+              f"{combined[i + 1].rank1:>9.1%}")
+
+
+def removal_errors(spectra, k_id, test):
+    """Mean vertex distance (mm) to the true neutral: probe, ID-only and combined reconstruction."""
+    identity, expression = spectra.models(k_id)
+    only, _ = spectra.models(k_id, with_expression=False)
+    candidates = {"probe as is": test.probes,
+                  "identity-only reconstruction": reconstruct(only,
+                                                              identity_features(only, test.probes)),
+                  "expression removed (combined)": neutralize(identity, expression, test.probes)}
+    return {label: _mean_vertex_distance(shapes, test.true_neutrals)
+            for label, shapes in candidates.items()}
+
+
+def _mean_vertex_distance(shapes, truth):
+    difference = (shapes - truth).reshape(len(shapes), -1, 3)
+    return float(np.mean(np.linalg.norm(difference, axis=2)))
+
+
+def grid(test):
+    """Neutrals (p, d) and the (p, e, d) expression grid of the persons with every probe label."""
+    labels = [label for label in BASIC_EXPRESSIONS if label in test.probe_labels]
+    index = {(n, l): i for i, (n, l) in enumerate(zip(test.probe_names, test.probe_labels))}
+    names = [n for n in test.gallery_names if all((n, l) in index for l in labels)]
+    neutrals = np.stack([test.gallery[test.gallery_names.index(n)] for n in names])
+    expressions = np.stack([[test.probes[index[(n, l)]] for l in labels] for n in names])
+    return neutrals, expressions, names
+
+
+# ------------------------------------------------------------------- drawing
+
+
+COLOURS = ((200, 30, 30), (30, 110, 200), (20, 150, 60), (150, 60, 180), (230, 140, 20))
+
+
+def save_cmc(path, curves, title):
+    """Plot CMC curves ``{label: (g,) array}`` as a PNG (PIL drawing)."""
+    from PIL import Image, ImageDraw
+
+    width, height, margin = 640, 420, 50
+    image = Image.new("RGB", (width, height), "white")
+    draw = ImageDraw.Draw(image)
+    left, top, right, bottom = margin, 30, width - 20, height - margin
+    draw.rectangle([left, top, right, bottom], outline="black")
+    size = max(len(curve) for curve in curves.values())
+    low = min(float(curve[0]) for curve in curves.values())
+    low = np.floor(low * 10) / 10
+    for fraction in np.arange(low, 1.0001, 0.1):
+        y = bottom - (fraction - low) / max(1 - low, 1e-9) * (bottom - top)
+        draw.line([left, y, right, y], fill=(225, 225, 225))
+        draw.text((5, y - 6), f"{fraction:.0%}", fill="black")
+    draw.text((left, 8), title, fill="black")
+    draw.text((right - 120, bottom + 20), f"rank (1 .. {size})", fill="black")
+    for (label, curve), colour, row in zip(curves.items(), COLOURS, range(len(curves))):
+        ranks = np.arange(1, len(curve) + 1)
+        xs = left + (ranks - 1) / max(size - 1, 1) * (right - left)
+        ys = bottom - (np.asarray(curve) - low) / max(1 - low, 1e-9) * (bottom - top)
+        draw.line(list(zip(xs.tolist(), ys.tolist())), fill=colour, width=2)
+        draw.text((left + 200, bottom - 20 - 14 * row), label, fill=colour)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    image.save(path)
+
+
+# ---------------------------------------------------------------------- main
+
+
+def registered_shapes(registrar, aligner, samples, label):
+    """Aligned registered shape vectors (or None) for samples, printing the registration error."""
+    if not samples:
+        return []
+    results = registrar.register_all(samples)
+    shapes, errors, data_errors, failures = [], [], [], []
+    for sample, (vertices, stats) in zip(samples, results):
+        if vertices is None:
+            failures.append(f"{sample.person}/{sample.label}: {stats}")
+            shapes.append(None)
+            continue
+        shapes.append(aligner(vertices))
+        errors.append(stats["error"].mean())
+        data_errors.append(stats["error"][~stats["no_data"]].mean())
+    print(f"registration {label}: {len(samples)} scans, {len(failures)} failed; "
+          f"vertex error mean {np.mean(errors):.2f} mm (on vertices with data "
+          f"{np.mean(data_errors):.2f} mm), worst scan {np.max(errors):.2f} mm")
+    for failure in failures:
+        print(f"  failed: {failure}")
+    return shapes
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    settings = settings_from(args)
+    started = time.perf_counter()
+    ict = load_ict_facekit(ICT_PATH)
+    population = Population(ict, settings)
+    rng = np.random.default_rng(settings.seed)
+    print(f"settings: {settings}")
+
+    d1 = population.persons("train", settings.n_training, rng)
+    d2_persons = population.persons("expr", settings.n_expression_persons, rng)
+    large = population.persons("test", settings.n_large, rng)
+    d3 = large[:settings.n_test]
+    d1_samples = [Sample(p.name, "neutral", population.head(p)) for p in d1]
+    d2_samples = expression_training(population, d2_persons, settings.n_expression_examples, rng)
+    d3_samples = evaluation_samples(population, d3)
+    extra_samples = evaluation_samples(population, large[settings.n_test:], neutral_only=True)
+
+    aligner = Aligner(ict, population.neutral_mm[:FACE_VERTEX_COUNT])
+    truth = {s.person: aligner(face(s.head)) for s in d3_samples + extra_samples
+             if s.label == "neutral"}
+
+    def ground_truth(samples):
+        return [aligner(face(s.head)) for s in samples]
+
+    training = {"ground truth": (ground_truth(d1_samples), ground_truth(d2_samples))}
+    conditions = {"ground truth": (d3_samples, ground_truth(d3_samples), extra_samples,
+                                   ground_truth(extra_samples))}
+    registration = "not run (--ground-truth-only)"
+    if settings.register:
+        model = registration_model(ict, training["ground truth"], d2_samples, settings)
+        registrar = Registrar(ict, model, population.neutral_mm[:FACE_VERTEX_COUNT],
+                              settings.jobs)
+        d3_registered = registered_subset(d3_samples, settings)
+        extra_registered = extra_samples if settings.register_extra else []
+        conditions["registered"] = (
+            d3_registered,
+            registered_shapes(registrar, aligner, d3_registered, "D3 (gallery + probes)"),
+            extra_registered,
+            registered_shapes(registrar, aligner, extra_registered, "extra gallery neutrals"))
+        registration = (f"ICT neutral face region template, model from D1+D2 ground truth "
+                        f"(k_id={settings.registration_identity}, "
+                        f"k_xp={settings.registration_expression})")
+        if settings.register_training:
+            training["registered"] = (
+                registered_shapes(registrar, aligner, d1_samples, "D1"),
+                registered_shapes(registrar, aligner, d2_samples, "D2"))
+    print(f"registration: {registration}")
+    train_label = "registered" if "registered" in training else "ground truth"
+    d1_shapes, d2_shapes = training[train_label]
+    neutrals, expressions, persons = _expression_sets(d2_samples, d2_shapes)
+    spectra = training_spectra(np.stack(d1_shapes), expressions, neutrals, persons)
+    print(f"training sets (D1 {len(d1_shapes)} neutrals, D2 {len(expressions)} expressions of "
+          f"{len(neutrals)} persons): {train_label}")
+    summary = run_experiments(settings, spectra, conditions, truth)
+    print(f"\ntotal time {time.perf_counter() - started:.0f} s")
+    print(json.dumps(summary))
+
+
+def registration_model(ict, training_shapes, d2_samples, settings):
+    """FaceModel (mm) from D1 and D2 ground truth for the registration."""
+    d1_shapes, d2_shapes = training_shapes
+    identity = fit_ppca(np.stack(d1_shapes), settings.registration_identity)
+    neutrals, expressions, persons = _expression_sets(d2_samples, d2_shapes)
+    expression = fit_expression_model(expressions, neutrals, persons,
+                                      n_components=settings.registration_expression)
+    return FaceModel(identity=identity, expression=expression, faces=ict.face_faces(),
+                     landmarks=face_landmarks(ict), units="mm")
+
+
+def face_landmarks(ict):
+    """Multi-PIE landmark name to vertex index, for the landmarks on the face region."""
+    return {f"multipie_{i:02d}": int(v)
+            for i, v in enumerate(ict.landmarks_multipie68) if v < FACE_VERTEX_COUNT}
+
+
+def _expression_sets(samples, shapes):
+    """Neutrals (p, d), expressions (q, d), person index (q,) of D2 samples (None dropped)."""
+    names = list(dict.fromkeys(s.person for s in samples))
+    neutral_of = {s.person: shape for s, shape in zip(samples, shapes)
+                  if s.label == "neutral" and shape is not None}
+    kept = [(s, shape) for s, shape in zip(samples, shapes)
+            if s.label != "neutral" and shape is not None and s.person in neutral_of]
+    names = [n for n in names if n in neutral_of]
+    return (np.stack([neutral_of[n] for n in names]), np.stack([shape for _, shape in kept]),
+            np.array([names.index(s.person) for s, _ in kept]))
+
+
+def run_experiments(settings, spectra, conditions, truth):
+    """Every table for every condition; returns the JSON summary.
+
+    ``conditions`` maps a label to (D3 samples, their shapes, extra gallery
+    samples, their shapes); the bilinear leave-one-out runs on the main
+    condition only (registered when available).
+    """
+    main_label = "registered" if "registered" in conditions else "ground truth"
+    results = {label: run_condition(settings, spectra, label, *data, truth,
+                                    with_bilinear=label == main_label)
+               for label, data in conditions.items()}
+    main, gt = results[main_label], results["ground truth"]
+    return {"condition": main_label, "rank1_shape": main["shape"], "rank1_id": main["id"],
+            "rank1_idxp": main["idxp"], "rank1_idxp_gt": gt["idxp"],
+            "rank1_bilinear": main["bilinear"], "rank1_linear_loo": main["linear"],
+            "rank1_idxp_large": main["idxp_large"], "neutralize_mm": main["neutralize_mm"]}
+
+
+def run_condition(settings, spectra, label, d3_samples, d3_shapes, extra_samples, extra_shapes,
+                  truth, with_bilinear):
+    """Tables 5.1 / 5.2, sweep, leave-one-out, removal and CMC plots for one condition."""
+    ks = [k for k in settings.k_sweep if k <= spectra.max_identity_components]
+    test = build_test_set(d3_samples, d3_shapes, truth)
+    rows, sweeps, best = table_rows(spectra, test, ks)
+    print_table(f"[{label}] D3-like: {len(test.gallery_names)} persons in the gallery, "
+                f"{len(test.probe_names)} probes (tables 5.1 and 5.2)", rows)
+    print_sweep(f"[{label}] D3-like", sweeps)
+    large = build_test_set(d3_samples + extra_samples, d3_shapes + extra_shapes, truth)
+    large_rows, _, _ = table_rows(spectra, large, [ks[-1], best[False], best[True]])
+    print_table(f"[{label}] larger gallery: {len(large.gallery_names)} persons, "
+                f"{len(large.probe_names)} probes", large_rows)
+    identity, _ = spectra.models(min(settings.k_bilinear, spectra.max_identity_components),
+                                 with_expression=False)
+    neutrals, expressions, names = grid(test)
+    kinds = ("linear", "bilinear") if with_bilinear else ("linear",)
+    loo = {kind: leave_one_out(identity, neutrals, expressions, names, kind=kind,
+                               max_iterations=settings.bilinear_iterations) for kind in kinds}
+    print(f"\n[{label}] leave-one-out on D3 ({len(names)} persons x {expressions.shape[1]} "
+          f"expressions, expression model from the other {len(names) - 1} persons, "
+          f"k_id={identity.n_components}, angle, bilinear ALS <= "
+          f"{settings.bilinear_iterations} sweeps): "
+          + ", ".join(f"{kind} {result.rank1:.1%}" for kind, result in loo.items()))
+    print(f"\n[{label}] expression removal: mean vertex distance to the true neutral, mm")
+    removals = {k: removal_errors(spectra, k, test) for k in dict.fromkeys([best[True], max(ks)])}
+    for k, removal in removals.items():
+        print(f"  k_id={k}: " + ", ".join(f"{name} {value:.2f}" for name, value in removal.items()))
+    removal = removals[best[True]]
+    best_of = _best_rows(rows)
+    curves = {f"shape vectors L2": rows[0].cmc}
+    curves.update({f"{row.features} k_id={row.n_identity} {row.norm}": row.cmc
+                   for row in best_of.values()})
+    curves.update({f"{kind} LOO angle": result.cmc() for kind, result in loo.items()})
+    path = OUT / f"recognition_cmc_{label.replace(' ', '_')}.png"
+    save_cmc(path, curves, f"CMC, D3-like, {label}")
+    print(f"\nCMC curves: {path.relative_to(REPO)}")
+    large_best = _best_rows(large_rows)
+    return {"shape": rows[0].rank1, "id": best_of["identity"].rank1,
+            "idxp": best_of["identity+expression"].rank1,
+            "bilinear": loo["bilinear"].rank1 if "bilinear" in loo else None,
+            "linear": loo["linear"].rank1, "idxp_large": large_best["identity+expression"].rank1,
+            "neutralize_mm": removal["expression removed (combined)"]}
+
+
+def _best_rows(rows):
+    """Highest rank-1 row per model kind (ties: the first)."""
+    best = {}
+    for row in rows:
+        if row.features != "shape" and (row.features not in best
+                                        or row.rank1 > best[row.features].rank1):
+            best[row.features] = row
+    return best
+
+
+if __name__ == "__main__":
+    main()
