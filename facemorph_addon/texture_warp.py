@@ -319,10 +319,26 @@ def triangle_barycentric(points, corners):
     a = corners[:, 0]
     edges = np.stack([corners[:, 1] - a, corners[:, 2] - a], axis=2)
     offset = np.asarray(points, dtype=np.float64) - a
-    gram = np.einsum("mki,mkj->mij", edges, edges)
-    rhs = np.einsum("mki,mk->mi", edges, offset)
-    weights = np.einsum("mij,mj->mi", np.linalg.pinv(gram), rhs)
+    weights = np.einsum("mij,mj->mi", _pseudo_inverse(edges), offset)
     return np.concatenate([1.0 - weights.sum(axis=1, keepdims=True), weights], axis=1)
+
+
+def _pseudo_inverse(edges):
+    """Pseudo-inverses (m, 2, 3) of edge matrices (m, 3, 2): ``(E^T E)^-1 E^T``.
+
+    In closed form through the 2 x 2 normal equations; (near-)degenerate
+    triangles fall back to :func:`numpy.linalg.pinv`.
+    """
+    gram = np.einsum("mki,mkj->mij", edges, edges)
+    det = gram[:, 0, 0] * gram[:, 1, 1] - gram[:, 0, 1] * gram[:, 1, 0]
+    regular = np.abs(det) > 1e-12 * np.maximum(gram[:, 0, 0] * gram[:, 1, 1], 1e-300)
+    adjugate = np.stack([np.stack([gram[:, 1, 1], -gram[:, 0, 1]], -1),
+                         np.stack([-gram[:, 1, 0], gram[:, 0, 0]], -1)], axis=1)
+    adjugate /= np.where(regular, det, 1.0)[:, None, None]
+    pseudo = np.einsum("mij,mkj->mik", adjugate, edges)
+    if not regular.all():
+        pseudo[~regular] = np.linalg.pinv(edges[~regular])
+    return pseudo
 
 
 def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces, scan_uv,
@@ -409,9 +425,12 @@ def _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles, toleran
     """
     corner_uv = scan_uv[scan_uv_triangles].reshape(-1, 2)
     corner_vertex = scan_triangles.ravel()
-    distinct = np.unique(np.column_stack([corner_vertex, corner_uv]), axis=0)
-    seam_vertex = np.bincount(distinct[:, 0].astype(np.int64),
-                              minlength=int(corner_vertex.max()) + 1) > 1
+    n_vertices = int(corner_vertex.max()) + 1
+    low = np.full((n_vertices, 2), np.inf)
+    high = np.full((n_vertices, 2), -np.inf)
+    np.minimum.at(low, corner_vertex, corner_uv)
+    np.maximum.at(high, corner_vertex, corner_uv)
+    seam_vertex = (high > low).any(axis=1)
     hit = np.flatnonzero(located.located)
     corner = np.argmax(located.barycentric[hit], axis=1)
     at_vertex = located.barycentric[hit, corner] >= 1.0 - tolerance
@@ -452,7 +471,7 @@ def _uv_jacobians(which, scan_vertices, scan_triangles, scan_uv, scan_uv_triangl
     edges = np.stack([corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]], axis=2)
     uv_edges = np.stack([corner_uv[:, 1] - corner_uv[:, 0], corner_uv[:, 2] - corner_uv[:, 0]],
                         axis=2)
-    return np.einsum("tij,tjk->tik", uv_edges, np.linalg.pinv(edges))
+    return np.einsum("tij,tjk->tik", uv_edges, _pseudo_inverse(edges))
 
 
 def _locate_texels(raster, texels, points, triangles, scan_vertices, scan_triangles, scan_uv,

@@ -6,7 +6,7 @@ from skimage.metrics import peak_signal_noise_ratio
 
 from facemorph_addon.push_pull import push_pull
 from facemorph_addon.synthetic.reference_head import reference_head
-from facemorph_addon.texture import texture_points
+from facemorph_addon.texture import register_texture, texture_points
 from facemorph_addon.texture_warp import (locate_on_surface, pixel_to_uv, sample_texture,
                                           scan_texture_coordinates, texel_uv_grid, uv_layout,
                                           uv_to_pixel, vertex_color_texture,
@@ -127,3 +127,21 @@ def test_integer_images_are_scaled_to_unit_range(dtype):
                                                  faces)
     image = np.full((16, 16, 4), np.iinfo(dtype).max, dtype=dtype)
     assert np.allclose(warp_texture(texel_uv, covered, image)[covered], 1.0)
+
+
+def test_normal_matching_tells_the_walls_of_a_thin_part_apart():
+    vertices, faces, uv = grid_mesh(size=11)
+    layout = uv_layout(uv, faces, faces, 64)
+    lower = vertices - [0.0, 0.0, 0.3]
+    scan_vertices = np.concatenate([vertices, lower])
+    scan_faces = np.concatenate([faces, faces[:, ::-1] + len(vertices)])
+    scan_uv = np.concatenate([uv * [0.5, 1.0], uv * [0.5, 1.0] + [0.5, 0.0]])
+    image = np.zeros((64, 64, 3))
+    image[:, 32:] = 1.0
+    registered = vertices - [0.0, 0.0, 0.2]  # nearer the lower, opposite-facing wall
+    for normal_cos, expected in ((None, 1.0), (0.0, 0.0)):
+        result = register_texture(layout, registered, scan_vertices, scan_faces, scan_uv,
+                                  scan_faces, image, normal_cos=normal_cos)
+        x = texture_points(layout, vertices)[..., 0]
+        inner = result.warped & (x > 10.0) & (x < 90.0)  # away from the image's colour edge
+        assert np.allclose(result.texture[inner], expected, atol=0.05)
