@@ -51,7 +51,8 @@ from skimage.transform import resize
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from facemorph_addon.ict import CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402,E501
+from facemorph_addon.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
+                                 load_ict_facekit)
 from facemorph_addon.mesh import triangulate, unique_edges  # noqa: E402
 from facemorph_addon.push_pull import push_pull  # noqa: E402
 from facemorph_addon.registration import Reference, RegistrationError, register  # noqa: E402
@@ -113,10 +114,12 @@ def near(vertices, centre, radius):
 def synthetic_source():
     head = reference_head()
     lm = head.landmarks
-    cheek_centre = 0.5 * (head.vertices[lm["eye_outer_left"]] + head.vertices[lm["mouth_corner_left"]])
+    cheek_centre = 0.5 * (head.vertices[lm["eye_outer_left"]]
+                          + head.vertices[lm["mouth_corner_left"]])
     eyes = head.regions["eyes"].copy()
     for side in ("left", "right"):
-        middle = 0.5 * (head.vertices[lm[f"eye_outer_{side}"]] + head.vertices[lm[f"eye_inner_{side}"]])
+        middle = 0.5 * (head.vertices[lm[f"eye_outer_{side}"]]
+                        + head.vertices[lm[f"eye_inner_{side}"]])
         eyes |= near(head.vertices, middle, 9.0)
     return Source("synthetic", head.vertices, head.faces, head.uv, head.uv_faces, lm,
                   head.regions["face"], eyes, near(head.vertices, cheek_centre, 14.0))
@@ -326,7 +329,8 @@ def save_images(name, **images):
     OUT.mkdir(parents=True, exist_ok=True)
     for label, image in images.items():
         io.imsave(OUT / f"texture_{name}_{label}.png",
-                  (np.clip(np.nan_to_num(image), 0, 1) * 255).astype(np.uint8), check_contrast=False)
+                  (np.clip(np.nan_to_num(image), 0, 1) * 255).astype(np.uint8),
+                  check_contrast=False)
 
 
 def run_case(source, case, scan, layout, reference, models, method, args):
@@ -350,7 +354,8 @@ def run_case(source, case, scan, layout, reference, models, method, args):
               "bake_seconds": bake_seconds, "model_fit_seconds": fit_seconds}
     for label, mask in (("covered", result.warped), ("recovered", result.recovered),
                         ("filled", result.filled)):
-        scores[f"psnr_{label}"], scores[f"ssim_{label}"] = region_scores(truth, result.texture, mask)
+        psnr, ssim = region_scores(truth, result.texture, mask)
+        scores[f"psnr_{label}"], scores[f"ssim_{label}"] = psnr, ssim
     if approximation is not None:
         plain = complete_texture(sampled)
         scores["psnr_filled_plain"] = region_scores(truth, plain.texture, plain.filled)[0]

@@ -86,7 +86,7 @@ class TextureModel:
         return self.ppca.n_components
 
     def texture(self, coefficients=None):
-        """Texture(s) ``mean + C beta``: shape ``texture_shape + (3,)`` (a batch adds a first axis)."""
+        """Texture(s) ``mean + C beta`` of shape ``texture_shape + (3,)``; a batch adds an axis."""
         if coefficients is None:
             vector = self.ppca.mean
         else:
@@ -114,8 +114,9 @@ def check_texture_model(model, name="texture model"):
         if uv.ndim != 2 or uv.shape[1:] != (2,) or uv.dtype.kind != "f" \
                 or not np.isfinite(uv).all():
             raise TextureModelError(f"{name}: uv must be finite floats (u, 2), got {uv.shape}")
-        if uv_faces.ndim != 2 or uv_faces.shape[1] not in (3, 4) or uv_faces.dtype.kind not in "iu" \
-                or uv_faces.max(initial=-1) >= len(uv) or uv_faces[:, :3].min(initial=0) < 0:
+        if uv_faces.ndim != 2 or uv_faces.shape[1] not in (3, 4) \
+                or uv_faces.dtype.kind not in "iu" or uv_faces.max(initial=-1) >= len(uv) \
+                or uv_faces[:, :3].min(initial=0) < 0:
             raise TextureModelError(f"{name}: uv_faces must index uv, shape (f, 3|4)")
 
 
@@ -141,7 +142,8 @@ def texture_vectors(textures, size=None):
                          f"{textures.shape}")
     if textures.ndim == 4 and size is not None:
         shape = (size, size) if np.isscalar(size) else tuple(size)
-        textures = np.stack([resize(t, shape + (3,), order=1, anti_aliasing=True) for t in textures])
+        textures = np.stack([resize(t, shape + (3,), order=1, anti_aliasing=True)
+                             for t in textures])
     return textures.reshape(len(textures), -1), textures.shape[1:-1]
 
 

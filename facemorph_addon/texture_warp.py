@@ -115,7 +115,7 @@ class SurfacePoints:
 
 
 def uv_to_pixel(uv, shape):
-    """Pixel positions ``(x, y) = (column, row)`` (m, 2) of texture coordinates (m, 2).
+    """Pixel positions ``(x, y) = (column, row)`` (..., 2) of texture coordinates (..., 2).
 
     Pixel centres are at integer + 0.5 (see the module docstring).
     """
@@ -125,7 +125,10 @@ def uv_to_pixel(uv, shape):
 
 
 def pixel_to_uv(xy, shape):
-    """Texture coordinates (m, 2) of pixel positions ``(column, row)`` (m, 2); inverse of :func:`uv_to_pixel`."""
+    """Texture coordinates (..., 2) of pixel positions ``(column, row)`` (..., 2).
+
+    The inverse of :func:`uv_to_pixel`.
+    """
     xy = np.asarray(xy, dtype=np.float64)
     height, width = shape[:2]
     return np.stack([xy[..., 0] / width, 1.0 - xy[..., 1] / height], axis=-1)
@@ -245,9 +248,10 @@ def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
     """Closest points of ``points`` on the triangles around their nearest vertices.
 
     Each point is matched against the triangles of its ``neighbours``
-    nearest mesh vertices (among those used by a triangle). This is the exact closest point unless a triangle
-    none of whose corners is among those vertices comes closer, which takes
-    long sliver triangles; it is much faster than the exact search of
+    nearest mesh vertices (among those used by a triangle). This is the
+    exact closest point unless a triangle none of whose corners is among
+    those vertices comes closer, which takes long sliver triangles; it is
+    much faster than the exact search of
     :func:`facemorph_addon.surface_distance.point_surface_distance` on meshes
     with a few long edges.
 
@@ -391,9 +395,9 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     triangles = layout.triangles
     whole = located.located[triangles].all(axis=1)
     on_seam = _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles)
-    smooth = whole & ~on_seam[triangles].any(axis=1) & _consistent(points[triangles], vertex_uv[triangles],
-                                 located.triangle[triangles], scan_vertices, scan_triangles,
-                                 scan_uv, scan_uv_triangles, stretch)
+    consistent = _consistent(points[triangles], vertex_uv[triangles], located.triangle[triangles],
+                             scan_vertices, scan_triangles, scan_uv, scan_uv_triangles, stretch)
+    smooth = whole & ~on_seam[triangles].any(axis=1) & consistent
     raster = layout.raster
     texel_triangle = np.maximum(raster.triangle, 0)
     texel_uv = interpolate(raster, np.where(smooth[:, None, None], vertex_uv[triangles], np.nan))
@@ -465,7 +469,7 @@ def _consistent(corner_points, corner_uv, corner_triangle, scan_vertices, scan_t
 
 
 def _uv_jacobians(which, scan_vertices, scan_triangles, scan_uv, scan_uv_triangles):
-    """Affine uv maps (k, 2, 3) of scan triangles ``which``: uv offset per 3D offset in their plane."""
+    """Affine uv maps (k, 2, 3) of scan triangles ``which``: uv change per 3D step in the plane."""
     corners = scan_vertices[scan_triangles[which]]
     corner_uv = scan_uv[scan_uv_triangles[which]]
     edges = np.stack([corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]], axis=2)
