@@ -70,9 +70,9 @@ def test_warp_of_the_reference_onto_itself_gives_back_its_texture():
     texel_uv, covered = scan_texture_coordinates(layout, head.vertices, located, head.vertices,
                                                  head.faces, head.uv, head.uv_faces)
     warped = warp_texture(texel_uv, covered, image)
-    assert covered.sum() >= 0.999 * layout.inside.sum()
+    assert covered.sum() == layout.inside.sum()
     assert np.isnan(warped[~covered]).all()
-    assert peak_signal_noise_ratio(image[covered], warped[covered], data_range=1.0) > 40.0
+    assert peak_signal_noise_ratio(image[covered], warped[covered], data_range=1.0) > 55.0
 
 
 def test_warp_across_a_scan_seam_recovers_the_texture():
