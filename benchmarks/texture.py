@@ -108,7 +108,9 @@ def colour_field(points):
 
 
 def near(vertices, centre, radius):
-    return np.linalg.norm(vertices - centre, axis=1) < radius
+    """Vertices within ``radius`` (mm) of the vertex nearest to ``centre``."""
+    nearest = vertices[np.argmin(np.linalg.norm(vertices - centre, axis=1))]
+    return np.linalg.norm(vertices - nearest, axis=1) < radius
 
 
 def synthetic_source():
@@ -138,7 +140,7 @@ def ict_source(kit):
     eyes = np.zeros(len(vertices), dtype=bool)
     for contour in (range(36, 42), range(42, 48)):
         eyes |= near(vertices, vertices[index[list(contour)]].mean(axis=0), 14.0)
-    cheek = near(vertices, 0.5 * (vertices[index[2]] + vertices[index[31]]), 14.0)
+    cheek = near(vertices, 0.5 * (vertices[index[2]] + vertices[index[31]]), 20.0)
     return Source("ict", vertices, kit.faces[keep], kit.uv, kit.uv_faces[keep], landmarks,
                   np.ones(len(vertices), dtype=bool), eyes, cheek)
 
