@@ -3,9 +3,11 @@
 For each scan file (``.ply`` / ``.obj``) with its landmark file (``<stem>.landmarks.json``
 beside it, or in ``--landmarks DIR``), write into OUTDIR::
 
-    <name>_registered.obj    the reference topology at the registered positions, with UVs
+    <name>_registered.obj    the reference topology at the registered positions, with UVs, in the
+                             reference's frame and units (ready for build-model)
     <name>_registered.npz    per-vertex no_data, distance, smoothness; per-triangle caricature bounds
-    <name>_registered.json   summary figures; written last, it marks the scan as done
+    <name>_registered.json   summary figures and ``reference_to_scan`` (4 x 4) that maps the mesh
+                             onto the scan; written last, it marks the scan as done
 
 Every file is written atomically. A scan whose ``.json`` exists is skipped (resume after
 a kill); a bad scan is reported and the batch goes on; the exit code is 1 if any failed.
@@ -129,7 +131,8 @@ def output_paths(out_dir, name):
 
 def write_result(paths, reference, result, outcome):
     """Write mesh, measures and (last) the summary of one registered scan, atomically."""
-    mesh = mesh_data.new_mesh(outcome.name, result.vertices, reference.faces, reference.uv, reference.uv_faces)
+    mesh = mesh_data.new_mesh(outcome.name, result.model_vertices, reference.faces, reference.uv,
+                              reference.uv_faces)
     obj = mesh_data.new_object(outcome.name, mesh)
     try:
         with atomic_path(paths[".obj"]) as temporary:
@@ -143,6 +146,7 @@ def write_result(paths, reference, result, outcome):
                             caricature_upper=result.caricature_upper)
     summary = {"scan": outcome.name, "seconds": outcome.seconds, "median_distance_reference_units": outcome.median_distance,
                "no_data_percent": outcome.no_data_percent, "landmark_rms": float(result.alignment.rms),
+               "reference_to_scan": result.pose.matrix().tolist(),
                "timings": result.timings, "warnings": list(result.warnings)}
     write_text_atomic(paths[".json"], json.dumps(summary, indent=1) + "\n")
 

@@ -39,6 +39,9 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
     no_rec: bpy.props.BoolProperty(
         name="No Model Fit", default=DEFAULT_OPTIONS.no_rec,
         description="Skip the model fit: start from the reference itself (--no-rec)")
+    identify_gallery: bpy.props.PointerProperty(
+        name="Gallery", type=bpy.types.Collection,
+        description="One neutral mesh per person (in the model's topology) that Identify ranks probes against")
     units: bpy.props.StringProperty(
         name="Units", default="mm", description="Length unit of the scans and models, e.g. mm")
 

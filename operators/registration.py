@@ -10,6 +10,7 @@ import time
 
 import bpy
 import numpy as np
+from mathutils import Matrix
 
 from ..facemorph_addon.heatmap import heatmap_colors
 from ..facemorph_addon.mesh import unique_edges
@@ -94,15 +95,19 @@ def copy_materials(source_mesh, target_mesh):
 
 
 def result_object(scan, reference_obj, reference_core, result):
-    """Create ``<scan>_registered``: the reference topology at the registered positions."""
+    """Create ``<scan>_registered``: the reference topology at the registered positions.
+
+    Its mesh is in the reference's frame and units (so registered scans can build a model
+    directly); its object transform places it onto the scan.
+    """
     name = f"{scan.name}{REGISTERED_SUFFIX}"
-    mesh = mesh_data.new_mesh(name, result.vertices, reference_core.faces, reference_core.uv,
+    mesh = mesh_data.new_mesh(name, result.model_vertices, reference_core.faces, reference_core.uv,
                               reference_core.uv_faces)
     copy_materials(reference_obj.data, mesh)
     write_quality(mesh, result, heatmap_limit(reference_core, result))
     collection = scan.users_collection[0] if scan.users_collection else bpy.context.scene.collection
     obj = mesh_data.new_object(name, mesh, collection)
-    obj.matrix_world = scan.matrix_world
+    obj.matrix_world = scan.matrix_world @ Matrix(result.pose.matrix().tolist())
     obj["facemorph_scan"] = scan.name
     return obj
 
@@ -123,14 +128,18 @@ def summary(result, seconds):
 class RegistrationJob:
     """Inputs gathered on the main thread, and the registration run (possibly in a thread)."""
 
-    def __init__(self, context):
-        settings = context.scene.facemorph
-        self.scan, self.reference_obj = context.active_object, settings.reference
-        self.reference = core_reference(self.reference_obj)
-        self.model = model_cache.scene_model(context, required=False)
-        self.inputs = scan_inputs(self.scan, settings.mask_group)
-        self.options = registration_options(settings)
+    def __init__(self, scan, reference_obj, model=None, options=RegistrationOptions(), mask_group=""):
+        self.scan, self.reference_obj, self.model, self.options = scan, reference_obj, model, options
+        self.reference = core_reference(reference_obj)
+        self.inputs = scan_inputs(scan, mask_group)
         self.result, self.error, self.started = None, None, time.perf_counter()
+
+    @classmethod
+    def from_context(cls, context):
+        """The job for the active scan and the scene's reference, model and settings."""
+        settings = context.scene.facemorph
+        return cls(context.active_object, settings.reference, model_cache.scene_model(context, required=False),
+                   registration_options(settings), settings.mask_group)
 
     def run(self):
         vertices, faces, placed, exclude = self.inputs
@@ -140,8 +149,8 @@ class RegistrationJob:
         except (ValueError, OSError) as error:
             self.error = error
 
-    def finish(self, add_morph_target_key):
-        """Create the result object (main thread); return the report line."""
+    def finish(self, add_morph_target_key=False):
+        """Create the result object (main thread); return it and the report line."""
         obj = result_object(self.scan, self.reference_obj, self.reference, self.result)
         if add_morph_target_key:
             add_morph_target(self.reference_obj, self.scan, self.result)
@@ -176,7 +185,7 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
 
     def prepare(self, context):
         try:
-            return RegistrationJob(context)
+            return RegistrationJob.from_context(context)
         except (ValueError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return None

@@ -22,6 +22,23 @@ def test_demo_saves_a_blend_with_references_and_landmarked_scans(facemorph, demo
     assert sorted(o.name for o in scan_objects) == sorted(s.name for s in scans)
     for obj in scan_objects:
         assert len(facemorph.operators.landmarks.scan_landmarks(obj)) >= 5
+    registered = bpy.data.collections["Registered"].objects
+    assert sorted(o.name for o in registered) == sorted(f"{s.name}_registered" for s in scans)
+    for obj in registered:
+        assert len(obj.data.vertices) == len(references["reference_closed"].data.vertices)
+        assert obj.data.color_attributes.active_color.name == "facemorph_heatmap"
+
+
+def test_demo_builds_a_model_and_a_fitted_model_head(facemorph, demo_output):
+    model = facemorph.operators.model_cache.load_cached(demo_output / "facemorph_demo_model.npz")
+    assert model.person_names == ["anna", "ben", "chen"]
+    assert set(model.named_expressions) == {"smile", "surprise", "anger"}
+    bpy.ops.wm.open_mainfile(filepath=str(demo_output / "facemorph_demo.blend"))
+    head, neutral = bpy.data.objects["model_head"], bpy.data.objects["model_head_neutral"]
+    heads = facemorph.operators.model_head
+    assert np.abs(heads.coefficients(head, "xp_")).sum() > 0
+    assert not heads.coefficients(neutral, "xp_").any()
+    np.testing.assert_allclose(heads.coefficients(neutral, "id_"), heads.coefficients(head, "id_"))
 
 
 def test_demo_preview_shows_the_heads(demo_output):
@@ -32,7 +49,8 @@ def test_demo_preview_shows_the_heads(demo_output):
     rgb = pixels.reshape(height, width, image.channels)[..., :3]
     background = np.median(rgb.reshape(-1, 3), axis=0)
     covered = np.abs(rgb - background).sum(axis=2) > 0.1
-    assert (width, height) == (1600, 600)
-    assert 0.05 < covered.mean() < 0.8
-    columns = np.flatnonzero(covered.any(axis=0))
-    assert columns.max() - columns.min() > 0.7 * width
+    assert (width, height) == (1600, 3 * 420)
+    for row in np.split(covered, 3, axis=0):
+        assert 0.03 < row.mean() < 0.8
+        columns = np.flatnonzero(row.any(axis=0))
+        assert columns.max() - columns.min() > 0.6 * width
