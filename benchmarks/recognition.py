@@ -81,6 +81,11 @@ BASIC_EXPRESSIONS = {
 """Blendshape recipes (ARKit names without the _L/_R side) of the six basic expressions."""
 
 EXCLUDED_BLENDSHAPES = ("PupilDilate_L", "PupilDilate_R")
+REGISTRATION_MODULES = tuple(f"{name}.py" for name in (
+    "alignment", "correspondence", "cylindrical", "laplacian", "mesh", "model_file", "model_fit",
+    "optical_flow", "ppca", "raster", "registration", "registration_energy",
+    "registration_quality", "surface_distance", "surface_fit", "synthetic/scanner"))
+"""Sources of the scanner and the registration: the cache key includes them."""
 INNER_LIPS = range(60, 68)
 """Multi-PIE inner-lip landmarks: often hidden inside the mouth, so not placed on scans."""
 STABLE_DISPLACEMENT_MM = 0.5
@@ -319,6 +324,8 @@ class Registrar:
         digest.update(np.ascontiguousarray(model.expression.components).tobytes())
         digest.update(repr((self.options, ScannerSettings(), sorted(self.landmarks.items()),
                             self.reference.vertices.sum())).encode())
+        for module in REGISTRATION_MODULES:
+            digest.update((REPO / "facemorph_addon" / module).read_bytes())
         self.fingerprint = digest.hexdigest()
 
     def key(self, sample):

@@ -169,7 +169,10 @@ def run_peer(reference, scan, ict, threshold):
 
 
 def render(vertices, faces, values=None, size=400, value_max=None):
-    """Orthographic z-buffer render (RGB uint8) looking along -z, Lambert shaded or a heatmap."""
+    """Orthographic z-buffer render (RGB uint8) looking along -z, shaded or a heatmap.
+
+    ``values`` (n,) are coloured blue (0) to red (``value_max``); NaN values grey.
+    """
     vertices = np.asarray(vertices, dtype=np.float64)
     triangles = triangulate(faces)
     low, high = vertices[:, :2].min(axis=0), vertices[:, :2].max(axis=0)
@@ -183,10 +186,13 @@ def render(vertices, faces, values=None, size=400, value_max=None):
     if values is None:
         colour = np.ones(3) * shade
     else:
+        values = np.asarray(values, dtype=np.float64)
         level = np.clip(interpolate(raster, np.nan_to_num(values, nan=0.0), triangles,
                                     fill=0.0) / value_max, 0, 1)[..., None]
+        missing = interpolate(raster, np.isnan(values).astype(np.float64), triangles,
+                              fill=0.0)[..., None] > 0.5
         colour = (level * np.array([1.0, 0.1, 0.0]) + (1 - level) * np.array([0.1, 0.4, 1.0]))
-        colour = colour * (0.4 + 0.6 * shade)
+        colour = np.where(missing, 0.6, colour) * (0.4 + 0.6 * shade)
     colour[~raster.covered] = 0.0
     return (np.clip(colour, 0, 1) * 255).astype(np.uint8)
 

@@ -109,12 +109,12 @@ def checked_shapes(model, meshes):
     return np.stack(shapes)
 
 
-def check_unique(persons, names, what="gallery"):
+def check_unique(persons, names):
     """Raise ValueError naming the meshes when a person appears twice in the gallery."""
     first = {}
     for person, name in zip(persons, names):
         if person in first:
-            raise ValueError(f"{what}: person '{person}' has two meshes, {first[person]} and {name} "
+            raise ValueError(f"gallery: person '{person}' has two meshes, {first[person]} and {name} "
                              f"(one neutral mesh per person)")
         first[person] = name
 
@@ -166,8 +166,9 @@ def gallery_objects(context):
 
 
 def probe_objects(context, gallery):
-    """The selected meshes that are not in the gallery."""
-    return [obj for obj in context.selected_objects if obj.type == "MESH" and obj not in gallery]
+    """The selected meshes that are not in the gallery (a list of objects)."""
+    members = set(gallery)
+    return [obj for obj in context.selected_objects if obj.type == "MESH" and obj not in members]
 
 
 def identify_objects(model, gallery, probes, norm):
@@ -290,8 +291,9 @@ def ranking_table(ranking):
     rows = [f"{'probe':<32} {'person':<16} {'match':<16} {f'distance ({ranking.unit})':>16} {'rank':>5}"]
     rows += [f"{probe:<32} {person or '-':<16} {match:<16} {distance:>16} {rank or '-':>5}"
              for probe, person, match, distance, rank in ranking_rows(ranking)]
+    rate = ranking.rate_text()
     rows.append(f"{len(ranking.probes)} probes, features {ranking.features}, norm {ranking.norm}"
-                + (f"; {ranking.rate_text()}" if ranking.rate_text() else ""))
+                + (f"; {rate}" if rate else ""))
     return "\n".join(rows)
 
 

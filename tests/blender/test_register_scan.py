@@ -48,12 +48,13 @@ def test_register_scan_creates_the_registered_object_and_leaves_the_scan_alone(f
         assert name in result.data.attributes
     assert result.data.color_attributes.active_color.name == "facemorph_heatmap"
     assert "anna_smile" in ref.data.shape_keys.key_blocks
-    values = np.empty(len(result.data.vertices) * 3, dtype=np.float32)
-    result.data.vertices.foreach_get("co", values)
-    face = np.zeros(len(values) // 3, dtype=bool)
+    local = facemorph.operators.mesh_data.mesh_vertices(result.data)
+    to_scan = np.array(scan.matrix_world.inverted() @ result.matrix_world)
+    values = local @ to_scan[:3, :3].T + to_scan[:3, 3]
+    face = np.zeros(len(values), dtype=bool)
     face[facemorph.operators.samples.read_reference().regions["face"]] = True
     measured = face & sample.visible()
-    error = median_error_mm(values.reshape(-1, 3), sample, measured)
+    error = median_error_mm(values, sample, measured)
     reference_vertices = facemorph.operators.mesh_data.mesh_vertices(ref.data)
     targets = {name: reference_vertices[i] for name, i in facemorph.operators.landmarks.reference_landmarks(ref).items()}
     aligned = core("alignment").align_landmarks(targets, sample.landmarks()).transform.apply(reference_vertices)
