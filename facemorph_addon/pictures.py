@@ -1,4 +1,4 @@
-"""Combining rendered pictures into one (PNG in, PNG out)."""
+"""Pictures as PNG files: stacking rendered rows, writing textures."""
 
 import numpy as np
 from skimage.io import imread, imsave
@@ -14,3 +14,9 @@ def stack_pictures(paths, out_path):
         raise ValueError(f"pictures to stack have different widths {sorted(widths)}")
     with atomic_path(out_path) as temporary:
         imsave(temporary, np.concatenate(pictures, axis=0), check_contrast=False)
+
+
+def save_picture(path, image):
+    """Write a float (H, W, C) image in [0, 1], row 0 at the top, as an 8-bit PNG, atomically."""
+    with atomic_path(path) as temporary:
+        imsave(temporary, (np.clip(image, 0.0, 1.0) * 255 + 0.5).astype(np.uint8), check_contrast=False)

@@ -6,6 +6,7 @@ beside it, or in ``--landmarks DIR``), write into OUTDIR::
     <name>_registered.obj    the reference topology at the registered positions, with UVs, in the
                              reference's frame and units (ready for build-model)
     <name>_registered.npz    per-vertex no_data, distance, smoothness; per-triangle caricature bounds
+    <name>_registered.png    the scan's texture or vertex colours on the reference's UVs (if it has any)
     <name>_registered.json   summary figures and ``reference_to_scan`` (4 x 4) that maps the mesh
                              onto the scan; written last, it marks the scan as done
 
@@ -25,8 +26,9 @@ import numpy as np
 from ..facemorph_addon.files import atomic_path, write_text_atomic
 from ..facemorph_addon.landmark_file import read_landmarks
 from ..facemorph_addon.registration import Reference, RegistrationOptions, prepare, register
+from ..facemorph_addon.pictures import save_picture
 from ..facemorph_addon.registration_debug import save_debug_pictures
-from . import mesh_data, model_cache
+from . import mesh_data, model_cache, texture_data
 from .landmark_tool import REQUIRED_LANDMARKS
 from .progress import progress
 from .registration import BLENDER_UP, FACE_GROUP, REGISTERED_SUFFIX
@@ -108,15 +110,24 @@ def read_reference_file(path):
 
 def read_mesh_arrays(path):
     """``(vertices, faces, uv, uv_faces)`` of a mesh file; the temporary object is removed."""
+    source = read_scan_file(path)
+    return source.vertices, source.faces, source.uv, source.uv_faces
+
+
+def read_scan_file(path):
+    """A mesh file as a :class:`~operators.texture_data.TextureSource` (arrays, colour if any)."""
     obj = mesh_data.import_mesh_file(path)
     mesh = obj.data
     try:
-        vertices, faces = mesh_data.mesh_vertices(mesh), mesh_data.mesh_faces(mesh)
-        uv, uv_faces = mesh_data.mesh_uv(mesh)
+        source = texture_data.texture_source(obj)
+        if source is None:
+            uv, uv_faces = mesh_data.mesh_uv(mesh)
+            source = texture_data.TextureSource(mesh_data.mesh_vertices(mesh), mesh_data.mesh_faces(mesh),
+                                                uv, uv_faces)
     finally:
         bpy.data.objects.remove(obj)
         bpy.data.meshes.remove(mesh)
-    return vertices, faces, uv, uv_faces
+    return source
 
 
 def landmark_path(scan_path, landmark_dir):
@@ -126,7 +137,7 @@ def landmark_path(scan_path, landmark_dir):
 
 def output_paths(out_dir, name):
     stem = Path(out_dir) / f"{name}{REGISTERED_SUFFIX}"
-    return {suffix: stem.with_suffix(suffix) for suffix in (".obj", ".npz", ".json")}
+    return {suffix: stem.with_suffix(suffix) for suffix in (".obj", ".npz", ".png", ".json")}
 
 
 def write_result(paths, reference, result, outcome):
@@ -155,14 +166,18 @@ def register_one(path, name, args, reference, model, options, setup):
     """Register one scan file and write its outputs; return its :class:`Outcome`."""
     started = time.perf_counter()
     placed = read_landmarks(landmark_path(path, args.landmarks))
-    vertices, faces, _, _ = read_mesh_arrays(path)
-    result = register(vertices, faces, placed, reference, model, options=options,
+    source = read_scan_file(path)
+    result = register(source.vertices, source.faces, placed, reference, model, options=options,
                       name=f"scan '{path}'", setup=setup)
     with_data = ~result.no_data
     to_reference_units = result.alignment.transform.scale
     median = float(np.median(result.distance[with_data])) * to_reference_units if with_data.any() else float("nan")
     outcome = Outcome(name, "ok", time.perf_counter() - started, median, 100.0 * float(result.no_data.mean()))
-    write_result(output_paths(args.output, name), reference, result, outcome)
+    paths = output_paths(args.output, name)
+    has_colour = source.image is not None or source.colors is not None
+    if args.texture and has_colour and reference.uv is not None:
+        save_picture(paths[".png"], texture_data.registered_texture(source, reference, result, args.tsize).texture)
+    write_result(paths, reference, result, outcome)
     if result.debug:
         save_debug_pictures(result.debug, Path(args.output) / "debug", name)
     return outcome
@@ -230,5 +245,9 @@ def add_command(subparsers):
     parser.add_argument("--wsmooth", type=float, default=defaults.wsmooth)
     parser.add_argument("--norm-cos", type=float, default=defaults.norm_cos)
     parser.add_argument("--no-rec", action="store_true", help="skip the model fit")
-    parser.add_argument("--debug", action="store_true", help="keep the intermediate images")
+    parser.add_argument("--debug", action="store_true", help="save the intermediate images into OUTDIR/debug")
+    parser.add_argument("--no-texture", dest="texture", action="store_false",
+                        help="do not register the scans' textures or vertex colours")
+    parser.add_argument("--tsize", type=int, default=texture_data.DEFAULT_TEXTURE_SIZE,
+                        help="side of the registered texture in pixels (default %(default)s)")
     parser.set_defaults(run=run)

@@ -42,6 +42,11 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
     identify_gallery: bpy.props.PointerProperty(
         name="Gallery", type=bpy.types.Collection,
         description="One neutral mesh per person (in the model's topology) that Identify ranks probes against")
+    register_texture: bpy.props.BoolProperty(
+        name="Texture", default=True,
+        description="Also register the scan's texture (image or vertex colours) onto the reference's UVs")
+    texture_size: bpy.props.IntProperty(
+        name="Texture Size", default=1024, min=64, max=8192, description="Side of the registered texture (--tsize)")
     units: bpy.props.StringProperty(
         name="Units", default="mm", description="Length unit of the scans and models, e.g. mm")
 

@@ -15,7 +15,7 @@ from mathutils import Matrix
 from ..facemorph_addon.heatmap import heatmap_colors
 from ..facemorph_addon.mesh import unique_edges
 from ..facemorph_addon.registration import Reference, RegistrationError, RegistrationOptions, register
-from . import landmarks, mesh_data, model_cache, reference
+from . import landmarks, mesh_data, model_cache, reference, texture_data
 from .landmark_tool import REQUIRED_LANDMARKS
 from .panels import FacemorphPanel
 
@@ -128,30 +128,39 @@ def summary(result, seconds):
 class RegistrationJob:
     """Inputs gathered on the main thread, and the registration run (possibly in a thread)."""
 
-    def __init__(self, scan, reference_obj, model=None, options=RegistrationOptions(), mask_group=""):
+    def __init__(self, scan, reference_obj, model=None, options=RegistrationOptions(), mask_group="",
+                 texture_size=None):
         self.scan, self.reference_obj, self.model, self.options = scan, reference_obj, model, options
         self.reference = core_reference(reference_obj)
         self.inputs = scan_inputs(scan, mask_group)
-        self.result, self.error, self.started = None, None, time.perf_counter()
+        self.texture_size = texture_size
+        self.colour = texture_data.texture_source(scan) if texture_size else None
+        self.result, self.texture, self.error, self.started = None, None, None, time.perf_counter()
 
     @classmethod
     def from_context(cls, context):
         """The job for the active scan and the scene's reference, model and settings."""
         settings = context.scene.facemorph
         return cls(context.active_object, settings.reference, model_cache.scene_model(context, required=False),
-                   registration_options(settings), settings.mask_group)
+                   registration_options(settings), settings.mask_group,
+                   settings.texture_size if settings.register_texture else None)
 
     def run(self):
         vertices, faces, placed, exclude = self.inputs
         try:
             self.result = register(vertices, faces, placed, self.reference, self.model, exclude=exclude,
                                    options=self.options, name=f"scan '{self.scan.name}'")
+            if self.colour is not None:
+                self.texture = texture_data.registered_texture(self.colour, self.reference, self.result,
+                                                               self.texture_size)
         except (ValueError, OSError) as error:
             self.error = error
 
     def finish(self, add_morph_target_key=False):
         """Create the result object (main thread); return it and the report line."""
         obj = result_object(self.scan, self.reference_obj, self.reference, self.result)
+        if self.texture is not None:
+            texture_data.apply_texture(obj, self.texture.texture)
         if add_morph_target_key:
             add_morph_target(self.reference_obj, self.scan, self.result)
         return obj, f"registered '{self.scan.name}' as '{obj.name}': " + summary(
@@ -243,7 +252,7 @@ class FACEMORPH_PT_register(FacemorphPanel, bpy.types.Panel):
         settings = context.scene.facemorph
         layout = self.layout
         column = layout.column(align=True)
-        for name in ("fsm_low", "wsmooth", "norm_cos", "no_rec"):
+        for name in ("fsm_low", "wsmooth", "norm_cos", "no_rec", "register_texture", "texture_size"):
             column.prop(settings, name)
         layout.operator("facemorph.register_scan")
 

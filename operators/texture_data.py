@@ -1,0 +1,128 @@
+"""Textures between Blender and numpy: scan images and colours in, registered textures out.
+
+Images in the core are float (H, W, C) arrays with row 0 at the top; Blender stores
+pixels bottom row first, so rows are flipped on the way in and out.
+"""
+
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from ..facemorph_addon.texture import register_texture, register_vertex_colors
+from ..facemorph_addon.texture_warp import uv_layout
+from . import mesh_data
+
+DEFAULT_TEXTURE_SIZE = 1024
+
+
+def material_image(obj):
+    """The first image of an Image Texture node in the object's materials, or None."""
+    for slot in obj.material_slots:
+        material = slot.material
+        if material is None or not material.use_nodes:
+            continue
+        for node in material.node_tree.nodes:
+            if node.type == "TEX_IMAGE" and node.image is not None and node.image.size[0] > 0:
+                return node.image
+    return None
+
+
+def image_pixels(image):
+    """An image's RGB pixels as float (H, W, 3), row 0 at the top."""
+    width, height = image.size
+    pixels = np.empty(width * height * image.channels, dtype=np.float32)
+    image.pixels.foreach_get(pixels)
+    return pixels.reshape(height, width, image.channels)[::-1, :, :3].astype(np.float64)
+
+
+def vertex_colors(mesh):
+    """Per-vertex RGB (n, 3) from the active colour attribute (corner colours averaged), or None."""
+    attribute = mesh.color_attributes.active_color
+    if attribute is None:
+        return None
+    values = np.empty(len(attribute.data) * 4, dtype=np.float32)
+    attribute.data.foreach_get("color", values)
+    values = values.reshape(-1, 4)[:, :3].astype(np.float64)
+    if attribute.domain == "POINT":
+        return values
+    corners = np.empty(len(mesh.loops), dtype=np.int64)
+    mesh.loops.foreach_get("vertex_index", corners)
+    sums, counts = np.zeros((len(mesh.vertices), 3)), np.bincount(corners, minlength=len(mesh.vertices))
+    np.add.at(sums, corners, values)
+    return sums / np.maximum(counts, 1)[:, None]
+
+
+@dataclass
+class TextureSource:
+    """A scan's colour, read on Blender's main thread: an image on UVs or vertex colours."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    uv: np.ndarray = None
+    uv_faces: np.ndarray = None
+    image: np.ndarray = None
+    colors: np.ndarray = None
+
+
+def texture_source(scan):
+    """The colour of a scan object (image texture on UVs, else colour attribute), or None."""
+    vertices, faces = mesh_data.mesh_vertices(scan.data), mesh_data.mesh_faces(scan.data)
+    image = material_image(scan)
+    uv, uv_faces = mesh_data.mesh_uv(scan.data)
+    if image is not None and uv is not None:
+        return TextureSource(vertices, faces, uv, uv_faces, image=image_pixels(image))
+    colors = vertex_colors(scan.data)
+    return None if colors is None else TextureSource(vertices, faces, colors=colors)
+
+
+def registered_texture(source, reference, result, size=DEFAULT_TEXTURE_SIZE):
+    """The scan's colour in the reference's UV map (arrays only: may run in a thread).
+
+    Returns None when the reference has no UVs.
+    """
+    if reference.uv is None:
+        return None
+    layout = uv_layout(reference.uv, reference.uv_faces, reference.faces, size)
+    if source.image is not None:
+        return register_texture(layout, result.vertices, source.vertices, source.faces, source.uv,
+                                source.uv_faces, source.image, valid=~result.no_data)
+    return register_vertex_colors(layout, result.vertices, source.vertices, source.faces, source.colors,
+                                  valid=~result.no_data)
+
+
+def new_image(name, texture):
+    """A Blender image holding ``texture`` (H, W, 3) floats in [0, 1], row 0 at the top."""
+    height, width = texture.shape[:2]
+    image = bpy.data.images.new(name, width, height, alpha=False)
+    rgba = np.concatenate([np.clip(texture, 0.0, 1.0), np.ones((height, width, 1))], axis=2)[::-1]
+    image.pixels.foreach_set(rgba.astype(np.float32).ravel())
+    image.update()
+    return image
+
+
+def textured_material(name, image):
+    """A material whose base colour is ``image`` on the active UV map."""
+    material = bpy.data.materials.new(name)
+    material.use_nodes = True
+    nodes = material.node_tree.nodes
+    texture_node = nodes.new("ShaderNodeTexImage")
+    texture_node.image = image
+    shader = next(node for node in nodes if node.type == "BSDF_PRINCIPLED")
+    material.node_tree.links.new(texture_node.outputs["Color"], shader.inputs["Base Color"])
+    return material
+
+
+def apply_texture(obj, texture, save_path=None):
+    """Give ``obj`` the registered texture as its only material; pack or save the image."""
+    image = new_image(f"{obj.name}_texture", texture)
+    if save_path is None:
+        image.pack()
+    else:
+        image.filepath_raw = str(save_path)
+        image.file_format = "PNG"
+        image.save()
+    obj.data.materials.clear()
+    obj.data.materials.append(textured_material(f"{obj.name}_texture", image))
+    obj.data.polygons.foreach_set("material_index", np.zeros(len(obj.data.polygons), dtype=np.int32))
+    return image
