@@ -124,7 +124,7 @@ class Settings:
     register_training: bool = False
     registered_persons: int = None
     registered_labels: tuple = None
-    register_extra: bool = True
+    register_extra: bool = False
     jobs: int = 2
     seed: int = 0
 
@@ -142,6 +142,10 @@ def parse_args(argv=None):
                         help="skip scanning and registration")
     parser.add_argument("--register-training", action="store_true",
                         help="also scan and register D1 and D2 (slow)")
+    parser.add_argument("--register-extra", action="store_true",
+                        help="also register the extra gallery neutrals of the larger variant")
+    parser.add_argument("--registered-persons", type=int, default=None,
+                        help="register only this many D3 persons (default all)")
     parser.add_argument("--identity-scale", type=float, default=Settings.identity_scale)
     parser.add_argument("--family-share", type=float, default=Settings.family_share)
     parser.add_argument("--expression-strength", type=float,
@@ -155,9 +159,12 @@ def settings_from(args):
     """Settings from the command line."""
     values = dict(identity_scale=args.identity_scale, family_share=args.family_share,
                   expression_strength=args.expression_strength, jobs=args.jobs, seed=args.seed,
-                  register=not args.ground_truth_only, register_training=args.register_training)
+                  register=not args.ground_truth_only, register_training=args.register_training,
+                  register_extra=args.register_extra)
     if args.quick:
         values.update(QUICK)
+    if args.registered_persons is not None:
+        values["registered_persons"] = args.registered_persons
     return Settings(**values)
 
 
@@ -571,61 +578,104 @@ def registered_shapes(registrar, aligner, samples, label):
     return shapes
 
 
+@dataclass
+class Data:
+    """Every generated sample (whole heads, mm) and the tools to turn them into shape vectors."""
+
+    population: Population
+    d1: list
+    d2: list
+    d3: list
+    extra: list
+    aligner: Aligner
+
+    def ground_truth(self, samples):
+        """Aligned ground-truth face shape vectors (3 n_face,) of samples."""
+        return [self.aligner(face(s.head)) for s in samples]
+
+    def true_neutrals(self):
+        """Person name to the aligned ground-truth neutral shape vector."""
+        neutrals = [s for s in self.d3 + self.extra if s.label == "neutral"]
+        return dict(zip([s.person for s in neutrals], self.ground_truth(neutrals)))
+
+
+def generate(ict, settings):
+    """The D1, D2, D3 and extra-gallery samples of the settings (deterministic in the seed)."""
+    population = Population(ict, settings)
+    rng = np.random.default_rng(settings.seed)
+    d1 = population.persons("train", settings.n_training, rng)
+    d2_persons = population.persons("expr", settings.n_expression_persons, rng)
+    large = population.persons("test", settings.n_large, rng)
+    return Data(population, [Sample(p.name, "neutral", population.head(p)) for p in d1],
+                expression_training(population, d2_persons, settings.n_expression_examples, rng),
+                evaluation_samples(population, large[:settings.n_test]),
+                evaluation_samples(population, large[settings.n_test:], neutral_only=True),
+                Aligner(ict, population.neutral_mm[:FACE_VERTEX_COUNT]))
+
+
+def print_calibration(ict, settings):
+    """Shape-vector rank-1 on ground truth of an easy population (independent N(0, 1) persons)."""
+    easy = Settings(n_training=2, n_expression_examples=12, n_test=settings.n_test,
+                    n_large=settings.n_test, identity_scale=1.0, family_share=0.0, detail_mm=0.0,
+                    expression_strength=1.0, intensity_range=(1.0, 1.0), asymmetry=0.0,
+                    jitter=0.0, style_blendshapes=0, seed=settings.seed + 1)
+    data = generate(ict, easy)
+    test = build_test_set(data.d3, data.ground_truth(data.d3), data.true_neutrals())
+    (row,) = evaluate(test.gallery, test.gallery_names, test.probes, test.probe_names,
+                      norms=("l2",))
+    print(f"calibration: shape vectors (L2) on ground truth of {len(test.gallery_names)} "
+          f"independent N(0, 1) persons with plain recipe expressions: rank-1 {row.rank1:.1%}; "
+          f"the settings above make persons alike and expressions stronger (see the tables)")
+
+
+def registered_conditions(ict, data, settings, training):
+    """Register D3 (and optionally the extra neutrals, D1, D2); adds to ``training``.
+
+    Returns
+    -------
+    condition : tuple
+        (D3 samples, shapes, extra samples, shapes) of the registered data.
+    description : str
+    """
+    model = registration_model(ict, training["ground truth"], data.d2, settings)
+    registrar = Registrar(ict, model, data.population.neutral_mm[:FACE_VERTEX_COUNT],
+                          settings.jobs)
+    d3 = registered_subset(data.d3, settings)
+    extra = data.extra if settings.register_extra else []
+    condition = (d3, registered_shapes(registrar, data.aligner, d3, "D3 (gallery + probes)"),
+                 extra, registered_shapes(registrar, data.aligner, extra,
+                                          "extra gallery neutrals"))
+    if settings.register_training:
+        training["registered"] = (registered_shapes(registrar, data.aligner, data.d1, "D1"),
+                                  registered_shapes(registrar, data.aligner, data.d2, "D2"))
+    return condition, (f"ICT neutral face region template, model from D1+D2 ground truth "
+                       f"(k_id={settings.registration_identity}, "
+                       f"k_xp={settings.registration_expression})")
+
+
 def main(argv=None):
     args = parse_args(argv)
     settings = settings_from(args)
     started = time.perf_counter()
     ict = load_ict_facekit(ICT_PATH)
-    population = Population(ict, settings)
-    rng = np.random.default_rng(settings.seed)
     print(f"settings: {settings}")
-
-    d1 = population.persons("train", settings.n_training, rng)
-    d2_persons = population.persons("expr", settings.n_expression_persons, rng)
-    large = population.persons("test", settings.n_large, rng)
-    d3 = large[:settings.n_test]
-    d1_samples = [Sample(p.name, "neutral", population.head(p)) for p in d1]
-    d2_samples = expression_training(population, d2_persons, settings.n_expression_examples, rng)
-    d3_samples = evaluation_samples(population, d3)
-    extra_samples = evaluation_samples(population, large[settings.n_test:], neutral_only=True)
-
-    aligner = Aligner(ict, population.neutral_mm[:FACE_VERTEX_COUNT])
-    truth = {s.person: aligner(face(s.head)) for s in d3_samples + extra_samples
-             if s.label == "neutral"}
-
-    def ground_truth(samples):
-        return [aligner(face(s.head)) for s in samples]
-
-    training = {"ground truth": (ground_truth(d1_samples), ground_truth(d2_samples))}
-    conditions = {"ground truth": (d3_samples, ground_truth(d3_samples), extra_samples,
-                                   ground_truth(extra_samples))}
-    registration = "not run (--ground-truth-only)"
+    print_calibration(ict, settings)
+    data = generate(ict, settings)
+    training = {"ground truth": (data.ground_truth(data.d1), data.ground_truth(data.d2))}
+    conditions = {"ground truth": (data.d3, data.ground_truth(data.d3), data.extra,
+                                   data.ground_truth(data.extra))}
+    registration = "not run (--ground-truth-only): ground truth used"
     if settings.register:
-        model = registration_model(ict, training["ground truth"], d2_samples, settings)
-        registrar = Registrar(ict, model, population.neutral_mm[:FACE_VERTEX_COUNT],
-                              settings.jobs)
-        d3_registered = registered_subset(d3_samples, settings)
-        extra_registered = extra_samples if settings.register_extra else []
-        conditions["registered"] = (
-            d3_registered,
-            registered_shapes(registrar, aligner, d3_registered, "D3 (gallery + probes)"),
-            extra_registered,
-            registered_shapes(registrar, aligner, extra_registered, "extra gallery neutrals"))
-        registration = (f"ICT neutral face region template, model from D1+D2 ground truth "
-                        f"(k_id={settings.registration_identity}, "
-                        f"k_xp={settings.registration_expression})")
-        if settings.register_training:
-            training["registered"] = (
-                registered_shapes(registrar, aligner, d1_samples, "D1"),
-                registered_shapes(registrar, aligner, d2_samples, "D2"))
+        conditions["registered"], registration = registered_conditions(ict, data, settings,
+                                                                       training)
     print(f"registration: {registration}")
     train_label = "registered" if "registered" in training else "ground truth"
     d1_shapes, d2_shapes = training[train_label]
-    neutrals, expressions, persons = _expression_sets(d2_samples, d2_shapes)
+    neutrals, expressions, persons = _expression_sets(data.d2, d2_shapes)
     spectra = training_spectra(np.stack(d1_shapes), expressions, neutrals, persons)
     print(f"training sets (D1 {len(d1_shapes)} neutrals, D2 {len(expressions)} expressions of "
           f"{len(neutrals)} persons): {train_label}")
-    summary = run_experiments(settings, spectra, conditions, truth)
+    summary = run_experiments(settings, spectra, conditions, data.true_neutrals())
     print(f"\ntotal time {time.perf_counter() - started:.0f} s")
     print(json.dumps(summary))
 
