@@ -724,7 +724,7 @@ def run_experiments(settings, spectra, conditions, truth):
     return {"condition": main_label, "rank1_shape": main["shape"], "rank1_id": main["id"],
             "rank1_idxp": main["idxp"], "rank1_idxp_gt": gt["idxp"],
             "rank1_bilinear": main["bilinear"], "rank1_linear_loo": main["linear"],
-            "rank1_idxp_large": main["idxp_large"], "neutralize_mm": main["neutralize_mm"]}
+            "rank1_idxp_large_gt": gt["idxp_large"], "neutralize_mm": main["neutralize_mm"]}
 
 
 def run_condition(settings, spectra, label, d3_samples, d3_shapes, extra_samples, extra_shapes,
@@ -736,10 +736,14 @@ def run_condition(settings, spectra, label, d3_samples, d3_shapes, extra_samples
     print_table(f"[{label}] D3-like: {len(test.gallery_names)} persons in the gallery, "
                 f"{len(test.probe_names)} probes (tables 5.1 and 5.2)", rows)
     print_sweep(f"[{label}] D3-like", sweeps)
-    large = build_test_set(d3_samples + extra_samples, d3_shapes + extra_shapes, truth)
-    large_rows, _, _ = table_rows(spectra, large, [ks[-1], best[False], best[True]])
-    print_table(f"[{label}] larger gallery: {len(large.gallery_names)} persons, "
-                f"{len(large.probe_names)} probes", large_rows)
+    large_rank1 = None
+    if extra_samples:
+        large = build_test_set(d3_samples + extra_samples, d3_shapes + extra_shapes, truth)
+        large_rows, _, _ = table_rows(spectra, large, [ks[-1], best[False], best[True]])
+        print_table(f"[{label}] larger gallery: {len(large.gallery_names)} persons (D3 plus "
+                    f"{len(extra_samples)} neutrals), the {len(large.probe_names)} D3 probes",
+                    large_rows)
+        large_rank1 = _best_rows(large_rows)["identity+expression"].rank1
     identity, _ = spectra.models(min(settings.k_bilinear, spectra.max_identity_components),
                                  with_expression=False)
     neutrals, expressions, names = grid(test)
@@ -764,11 +768,10 @@ def run_condition(settings, spectra, label, d3_samples, d3_shapes, extra_samples
     path = OUT / f"recognition_cmc_{label.replace(' ', '_')}.png"
     save_cmc(path, curves, f"CMC, D3-like, {label}")
     print(f"\nCMC curves: {path.relative_to(REPO)}")
-    large_best = _best_rows(large_rows)
     return {"shape": rows[0].rank1, "id": best_of["identity"].rank1,
             "idxp": best_of["identity+expression"].rank1,
             "bilinear": loo["bilinear"].rank1 if "bilinear" in loo else None,
-            "linear": loo["linear"].rank1, "idxp_large": large_best["identity+expression"].rank1,
+            "linear": loo["linear"].rank1, "idxp_large": large_rank1,
             "neutralize_mm": removal["expression removed (combined)"]}
 
 

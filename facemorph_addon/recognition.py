@@ -148,15 +148,17 @@ class Identification:
         other : float
             Mean over probes and the other ``g - 1`` entries (NaN when g = 1).
         """
-        own = self._own_mask()
+        own = _own_mask(self.probe_names, self.gallery_names)
         other = self.distances[~own] if self.distances.shape[1] > 1 else np.array([np.nan])
         return float(np.mean(self.distances[own])), float(np.mean(other))
 
-    def _own_mask(self):
-        index = {name: i for i, name in enumerate(self.gallery_names)}
-        mask = np.zeros(self.distances.shape, dtype=bool)
-        mask[np.arange(len(self.probe_names)), [index[name] for name in self.probe_names]] = True
-        return mask
+
+def _own_mask(probe_names, gallery_names):
+    """Bool (b, g): entry (i, j) is True where gallery entry j is probe i's person."""
+    index = {name: j for j, name in enumerate(gallery_names)}
+    mask = np.zeros((len(probe_names), len(gallery_names)), dtype=bool)
+    mask[np.arange(len(probe_names)), [index[name] for name in probe_names]] = True
+    return mask
 
 
 def identify(probes, probe_names, gallery, gallery_names, norm="l2"):
@@ -190,9 +192,7 @@ def identification_from_distances(distances, probe_names, gallery_names):
     missing = sorted(set(probe_names) - set(gallery_names))
     if missing:
         raise ValueError(f"probes of persons not in the gallery: {missing}")
-    identification = Identification(distances, probe_names, gallery_names,
-                                    np.zeros(len(probe_names), dtype=int))
-    own = identification._own_mask()
+    own = _own_mask(probe_names, gallery_names)
     true_distance = distances[own][:, None]
     ranks = 1 + np.sum((distances <= true_distance) & ~own, axis=1)
     return Identification(distances, probe_names, gallery_names, ranks)
