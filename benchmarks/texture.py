@@ -15,20 +15,25 @@ its surface: the eyes (the image still has their colour: texture-coordinate
 reconstruction) and a cheek patch (filled by push-pull; for facefuns from the
 residual to a leave-one-out texture-model approximation, 4.3).
 
-Correspondence: ``facemorph_addon.registration.register`` (landmarks from the
-ground truth, no model) for the synthetic and ICT scans when it succeeds;
-ground truth otherwise and for facefuns (which has no landmarks): the output
-says which was used for each scan.
+Correspondence: every scan is measured with the ground-truth correspondence
+(the true head in the reference topology) and, for the synthetic and ICT
+scans, also with ``facemorph_addon.registration.register`` (no model, the
+ground-truth landmarks that are not in a hole); a scan the registration
+refuses is reported and has no registration row. facefuns has no landmarks
+and is measured with the ground truth only.
 
 Metrics, against the ground-truth texture in the reference UV layout (the
 colour field at each texel's ground-truth surface point, or the composite's
 own texture): PSNR and SSIM (scikit-image) over the texels warped from the
 scan ("covered"), reconstructed from filled texture coordinates
-("recovered") and filled by push-pull ("filled"), and seconds of
-``register_texture``. The peer is Blender's bake "Selected to Active"
-(Cycles, CPU, diffuse colour pass) from the scan onto the registered mesh at
-the same size (``benchmarks/texture_bake.py`` in a subprocess with
-``.venv/bin/python``), measured on the same covered texels.
+("recovered") and filled by push-pull ("filled"), and the seconds of the
+texture registration (sampling, coordinate fill, push-pull; the facefuns
+model fit is timed apart). The peer is Blender's bake "Selected to Active"
+(Cycles, CPU, one sample, diffuse colour pass) from the scan onto the
+registered mesh at the same size (``benchmarks/texture_bake.py`` in a
+subprocess with ``.venv/bin/python``), measured on the same covered texels;
+its seconds are the bake operator's alone (not Blender's start-up or the
+scene building).
 
 Run ``.venv/bin/python benchmarks/texture.py [--quick]`` from the repository
 root. Images go to ``out/benchmarks/``; the last line is one JSON object.
@@ -237,7 +242,9 @@ def make_scan(source, case, image_size):
     flat_faces = np.arange(children.size).reshape(-1, 3)
     image = scan_image(points, children, scan_uv, flat_faces, case, inverse, image_size)
     hole = (source.eyes | source.cheek)[triangles].any(axis=1)[parent]
-    landmarks = {name: case.truth[index] for name, index in source.landmarks.items()}
+    on_surface = ~(source.eyes | source.cheek)
+    landmarks = {name: case.truth[index] for name, index in source.landmarks.items()
+                 if on_surface[index]}
     return Scan(points, children[~hole], scan_uv[~hole], image, landmarks)
 
 
@@ -258,14 +265,15 @@ def truth_texture(layout, case):
 
 
 def correspond(case, scan, reference, method):
-    """Registered vertices, their validity (None: all) and the method actually used."""
-    if method == "registration":
-        try:
-            result = register(scan.vertices, scan.triangles, scan.landmarks, reference)
-            return result.vertices, ~result.no_data, method
-        except RegistrationError as error:
-            print(f"  {case.name}: registration refused ({error}); ground truth used")
-    return case.truth, None, "ground truth"
+    """Registered vertices and their validity (None: all), or None if registration refuses."""
+    if method == "ground truth":
+        return case.truth, None
+    try:
+        result = register(scan.vertices, scan.triangles, scan.landmarks, reference)
+    except RegistrationError as error:
+        print(f"  {case.name}: registration refused ({error}); row skipped")
+        return None
+    return result.vertices, ~result.no_data
 
 
 def approximation_texture(models, case, sampled, size):
@@ -336,7 +344,11 @@ def save_images(name, **images):
 
 
 def run_case(source, case, scan, layout, reference, models, method, args):
-    registered, valid, method = correspond(case, scan, reference, method)
+    """Scores of one scan and correspondence method, or None when registration refuses it."""
+    found = correspond(case, scan, reference, method)
+    if found is None:
+        return None
+    registered, valid = found
     spacing = median_edge(case.truth, source.faces)
     truth = truth_texture(layout, case)
     clock = time.perf_counter()
@@ -442,8 +454,10 @@ def main():
         for case in chosen:
             scan = make_scan(source, case, args.scan_size)
             for method in methods:
-                rows.append(run_case(source, case, scan, layout, reference, models, method, args))
-                print(f"  {case.name}: done ({rows[-1]['correspondence']})", flush=True)
+                row = run_case(source, case, scan, layout, reference, models, method, args)
+                if row is not None:
+                    rows.append(row)
+                    print(f"  {case.name}: done ({method})", flush=True)
     print_table(rows)
     print(json.dumps(summary(rows)))
 
