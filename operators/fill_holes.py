@@ -14,7 +14,7 @@ import numpy as np
 from ..facemorph_addon.files import atomic_path
 from ..facemorph_addon.fill_holes import FILL_METHODS, fill_holes
 from ..facemorph_addon.model_file import check_topology
-from . import mesh_data, model_cache
+from . import mesh_data, model_cache, polls
 from .panels import FacemorphPanel
 from .progress import progress
 
@@ -73,14 +73,8 @@ class FACEMORPH_OT_fill_holes(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        if obj is None or obj.type != "MESH":
-            cls.poll_message_set("Select a mesh in the topology of the face model")
-            return False
-        if obj.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode first")
-            return False
-        return True
+        hint = "Select a mesh in the topology of the face model"
+        return polls.active_mesh(cls, context, hint, object_mode=True) is not None
 
     def execute(self, context):
         obj = context.active_object

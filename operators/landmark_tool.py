@@ -13,7 +13,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 from mathutils import Vector
 
 from ..facemorph_addon.landmark_file import read_landmarks, write_landmarks
-from . import landmarks, mesh_data, reference
+from . import landmarks, mesh_data, polls, reference
 from .panels import FacemorphPanel
 
 REQUIRED_LANDMARKS = ("eye_outer_right", "eye_outer_left", "nose_tip",
@@ -92,9 +92,7 @@ class FACEMORPH_OT_place_landmarks(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        if obj is None or obj.type != "MESH":
-            cls.poll_message_set("Select the scan or reference mesh to place landmarks on")
+        if polls.active_mesh(cls, context, "Select the scan or reference mesh to place landmarks on") is None:
             return False
         if context.area is None or context.area.type != "VIEW_3D":
             cls.poll_message_set("Run it from the 3D viewport")
@@ -151,11 +149,7 @@ class FACEMORPH_OT_make_reference(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj = context.active_object
-        if obj is None or obj.type != "MESH":
-            cls.poll_message_set("Select the mesh to use as the reference")
-            return False
-        return True
+        return polls.active_mesh(cls, context, "Select the mesh to use as the reference") is not None
 
     def execute(self, context):
         obj = context.active_object
@@ -182,7 +176,7 @@ class FACEMORPH_OT_import_landmarks(bpy.types.Operator, ImportHelper):
 
     @classmethod
     def poll(cls, context):
-        return context.active_object is not None and context.active_object.type == "MESH"
+        return polls.active_mesh(cls, context, "Select the mesh to read landmarks onto") is not None
 
     def execute(self, context):
         obj = context.active_object
@@ -207,7 +201,7 @@ class FACEMORPH_OT_export_landmarks(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        return context.active_object is not None and context.active_object.type == "MESH"
+        return polls.active_mesh(cls, context, "Select the mesh whose landmarks to write") is not None
 
     def execute(self, context):
         obj = context.active_object

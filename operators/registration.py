@@ -15,7 +15,7 @@ from mathutils import Matrix
 from ..facemorph_addon.heatmap import heatmap_colors
 from ..facemorph_addon.mesh import unique_edges
 from ..facemorph_addon.registration import Reference, RegistrationError, RegistrationOptions, register
-from . import landmarks, mesh_data, model_cache, reference, texture_data
+from . import landmarks, mesh_data, model_cache, polls, reference, texture_data
 from .landmark_tool import REQUIRED_LANDMARKS
 from .panels import FacemorphPanel
 
@@ -184,11 +184,11 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
         if ref is None:
             cls.poll_message_set("Choose the reference (Make Reference on a mesh with landmarks)")
             return False
-        if obj is None or obj.type != "MESH" or obj == ref or reference.is_reference(obj):
-            cls.poll_message_set("Select the scan to register (not the reference)")
+        hint = "Select the scan to register (not the reference)"
+        if polls.active_mesh(cls, context, hint, object_mode=True) is None:
             return False
-        if obj.mode != "OBJECT":
-            cls.poll_message_set("Switch to Object Mode first")
+        if obj == ref or reference.is_reference(obj):
+            cls.poll_message_set(hint)
             return False
         return True
 

@@ -60,3 +60,23 @@ def cli(facemorph):
 def core(facemorph):
     """Import a module of the installed extension's core: ``core("surface_distance")``."""
     return lambda name: importlib.import_module(f"{facemorph.__name__}.facemorph_addon.{name}")
+
+
+@pytest.fixture
+def load_sample(facemorph, empty_scene):
+    """``load_sample(name)``: the closed-mouth sample reference (the scene's reference) and
+    the sample scan ``name`` with its landmarks, active; returns (reference, scan, sample)."""
+    ops = facemorph.operators
+
+    def load(name):
+        info = ops.samples.read_reference()
+        ref = ops.reference.import_reference(info.closed_path, "reference", info)
+        bpy.context.scene.facemorph.reference = ref
+        sample = next(s for s in ops.samples.read_scans() if s.name == name)
+        scan = ops.mesh_data.import_mesh_file(sample.mesh_path)
+        scan.name = sample.name
+        ops.landmarks.set_scan_landmarks(scan, sample.landmarks())
+        bpy.context.view_layer.objects.active = scan
+        return ref, scan, sample
+
+    return load

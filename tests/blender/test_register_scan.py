@@ -16,18 +16,8 @@ def vertex_hash(obj):
 
 
 @pytest.fixture
-def sample_scene(facemorph, empty_scene):
-    """The closed-mouth sample reference (scene reference) and the sample scan anna_smile."""
-    ops = facemorph.operators
-    info = ops.samples.read_reference()
-    ref = ops.reference.import_reference(info.closed_path, "reference", info)
-    bpy.context.scene.facemorph.reference = ref
-    sample = next(s for s in ops.samples.read_scans() if s.name == "anna_smile")
-    scan = ops.mesh_data.import_mesh_file(sample.mesh_path)
-    scan.name = sample.name
-    ops.landmarks.set_scan_landmarks(scan, sample.landmarks())
-    bpy.context.view_layer.objects.active = scan
-    return ref, scan, sample
+def sample_scene(load_sample):
+    return load_sample("anna_smile")
 
 
 def median_error_mm(vertices, sample, measured):

@@ -15,22 +15,15 @@ def colour_field(points, wavelength):
 
 
 @pytest.fixture
-def coloured_scan(facemorph, empty_scene):
-    ops = facemorph.operators
-    info = ops.samples.read_reference()
-    ref = ops.reference.import_reference(info.closed_path, "reference", info)
-    bpy.context.scene.facemorph.reference = ref
-    sample = next(s for s in ops.samples.read_scans() if s.name == "chen_neutral")
-    scan = ops.mesh_data.import_mesh_file(sample.mesh_path)
-    scan.name = sample.name
-    ops.landmarks.set_scan_landmarks(scan, sample.landmarks())
+def coloured_scan(facemorph, load_sample):
+    """The sample scan chen_neutral with a smooth colour field as its colour attribute."""
+    ref, scan, sample = load_sample("chen_neutral")
     wavelength = 80.0 * MM_TO[sample.units]
-    colors = colour_field(ops.mesh_data.mesh_vertices(scan.data), wavelength)
+    colors = colour_field(facemorph.operators.mesh_data.mesh_vertices(scan.data), wavelength)
     attribute = scan.data.color_attributes.new("Col", "FLOAT_COLOR", "POINT")
     attribute.data.foreach_set("color", np.hstack([colors, np.ones((len(colors), 1))]).astype(np.float32).ravel())
     scan.data.color_attributes.active_color = attribute
-    bpy.context.view_layer.objects.active = scan
-    return ref, scan, sample, wavelength, info
+    return ref, scan, sample, wavelength, facemorph.operators.samples.read_reference()
 
 
 def test_registered_object_carries_the_scan_colours_on_the_reference_uvs(facemorph, core, coloured_scan):
