@@ -198,7 +198,8 @@ def register_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan_uv
 
 
 def register_vertex_colors(layout, points, scan_vertices, scan_faces, scan_colors, *, valid=None,
-                           approximation=None, max_distance=np.inf, sweeps=DEFAULT_SWEEPS):
+                           approximation=None, max_distance=np.inf, normal_cos=None,
+                           sweeps=DEFAULT_SWEEPS):
     """Register the colours of a per-vertex coloured scan onto the reference map.
 
     The scan colours are interpolated at the closest points of the registered
@@ -207,17 +208,21 @@ def register_vertex_colors(layout, points, scan_vertices, scan_faces, scan_color
 
     Parameters
     ----------
-    layout, points, scan_vertices, scan_faces, valid, approximation, max_distance, sweeps
+    layout, points, scan_vertices, scan_faces
         As for :func:`register_texture`.
     scan_colors : array_like, shape (s, 3)
         Scan vertex colours.
+    valid, approximation, max_distance, normal_cos, sweeps
+        As for :func:`register_texture`.
 
     Returns
     -------
     RegisteredTexture
         ``recovered`` is empty and ``texel_uv`` all NaN.
     """
-    located = locate_on_surface(points, scan_vertices, scan_faces, valid, max_distance)
+    located = locate_on_surface(points, scan_vertices, scan_faces, valid, max_distance,
+                                _registered_normals(layout, points, normal_cos),
+                                normal_cos or 0.0)
     colors = vertex_colors_on_surface(located, scan_colors, scan_faces)
     sampled, warped = vertex_color_texture(layout, colors)
     nowhere = np.full(warped.shape + (2,), np.nan)
