@@ -87,13 +87,14 @@ MM_PER_CM = 10.0
 
 
 def scan_plan(count, identities):
-    """(identity, expression) pairs: every identity neutral once, expressions cycled."""
+    """(identity, expression) pairs: every identity neutral once, then expressions cycled
+    so that no (identity, expression) pair repeats before all combinations are used."""
     names = [name for name in EXPRESSIONS if name != "neutral"]
     plan, index = [], 0
     for identity in range(identities):
         plan.append((identity, "neutral"))
     while len(plan) < count:
-        plan.append((index % identities, names[index % len(names)]))
+        plan.append((index % identities, names[(index + index // identities) % len(names)]))
         index += 1
     return plan[:count]
 

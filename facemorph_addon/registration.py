@@ -10,9 +10,10 @@ reference vertex keeps its meaning:
    A.1), which also converts its units;
 3. rasterizes it on the reference's cylinder (4.2.1) and fits the morphable
    model to it (4.3), unless ``no_rec``;
-4. repeats ``iterations`` times: optical-flow correspondence from the
-   current approximation to the scan (4.4), residual rigid motion (4.5.1),
-   adaptive-smoothness energy (4.5.2), whose solution is the next
+4. repeats ``iterations`` times (the thesis does it once): optical-flow
+   correspondence from the current result (first the approximation) to the
+   scan (4.4), robust removal of outlier corrections, residual rigid motion
+   (4.5.1), and the adaptive-smoothness energy (4.5.2) relative to the model
    approximation; vertices without a correspondence are filled from the
    model fit as in chapter 3;
 5. pulls the vertices with data onto the scan surface (:mod:`surface_fit`);
