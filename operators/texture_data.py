@@ -20,7 +20,7 @@ def material_image(obj):
     """The first image of an Image Texture node in the object's materials, or None."""
     for slot in obj.material_slots:
         material = slot.material
-        if material is None or not material.use_nodes:
+        if material is None or material.node_tree is None:
             continue
         for node in material.node_tree.nodes:
             if node.type == "TEX_IMAGE" and node.image is not None and node.image.size[0] > 0:
@@ -104,7 +104,8 @@ def new_image(name, texture):
 def textured_material(name, image):
     """A material whose base colour is ``image`` on the active UV map."""
     material = bpy.data.materials.new(name)
-    material.use_nodes = True
+    if material.node_tree is None:
+        material.use_nodes = True
     nodes = material.node_tree.nodes
     texture_node = nodes.new("ShaderNodeTexImage")
     texture_node.image = image
