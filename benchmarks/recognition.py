@@ -39,6 +39,7 @@ import argparse
 import hashlib
 import json
 import multiprocessing
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -317,7 +318,7 @@ def expression_training(population, persons, count, rng):
 class Registrar:
     """Scans heads and registers them (cached), returning face vertices in mm, scan frame."""
 
-    def __init__(self, ict, model, reference_vertices, jobs):
+    def __init__(self, ict, model, model_key, reference_vertices, jobs):
         from facemorph_addon.registration import Reference, RegistrationOptions
         from facemorph_addon.synthetic.scanner import ScannerSettings
 
@@ -327,8 +328,7 @@ class Registrar:
                           if int(name.split("_")[1]) not in INNER_LIPS}
         self.reference = Reference.from_mesh(reference_vertices, ict.face_faces(), landmarks)
         self.model, self.options = model, RegistrationOptions()
-        digest = hashlib.sha1(np.ascontiguousarray(model.identity.components).tobytes())
-        digest.update(np.ascontiguousarray(model.expression.components).tobytes())
+        digest = hashlib.sha1(model_key.encode())
         digest.update(repr((self.options, ScannerSettings(), sorted(self.landmarks.items()),
                             self.reference.vertices.sum())).encode())
         for module in REGISTRATION_MODULES:
@@ -336,8 +336,9 @@ class Registrar:
         self.fingerprint = digest.hexdigest()
 
     def key(self, sample):
+        """Cache key: the fingerprint and the head rounded to 1 um (robust to float noise)."""
         digest = hashlib.sha1(self.fingerprint.encode())
-        digest.update(np.ascontiguousarray(sample.head, dtype=np.float32).tobytes())
+        digest.update(np.round(sample.head, 3).astype(np.float32).tobytes())
         return digest.hexdigest()[:24]
 
     def register_all(self, samples):
@@ -349,7 +350,8 @@ class Registrar:
         todo = [i for i, key in enumerate(keys) if not (CACHE / f"{key}.npz").is_file()]
         if todo:
             _WORKER.update(registrar=self, setup=prepare(self.reference, self.model, self.options))
-            jobs = [(keys[i], samples[i].head, int(keys[i][:8], 16)) for i in todo]
+            jobs = [(keys[i], f"{samples[i].person}/{samples[i].label}", samples[i].head,
+                     int(keys[i][:8], 16)) for i in todo]
             started = time.perf_counter()
             with multiprocessing.get_context("fork").Pool(self.jobs) as pool:
                 for done, _ in enumerate(pool.imap_unordered(_register_job, jobs), 1):
@@ -368,21 +370,28 @@ def _register_job(job):
     from facemorph_addon.registration import RegistrationError, register
     from facemorph_addon.synthetic.scanner import MILLIMETRES_PER_UNIT, virtual_scan
 
-    key, head, seed = job
+    key, name, head, seed = job
     registrar, setup = _WORKER["registrar"], _WORKER["setup"]
     scan = virtual_scan(head, registrar.faces, registrar.landmarks, seed=seed)
     try:
         result = register(scan.vertices, scan.faces, scan.landmarks, registrar.reference,
-                          registrar.model, options=registrar.options, name=key, setup=setup)
+                          registrar.model, options=registrar.options, name=name, setup=setup)
     except RegistrationError as error:
-        np.savez(CACHE / f"{key}.npz", failure=str(error))
+        _save(key, sample=name, failure=str(error))
         return key
     to_mm = MILLIMETRES_PER_UNIT[scan.units]
     vertices = result.vertices * to_mm
     error = np.linalg.norm(vertices - scan.truth[:FACE_VERTEX_COUNT] * to_mm, axis=1)
-    np.savez(CACHE / f"{key}.npz", vertices=vertices.astype(np.float32),
-             error=error.astype(np.float32), no_data=result.no_data)
+    _save(key, sample=name, vertices=vertices.astype(np.float32), error=error.astype(np.float32),
+          no_data=result.no_data)
     return key
+
+
+def _save(key, **arrays):
+    """Write a cache entry atomically (an interrupted run leaves no partial file)."""
+    partial = CACHE / f"{key}.partial.npz"
+    np.savez(partial, **arrays)
+    os.replace(partial, CACHE / f"{key}.npz")
 
 
 def _load(path):
@@ -638,8 +647,8 @@ def registered_conditions(ict, data, settings, training):
     description : str
     """
     model = registration_model(ict, training["ground truth"], data.d2, settings)
-    registrar = Registrar(ict, model, data.population.neutral_mm[:FACE_VERTEX_COUNT],
-                          settings.jobs)
+    registrar = Registrar(ict, model, model_key(settings),
+                          data.population.neutral_mm[:FACE_VERTEX_COUNT], settings.jobs)
     d3 = registered_subset(data.d3, settings)
     extra = data.extra if settings.register_extra else []
     condition = (d3, registered_shapes(registrar, data.aligner, d3, "D3 (gallery + probes)"),
@@ -678,6 +687,19 @@ def main(argv=None):
     summary = run_experiments(settings, spectra, conditions, data.true_neutrals())
     print(f"\ntotal time {time.perf_counter() - started:.0f} s")
     print(json.dumps(summary))
+
+
+MODEL_FIELDS = ("n_training", "n_expression_persons", "n_expression_examples", "identity_scale",
+                "family_size", "family_share", "detail_mm", "detail_count",
+                "expression_strength", "intensity_range", "asymmetry", "jitter",
+                "style_blendshapes", "style_weight", "registration_identity",
+                "registration_expression", "seed")
+"""Settings that define D1, D2 and so the registration model (and every generated head)."""
+
+
+def model_key(settings):
+    """The registration model's identity for the cache: the settings that define it."""
+    return repr([(name, getattr(settings, name)) for name in MODEL_FIELDS])
 
 
 def registration_model(ict, training_shapes, d2_samples, settings):
