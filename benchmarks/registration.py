@@ -80,8 +80,10 @@ JAMES_TO_IBUG = (list(range(17)) + list(range(29, 34)) + list(range(43, 48)) + l
 """james.ljson lists jaw, left eye, right eye, left brow, nose, right brow, mouth: row i of
 ``points[JAMES_TO_IBUG]`` is the standard (Multi-PIE / iBUG) landmark i."""
 
-PEER_THRESHOLDS = (0.25, 0.5, 1.0, 2.0)
-"""Candidate ``distance_threshold`` values of the peer, template units (cm)."""
+PEER_THRESHOLDS = (0.005, 0.01, 0.02, 0.05, 0.1)
+"""Candidate ``distance_threshold`` values of the peer. nricp_amberg first scales the source
+into [-1, 1]^3 (divides by its bounding-box diagonal, 41 cm for the ICT face), so these are
+fractions of that diagonal: 2 mm to 4 cm; 0.1 is trimesh's default."""
 
 MM_PER_CM = 10.0
 
@@ -259,7 +261,7 @@ def tune_peer(reference, scans, ict):
     for threshold in PEER_THRESHOLDS:
         runs = [run_peer(reference, scan, ict, threshold) for _, _, scan in scans]
         scores[threshold] = float(np.mean([run["error"]["mean"] for run in runs]))
-        print(f"peer tuning: distance_threshold {threshold} cm -> mean {scores[threshold]:.3f} mm",
+        print(f"peer tuning: distance_threshold {threshold} -> mean {scores[threshold]:.3f} mm",
               flush=True)
     return min(scores, key=scores.get), scores
 
@@ -301,7 +303,7 @@ def main():
               f"{metrics['no_data']:6.2f} {metrics['smoothness']:6.3f} {metrics['seconds']:5.1f} "
               f"{metrics['cpu_seconds']:5.1f}",
               flush=True)
-    threshold, tuning = (1.0, {}) if args.quick else tune_peer(reference, scans[:2], ict)
+    threshold, tuning = (0.1, {}) if args.quick else tune_peer(reference, scans[:2], ict)
     peer = []
     for label, _, scan in scans[:peer_count]:
         run = run_peer(reference, scan, ict, threshold)
@@ -324,7 +326,7 @@ def main():
           f"{overall([r for r in rows if r[1] == 'neutral'], 'mean'):.3f}", flush=True)
     print(f"ours on the peer's scans: mean "
           f"{np.mean([m['error']['mean'] for m in ours_on_peer]):.3f} mm, "
-          f"{np.mean([m['seconds'] for m in ours_on_peer]):.2f} s; peer (threshold {threshold} cm"
+          f"{np.mean([m['seconds'] for m in ours_on_peer]):.2f} s; peer (threshold {threshold}"
           f", tuning {tuning}): mean {np.mean([p['error']['mean'] for p in peer]):.3f} mm, "
           f"{np.mean([p['seconds'] for p in peer]):.2f} s", flush=True)
     result = {
