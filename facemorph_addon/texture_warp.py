@@ -25,7 +25,8 @@ The scan's seams do: a point on a scan seam has one texture coordinate per
 side, and a reference triangle straddling the seam has corners on both. Such
 triangles are recognised because their scan uv edges are much longer than
 the affine uv map of the scan triangle under a corner predicts, or because a
-corner sits exactly on a scan vertex with several coordinates; each of
+corner sits exactly on a scan vertex with several coordinates and the one it
+got disagrees with its neighbours' prediction; each of
 their texels is then located on the scan on its own (closest point of the
 texel's 3D point on the registered surface), which puts it on the right side
 of the seam.
@@ -53,6 +54,9 @@ NEAREST_VERTICES = 4
 
 SEAM_STRETCH = 4.0
 """uv edge length, in predicted lengths, above which a triangle is taken to straddle a scan seam."""
+
+SEAM_AGREEMENT = 0.25
+"""Largest uv mismatch, in predicted lengths, of a corner on a multi-coordinate scan vertex."""
 
 
 @dataclass(frozen=True)
@@ -346,8 +350,8 @@ def _pseudo_inverse(edges):
 
 
 def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces, scan_uv,
-                             scan_uv_faces, stretch=SEAM_STRETCH, max_distance=np.inf,
-                             normals=None, normal_cos=0.0):
+                             scan_uv_faces, stretch=SEAM_STRETCH, agreement=SEAM_AGREEMENT,
+                             max_distance=np.inf, normals=None, normal_cos=0.0):
     """Scan texture coordinate of every reference texel whose triangle lies on the scan.
 
     Parameters
@@ -367,10 +371,14 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     stretch : float
         A triangle is interpolated from its corners unless one of its scan uv
         edges is longer than ``stretch`` times the length predicted by the
-        affine uv map of the scan triangle under one of its corners, or one
-        of its corners lies exactly on a scan vertex with several texture
-        coordinates; such a triangle straddles a scan seam, and each of its
-        texels is located on its own.
+        affine uv map of the scan triangle under one of its corners; such a
+        triangle straddles a scan seam, and each of its texels is located on
+        its own.
+    agreement : float
+        A corner lying exactly on a scan vertex with several texture
+        coordinates keeps the one it was given only when it matches the
+        prediction from another corner within this fraction of the predicted
+        length; otherwise the triangle's texels are located on their own.
     max_distance : float
         Texels located on their own farther than this from the scan (scan
         units) stay uncovered.
@@ -395,9 +403,9 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     triangles = layout.triangles
     whole = located.located[triangles].all(axis=1)
     on_seam = _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles)
-    consistent = _consistent(points[triangles], vertex_uv[triangles], located.triangle[triangles],
-                             scan_vertices, scan_triangles, scan_uv, scan_uv_triangles, stretch)
-    smooth = whole & ~on_seam[triangles].any(axis=1) & consistent
+    smooth = whole & _consistent(points[triangles], vertex_uv[triangles],
+                                 located.triangle[triangles], on_seam[triangles], scan_vertices,
+                                 scan_triangles, scan_uv, scan_uv_triangles, stretch, agreement)
     raster = layout.raster
     texel_triangle = np.maximum(raster.triangle, 0)
     texel_uv = interpolate(raster, np.where(smooth[:, None, None], vertex_uv[triangles], np.nan))
@@ -443,29 +451,37 @@ def _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles, toleran
     return result
 
 
-def _consistent(corner_points, corner_uv, corner_triangle, scan_vertices, scan_triangles,
-                scan_uv, scan_uv_triangles, stretch):
-    """Triangles (t,) whose uv edges are at most ``stretch`` times every corner map's prediction.
+def _consistent(corner_points, corner_uv, corner_triangle, seam_corner, scan_vertices,
+                scan_triangles, scan_uv, scan_uv_triangles, stretch, agreement):
+    """Triangles (t,) whose corner coordinates can be interpolated.
 
     For each corner in turn, the triangle's 3D edges from that corner are
-    mapped through the affine uv map of the scan triangle under it. Lengths,
-    not vectors, are compared: on irregular scans the neighbouring
+    mapped through the affine uv map of the scan triangle under it. The uv
+    edges must be at most ``stretch`` times the predicted lengths for every
+    corner: lengths, not vectors, because on irregular scans neighbouring
     triangles' maps differ in direction far more than in scale, while a seam
-    jump is many triangles long. Every corner must agree, so that a corner
-    on a degenerate part of the map (a pole, where a tiny piece of surface
-    spans a wide strip of uv) cannot vouch for a jump.
+    jump is many triangles long; every corner, so that a corner on a
+    degenerate part of the map (a pole) cannot vouch for a jump. A triangle
+    with a corner on a scan vertex with several coordinates (``seam_corner``)
+    must moreover match, as vectors within ``agreement`` of the predicted
+    length, the prediction from one of its other corners: the coordinate its
+    closest triangle gave that corner may be another side's.
     """
-    consistent = np.ones(len(corner_points), dtype=bool)
+    lengths_agree = np.ones(len(corner_points), dtype=bool)
+    vouched = np.zeros(len(corner_points), dtype=bool)
     for corner in range(3):
         jacobian = _uv_jacobians(np.maximum(corner_triangle[:, corner], 0), scan_vertices,
                                  scan_triangles, scan_uv, scan_uv_triangles)
         offsets = np.delete(corner_points, corner, axis=1) - corner_points[:, corner:corner + 1]
-        predicted = np.linalg.norm(np.einsum("tij,tcj->tci", jacobian, offsets), axis=2)
-        actual = np.linalg.norm(np.delete(corner_uv, corner, axis=1)
-                                - corner_uv[:, corner:corner + 1], axis=2)
+        predicted = np.einsum("tij,tcj->tci", jacobian, offsets)
+        actual = np.delete(corner_uv, corner, axis=1) - corner_uv[:, corner:corner + 1]
+        scale = np.linalg.norm(predicted, axis=2).max(axis=1)
         with np.errstate(invalid="ignore"):
-            consistent &= actual.max(axis=1) <= stretch * predicted.max(axis=1) + 1e-12
-    return consistent
+            lengths_agree &= np.linalg.norm(actual, axis=2).max(axis=1) <= stretch * scale + 1e-12
+            vectors_agree = np.linalg.norm(actual - predicted, axis=2).max(axis=1) \
+                <= agreement * scale + 1e-12
+        vouched |= ~seam_corner[:, corner] & vectors_agree
+    return lengths_agree & (~seam_corner.any(axis=1) | vouched)
 
 
 def _uv_jacobians(which, scan_vertices, scan_triangles, scan_uv, scan_uv_triangles):
