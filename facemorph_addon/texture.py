@@ -89,10 +89,30 @@ def fill_texture_coordinates(texel_uv, covered, region, sweeps=DEFAULT_SWEEPS):
     """
     covered = np.asarray(covered, dtype=bool)
     recovered = np.asarray(region, dtype=bool) & ~covered
+    texel_uv = np.array(texel_uv, dtype=np.float64)
     if not covered.any():
-        return np.array(texel_uv, dtype=np.float64), np.zeros_like(covered)
-    filled = push_pull(texel_uv, covered, sweeps=sweeps)
-    return np.where(recovered[..., None], filled, texel_uv), recovered
+        return texel_uv, np.zeros_like(covered)
+    if not recovered.any():
+        return texel_uv, recovered
+    window = _window(recovered)
+    filled = push_pull(texel_uv[window], covered[window], sweeps=sweeps)
+    texel_uv[window] = np.where(recovered[window][..., None], filled, texel_uv[window])
+    return texel_uv, recovered
+
+
+def _window(mask):
+    """Slices of the bounding box of ``mask`` widened by its own size on each side.
+
+    Diffusion into the box is decided by the values around it, so the
+    coordinate fill runs on this window instead of the whole texture.
+    """
+    rows, columns = np.nonzero(mask)
+    slices = []
+    for values, length in ((rows, mask.shape[0]), (columns, mask.shape[1])):
+        low, high = int(values.min()), int(values.max()) + 1
+        pad = high - low
+        slices.append(slice(max(low - pad, 0), min(high + pad, length)))
+    return tuple(slices)
 
 
 def sample_scan_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan_uv_faces, image,
