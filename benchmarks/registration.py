@@ -85,6 +85,9 @@ PEER_THRESHOLDS = (0.005, 0.01, 0.02, 0.05, 0.1)
 into [-1, 1]^3 (divides by its bounding-box diagonal, 41 cm for the ICT face), so these are
 fractions of that diagonal: 2 mm to 4 cm; 0.1 is trimesh's default."""
 
+TUNED_THRESHOLD = 0.01
+"""The grid's best threshold in the full run (used without tuning by --quick --peer-scans N)."""
+
 MM_PER_CM = 10.0
 
 
@@ -269,15 +272,15 @@ def tune_peer(reference, scans, ict):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
-                        help="3 scans, peer on 1 without tuning, james only")
+                        help="3 scans, no peer (unless --peer-scans), james only")
     parser.add_argument("--scans", type=int, default=35)
     parser.add_argument("--identities", type=int, default=12)
     parser.add_argument("--peer-scans", type=int, default=None,
-                        help="scans the peer runs on (default 10; 1 with --quick)")
+                        help="scans the peer runs on (default 10; 0 with --quick)")
     parser.add_argument("--seed", type=int, default=2006)
     args = parser.parse_args()
     count, identities = (3, 2) if args.quick else (args.scans, args.identities)
-    peer_count = args.peer_scans if args.peer_scans is not None else (1 if args.quick else 10)
+    peer_count = args.peer_scans if args.peer_scans is not None else (0 if args.quick else 10)
     ict = load_ict_facekit(DATA / "ict-facekit")
     landmarks = {name: int(ict.landmarks_multipie68[i]) for name, i in THESIS_LANDMARKS.items()}
     reference = Reference.from_mesh(ict.neutral[:FACE_VERTEX_COUNT], ict.face_faces(), landmarks,
@@ -303,7 +306,8 @@ def main():
               f"{metrics['no_data']:6.2f} {metrics['smoothness']:6.3f} {metrics['seconds']:5.1f} "
               f"{metrics['cpu_seconds']:5.1f}",
               flush=True)
-    threshold, tuning = (0.1, {}) if args.quick else tune_peer(reference, scans[:2], ict)
+    threshold, tuning = ((TUNED_THRESHOLD, {}) if args.quick or not peer_count
+                         else tune_peer(reference, scans[:2], ict))
     peer = []
     for label, _, scan in scans[:peer_count]:
         run = run_peer(reference, scan, ict, threshold)
@@ -324,11 +328,17 @@ def main():
           f"{overall(rows, 'median'):.3f}, p95 {overall(rows, 'p95'):.3f}; expressions mean "
           f"{overall(expressive, 'mean'):.3f}; neutral mean "
           f"{overall([r for r in rows if r[1] == 'neutral'], 'mean'):.3f}", flush=True)
-    print(f"ours on the peer's scans: mean "
-          f"{np.mean([m['error']['mean'] for m in ours_on_peer]):.3f} mm, "
-          f"{np.mean([m['seconds'] for m in ours_on_peer]):.2f} s; peer (threshold {threshold}"
-          f", tuning {tuning}): mean {np.mean([p['error']['mean'] for p in peer]):.3f} mm, "
-          f"{np.mean([p['seconds'] for p in peer]):.2f} s", flush=True)
+    if peer:
+        print(f"ours on the peer's scans: mean "
+              f"{np.mean([m['error']['mean'] for m in ours_on_peer]):.3f} mm, "
+              f"{np.mean([m['seconds'] for m in ours_on_peer]):.2f} s; peer (threshold "
+              f"{threshold}, tuning {tuning}): mean "
+              f"{np.mean([p['error']['mean'] for p in peer]):.3f} mm, "
+              f"{np.mean([p['seconds'] for p in peer]):.2f} s", flush=True)
+
+    def peer_mean(key):
+        return float(np.mean([p[key] for p in peer])) if peer else None
+
     result = {
         "mean_mm": overall(rows, "mean"),
         "p95_mm": overall(rows, "p95"),
@@ -337,9 +347,9 @@ def main():
         "seconds_per_scan": float(np.mean([m["seconds"] for _, _, m in rows])),
         "cpu_seconds_per_scan": float(np.mean([m["cpu_seconds"] for _, _, m in rows])),
         "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        "peer_mean_mm": float(np.mean([p["error"]["mean"] for p in peer])),
-        "peer_seconds_per_scan": float(np.mean([p["seconds"] for p in peer])),
-        "peer_cpu_seconds_per_scan": float(np.mean([p["cpu_seconds"] for p in peer])),
+        "peer_mean_mm": float(np.mean([p["error"]["mean"] for p in peer])) if peer else None,
+        "peer_seconds_per_scan": peer_mean("seconds"),
+        "peer_cpu_seconds_per_scan": peer_mean("cpu_seconds"),
         "james_lmk_mm": real["james"]["landmarks_63_mm"]["mean"],
     }
     print(json.dumps(result))
