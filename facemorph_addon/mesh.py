@@ -127,3 +127,9 @@ def vertex_normals(vertices, faces):
 def bounding_box_diagonal(vertices):
     """Length of the bounding box diagonal, in mesh units."""
     return float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
+
+
+def median_edge_length(vertices, faces):
+    """Median length of the polygon edges, in mesh units (a mesh's typical spacing)."""
+    edges = unique_edges(faces)
+    return float(np.median(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)))

@@ -13,7 +13,7 @@ import numpy as np
 from mathutils import Matrix
 
 from ..facemorph_addon.heatmap import heatmap_colors
-from ..facemorph_addon.mesh import unique_edges
+from ..facemorph_addon.mesh import median_edge_length
 from ..facemorph_addon.registration import Reference, RegistrationError, RegistrationOptions, register
 from . import landmarks, mesh_data, model_cache, polls, reference, texture_data
 from .landmark_tool import REQUIRED_LANDMARKS
@@ -67,9 +67,8 @@ def registration_options(settings):
 
 def heatmap_limit(reference_core, result):
     """The distance (scan units) shown as full red: half the reference's median edge."""
-    edges = unique_edges(reference_core.faces)
-    lengths = np.linalg.norm(reference_core.vertices[edges[:, 0]] - reference_core.vertices[edges[:, 1]], axis=1)
-    return HEATMAP_EDGE_FRACTION * float(np.median(lengths)) / result.alignment.transform.scale
+    spacing = median_edge_length(reference_core.vertices, reference_core.faces)
+    return HEATMAP_EDGE_FRACTION * spacing / result.alignment.transform.scale
 
 
 def write_quality(mesh, result, limit):

@@ -9,11 +9,15 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from ..facemorph_addon.mesh import median_edge_length
 from ..facemorph_addon.texture import register_texture, register_vertex_colors
 from ..facemorph_addon.texture_warp import uv_layout
 from . import mesh_data
 
 DEFAULT_TEXTURE_SIZE = 1024
+MATCH_EDGE_FRACTION = 0.25
+"""Registered vertices farther from the scan than this fraction of the reference's median
+edge take no colour from it (they are filled)."""
 
 
 def material_image(obj):
@@ -84,11 +88,12 @@ def registered_texture(source, reference, result, size=DEFAULT_TEXTURE_SIZE):
     if reference.uv is None:
         return None
     layout = uv_layout(reference.uv, reference.uv_faces, reference.faces, size)
+    reach = {"valid": ~result.no_data, "max_distance": MATCH_EDGE_FRACTION * median_edge_length(
+        reference.vertices, reference.faces) / result.alignment.transform.scale}
     if source.image is not None:
         return register_texture(layout, result.vertices, source.vertices, source.faces, source.uv,
-                                source.uv_faces, source.image, valid=~result.no_data)
-    return register_vertex_colors(layout, result.vertices, source.vertices, source.faces, source.colors,
-                                  valid=~result.no_data)
+                                source.uv_faces, source.image, **reach)
+    return register_vertex_colors(layout, result.vertices, source.vertices, source.faces, source.colors, **reach)
 
 
 def new_image(name, texture):
