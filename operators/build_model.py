@@ -20,7 +20,7 @@ from ..facemorph_addon.files import write_text_atomic
 from ..facemorph_addon.ict import load_ict_facekit
 from ..facemorph_addon.model_file import save_model
 from ..facemorph_addon.shape_import import model_from_ict, model_from_modes
-from . import mesh_data, model_cache, model_head, scene
+from . import mesh_data, model_cache, model_head, model_texture, scene
 from .panels import FacemorphPanel
 from .progress import progress
 
@@ -70,7 +70,11 @@ def show_model_head(model, path):
     for obj in list(collection.objects):
         if model_head.is_model_head(obj):
             bpy.data.objects.remove(obj)
-    return model_head.create_model_head(model, path, collection=collection)
+    head = model_head.create_model_head(model, path, collection=collection)
+    texture = model_texture.head_texture_model(head, model_head.MODEL_PATH_PROPERTY)
+    if texture is not None:
+        model_texture.show_texture(head, texture)
+    return head
 
 
 class FACEMORPH_OT_build_model(bpy.types.Operator):
@@ -102,11 +106,13 @@ class FACEMORPH_OT_build_model(bpy.types.Operator):
         except (ValueError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
+        texture = model_texture.build_texture_model(objects, model.uv, model.uv_faces, path)
         head = show_model_head(model, path)
         context.view_layer.objects.active = head
         expression = model.expression.n_components if model.expression is not None else 0
+        textured = "" if texture is None else f" and a texture model of {texture.n_components} components"
         self.report({"INFO"}, f"model of {len(model.person_names)} persons: {model.identity.n_components} identity "
-                              f"and {expression} expression components, written to {path}")
+                              f"and {expression} expression components{textured}, written to {path}")
         return {"FINISHED"}
 
 

@@ -5,7 +5,7 @@ import bpy
 import numpy as np
 
 from ..facemorph_addon.coefficients import fit_coefficients
-from . import mesh_data, model_head
+from . import mesh_data, model_head, model_texture
 from .panels import FacemorphPanel
 
 
@@ -48,6 +48,9 @@ class FACEMORPH_OT_random_face(ModelHeadOperator, bpy.types.Operator):
         count = len(model_head.prefixed_keys(obj, model_head.IDENTITY_PREFIX))
         model_head.set_coefficients(obj, model_head.IDENTITY_PREFIX,
                                     np.random.default_rng(self.seed).standard_normal(count))
+        texture = model_texture.head_texture_model(obj, model_head.MODEL_PATH_PROPERTY)
+        if texture is not None:
+            model_texture.random_texture(obj, texture, self.seed)
         return {"FINISHED"}
 
 
@@ -105,7 +108,10 @@ class FACEMORPH_OT_fit_to_selected(ModelHeadOperator, bpy.types.Operator):
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         model_head.apply_fit(obj, fit)
-        self.report({"INFO"}, f"fitted '{target.name}': residual {fit.rms:.4g} {model.units} RMS")
+        texture = model_texture.head_texture_model(obj, model_head.MODEL_PATH_PROPERTY)
+        textured = texture is not None and model_texture.fit_texture(obj, texture, target)
+        self.report({"INFO"}, f"fitted '{target.name}': residual {fit.rms:.4g} {model.units} RMS"
+                              + (", texture fitted" if textured else ""))
         return {"FINISHED"}
 
 

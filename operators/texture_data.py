@@ -100,10 +100,18 @@ def new_image(name, texture):
     """A Blender image holding ``texture`` (H, W, 3) floats in [0, 1], row 0 at the top."""
     height, width = texture.shape[:2]
     image = bpy.data.images.new(name, width, height, alpha=False)
+    set_image_pixels(image, texture)
+    return image
+
+
+def set_image_pixels(image, texture):
+    """Overwrite an image (of the texture's size) with ``texture`` (H, W, 3), row 0 at the top."""
+    height, width = texture.shape[:2]
     rgba = np.concatenate([np.clip(texture, 0.0, 1.0), np.ones((height, width, 1))], axis=2)[::-1]
     image.pixels.foreach_set(rgba.astype(np.float32).ravel())
     image.update()
-    return image
+    if image.packed_file is not None:
+        image.pack()
 
 
 def textured_material(name, image):
