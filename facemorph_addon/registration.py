@@ -55,6 +55,10 @@ class RegistrationError(ValueError):
     """A scan cannot be registered, or its registration failed; the message says why."""
 
 
+class RegistrationCancelled(Exception):
+    """The caller's ``cancelled`` callback stopped a registration."""
+
+
 @dataclass(frozen=True)
 class Reference:
     """The reference head (template) whose topology every result shares.
@@ -401,7 +405,7 @@ def align_scan(scan, scan_landmarks, reference, options=RegistrationOptions(), n
 
 def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *,
              scan_colors=None, exclude=None, options=RegistrationOptions(), name="scan",
-             setup=None):
+             setup=None, cancelled=None):
     """Register a scan: deform the reference to fit it (thesis chapter 4).
 
     Parameters
@@ -427,6 +431,9 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         Name of the scan in messages.
     setup : RegistrationSetup, optional
         From :func:`prepare` for this reference, model and options, to reuse.
+    cancelled : callable, optional
+        Checked after every stage; when it returns True the registration stops
+        with :class:`RegistrationCancelled` (e.g. the user pressed Esc).
 
     Returns
     -------
@@ -444,6 +451,8 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         now = time.perf_counter()
         timings[stage] = now - clock
         clock = now
+        if cancelled is not None and cancelled():
+            raise RegistrationCancelled(f"{name}: registration cancelled after {stage}")
 
     setup = setup or prepare(reference, model, options)
     scan = check_scan(scan_vertices, scan_faces, scan_colors, exclude, name)

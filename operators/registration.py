@@ -14,7 +14,7 @@ from mathutils import Matrix
 
 from ..facemorph_addon.heatmap import heatmap_colors
 from ..facemorph_addon.mesh import median_edge_length
-from ..facemorph_addon.registration import Reference, RegistrationError, RegistrationOptions, register
+from ..facemorph_addon.registration import Reference, RegistrationCancelled, RegistrationOptions, register
 from . import landmarks, mesh_data, model_cache, polls, reference, texture_data
 from .landmark_tool import REQUIRED_LANDMARKS
 from .panels import FacemorphPanel
@@ -135,6 +135,7 @@ class RegistrationJob:
         self.texture_size = texture_size
         self.colour = texture_data.texture_source(scan) if texture_size else None
         self.result, self.texture, self.error, self.started = None, None, None, time.perf_counter()
+        self.cancel = threading.Event()
 
     @classmethod
     def from_context(cls, context):
@@ -148,11 +149,12 @@ class RegistrationJob:
         vertices, faces, placed, exclude = self.inputs
         try:
             self.result = register(vertices, faces, placed, self.reference, self.model, exclude=exclude,
-                                   options=self.options, name=f"scan '{self.scan.name}'")
+                                   options=self.options, name=f"scan '{self.scan.name}'",
+                                   cancelled=self.cancel.is_set)
             if self.colour is not None:
                 self.texture = texture_data.registered_texture(self.colour, self.reference, self.result,
                                                                self.texture_size)
-        except (ValueError, OSError) as error:
+        except (ValueError, OSError, RegistrationCancelled) as error:
             self.error = error
 
     def finish(self, add_morph_target_key=False):
@@ -225,6 +227,7 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
 
     def modal(self, context, event):
         if event.type == "ESC":
+            self.job.cancel.set()
             self.stop(context)
             self.report({"WARNING"}, f"registration of '{self.job.scan.name}' cancelled; nothing was changed")
             return {"CANCELLED"}
