@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import npz_file
 from .mesh import MeshError, check_faces
 from .ppca import PPCAModel, check_ppca_model
 
@@ -253,44 +254,16 @@ def save_model(path, model, compress=False):
 
 
 def _read_arrays(path):
-    """Every array of the npz at ``path``; any failure to read becomes a ModelFileError."""
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if not hasattr(data, "files"):
-                raise ValueError("it holds a single array, not a zip of named arrays")
-            return {key: data[key] for key in data.files}
-    except Exception as error:  # a damaged zip fails in many ways: report them all alike
-        raise ModelFileError(f"{path}: not a readable facemorph model file "
-                             f"({type(error).__name__}: {error})") from error
+    return npz_file.read_arrays(path, ModelFileError, "facemorph model file")
 
 
 def _check_keys(arrays, name):
-    if "format_version" not in arrays:
-        raise ModelFileError(f"{name}: not a facemorph model file (no format_version)")
-    version = arrays["format_version"]
-    if version.shape != () or version.dtype.kind not in "iu" or int(version) != FORMAT_VERSION:
-        raise ModelFileError(f"{name}: format version {version!r} is not supported; this "
-                             f"facemorph reads version {FORMAT_VERSION}")
-    keys = set(arrays)
-    missing = _REQUIRED - keys
-    for group in _OPTIONAL_GROUPS:
-        if keys & group:
-            missing |= group - keys
-    if missing:
-        raise ModelFileError(f"{name}: missing arrays {sorted(missing)} "
-                             f"(truncated or damaged file)")
-    unknown = keys - _REQUIRED - set().union(*_OPTIONAL_GROUPS)
-    if unknown:
-        raise ModelFileError(f"{name}: unknown arrays {sorted(unknown)}")
+    npz_file.check_keys(arrays, name, ModelFileError, "facemorph model file", FORMAT_VERSION,
+                        _REQUIRED, _OPTIONAL_GROUPS)
 
 
 def _expect(arrays, key, kind, ndim, name):
-    """``arrays[key]`` after checking its dtype kind (one of ``kind``) and dimensions."""
-    value = arrays[key]
-    if value.dtype.kind not in kind or value.ndim != ndim:
-        raise ModelFileError(f"{name}: array {key!r} has dtype {value.dtype} and {value.ndim} "
-                             f"dimensions; expected kind {kind!r} with {ndim}")
-    return value
+    return npz_file.expect(arrays, key, kind, ndim, name, ModelFileError)
 
 
 def _read_ppca(arrays, prefix, name):

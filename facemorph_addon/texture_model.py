@@ -39,6 +39,7 @@ import numpy as np
 from skimage.transform import resize
 
 from .color_transform import ColorTransform, apply_color_transform, fit_color_transform
+from . import npz_file
 from .files import atomic_path
 from .ppca import PPCAModel, check_ppca_model, fit_ppca, infer, reconstruct
 
@@ -322,37 +323,13 @@ def load_texture_model(path):
 
 
 def _read_arrays(path):
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if not hasattr(data, "files"):
-                raise ValueError("it holds a single array, not a zip of named arrays")
-            return {key: data[key] for key in data.files}
-    except Exception as error:  # a damaged zip fails in many ways: report them all alike
-        raise TextureModelError(f"{path}: not a readable facemorph texture model "
-                                f"({type(error).__name__}: {error})") from error
+    return npz_file.read_arrays(path, TextureModelError, "facemorph texture model")
 
 
 def _check_keys(arrays, name):
-    version = arrays.get("format_version")
-    if version is None:
-        raise TextureModelError(f"{name}: not a facemorph texture model (no format_version)")
-    if version.shape != () or version.dtype.kind not in "iu" or int(version) != FORMAT_VERSION:
-        raise TextureModelError(f"{name}: format version {version!r} is not supported; this "
-                                f"facemorph reads version {FORMAT_VERSION}")
-    keys = set(arrays)
-    missing = _REQUIRED - keys
-    if keys & _LAYOUT:
-        missing |= _LAYOUT - keys
-    if missing:
-        raise TextureModelError(f"{name}: missing arrays {sorted(missing)}")
-    unknown = keys - _REQUIRED - _LAYOUT
-    if unknown:
-        raise TextureModelError(f"{name}: unknown arrays {sorted(unknown)}")
+    npz_file.check_keys(arrays, name, TextureModelError, "facemorph texture model", FORMAT_VERSION,
+                        _REQUIRED, (_LAYOUT,))
 
 
 def _expect(arrays, key, kind, ndim, name):
-    value = arrays[key]
-    if value.dtype.kind not in kind or value.ndim != ndim:
-        raise TextureModelError(f"{name}: array {key!r} has dtype {value.dtype} and {value.ndim} "
-                                f"dimensions; expected kind {kind!r} with {ndim}")
-    return value
+    return npz_file.expect(arrays, key, kind, ndim, name, TextureModelError)
