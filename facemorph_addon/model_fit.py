@@ -123,8 +123,8 @@ class FitOptions:
         Iterations between visibility updates of the model's own projection.
     """
 
-    iterations: int = 20
-    data_sigma: float = 1.0
+    iterations: int = 12
+    data_sigma: float = 4.0
     landmark_sigma: float = 2.0
     scale_sigma: float = 0.05
     start_distance: float = 10.0
@@ -365,3 +365,41 @@ def _gauss_newton_step(state, basis, frame, centre, shape, scaled, used, normal,
     gradient[k:k + 2] += (state.scale - 1.0) * prior[k:k + 2]
     hessian += options.damping * np.diag(np.diag(hessian))
     return np.linalg.solve(hessian, -gradient)
+
+
+def fit_coefficients(basis, frame, scale, points, used, sigma):
+    """Shape coefficients whose scaled shape best matches known corresponding points.
+
+    The MAP estimate of ``alpha`` for the point-to-point energy
+    ``sum_i |U s(alpha)_i - p_i|^2 / sigma^2 + |alpha|^2`` over the vertices
+    ``used``, with the anisotropic scale ``U`` fixed (a linear least-squares
+    problem, the known-correspondence fit of thesis 4.3 after the flow).
+
+    Parameters
+    ----------
+    basis : ShapeBasis
+    frame : CylinderFrame
+    scale : array_like, shape (2,)
+        ``(rho_1, rho_2)``.
+    points : array_like, shape (n, 3)
+        Corresponding points, in the frame of the scaled shape.
+    used : array_like, shape (n,), bool
+        Vertices with a correspondence.
+    sigma : float
+        Expected point-to-point residual.
+
+    Returns
+    -------
+    coefficients : ndarray, shape (k,)
+    approximation : ndarray, shape (n, 3)
+        ``U s(alpha)``.
+    """
+    linear = frame.rotation.T @ _scale_matrix(scale) @ frame.rotation
+    indices = np.flatnonzero(used)
+    jacobian = np.einsum("ba,mbk->mak", linear, basis.components[indices]).reshape(-1,
+                                                                                   basis.n_components)
+    mean = _scale(frame, basis.mean, scale)
+    residual = (np.asarray(points, dtype=np.float64)[indices] - mean[indices]).reshape(-1)
+    hessian = jacobian.T @ jacobian / sigma ** 2 + np.eye(basis.n_components)
+    coefficients = np.linalg.solve(hessian, jacobian.T @ residual / sigma ** 2)
+    return coefficients, _scale(frame, basis.shape(coefficients), scale)

@@ -14,8 +14,10 @@ reference vertex keeps its meaning:
    correspondence from the current result (first the approximation) to the
    scan (4.4), robust removal of outlier corrections, residual rigid motion
    (4.5.1), and the adaptive-smoothness energy (4.5.2) relative to the model
-   approximation; vertices without a correspondence are filled from the
-   model fit as in chapter 3;
+   approximation; the model is then refit to the correspondences (known
+   correspondence, ``refit_model``) and the energy solved again relative to
+   it; vertices without a correspondence are filled from the model fit as
+   in chapter 3;
 5. pulls the vertices with data onto the scan surface (:mod:`surface_fit`);
 6. measures the result (4.7) and maps it back to the scan's coordinates.
 
@@ -42,7 +44,7 @@ from .laplacian import edge_lengths
 from .mesh import (MeshError, check_faces, check_vertices, edge_face_counts, triangle_areas,
                    triangulate, unique_edges)
 from .model_file import FaceModel, ModelFileError, check_topology
-from .model_fit import FitOptions, fit_model, shape_basis
+from .model_fit import FitOptions, fit_coefficients, fit_model, shape_basis
 from .ppca import ppca_from_components
 from .registration_energy import (EnergyOptions, RegistrationEnergy, adaptive_weights,
                                   model_examples, residual_rigid_motion, stiffness_matrix)
@@ -142,6 +144,11 @@ class RegistrationOptions:
         Fit the model's expression components too.
     iterations : int
         Correspondence / energy rounds.
+    refit_model : bool
+        In each round, refit the model coefficients to the flow's
+        correspondences (point-to-point, the scale kept) and solve the energy
+        again relative to that better approximation, which fills the
+        vertices without data (outlook 4.7.1).
     resolution : float
         Image pixels per reference edge length.
     fit : FitOptions
@@ -176,6 +183,7 @@ class RegistrationOptions:
     no_rec: bool = False
     use_expression: bool = True
     iterations: int = 1
+    refit_model: bool = True
     resolution: float = DEFAULT_PIXELS_PER_EDGE
     fit: FitOptions = FitOptions()
     flow: FlowSettings = FlowSettings()
@@ -482,6 +490,10 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         targets[~found] = np.nan
         lambdas, _ = adaptive_weights(base, targets, found, faces, options.energy)
         current = setup.energy.solve(base, targets, lambdas)
+        if options.refit_model and setup.basis.n_components:
+            base = _refit(setup, fit, targets, found, options)
+            current = setup.energy.solve(base, targets, adaptive_weights(base, targets, found,
+                                                                         faces, options.energy)[0])
         debug = {"scan": scan_image, "correspondence": correspondence}
     lap("correspondence_energy")
     current, no_data = _pull_to_surface(setup, current, aligned, scan, pose, covered, options)
@@ -511,6 +523,13 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name=
             f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
             f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
     return fit
+
+
+def _refit(setup, fit, targets, found, options):
+    """The model refit to the flow's correspondences (known correspondence, thesis 4.3)."""
+    _, base = fit_coefficients(setup.basis, setup.frame, fit.scale, targets, found,
+                               options.fit.data_sigma * setup.spacing)
+    return base
 
 
 def _trim_corrections(base, targets, found, mad_factor):
