@@ -367,39 +367,57 @@ def _gauss_newton_step(state, basis, frame, centre, shape, scaled, used, normal,
     return np.linalg.solve(hessian, -gradient)
 
 
-def fit_coefficients(basis, frame, scale, points, used, sigma):
-    """Shape coefficients whose scaled shape best matches known corresponding points.
+def fit_coefficients(basis, frame, coefficients, scale, points, used, sigma, scale_sigma,
+                     iterations=4):
+    """Shape coefficients and anisotropic scale that best match known corresponding points.
 
-    The MAP estimate of ``alpha`` for the point-to-point energy
-    ``sum_i |U s(alpha)_i - p_i|^2 / sigma^2 + |alpha|^2`` over the vertices
-    ``used``, with the anisotropic scale ``U`` fixed (a linear least-squares
-    problem, the known-correspondence fit of thesis 4.3 after the flow).
+    Gauss-Newton on the MAP energy
+    ``sum_i |U s(alpha)_i - p_i|^2 / sigma^2 + |alpha|^2 + sum_k (rho_k - 1)^2 / sigma_s^2``
+    over the vertices ``used`` (the known-correspondence fit of thesis 4.3,
+    after the flow; the pose has been removed by the caller). The energy is
+    linear in ``alpha`` and nearly linear in ``rho``, so a few steps converge.
 
     Parameters
     ----------
     basis : ShapeBasis
     frame : CylinderFrame
+    coefficients : array_like, shape (k,)
+        Starting ``alpha``.
     scale : array_like, shape (2,)
-        ``(rho_1, rho_2)``.
+        Starting ``(rho_1, rho_2)``.
     points : array_like, shape (n, 3)
         Corresponding points, in the frame of the scaled shape.
     used : array_like, shape (n,), bool
         Vertices with a correspondence.
     sigma : float
         Expected point-to-point residual.
+    scale_sigma : float
+        ``sigma_s``.
+    iterations : int
 
     Returns
     -------
     coefficients : ndarray, shape (k,)
+    scale : ndarray, shape (2,)
     approximation : ndarray, shape (n, 3)
         ``U s(alpha)``.
     """
-    linear = frame.rotation.T @ _scale_matrix(scale) @ frame.rotation
+    k = basis.n_components
     indices = np.flatnonzero(used)
-    jacobian = np.einsum("ba,mbk->mak", linear, basis.components[indices]).reshape(-1,
-                                                                                   basis.n_components)
-    mean = _scale(frame, basis.mean, scale)
-    residual = (np.asarray(points, dtype=np.float64)[indices] - mean[indices]).reshape(-1)
-    hessian = jacobian.T @ jacobian / sigma ** 2 + np.eye(basis.n_components)
-    coefficients = np.linalg.solve(hessian, jacobian.T @ residual / sigma ** 2)
-    return coefficients, _scale(frame, basis.shape(coefficients), scale)
+    points = np.asarray(points, dtype=np.float64)[indices]
+    state = _State(np.asarray(coefficients, dtype=np.float64), np.asarray(scale, dtype=np.float64),
+                   np.eye(3), np.zeros(3))
+    prior = np.concatenate([np.ones(k), np.full(2, 1.0 / scale_sigma ** 2)])
+    for _ in range(iterations):
+        shape = basis.shape(state.alpha)
+        scaled = _scale(frame, shape, state.scale)
+        jacobian = _point_jacobian(state, basis, frame, np.zeros(3), shape, scaled,
+                                   indices)[:, :, :k + 2].reshape(-1, k + 2)
+        residual = (scaled[indices] - points).reshape(-1)
+        hessian = jacobian.T @ jacobian / sigma ** 2 + np.diag(prior)
+        gradient = (jacobian.T @ residual / sigma ** 2
+                    + prior * np.concatenate([state.alpha, state.scale - 1.0]))
+        step = np.linalg.solve(hessian, -gradient)
+        state = _State(state.alpha + step[:k], state.scale + step[k:], state.rotation,
+                       state.translation)
+    return state.alpha, state.scale, _scale(frame, basis.shape(state.alpha), state.scale)

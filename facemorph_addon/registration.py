@@ -146,7 +146,7 @@ class RegistrationOptions:
         Correspondence / energy rounds.
     refit_model : bool
         In each round, refit the model coefficients to the flow's
-        correspondences (point-to-point, the scale kept) and solve the energy
+        correspondences (point-to-point, with the anisotropic scale) and solve the energy
         again relative to that better approximation, which fills the
         vertices without data (outlook 4.7.1).
     resolution : float
@@ -527,8 +527,9 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name=
 
 def _refit(setup, fit, targets, found, options):
     """The model refit to the flow's correspondences (known correspondence, thesis 4.3)."""
-    _, base = fit_coefficients(setup.basis, setup.frame, fit.scale, targets, found,
-                               options.fit.data_sigma * setup.spacing)
+    _, _, base = fit_coefficients(setup.basis, setup.frame, fit.coefficients, fit.scale, targets,
+                                  found, options.fit.data_sigma * setup.spacing,
+                                  options.fit.scale_sigma)
     return base
 
 
