@@ -117,7 +117,8 @@ class Settings:
     style_blendshapes: int = 4
     style_weight: float = 0.35
     k_sweep: tuple = (10, 25, 50, 75, 100, 125, 150, 175, 199)
-    k_bilinear: int = 150
+    k_bilinear: int = None
+    bilinear_modes: int = None
     bilinear_iterations: int = 10
     registration_identity: int = 40
     registration_expression: int = 20
@@ -131,7 +132,7 @@ class Settings:
 
 
 QUICK = dict(n_training=40, n_expression_examples=14, n_test=8, n_large=12,
-             k_sweep=(5, 10, 20, 39), k_bilinear=30, registration_identity=20,
+             k_sweep=(5, 10, 20, 39), registration_identity=20,
              registration_expression=10, registered_persons=4,
              registered_labels=("neutral", "surprise"), register_extra=False)
 
@@ -766,11 +767,13 @@ def run_condition(settings, spectra, label, d3_samples, d3_shapes, extra_samples
                     f"{len(extra_samples)} neutrals), the {len(large.probe_names)} D3 probes",
                     large_rows)
         large_rank1 = _best_rows(large_rows)["identity+expression"].rank1
-    identity, _ = spectra.models(min(settings.k_bilinear, spectra.max_identity_components),
+    k_loo = best[True] if settings.k_bilinear is None else settings.k_bilinear
+    identity, _ = spectra.models(min(k_loo, spectra.max_identity_components),
                                  with_expression=False)
     neutrals, expressions, names = grid(test)
     kinds = ("linear", "bilinear") if with_bilinear else ("linear",)
     loo = {kind: leave_one_out(identity, neutrals, expressions, names, kind=kind,
+                               n_identity_modes=settings.bilinear_modes,
                                max_iterations=settings.bilinear_iterations) for kind in kinds}
     print(f"\n[{label}] leave-one-out on D3 ({len(names)} persons x {expressions.shape[1]} "
           f"expressions, expression model from the other {len(names) - 1} persons, "
