@@ -14,10 +14,9 @@ reference vertex keeps its meaning:
    correspondence from the current result (first the approximation) to the
    scan (4.4), robust removal of outlier corrections, residual rigid motion
    (4.5.1), and the adaptive-smoothness energy (4.5.2) relative to the model
-   approximation; the model is then refit to the correspondences (known
-   correspondence, ``refit_model``) and the energy solved again relative to
-   it; vertices without a correspondence are filled from the model fit as
-   in chapter 3;
+   approximation, refit to the correspondences and to the result (known
+   correspondence, ``refit_model``); vertices without a correspondence are
+   filled from the model fit as in chapter 3;
 5. pulls the vertices with data onto the scan surface (:mod:`surface_fit`);
 6. measures the result (4.7) and maps it back to the scan's coordinates.
 
@@ -145,10 +144,11 @@ class RegistrationOptions:
     iterations : int
         Correspondence / energy rounds.
     refit_model : bool
-        In each round, refit the model coefficients to the flow's
-        correspondences (point-to-point, with the anisotropic scale) and solve the energy
-        again relative to that better approximation, which fills the
-        vertices without data (outlook 4.7.1).
+        In each round, refit the model coefficients and anisotropic scale to
+        the flow's correspondences, then to the energy's result where the
+        scan has data (point-to-point), solving the energy again relative to
+        each better approximation, which fills the vertices without data
+        (outlook 4.7.1).
     resolution : float
         Image pixels per reference edge length.
     fit : FitOptions
@@ -488,12 +488,10 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         targets = rigid.inverse().apply(correspondence.points)
         found = _trim_corrections(base, targets, found, options.max_correction_mad)
         targets[~found] = np.nan
-        lambdas, _ = adaptive_weights(base, targets, found, faces, options.energy)
-        current = setup.energy.solve(base, targets, lambdas)
         if options.refit_model and setup.basis.n_components:
-            base = _refit(setup, fit, targets, found, options)
-            current = setup.energy.solve(base, targets, adaptive_weights(base, targets, found,
-                                                                         faces, options.energy)[0])
+            base, current = _refit_and_solve(setup, fit, targets, found, covered, options)
+        else:
+            current = _solve(setup, base, targets, found, options)
         debug = {"scan": scan_image, "correspondence": correspondence}
     lap("correspondence_energy")
     current, no_data = _pull_to_surface(setup, current, aligned, scan, pose, covered, options)
@@ -525,8 +523,27 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name=
     return fit
 
 
+def _refit_and_solve(setup, fit, targets, found, covered, options):
+    """Refit the model and solve the energy relative to it, twice; returns (base, result).
+
+    The first refit matches the flow's trusted correspondences, the second
+    the energy's result on every vertex with scan data (the smoothed flow
+    also covers the low-confidence areas there).
+    """
+    base = _refit(setup, fit, targets, found, options)
+    current = _solve(setup, base, targets, found, options)
+    base = _refit(setup, fit, current, covered, options)
+    return base, _solve(setup, base, targets, found, options)
+
+
+def _solve(setup, base, targets, found, options):
+    """The adaptive-smoothness energy's minimiser relative to ``base``."""
+    lambdas, _ = adaptive_weights(base, targets, found, setup.reference.faces, options.energy)
+    return setup.energy.solve(base, targets, lambdas)
+
+
 def _refit(setup, fit, targets, found, options):
-    """The model refit to the flow's correspondences (known correspondence, thesis 4.3)."""
+    """The model refit to known correspondences (thesis 4.3) as the new approximation."""
     _, _, base = fit_coefficients(setup.basis, setup.frame, fit.coefficients, fit.scale, targets,
                                   found, options.fit.data_sigma * setup.spacing,
                                   options.fit.scale_sigma)
