@@ -10,14 +10,23 @@ from .panels import FacemorphPanel
 
 
 class ModelHeadOperator:
-    """Operators that act on the active model head."""
+    """Operators that act on the active model head.
+
+    Those that also need a second selected mesh set ``needs_other`` (a test of that mesh,
+    None counting as absent) and ``other_hint`` (what to select).
+    """
 
     bl_options = {"REGISTER", "UNDO"}
+    needs_other = None
+    other_hint = ""
 
     @classmethod
     def poll(cls, context):
         if not model_head.is_model_head(context.active_object):
             cls.poll_message_set("Make a model head active (Build Model creates one)")
+            return False
+        if cls.needs_other is not None and not cls.needs_other(other_selected_mesh(context)):
+            cls.poll_message_set(cls.other_hint)
             return False
         return True
 
@@ -87,15 +96,8 @@ class FACEMORPH_OT_fit_to_selected(ModelHeadOperator, bpy.types.Operator):
 
     bl_idname = "facemorph.fit_to_selected"
     bl_label = "Fit to Selected"
-
-    @classmethod
-    def poll(cls, context):
-        if not super().poll(context):
-            return False
-        if other_selected_mesh(context) is None:
-            cls.poll_message_set("Select one mesh in the model's topology, then the model head (active)")
-            return False
-        return True
+    needs_other = staticmethod(lambda obj: obj is not None)
+    other_hint = "Select one mesh in the model's topology, then the model head (active)"
 
     def execute(self, context):
         obj, target = context.active_object, other_selected_mesh(context)
@@ -120,15 +122,8 @@ class FACEMORPH_OT_transfer_expression(ModelHeadOperator, bpy.types.Operator):
 
     bl_idname = "facemorph.transfer_expression"
     bl_label = "Transfer Expression"
-
-    @classmethod
-    def poll(cls, context):
-        if not super().poll(context):
-            return False
-        if not model_head.is_model_head(other_selected_mesh(context)):
-            cls.poll_message_set("Select the source model head, then the target model head (active)")
-            return False
-        return True
+    needs_other = staticmethod(model_head.is_model_head)
+    other_hint = "Select the source model head, then the target model head (active)"
 
     def execute(self, context):
         target, source = context.active_object, other_selected_mesh(context)
