@@ -45,6 +45,9 @@ class FlowSettings:
         Least flow confidence (0 low contrast, 0.5 an edge, 1 a corner,
         bilinearly interpolated at the vertex) for a correspondence; 0 keeps
         the smoothed flow everywhere, as the thesis does.
+    stiffness : float
+        Weight ``t`` of the data anchors of the flow smoothing relative to its
+        springs (appendix A.3); lower is smoother.
     """
 
     levels: int = 4
@@ -52,6 +55,7 @@ class FlowSettings:
     iterations: int = 2
     color_weight: float = 0.5
     min_confidence: float = 0.5
+    stiffness: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -124,7 +128,8 @@ def estimate_correspondence(approximation, faces, scan, *, visible=None, norm_co
     weights = np.concatenate([np.ones(3), np.full(channels - 3, settings.color_weight)])
     flow = optical_flow(feature_image(own, use_colors), feature_image(scan, use_colors),
                         own.void, scan.void, channel_weights=weights, levels=settings.levels,
-                        window_size=settings.window_size, iterations=settings.iterations)
+                        window_size=settings.window_size, iterations=settings.iterations,
+                        stiffness=settings.stiffness)
     xy, rho = frame.to_image(approximation)
     outermost, seen = sample_image(own.rho, own.void, xy)
     spacing = frame.pixel_size
