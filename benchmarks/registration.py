@@ -10,7 +10,12 @@ noise, outlier blobs, cropping, random pose and units). The template is the
 ICT neutral face region (vertices 0..9408, cm) and the prior model only its
 first 20 identity modes without expressions, so no test face is in the
 model. Errors are against the scanner's exact ground truth, in mm, on the
-whole face region (visible and occluded vertices).
+whole face region (visible and occluded vertices); ``vis`` is the mean over
+the vertices the scanner saw. ``floor`` is the mean error of the prior
+model's best fit to the ground truth itself (known correspondence,
+:func:`model_floor`): the part of the face the model cannot express, which
+only the scan data can recover and which bounds the error of the vertices the
+scan does not see.
 
 The peer, ``trimesh.registration.nricp_amberg``, gets the same template,
 scans and landmarks, after the same landmark similarity (it cannot undo a
@@ -39,9 +44,10 @@ import trimesh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from facemorph_addon.alignment import align_landmarks  # noqa: E402
+from facemorph_addon.alignment import align_landmarks, fit_similarity  # noqa: E402
 from facemorph_addon.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
 from facemorph_addon.mesh import triangulate, vertex_normals  # noqa: E402
+from facemorph_addon.model_fit import fit_coefficients  # noqa: E402
 from facemorph_addon.raster import interpolate, rasterize  # noqa: E402
 from facemorph_addon.registration import (Reference, RegistrationError,  # noqa: E402
                                           prepare, register)
@@ -135,6 +141,25 @@ def scan_errors(vertices, scan, ict):
     return error, float(error[landmarks].mean())
 
 
+def model_floor(reference, setup, scan, iterations=3):
+    """Mean error (mm) of the prior model's best fit to the ground truth with known correspondence.
+
+    Coefficients and anisotropic scale fitted point-to-point to the true
+    vertices (:func:`~facemorph_addon.model_fit.fit_coefficients`), alternating
+    with the best similarity: what the model alone explains of the face, a
+    floor for the vertices the scan does not see.
+    """
+    truth = fit_similarity(scan.truth[:FACE_VERTEX_COUNT], reference.vertices).transform.apply(
+        scan.truth[:FACE_VERTEX_COUNT])
+    start = np.zeros(setup.basis.n_components)
+    for _ in range(iterations):
+        _, _, fitted = fit_coefficients(setup.basis, setup.frame, start, np.ones(2), truth,
+                                        np.ones(len(truth), dtype=bool), 0.01 * setup.spacing,
+                                        0.05)
+        truth = fit_similarity(truth, fitted).transform.apply(truth)
+    return float(np.linalg.norm(fitted - truth, axis=1).mean() * MM_PER_CM)
+
+
 def run_ours(reference, setup, scan, ict):
     """Register one virtual scan with facemorph; returns a metrics dict."""
     start, cpu = time.perf_counter(), time.process_time()
@@ -150,7 +175,8 @@ def run_ours(reference, setup, scan, ict):
             "smoothness": float(np.nanmean(result.smoothness)),
             "caricature_lower_median": float(np.median(finite_lower)) if len(finite_lower) else None,
             "caricature_upper_median": float(np.median(finite_upper)) if len(finite_upper) else None,
-            "seconds": seconds, "cpu_seconds": cpu, "scan_vertices": int(len(scan.vertices))}
+            "seconds": seconds, "cpu_seconds": cpu, "scan_vertices": int(len(scan.vertices)),
+            "floor_mm": model_floor(reference, setup, scan)}
 
 
 def run_peer(reference, scan, ict, threshold):
@@ -291,7 +317,7 @@ def main():
     scans = make_scans(ict, scan_plan(count, identities), args.seed)
     rows = []
     print(f"{'scan':<18} {'verts':>6} {'mean':>6} {'med':>6} {'p95':>6} {'vis':>6} {'surf':>6} "
-          f"{'lmk':>6} {'nodata':>6} {'smooth':>6} {'s':>5} {'cpu':>5}", flush=True)
+          f"{'lmk':>6} {'nodata':>6} {'smooth':>6} {'floor':>6} {'s':>5} {'cpu':>5}", flush=True)
     for label, expression, scan in scans:
         try:
             metrics = run_ours(reference, setup, scan, ict)
@@ -303,7 +329,8 @@ def main():
         print(f"{label:<18} {metrics['scan_vertices']:>6} {e['mean']:6.2f} {e['median']:6.2f} "
               f"{e['p95']:6.2f} {metrics['visible_error']['mean']:6.2f} "
               f"{metrics['surface_mm']:6.3f} {metrics['landmark_mm']:6.2f} "
-              f"{metrics['no_data']:6.2f} {metrics['smoothness']:6.3f} {metrics['seconds']:5.1f} "
+              f"{metrics['no_data']:6.2f} {metrics['smoothness']:6.3f} {metrics['floor_mm']:6.2f} "
+              f"{metrics['seconds']:5.1f} "
               f"{metrics['cpu_seconds']:5.1f}",
               flush=True)
     threshold, tuning = ((TUNED_THRESHOLD, {}) if args.quick or not peer_count
@@ -344,6 +371,8 @@ def main():
         "p95_mm": overall(rows, "p95"),
         "expr_mean_mm": overall(expressive, "mean"),
         "surface_mm": float(np.mean([m["surface_mm"] for _, _, m in rows])),
+        "visible_mean_mm": float(np.mean([m["visible_error"]["mean"] for _, _, m in rows])),
+        "model_floor_mm": float(np.mean([m["floor_mm"] for _, _, m in rows])),
         "seconds_per_scan": float(np.mean([m["seconds"] for _, _, m in rows])),
         "cpu_seconds_per_scan": float(np.mean([m["cpu_seconds"] for _, _, m in rows])),
         "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
