@@ -28,8 +28,11 @@ surface in the projection, vertices over void scan pixels, and vertices
 whose residual or normal disagrees too much (robust trimming, outliers and
 non-face parts of the scan) are left out of the data term.
 
-Colour coefficients (``beta``, ``gamma`` of the thesis) are not fit yet:
-:class:`ModelFit` carries ``color_coefficients = None`` as the hook.
+The texture coefficients and colour transform (``beta``, ``gamma`` of the
+thesis) are fit after the shape, at the posed vertices ``x_i``
+(:func:`facemorph_addon.texture_approximation.fit_scan_colors`, called by
+registration): the colour data term is independent of the shape given the
+vertex positions, so the two fits are done one after the other.
 
 Lengths are in the units of the reference (the scan has been aligned to it).
 """
@@ -162,8 +165,6 @@ class ModelFit:
         90th percentile of the absolute point-to-plane residual over every
         vertex of the region that sees scan data, trimmed or not, reference
         units: large when the scan is not a face like the model.
-    color_coefficients : None
-        Hook for the colour model (``beta``, ``gamma``), not fit yet.
     """
 
     coefficients: np.ndarray
@@ -177,7 +178,6 @@ class ModelFit:
     rms: float
     landmark_rms: float
     residual_p90: float
-    color_coefficients: object = None
 
     def to_model(self, points):
         """Bring points (m, 3) posed like ``vertices`` back to the frame of ``approximation``."""

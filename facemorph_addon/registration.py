@@ -9,7 +9,8 @@ reference vertex keeps its meaning:
 2. aligns the scan to the reference with the landmark similarity (4.2.1,
    A.1), which also converts its units;
 3. rasterizes it on the reference's cylinder (4.2.1) and fits the morphable
-   model to it (4.3), unless ``no_rec``;
+   model to it (4.3), unless ``no_rec``; with a texture model and scan
+   colours also the texture coefficients and the colour transform;
 4. repeats ``iterations`` times (the thesis does it once): optical-flow
    correspondence from the current result (first the approximation) to the
    scan (4.4), robust removal of outlier corrections, residual rigid motion
@@ -50,6 +51,7 @@ from .registration_energy import (EnergyOptions, RegistrationEnergy, adaptive_we
 from .registration_quality import (caricature_bounds, displacement_smoothness,
                                    surface_distances)
 from .surface_fit import SurfaceFitOptions, fit_to_surface
+from .texture_approximation import fit_scan_colors, vertex_texture_model
 
 
 class RegistrationError(ValueError):
@@ -236,6 +238,10 @@ class RegistrationResult:
         Repaired input problems (dropped triangles, non-manifold edges).
     debug : dict or None
         Intermediate images when ``options.debug``.
+    texture_fit : TextureFit or None
+        Texture coefficients ``beta`` and colour transform ``gamma`` of the
+        scan's colours (thesis 4.3), with the approximation's colour (n, 3) per
+        vertex in scan colour units; None without a texture model or scan colours.
     """
 
     vertices: np.ndarray
@@ -252,6 +258,7 @@ class RegistrationResult:
     timings: dict
     warnings: list
     debug: dict = None
+    texture_fit: object = None
 
 
 @dataclass(frozen=True)
@@ -413,7 +420,7 @@ def align_scan(scan, scan_landmarks, reference, options=RegistrationOptions(), n
 
 def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *,
              scan_colors=None, exclude=None, options=RegistrationOptions(), name="scan",
-             setup=None, cancelled=None):
+             setup=None, cancelled=None, texture_model=None):
     """Register a scan: deform the reference to fit it (thesis chapter 4).
 
     Parameters
@@ -430,8 +437,8 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         only pose and anisotropic scale are fit and the smoothness uses the
         umbrella operator.
     scan_colors : array_like, shape (m, C), optional
-        Per-vertex colours (used by the flow when the approximation has
-        colours too; kept for the colour model).
+        Per-vertex colours (RGB for ``texture_model``); the flow uses them
+        when the approximation has colours too.
     exclude : array_like, shape (m,), bool, optional
         Scan vertices to ignore (hair, clothes, mouth interior...).
     options : RegistrationOptions
@@ -442,6 +449,10 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     cancelled : callable, optional
         Checked after every stage; when it returns True the registration stops
         with :class:`RegistrationCancelled` (e.g. the user pressed Esc).
+    texture_model : TextureModel, optional
+        In the reference's topology or UV layout: with ``scan_colors`` its
+        coefficients and the colour transform are fit at the model fit
+        (thesis 4.3), and the fitted colours join the flow's features.
 
     Returns
     -------
@@ -468,7 +479,8 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     aligned = alignment.transform.apply(scan.vertices)
     lap("alignment")
     frame, spacing, faces = setup.frame, setup.spacing, reference.faces
-    fit = _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name)
+    fit, texture_fit = _approximate(setup, aligned, scan, alignment, scan_landmarks, options,
+                                    name, texture_model)
     pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
     approximation = fit.approximation
     lap("model_fit")
@@ -480,7 +492,8 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         scan_image = project(frame, in_model, scan.triangles, colors=scan.colors)
         correspondence = estimate_correspondence(current, faces, scan_image,
                                                  visible=reference.face_mask,
-                                                 norm_cos=options.norm_cos, settings=options.flow)
+                                                 norm_cos=options.norm_cos, settings=options.flow,
+                                                 approximation_colors=_colors(texture_fit))
         found, covered = correspondence.found, correspondence.covered
         _check_coverage(covered, reference.face_mask, options, name)
         rigid = residual_rigid_motion(current, correspondence.points, found)
@@ -499,11 +512,16 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     result = _finish(setup, current, no_data, pose, alignment, scan, fit, approximation,
                      timings, options, name, debug)
     timings["measures"] = time.perf_counter() - clock
-    return result
+    return replace(result, texture_fit=texture_fit)
 
 
-def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name="scan"):
-    """The model fit of :func:`register` (pose-only without a model, identity with no_rec)."""
+def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name="scan",
+                 texture_model=None):
+    """The model fit of :func:`register` (pose-only without a model, identity with no_rec).
+
+    Returns the :class:`~facemorph_addon.model_fit.ModelFit` and the texture
+    model's fit to the scan colours there (None without either).
+    """
     reference = setup.reference
     names = alignment.names
     indices = [reference.landmarks[key] for key in names]
@@ -520,7 +538,25 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name=
             f"{name}: the model fit failed: 10% of the face region is more than "
             f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
             f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
-    return fit
+    return fit, _fit_colors(setup, texture_model, scan_image, fit, name)
+
+
+def _fit_colors(setup, texture_model, scan_image, fit, name):
+    """The texture model's fit to the scan colours at the model fit's vertices, or None."""
+    if texture_model is None or scan_image.colors is None or not fit.used.any():
+        return None
+    reference = setup.reference
+    try:
+        per_vertex = vertex_texture_model(texture_model, reference.faces, len(reference.vertices),
+                                          reference.uv, reference.uv_faces)
+        return fit_scan_colors(per_vertex, scan_image, fit.vertices, fit.used)
+    except ValueError as error:
+        raise RegistrationError(f"{name}: {error}") from error
+
+
+def _colors(texture_fit):
+    """Per-vertex approximation colours (n, 3) of a texture fit, or None."""
+    return None if texture_fit is None else texture_fit.texture
 
 
 def _refit_and_solve(setup, fit, targets, found, covered, options):
@@ -664,7 +700,7 @@ def extend_model(model, reference, shapes):
 
 
 def register_sequence(scans, reference, model=None, *, options=RegistrationOptions(),
-                      bootstrap=True, accept=None):
+                      bootstrap=True, accept=None, texture_model=None):
     """Register scans one after the other, optionally growing the model (bootstrapping, 4.2).
 
     Parameters
@@ -678,6 +714,8 @@ def register_sequence(scans, reference, model=None, *, options=RegistrationOptio
         Add each accepted result to the model before the next scan.
     accept : callable, optional
         ``accept(result) -> bool``; by default every successful result is accepted.
+    texture_model : TextureModel, optional
+        As for :func:`register` (the texture model does not grow).
 
     Returns
     -------
@@ -694,7 +732,7 @@ def register_sequence(scans, reference, model=None, *, options=RegistrationOptio
         try:
             result = register(scan.vertices, scan.faces, scan.landmarks, reference, model,
                               scan_colors=scan.colors, exclude=scan.exclude, options=options,
-                              name=scan.name, setup=setup)
+                              name=scan.name, setup=setup, texture_model=texture_model)
         except RegistrationError as error:
             results.append(error)
             continue

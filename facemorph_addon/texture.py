@@ -15,7 +15,8 @@ The steps of the thesis, in its order:
 
 Scans coloured per vertex go through :func:`register_vertex_colors`: the scan
 colours are interpolated at the located points and then in the reference
-triangles, and filled in the same way.
+triangles, and filled in the same way. The model approximation of step 4
+comes from :mod:`facemorph_addon.texture_approximation`.
 
 Textures are float (H, W, 3) images in the UV convention of
 :mod:`facemorph_addon.texture_warp` (Blender's: v up, row 0 at the top),
@@ -217,6 +218,28 @@ def register_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan_uv
     return complete_texture(sampled, approximation, sweeps)
 
 
+def sample_vertex_colors(layout, points, scan_vertices, scan_faces, scan_colors, *, valid=None,
+                         max_distance=np.inf, normal_cos=None):
+    """The texels with colour from a per-vertex coloured scan (:func:`register_vertex_colors`).
+
+    Parameters are those of :func:`register_vertex_colors` but ``approximation`` and ``sweeps``.
+
+    Returns
+    -------
+    RegisteredTexture
+        ``texture`` is NaN at the texels without colour, ``recovered`` is
+        empty and ``texel_uv`` all NaN.
+    """
+    located = locate_on_surface(points, scan_vertices, scan_faces, valid, max_distance,
+                                _registered_normals(layout, points, normal_cos),
+                                normal_cos or 0.0)
+    colors = vertex_colors_on_surface(located, scan_colors, scan_faces)
+    sampled, warped = vertex_color_texture(layout, colors)
+    nowhere = np.full(warped.shape + (2,), np.nan)
+    return RegisteredTexture(sampled, warped, np.zeros_like(warped), layout.inside & ~warped,
+                             nowhere)
+
+
 def register_vertex_colors(layout, points, scan_vertices, scan_faces, scan_colors, *, valid=None,
                            approximation=None, max_distance=np.inf, normal_cos=None,
                            sweeps=DEFAULT_SWEEPS):
@@ -240,15 +263,9 @@ def register_vertex_colors(layout, points, scan_vertices, scan_faces, scan_color
     RegisteredTexture
         ``recovered`` is empty and ``texel_uv`` all NaN.
     """
-    located = locate_on_surface(points, scan_vertices, scan_faces, valid, max_distance,
-                                _registered_normals(layout, points, normal_cos),
-                                normal_cos or 0.0)
-    colors = vertex_colors_on_surface(located, scan_colors, scan_faces)
-    sampled, warped = vertex_color_texture(layout, colors)
-    nowhere = np.full(warped.shape + (2,), np.nan)
-    partial = RegisteredTexture(sampled, warped, np.zeros_like(warped), layout.inside & ~warped,
-                                nowhere)
-    return complete_texture(partial, approximation, sweeps)
+    sampled = sample_vertex_colors(layout, points, scan_vertices, scan_faces, scan_colors,
+                                   valid=valid, max_distance=max_distance, normal_cos=normal_cos)
+    return complete_texture(sampled, approximation, sweeps)
 
 
 def vertex_colors_from_texture(texture, uv, uv_faces, faces, n_vertices):

@@ -9,9 +9,9 @@ apply per vertex or per texel:
   downsampled (area averaging) to keep the model small.
 
 :func:`fit_texture_and_color` is the texture half of the approximation step
-(4.3): it alternates the posterior texture coefficients ``beta`` given the
-colour transform ``gamma`` and the least-squares ``gamma`` given the model
-texture, so that ``transform(T(beta))`` approximates the scan colours.
+(4.3): texture coefficients ``beta`` and colour transform ``gamma`` such that
+``transform(T(beta))`` approximates the scan colours (posterior in ``beta``,
+least squares in ``gamma``).
 
 The texture-model file is a versioned ``.npz`` (no pickles), written
 atomically:
@@ -36,9 +36,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.optimize import least_squares
 from skimage.transform import resize
 
-from .color_transform import ColorTransform, apply_color_transform, fit_color_transform
+from .color_transform import (LUMINANCE, ColorTransform, apply_color_transform, contrast_matrix,
+                              fit_color_transform)
 from . import npz_file
 from .files import atomic_path
 from .ppca import PPCAModel, check_ppca_model, fit_ppca, infer, reconstruct
@@ -210,16 +212,17 @@ class TextureFit:
     texture: np.ndarray
 
 
-def fit_texture_and_color(model, target, observed=None, iterations=50, tolerance=1e-8):
+def fit_texture_and_color(model, target, observed=None, iterations=5):
     """Fit texture coefficients and the colour transform to a target (thesis 4.3).
 
-    Minimises ``|| transform(T(beta)) - target ||^2`` (plus the PPCA prior of
-    ``beta``) over the observed colours by block coordinate descent: for a
-    fixed transform ``(A, a)`` the model is linear in ``beta`` with the
-    transformed components ``A C``, solved as a posterior (eq. 2.7, through
-    the k x k normal equations); for a
-    fixed texture the transform is :func:`fit_color_transform`. Stops when the
-    squared error improves by less than ``tolerance`` (relative).
+    Minimises ``|| transform(T(beta)) - target ||^2 + sigma2 |beta|^2`` (the
+    PPCA posterior of ``beta``, eq. 2.7) over the observed colours. A few
+    rounds of block coordinate descent give the start: for a fixed transform
+    ``(A, a)`` the model is linear in ``beta`` with the transformed components
+    ``A C`` (solved through the k x k normal equations); for a fixed texture
+    the transform is :func:`fit_color_transform`. A joint Gauss-Newton
+    (Levenberg-Marquardt) solve over ``beta``, gains, contrast and offset then
+    converges where the alternation only creeps (the two blocks are coupled).
 
     Parameters
     ----------
@@ -229,8 +232,7 @@ def fit_texture_and_color(model, target, observed=None, iterations=50, tolerance
     observed : array_like of bool, shape ``texture_shape``, optional
         Where the target has colour; by default where it is finite.
     iterations : int
-        Maximum alternations.
-    tolerance : float
+        Rounds of the alternation before the joint solve.
 
     Returns
     -------
@@ -244,17 +246,14 @@ def fit_texture_and_color(model, target, observed=None, iterations=50, tolerance
     components = model.ppca.components.reshape(-1, 3, model.n_components)[observed.reshape(-1)]
     transform = ColorTransform()
     coefficients = np.zeros(model.n_components)
-    previous = None
     for _ in range(iterations):
         basis = np.einsum("ij,mjk->mik", transform.matrix, components)
         residual = wanted - apply_color_transform(mean, transform)
         coefficients = _posterior(basis, residual, model.ppca.sigma2)
         texture = mean + np.einsum("mjk,k->mj", components, coefficients)
         transform = fit_color_transform(texture, wanted)
-        error = float(np.sum((apply_color_transform(texture, transform) - wanted) ** 2))
-        if previous is not None and previous - error <= tolerance * previous:
-            break
-        previous = error
+    coefficients, transform = _joint_solve(mean, components, wanted, model.ppca.sigma2,
+                                           coefficients, transform)
     return TextureFit(coefficients, transform,
                       apply_color_transform(model.texture(coefficients), transform))
 
@@ -267,6 +266,46 @@ def _posterior(basis, residual, sigma2):
     """
     gram = np.einsum("mjk,mjl->kl", basis, basis) + sigma2 * np.eye(basis.shape[2])
     return np.linalg.lstsq(gram, np.einsum("mjk,mj->k", basis, residual), rcond=None)[0]
+
+
+def _joint_solve(mean, components, wanted, sigma2, coefficients, transform):
+    """Levenberg-Marquardt over ``(beta, gains, contrast, offset)`` from a start.
+
+    ``mean`` (m, 3), ``components`` (m, 3, k) and ``wanted`` (m, 3) are the
+    observed rows; the prior adds the residuals ``sqrt(sigma2) beta``.
+    """
+    k = components.shape[2]
+    weight = np.sqrt(sigma2)
+
+    def unpack(x):
+        return x[:k], x[k:k + 3], x[k + 3], x[k + 4:]
+
+    def colors(x):
+        beta = unpack(x)[0]
+        return mean + np.einsum("mjk,k->mj", components, beta)
+
+    def residuals(x):
+        beta, gains, contrast, offset = unpack(x)
+        transformed = apply_color_transform(colors(x), ColorTransform(gains, contrast, offset))
+        return np.concatenate([(transformed - wanted).ravel(), weight * beta])
+
+    def jacobian(x):
+        _, gains, contrast, _ = unpack(x)
+        c = colors(x)
+        chroma = c - (c @ LUMINANCE)[:, None]
+        matrix = ColorTransform(gains, contrast).matrix
+        rows = len(c) * 3
+        blocks = [np.einsum("ij,mjk->mik", matrix, components).reshape(rows, k),
+                  (np.eye(3)[None] * (c @ contrast_matrix(contrast).T)[:, :, None]).reshape(rows, 3),
+                  (gains * chroma).reshape(rows, 1),
+                  np.tile(np.eye(3), (len(c), 1))]
+        prior = np.hstack([weight * np.eye(k), np.zeros((k, 7))])
+        return np.vstack([np.hstack(blocks), prior])
+
+    start = np.concatenate([coefficients, transform.gains, [transform.contrast], transform.offset])
+    solution = least_squares(residuals, start, jac=jacobian, method="lm").x
+    beta, gains, contrast, offset = unpack(solution)
+    return beta, ColorTransform(gains, float(contrast), offset)
 
 
 def save_texture_model(path, model, compress=False):
