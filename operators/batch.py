@@ -6,7 +6,8 @@ beside it, or in ``--landmarks DIR``), write into OUTDIR::
     <name>_registered.obj    the reference topology at the registered positions, with UVs, in the
                              reference's frame and units (ready for build-model)
     <name>_registered.npz    per-vertex no_data, distance, smoothness; per-triangle caricature bounds
-    <name>_registered.png    the scan's texture or vertex colours on the reference's UVs (if it has any)
+    <name>_registered.png    the scan's texture or vertex colours on the reference's UVs (if it has any),
+                             filled from the texture model beside --model when there is one
     <name>_registered.json   summary figures and ``reference_to_scan`` (4 x 4) that maps the mesh
                              onto the scan; written last, it marks the scan as done
 
@@ -28,13 +29,21 @@ from ..facemorph_addon.landmark_file import read_landmarks
 from ..facemorph_addon.registration import Reference, RegistrationOptions, prepare, register
 from ..facemorph_addon.pictures import save_picture
 from ..facemorph_addon.registration_debug import save_debug_pictures
-from . import mesh_data, model_cache, texture_data
+from . import mesh_data, model_cache, model_texture, texture_data
 from .landmark_tool import REQUIRED_LANDMARKS
 from .progress import progress
-from .registration import BLENDER_UP, FACE_GROUP, REGISTERED_SUFFIX
+from .registration import BLENDER_UP, EYES_GROUP, FACE_GROUP, REGISTERED_SUFFIX, scan_colours
 
 PARTIAL_PATTERN = ".*.partial.*"
 """Temporary files of :func:`atomic_path`; left behind only by a killed run."""
+
+
+@dataclass
+class Colour:
+    """The texture model (thesis 4.3; None without one) and the reference's eyes region (n,) (or None)."""
+
+    model: object = None
+    eyes: np.ndarray = None
 
 
 @dataclass
@@ -81,11 +90,13 @@ def scan_paths(inputs):
 
 
 def read_reference_file(path):
-    """``(Reference, units)`` from a reference JSON file.
+    """``(Reference, units, eyes)`` from a reference JSON file.
 
     The file names its mesh (``"mesh"``, relative to the file), ``"landmarks"``
     (name -> vertex index), ``"units"`` and ``"regions"`` (name -> vertex indices; the
-    ``face`` region is registered). ``samples/reference/reference.json`` is one.
+    ``face`` region is registered, the ``eyes`` region's texture coordinates are
+    reconstructed). ``samples/reference/reference.json`` is one. ``eyes`` is an (n,) mask
+    or None.
     """
     path = Path(path)
     try:
@@ -98,14 +109,20 @@ def read_reference_file(path):
     if lacking:
         raise ValueError(f"reference file '{path}' lacks the landmarks {lacking}")
     vertices, faces, uv, uv_faces = read_mesh_arrays(mesh_path)
-    face = info.get("regions", {}).get(FACE_GROUP)
-    face_mask = None
-    if face is not None:
-        face_mask = np.zeros(len(vertices), dtype=bool)
-        face_mask[np.asarray(face, dtype=np.int64)] = True
+    regions = info.get("regions", {})
+    face_mask, eyes = (region_mask(regions.get(name), len(vertices)) for name in (FACE_GROUP, EYES_GROUP))
     reference = Reference.from_mesh(vertices, faces, stored, face_mask, uv=uv, uv_faces=uv_faces,
                                     up=BLENDER_UP, name=f"reference '{path}'")
-    return reference, str(info.get("units", "reference units"))
+    return reference, str(info.get("units", "reference units")), eyes
+
+
+def region_mask(indices, count):
+    """An (count,) bool mask of a region's vertex indices, or None for a missing region."""
+    if indices is None:
+        return None
+    mask = np.zeros(count, dtype=bool)
+    mask[np.asarray(indices, dtype=np.int64)] = True
+    return mask
 
 
 def read_mesh_arrays(path):
@@ -162,13 +179,13 @@ def write_result(paths, reference, result, outcome):
     write_text_atomic(paths[".json"], json.dumps(summary, indent=1) + "\n")
 
 
-def register_one(path, name, args, reference, model, options, setup):
+def register_one(path, name, args, reference, model, options, setup, colour):
     """Register one scan file and write its outputs; return its :class:`Outcome`."""
     started = time.perf_counter()
     placed = read_landmarks(landmark_path(path, args.landmarks))
     source = read_scan_file(path)
-    result = register(source.vertices, source.faces, placed, reference, model, options=options,
-                      name=f"scan '{path}'", setup=setup)
+    result = register(source.vertices, source.faces, placed, reference, model, scan_colors=scan_colours(source),
+                      options=options, name=f"scan '{path}'", setup=setup, texture_model=colour.model)
     with_data = ~result.no_data
     to_reference_units = result.alignment.transform.scale
     median = float(np.median(result.distance[with_data])) * to_reference_units if with_data.any() else float("nan")
@@ -176,7 +193,8 @@ def register_one(path, name, args, reference, model, options, setup):
     paths = output_paths(args.output, name)
     has_colour = source.image is not None or source.colors is not None
     if args.texture and has_colour and reference.uv is not None:
-        save_picture(paths[".png"], texture_data.registered_texture(source, reference, result, args.tsize).texture)
+        texture = texture_data.registered_texture(source, reference, result, args.tsize, colour.model, colour.eyes)
+        save_picture(paths[".png"], texture.texture)
     write_result(paths, reference, result, outcome)
     if result.debug:
         save_debug_pictures(result.debug, Path(args.output) / "debug", name)
@@ -206,8 +224,9 @@ def run(args):
     out_dir = Path(args.output)
     out_dir.mkdir(parents=True, exist_ok=True)
     remove_partial_files(out_dir)
-    reference, units = read_reference_file(args.reference)
+    reference, units, eyes = read_reference_file(args.reference)
     model = model_cache.load_cached(args.model) if args.model else None
+    colour = Colour(model_texture.texture_model_beside(args.model) if args.model else None, eyes)
     options = RegistrationOptions(fsm_low=args.fsm_low, wsmooth=args.wsmooth, norm_cos=args.norm_cos,
                                   no_rec=args.no_rec, debug=args.debug)
     setup = prepare(reference, model, options)
@@ -218,7 +237,7 @@ def run(args):
             outcome = Outcome(name, "skipped", message="already registered")
         else:
             try:
-                outcome = register_one(path, name, args, reference, model, options, setup)
+                outcome = register_one(path, name, args, reference, model, options, setup, colour)
             except (ValueError, OSError) as error:
                 outcome = Outcome(name, "failed", message=str(error))
         outcomes.append(outcome)
@@ -238,7 +257,8 @@ def add_command(subparsers):
     parser.add_argument("scans", nargs="+", type=Path, help="scan files or folders of them")
     parser.add_argument("--reference", type=Path, required=True,
                         help="reference JSON (mesh, landmarks, regions), e.g. samples/reference/reference.json")
-    parser.add_argument("--model", type=Path, help="face model (.npz) in the reference's topology")
+    parser.add_argument("--model", type=Path, help="face model (.npz) in the reference's topology; a texture model "
+                                                   "beside it (<model>.texture.npz) fills the textures")
     parser.add_argument("--landmarks", type=Path, help="folder of <scan>.landmarks.json (default: beside each scan)")
     parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
     parser.add_argument("--fsm-low", type=float, default=defaults.fsm_low)

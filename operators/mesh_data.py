@@ -210,6 +210,11 @@ def vertex_group_mask(obj, group_name):
     return mask
 
 
+def optional_vertex_group_mask(obj, group_name):
+    """:func:`vertex_group_mask`, or None if ``obj`` has no vertex group of that name."""
+    return vertex_group_mask(obj, group_name) if group_name in obj.vertex_groups else None
+
+
 def add_shape_key(obj, name, vertices, value=1.0):
     """Add shape key ``name`` holding ``vertices`` (n, 3) (a Basis is created first if needed)."""
     if obj.data.shape_keys is None:

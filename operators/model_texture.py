@@ -49,10 +49,15 @@ def build_texture_model(objects, uv, uv_faces, model_path):
     return model
 
 
+def texture_model_beside(model_path):
+    """The texture model beside a model file (``//`` paths relative to the .blend), or None if there is none."""
+    path = texture_model_path(bpy.path.abspath(str(model_path)))
+    return load_texture_model(path) if path.is_file() else None
+
+
 def head_texture_model(head, model_path_property):
     """The texture model beside a model head's model file, or None."""
-    path = texture_model_path(bpy.path.abspath(head[model_path_property]))
-    return load_texture_model(path) if path.is_file() else None
+    return texture_model_beside(head[model_path_property])
 
 
 def show_texture(head, model, coefficients=None):

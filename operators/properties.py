@@ -5,6 +5,9 @@ import bpy
 from ..facemorph_addon.registration import RegistrationOptions
 
 DEFAULT_OPTIONS = RegistrationOptions()
+BLEND_RELATIVE = {"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (5, 0, 0) else set()
+"""Options of a path property that accepts ``//`` (relative to the .blend file); older Blenders
+accept it without the option."""
 
 
 class FacemorphSceneSettings(bpy.types.PropertyGroup):
@@ -47,6 +50,14 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
         description="Also register the scan's texture (image or vertex colours) onto the reference's UVs")
     texture_size: bpy.props.IntProperty(
         name="Texture Size", default=1024, min=64, max=8192, description="Side of the registered texture (--tsize)")
+    texture_storage: bpy.props.EnumProperty(
+        name="Texture Image", default="PACK",
+        items=(("PACK", "Pack", "Pack the registered texture image into the .blend file"),
+               ("SAVE", "Save PNG", "Save the registered texture as <object>_texture.png into Texture Folder")),
+        description="Where the registered texture image is kept")
+    texture_folder: bpy.props.StringProperty(
+        name="Texture Folder", default="//", subtype="DIR_PATH", options=BLEND_RELATIVE,
+        description="Folder for the registered texture PNG files ('//' is the .blend file's folder)")
     units: bpy.props.StringProperty(
         name="Units", default="mm", description="Length unit of the scans and models, e.g. mm")
 

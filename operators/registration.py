@@ -15,12 +15,15 @@ from mathutils import Matrix
 from ..facemorph_addon.heatmap import heatmap_colors
 from ..facemorph_addon.mesh import median_edge_length
 from ..facemorph_addon.registration import Reference, RegistrationCancelled, RegistrationOptions, register
-from . import landmarks, mesh_data, model_cache, polls, reference, texture_data
+from . import landmarks, mesh_data, model_cache, model_texture, polls, reference, texture_data
 from .landmark_tool import REQUIRED_LANDMARKS
 from .panels import FacemorphPanel
 
 REGISTERED_SUFFIX = "_registered"
 FACE_GROUP = "face"
+EYES_GROUP = "eyes"
+"""Reference region whose texture coordinates are reconstructed (thesis 4.6: the scanner saw
+the eyes' colour but not their surface)."""
 BLENDER_UP = (0.0, 0.0, 1.0)
 DISTANCE_ATTRIBUTE = "facemorph_distance"
 SMOOTHNESS_ATTRIBUTE = "facemorph_smoothness"
@@ -44,7 +47,7 @@ def core_reference(obj):
                          "place them with Place Landmarks")
     vertices, faces = mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data)
     uv, uv_faces = mesh_data.mesh_uv(obj.data)
-    face_mask = mesh_data.vertex_group_mask(obj, FACE_GROUP) if FACE_GROUP in obj.vertex_groups else None
+    face_mask = mesh_data.optional_vertex_group_mask(obj, FACE_GROUP)
     return Reference.from_mesh(vertices, faces, stored, face_mask, uv=uv, uv_faces=uv_faces,
                                up=BLENDER_UP, name=f"reference '{obj.name}'")
 
@@ -55,7 +58,7 @@ def scan_inputs(obj, mask_group):
     if len(placed) < 3:
         raise ValueError(f"scan '{obj.name}' has {len(placed)} landmarks, needs at least 3: "
                          "place them with Place Landmarks")
-    exclude = mesh_data.vertex_group_mask(obj, mask_group) if mask_group in obj.vertex_groups else None
+    exclude = mesh_data.optional_vertex_group_mask(obj, mask_group)
     return mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data), placed, exclude
 
 
@@ -124,16 +127,28 @@ def summary(result, seconds):
             f"{100 * result.no_data.mean():.0f}% of vertices without data")
 
 
+def scan_colours(source):
+    """Per-vertex RGB of a scan's colour source for registration, or None without one."""
+    return None if source is None else source.vertex_rgb()
+
+
 class RegistrationJob:
-    """Inputs gathered on the main thread, and the registration run (possibly in a thread)."""
+    """Inputs gathered on the main thread, and the registration run (possibly in a thread).
+
+    ``texture_size`` None skips the registered texture; ``texture_folder`` None packs it,
+    else it is saved there as ``<object>_texture.png``. A ``texture_model`` (thesis 4.3)
+    joins the approximation step and fills the texture.
+    """
 
     def __init__(self, scan, reference_obj, model=None, options=RegistrationOptions(), mask_group="",
-                 texture_size=None):
+                 texture_size=None, texture_model=None, texture_folder=None):
         self.scan, self.reference_obj, self.model, self.options = scan, reference_obj, model, options
         self.reference = core_reference(reference_obj)
+        self.eyes = mesh_data.optional_vertex_group_mask(reference_obj, EYES_GROUP)
         self.inputs = scan_inputs(scan, mask_group)
-        self.texture_size = texture_size
-        self.colour = texture_data.texture_source(scan) if texture_size else None
+        self.texture_size, self.texture_model, self.texture_folder = texture_size, texture_model, texture_folder
+        wants_colour = texture_size is not None or texture_model is not None
+        self.colour = texture_data.texture_source(scan) if wants_colour else None
         self.result, self.texture, self.error, self.started = None, None, None, time.perf_counter()
         self.cancel = threading.Event()
 
@@ -141,19 +156,23 @@ class RegistrationJob:
     def from_context(cls, context):
         """The job for the active scan and the scene's reference, model and settings."""
         settings = context.scene.facemorph
+        texture_size = settings.texture_size if settings.register_texture else None
+        folder = texture_data.texture_folder(settings.texture_storage, settings.texture_folder) \
+            if texture_size else None
+        texture_model = model_texture.texture_model_beside(settings.model_path) if settings.model_path else None
         return cls(context.active_object, settings.reference, model_cache.scene_model(context, required=False),
-                   registration_options(settings), settings.mask_group,
-                   settings.texture_size if settings.register_texture else None)
+                   registration_options(settings), settings.mask_group, texture_size, texture_model, folder)
 
     def run(self):
         vertices, faces, placed, exclude = self.inputs
         try:
-            self.result = register(vertices, faces, placed, self.reference, self.model, exclude=exclude,
-                                   options=self.options, name=f"scan '{self.scan.name}'",
-                                   cancelled=self.cancel.is_set)
-            if self.colour is not None:
+            self.result = register(vertices, faces, placed, self.reference, self.model,
+                                   scan_colors=scan_colours(self.colour), exclude=exclude, options=self.options,
+                                   name=f"scan '{self.scan.name}'", cancelled=self.cancel.is_set,
+                                   texture_model=self.texture_model)
+            if self.colour is not None and self.texture_size:
                 self.texture = texture_data.registered_texture(self.colour, self.reference, self.result,
-                                                               self.texture_size)
+                                                               self.texture_size, self.texture_model, self.eyes)
         except (ValueError, OSError, RegistrationCancelled) as error:
             self.error = error
 
@@ -161,7 +180,8 @@ class RegistrationJob:
         """Create the result object (main thread); return it and the report line."""
         obj = result_object(self.scan, self.reference_obj, self.reference, self.result)
         if self.texture is not None:
-            texture_data.apply_texture(obj, self.texture.texture)
+            save_path = None if self.texture_folder is None else self.texture_folder / f"{obj.name}_texture.png"
+            texture_data.apply_texture(obj, self.texture.texture, save_path)
         if add_morph_target_key:
             add_morph_target(self.reference_obj, self.scan, self.result)
         return obj, f"registered '{self.scan.name}' as '{obj.name}': " + summary(
@@ -254,8 +274,14 @@ class FACEMORPH_PT_register(FacemorphPanel, bpy.types.Panel):
         settings = context.scene.facemorph
         layout = self.layout
         column = layout.column(align=True)
-        for name in ("fsm_low", "wsmooth", "norm_cos", "no_rec", "register_texture", "texture_size"):
+        for name in ("fsm_low", "wsmooth", "norm_cos", "no_rec", "register_texture"):
             column.prop(settings, name)
+        texture = layout.column(align=True)
+        texture.enabled = settings.register_texture
+        texture.prop(settings, "texture_size")
+        texture.prop(settings, "texture_storage", expand=True)
+        if settings.texture_storage == "SAVE":
+            texture.prop(settings, "texture_folder")
         layout.operator("facemorph.register_scan")
 
 

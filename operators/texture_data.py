@@ -5,12 +5,15 @@ pixels bottom row first, so rows are flipped on the way in and out.
 """
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import bpy
 import numpy as np
 
 from ..facemorph_addon.mesh import median_edge_length
-from ..facemorph_addon.texture import register_texture, register_vertex_colors
+from ..facemorph_addon.texture import (sample_scan_texture, sample_vertex_colors, vertex_colors_from_texture,
+                                       vertex_mask_texels)
+from ..facemorph_addon.texture_approximation import complete_with_model
 from ..facemorph_addon.texture_warp import uv_layout
 from . import mesh_data
 
@@ -68,6 +71,16 @@ class TextureSource:
     image: np.ndarray = None
     colors: np.ndarray = None
 
+    def vertex_rgb(self):
+        """Per-vertex RGB (n, 3): the colours, or the image read at the vertices' UVs; None without colour.
+
+        Vertices used by no face get black (registration ignores them).
+        """
+        if self.colors is not None or self.image is None:
+            return self.colors
+        return np.nan_to_num(vertex_colors_from_texture(self.image, self.uv, self.uv_faces, self.faces,
+                                                        len(self.vertices)))
+
 
 def texture_source(scan):
     """The colour of a scan object (image texture on UVs, else colour attribute), or None."""
@@ -80,9 +93,13 @@ def texture_source(scan):
     return None if colors is None else TextureSource(vertices, faces, colors=colors)
 
 
-def registered_texture(source, reference, result, size=DEFAULT_TEXTURE_SIZE):
+def registered_texture(source, reference, result, size=DEFAULT_TEXTURE_SIZE, texture_model=None, eyes=None):
     """The scan's colour in the reference's UV map (arrays only: may run in a thread).
 
+    Texels without scan colour are filled by push-pull of the residual to the texture
+    model's approximation (thesis 4.3, 4.6), plain push-pull without ``texture_model``. On
+    an image-textured scan the texture coordinates of the reference's ``eyes`` vertices
+    (an (n,) mask) are reconstructed first, so their colour comes from the scan image too.
     Returns None when the reference has no UVs.
     """
     if reference.uv is None:
@@ -91,9 +108,13 @@ def registered_texture(source, reference, result, size=DEFAULT_TEXTURE_SIZE):
     reach = {"valid": ~result.no_data, "max_distance": MATCH_EDGE_FRACTION * median_edge_length(
         reference.vertices, reference.faces) / result.alignment.transform.scale}
     if source.image is not None:
-        return register_texture(layout, result.vertices, source.vertices, source.faces, source.uv,
-                                source.uv_faces, source.image, **reach)
-    return register_vertex_colors(layout, result.vertices, source.vertices, source.faces, source.colors, **reach)
+        region = None if eyes is None else vertex_mask_texels(layout, eyes)
+        sampled = sample_scan_texture(layout, result.vertices, source.vertices, source.faces, source.uv,
+                                      source.uv_faces, source.image, coordinate_region=region, **reach)
+    else:
+        sampled = sample_vertex_colors(layout, result.vertices, source.vertices, source.faces, source.colors,
+                                       **reach)
+    return complete_with_model(sampled, layout, texture_model)[0]
 
 
 def new_image(name, texture):
@@ -127,15 +148,45 @@ def textured_material(name, image):
     return material
 
 
+def texture_folder(storage, folder):
+    """The folder to save registered textures into, or None to pack them.
+
+    ``storage`` is ``"PACK"`` or ``"SAVE"``; ``folder`` may be relative to the .blend
+    file (``//``).
+
+    Raises
+    ------
+    ValueError
+        If ``folder`` is relative and the .blend file has never been saved, or it is empty.
+    """
+    if storage == "PACK":
+        return None
+    if not folder:
+        raise ValueError("no Texture Folder is set to save the registered texture into: "
+                         "choose one, or pack the texture")
+    if folder.startswith("//") and not bpy.data.filepath:
+        raise ValueError(f"Texture Folder '{folder}' is relative to the .blend file, which has not been "
+                         "saved yet: save the .blend file first, choose an absolute folder, or pack the texture")
+    return Path(bpy.path.abspath(folder))
+
+
+def save_image_png(image, path):
+    """Write ``image`` to the PNG file ``path`` and point the image at it (relative when possible)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    image.filepath_raw = str(path)
+    image.file_format = "PNG"
+    image.save()
+    image.filepath = bpy.path.relpath(str(path)) if bpy.data.filepath else str(path)
+
+
 def apply_texture(obj, texture, save_path=None):
-    """Give ``obj`` the registered texture as its only material; pack or save the image."""
+    """Give ``obj`` the registered texture as its only material; pack it, or save it as ``save_path`` (PNG)."""
     image = new_image(f"{obj.name}_texture", texture)
     if save_path is None:
         image.pack()
     else:
-        image.filepath_raw = str(save_path)
-        image.file_format = "PNG"
-        image.save()
+        save_image_png(image, save_path)
     obj.data.materials.clear()
     obj.data.materials.append(textured_material(f"{obj.name}_texture", image))
     obj.data.polygons.foreach_set("material_index", np.zeros(len(obj.data.polygons), dtype=np.int32))

@@ -53,3 +53,102 @@ def test_texture_can_be_switched_off(coloured_scan):
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     result = bpy.data.objects["chen_neutral_registered"]
     assert all(not m.name.endswith("_texture") for m in result.data.materials)
+
+
+def uv_pattern(size, phase=0.0):
+    """Fine stripes over texture space (16 and 11 periods), (size, size, 3) in [0.1, 0.9]."""
+    rows, columns = np.mgrid[0:size, 0:size] + 0.5
+    u, v = columns / size, 1.0 - rows / size
+    channel = np.arange(3)
+    return 0.5 + 0.4 * (np.sin(2 * np.pi * 16 * u[..., None] + channel + phase)
+                        * np.cos(2 * np.pi * 11 * v[..., None] - channel))
+
+
+@pytest.fixture
+def textured_reference_scan(facemorph, empty_scene):
+    """The sample reference (the scene's reference) and a copy of it textured with
+    :func:`uv_pattern` on the same UVs, with the reference's landmarks, active."""
+    ops = facemorph.operators
+    info = ops.samples.read_reference()
+    ref = ops.reference.import_reference(info.closed_path, "reference", info)
+    bpy.context.scene.facemorph.reference = ref
+    scan = ops.mesh_data.import_mesh_file(info.closed_path)
+    scan.name = "eyescan"
+    ops.texture_data.apply_texture(scan, uv_pattern(512))
+    vertices = ops.mesh_data.mesh_vertices(scan.data)
+    ops.landmarks.set_scan_landmarks(scan, {name: vertices[index] for name, index in info.landmarks.items()})
+    bpy.context.view_layer.objects.active = scan
+    bpy.context.scene.facemorph.texture_size = 256
+    return ref, scan, info
+
+
+def registered_image(facemorph):
+    obj = bpy.data.objects["eyescan_registered"]
+    return obj, facemorph.operators.texture_data.material_image(obj)
+
+
+def layout_of(core, ref, facemorph, size=256):
+    mesh_data = facemorph.operators.mesh_data
+    uv, uv_faces = mesh_data.mesh_uv(ref.data)
+    return core("texture_warp").uv_layout(uv, uv_faces, mesh_data.mesh_faces(ref.data), size)
+
+
+def test_eye_texels_without_surface_data_get_the_scan_image_colour(facemorph, core, textured_reference_scan):
+    ref, scan, info = textured_reference_scan
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    obj, image = registered_image(facemorph)
+    eyes = np.zeros(len(obj.data.vertices), dtype=bool)
+    eyes[info.regions["eyes"]] = True
+    assert facemorph.operators.mesh_data.bool_attribute(obj.data, "facemorph_no_data")[eyes].all()
+    texture = facemorph.operators.texture_data.image_pixels(image)
+    layout = layout_of(core, ref, facemorph)
+    region = core("texture").vertex_mask_texels(layout, eyes)
+    truth = uv_pattern(256)
+    error = np.abs(texture - truth)[region].mean()
+    diffused = core("push_pull").push_pull(texture, layout.inside & ~region)
+    plain_error = np.abs(diffused - truth)[region].mean()
+    print(f"{region.sum()} eye texels: mean error {error:.4f}, push-pull fill {plain_error:.4f}")
+    assert region.sum() > 150
+    assert error < 0.03 and plain_error > 4 * error
+
+
+def test_texture_model_beside_the_model_fills_the_texels_without_data(facemorph, core, textured_reference_scan,
+                                                                      tmp_path):
+    ref, scan, info = textured_reference_scan
+    mesh_data = facemorph.operators.mesh_data
+    vertices, faces = mesh_data.mesh_vertices(ref.data), mesh_data.mesh_faces(ref.data)
+    uv, uv_faces = mesh_data.mesh_uv(ref.data)
+    bump = np.zeros((1, len(vertices), 3))
+    bump[0, :, 2] = 0.001
+    model = core("shape_import").model_from_modes(vertices, bump, faces, units=info.units)
+    core("model_file").save_model(tmp_path / "model.npz", model)
+    textures = np.stack([uv_pattern(128, phase) for phase in (0.0, 0.2, -0.2, 0.4)])
+    texture_model = core("texture_model").fit_texture_model(textures, uv=uv, uv_faces=uv_faces)
+    core("texture_model").save_texture_model(tmp_path / "model.texture.npz", texture_model)
+    bpy.context.scene.facemorph.model_path = str(tmp_path / "model.npz")
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    obj, image = registered_image(facemorph)
+    no_data = mesh_data.bool_attribute(obj.data, "facemorph_no_data")
+    layout = layout_of(core, ref, facemorph)
+    without = layout.inside & core("texture").vertex_mask_texels(layout, no_data) & \
+        ~core("texture").vertex_mask_texels(layout, ~no_data)
+    texture = facemorph.operators.texture_data.image_pixels(image)
+    error = np.abs(texture - uv_pattern(256))[without].mean()
+    print(f"{without.sum()} texels without data: mean error {error:.4f}")
+    assert without.sum() > 5000 and error < 0.03
+
+
+def test_registered_texture_saved_as_png_beside_the_blend_file(facemorph, coloured_scan, tmp_path):
+    settings = bpy.context.scene.facemorph
+    settings.texture_size, settings.texture_storage, settings.texture_folder = 128, "SAVE", "//textures/"
+    with pytest.raises(RuntimeError, match="has not been saved yet"):
+        bpy.ops.facemorph.register_scan()
+    assert "chen_neutral_registered" not in bpy.data.objects
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    image = facemorph.operators.texture_data.material_image(bpy.data.objects["chen_neutral_registered"])
+    path = tmp_path / "textures" / "chen_neutral_registered_texture.png"
+    assert path.is_file() and image.packed_file is None
+    assert image.filepath == "//textures/chen_neutral_registered_texture.png"
+    saved = facemorph.operators.texture_data.image_pixels(bpy.data.images.load(str(path)))
+    np.testing.assert_allclose(saved, facemorph.operators.texture_data.image_pixels(image), atol=1 / 255)
