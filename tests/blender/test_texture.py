@@ -152,3 +152,50 @@ def test_registered_texture_saved_as_png_beside_the_blend_file(facemorph, colour
     assert image.filepath == "//textures/chen_neutral_registered_texture.png"
     saved = facemorph.operators.texture_data.image_pixels(bpy.data.images.load(str(path)))
     np.testing.assert_allclose(saved, facemorph.operators.texture_data.image_pixels(image), atol=1 / 255)
+
+
+def register_command_error(facemorph, core, cli, folder, truth, uv, uv_faces, faces, *model_args):
+    """Mean colour error at the vertices without data of ``register`` on ``folder/vscan.ply``."""
+    out = folder / ("with_model" if model_args else "plain")
+    assert cli("register", folder / "vscan.ply", "--reference", facemorph.operators.samples.BUNDLED_SAMPLES
+               / "reference" / "reference.json", "-o", out, "--tsize", 256, *model_args) == 0
+    png = facemorph.operators.texture_data.image_pixels(bpy.data.images.load(str(out / "vscan_registered.png")))
+    with np.load(out / "vscan_registered.npz") as data:
+        no_data = data["no_data"]
+    colours = core("texture").vertex_colors_from_texture(png, uv, uv_faces, faces, len(truth))
+    return float(np.abs(colours - truth)[no_data].mean())
+
+
+def test_register_command_fills_from_the_texture_model_beside_the_model(facemorph, core, cli, empty_scene,
+                                                                         tmp_path):
+    ops = facemorph.operators
+    mesh_data = ops.mesh_data
+    info = ops.samples.read_reference()
+    scan = mesh_data.import_mesh_file(info.closed_path)
+    vertices, faces = mesh_data.mesh_vertices(scan.data), mesh_data.mesh_faces(scan.data)
+    uv, uv_faces = mesh_data.mesh_uv(scan.data)
+    wavelength = 40.0 * MM_TO[info.units]
+    attribute = scan.data.color_attributes.new("Col", "FLOAT_COLOR", "POINT")
+    attribute.data.foreach_set("color", np.hstack([colour_field(vertices, wavelength), np.ones((len(vertices), 1))])
+                               .astype(np.float32).ravel())
+    scan.data.color_attributes.active_color = attribute
+    bpy.context.view_layer.objects.active = scan
+    scan.select_set(True)
+    bpy.ops.wm.ply_export(filepath=str(tmp_path / "vscan.ply"), export_selected_objects=True, export_colors="LINEAR",
+                          export_uv=False, export_normals=False, forward_axis="Y", up_axis="Z")
+    core("landmark_file").write_landmarks(tmp_path / "vscan.landmarks.json",
+                                          {name: vertices[index] for name, index in info.landmarks.items()})
+    truth = ops.texture_data.texture_source(mesh_data.import_mesh_file(tmp_path / "vscan.ply")).colors
+    assert truth.shape == vertices.shape
+    bump = np.zeros((1, len(vertices), 3))
+    bump[0, :, 2] = 0.001
+    core("model_file").save_model(tmp_path / "model.npz", core("shape_import").model_from_modes(
+        vertices, bump, faces, units=info.units))
+    examples = np.stack([colour_field(vertices, wavelength * scale) for scale in (0.9, 1.0, 1.1, 1.2)])
+    core("texture_model").save_texture_model(tmp_path / "model.texture.npz",
+                                             core("texture_model").fit_texture_model(examples))
+    plain = register_command_error(facemorph, core, cli, tmp_path, truth, uv, uv_faces, faces)
+    with_model = register_command_error(facemorph, core, cli, tmp_path, truth, uv, uv_faces, faces,
+                                        "--model", tmp_path / "model.npz")
+    print(f"colour error without data: {with_model:.4f} with the texture model, {plain:.4f} without")
+    assert with_model < 0.08 and plain > 3 * with_model
