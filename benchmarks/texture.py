@@ -3,21 +3,29 @@
 Virtual textured scans with a known texture, from three sources:
 
 - ``synthetic``: heads of random identity from :mod:`facemorph_addon.synthetic`
-  with a procedural colour field of 3D position (mm);
+  with a procedural colour field of 3D position (mm): a shared pattern, a
+  random skin tone and flush per person and a random colour transform
+  (gains, contrast, offset: the scan's lighting, thesis 4.3);
 - ``ict``: ICT-FaceKit face region of random identity (converted to mm), the
-  same kind of procedural colour field;
+  same kind of colour field;
 - ``facefuns``: the 12 facefuns composites with their real 1024^2 textures.
 
 Each scan is the ground-truth head (reference topology) subdivided 1 -> 4
 (same surface, another topology), with its UV layout rotated and shrunk and
 its own texture image (2048^2) painted in that layout, and with holes cut in
 its surface: the eyes (the image still has their colour: texture-coordinate
-reconstruction) and a cheek patch (filled by push-pull; for facefuns from the
-residual to a leave-one-out texture-model approximation, 4.3).
+reconstruction) and a cheek patch (filled by push-pull of the residual to the
+texture model's approximation, 4.3, 4.6). The texture model never contains the
+scan's own texture: for synthetic and ICT it is built from the ground-truth
+textures of other virtual persons (:data:`MODEL_EXAMPLES`, not among the
+scans), for facefuns from the other composites (leave one out); the fit is
+:func:`facemorph_addon.texture_approximation.approximation_texture`.
 
 Correspondence: every scan is measured with the ground-truth correspondence
 (the true head in the reference topology) and, for the synthetic and ICT
-scans, also with ``facemorph_addon.registration.register`` (no model, the
+scans, also with ``facemorph_addon.registration.register`` as Register Scan
+runs it with a texture model (no shape model; the texture model and the
+scan's vertex colours, so the flow matches normals and colours; the
 ground-truth landmarks that are not in a hole); a scan the registration
 refuses is reported and has no registration row. facefuns has no landmarks
 and is measured with the ground truth only.
@@ -27,11 +35,13 @@ colour field at each texel's ground-truth surface point, or the composite's
 own texture): PSNR and SSIM (scikit-image) over the texels warped from the
 scan ("covered"), reconstructed from filled texture coordinates
 ("recovered") and filled by push-pull ("filled"), and the seconds of the
-texture registration (sampling, coordinate fill, push-pull; the facefuns
-model fit is timed apart). The peer is Blender's bake "Selected to Active"
-(Cycles, CPU, one sample, diffuse colour pass) from the scan onto the
-registered mesh at the same size (``benchmarks/texture_bake.py`` in a
-subprocess with ``.venv/bin/python``), measured on the same covered texels;
+texture registration (sampling, coordinate fill, push-pull; the texture
+model fit is timed apart, ``model_fit_seconds``); ``psnr_filled_plain`` is
+the filled region with plain push-pull, for comparison. The peer is
+Blender's bake "Selected to Active" (Cycles, CPU, one sample, diffuse colour
+pass) from the scan onto the registered mesh at the same size
+(``benchmarks/texture_bake.py`` in a subprocess with ``.venv/bin/python``),
+measured on the same covered texels;
 its seconds are the bake operator's alone (not Blender's start-up or the
 scene building).
 
@@ -56,6 +66,7 @@ from skimage.transform import resize
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from facemorph_addon.color_transform import ColorTransform, apply_color_transform  # noqa: E402
 from facemorph_addon.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
                                  load_ict_facekit)
 from facemorph_addon.mesh import triangulate, unique_edges  # noqa: E402
@@ -63,8 +74,9 @@ from facemorph_addon.push_pull import push_pull  # noqa: E402
 from facemorph_addon.registration import Reference, RegistrationError, register  # noqa: E402
 from facemorph_addon.synthetic import random_identity, reference_head, synthetic_head  # noqa: E402
 from facemorph_addon.texture import (complete_texture, sample_scan_texture,  # noqa: E402
-                                     texture_points, vertex_mask_texels)
-from facemorph_addon.texture_model import fit_texture_and_color, fit_texture_model  # noqa: E402
+                                     texture_points, vertex_colors_from_texture, vertex_mask_texels)
+from facemorph_addon.texture_approximation import approximation_texture  # noqa: E402
+from facemorph_addon.texture_model import fit_texture_model  # noqa: E402
 from facemorph_addon.texture_warp import (as_float_image, sample_texture,  # noqa: E402
                                           texel_uv_grid, uv_layout)
 
@@ -75,6 +87,9 @@ SCAN_IMAGE_SIZE = 2048
 MODEL_SIZE = 256
 UV_ROTATION_DEGREES = 8.0
 UV_SCALE = 0.85
+MODEL_EXAMPLES = 8
+"""Virtual persons (not among the scans) whose ground-truth textures make the synthetic and
+ICT texture models."""
 
 
 @dataclass
@@ -112,6 +127,20 @@ def colour_field(points):
     return 0.5 + np.sin(phase) @ weights
 
 
+def person_field(rng):
+    """The colour field of one virtual person under its own lighting (see the module docstring)."""
+    tone = rng.normal(0.0, 0.05, 3)
+    flush = rng.normal(0.0, 0.06) * np.array([1.0, 0.35, 0.3])
+    lighting = ColorTransform(gains=rng.uniform(0.85, 1.15, 3), contrast=rng.uniform(0.8, 1.1),
+                              offset=rng.normal(0.0, 0.02, 3))
+
+    def field(points):
+        base = colour_field(points) + tone + flush * np.sin(0.04 * points[..., 1:2])
+        return np.clip(apply_color_transform(base, lighting), 0.0, 1.0)
+
+    return field
+
+
 def near(vertices, centre, radius):
     """Vertices within ``radius`` (mm) of the vertex nearest to ``centre``."""
     nearest = vertices[np.argmin(np.linalg.norm(vertices - centre, axis=1))]
@@ -132,8 +161,8 @@ def synthetic_source():
                   head.regions["face"], eyes, near(head.vertices, cheek_centre, 14.0))
 
 
-def synthetic_cases(count, rng):
-    return [Case(f"synthetic_{i}", synthetic_head(random_identity(rng)), field=colour_field)
+def synthetic_cases(count, rng, colours, prefix="synthetic"):
+    return [Case(f"{prefix}_{i}", synthetic_head(random_identity(rng)), field=person_field(colours))
             for i in range(count)]
 
 
@@ -150,11 +179,12 @@ def ict_source(kit):
                   np.ones(len(vertices), dtype=bool), eyes, cheek)
 
 
-def ict_cases(kit, count, rng):
+def ict_cases(kit, count, rng, colours, prefix="ict"):
     cases = []
     for i in range(count):
         head = kit.head(identity=rng.standard_normal(100))[:FACE_VERTEX_COUNT]
-        cases.append(Case(f"ict_{i}", head * CENTIMETRES_TO_MILLIMETRES, field=colour_field))
+        cases.append(Case(f"{prefix}_{i}", head * CENTIMETRES_TO_MILLIMETRES,
+                          field=person_field(colours)))
     return cases
 
 
@@ -264,35 +294,32 @@ def truth_texture(layout, case):
     return case.field(np.nan_to_num(texture_points(layout, case.truth)))
 
 
-def correspond(case, scan, reference, method):
+def scan_vertex_colours(scan):
+    """The scan image read at the scan vertices (n, 3); black at vertices of no triangle."""
+    corner_faces = np.arange(scan.triangles.size).reshape(-1, 3)
+    return np.nan_to_num(vertex_colors_from_texture(scan.image, scan.corner_uv.reshape(-1, 2),
+                                                    corner_faces, scan.triangles,
+                                                    len(scan.vertices)))
+
+
+def correspond(case, scan, reference, method, texture_model):
     """Registered vertices and their validity (None: all), or None if registration refuses."""
     if method == "ground truth":
         return case.truth, None
     try:
-        result = register(scan.vertices, scan.triangles, scan.landmarks, reference)
+        result = register(scan.vertices, scan.triangles, scan.landmarks, reference,
+                          scan_colors=scan_vertex_colours(scan), texture_model=texture_model)
     except RegistrationError as error:
         print(f"  {case.name}: registration refused ({error}); row skipped")
         return None
     return result.vertices, ~result.no_data
 
 
-def approximation_texture(models, case, sampled, size):
-    """Leave-one-out model approximation (4.3) of a facefuns texture at ``size`` and its seconds.
-
-    The texture model and colour transform are fit to the sampled texels
-    (downsampled to the model size); None without a model for the case.
-    """
-    model = models.get(case.name)
-    if model is None:
-        return None, 0.0
+def model_approximation(model, sampled, layout):
+    """The texture model's approximation (H, W, 3) of a sampled texture and its seconds."""
     clock = time.perf_counter()
-    known = (sampled.warped | sampled.recovered).astype(float)[..., None]
-    weight = resize_image(known, MODEL_SIZE)[..., 0]
-    target = resize_image(np.nan_to_num(sampled.texture) * known, MODEL_SIZE)
-    observed = weight > 0.999
-    target = np.where(observed[..., None], target / np.maximum(weight, 1e-9)[..., None], np.nan)
-    fit = fit_texture_and_color(model, target, observed)
-    return resize_image(fit.texture, size), time.perf_counter() - clock
+    approximation, _ = approximation_texture(model, sampled, layout)
+    return approximation, time.perf_counter() - clock
 
 
 def resize_image(image, size):
@@ -301,12 +328,22 @@ def resize_image(image, size):
     return resize(image, (size, size, image.shape[2]), order=1, anti_aliasing=True)
 
 
-def facefuns_models(cases, modelled):
-    """For each modelled facefuns case, a texture model of the other composites."""
-    textures = {case.name: resize_image(case.image, MODEL_SIZE) for case in cases}
-    return {case.name: fit_texture_model(np.stack([t for name, t in textures.items()
-                                                   if name != case.name]))
-            for case in modelled}
+def texture_models(source, cases, modelled, examples):
+    """For each modelled case a texture model that does not contain its texture.
+
+    With ``examples`` (cases not measured) one model of their ground-truth
+    textures serves every case; without, each facefuns composite gets a
+    model of the other composites.
+    """
+    if examples is None:
+        textures = {case.name: resize_image(case.image, MODEL_SIZE) for case in cases}
+        return {case.name: fit_texture_model(np.stack([t for name, t in textures.items()
+                                                       if name != case.name]))
+                for case in modelled}
+    layout = uv_layout(source.uv, source.uv_faces, source.faces, MODEL_SIZE)
+    model = fit_texture_model(np.stack([truth_texture(layout, case) for case in examples]),
+                              uv=source.uv, uv_faces=source.uv_faces)
+    return {case.name: model for case in modelled}
 
 
 def bake(scan, registered, source, size, extrusion):
@@ -345,7 +382,8 @@ def save_images(name, **images):
 
 def run_case(source, case, scan, layout, reference, models, method, args):
     """Scores of one scan and correspondence method, or None when registration refuses it."""
-    found = correspond(case, scan, reference, method)
+    model = models[case.name]
+    found = correspond(case, scan, reference, method, model)
     if found is None:
         return None
     registered, valid = found
@@ -359,7 +397,7 @@ def run_case(source, case, scan, layout, reference, models, method, args):
                                   coordinate_region=vertex_mask_texels(layout, source.eyes),
                                   max_distance=0.25 * spacing, normal_cos=0.0)
     sample_seconds = time.perf_counter() - clock
-    approximation, fit_seconds = approximation_texture(models, case, sampled, args.size)
+    approximation, fit_seconds = model_approximation(model, sampled, layout)
     clock = time.perf_counter()
     result = complete_texture(sampled, approximation)
     seconds = sample_seconds + time.perf_counter() - clock
@@ -370,9 +408,8 @@ def run_case(source, case, scan, layout, reference, models, method, args):
                         ("filled", result.filled)):
         psnr, ssim = region_scores(truth, result.texture, mask)
         scores[f"psnr_{label}"], scores[f"ssim_{label}"] = psnr, ssim
-    if approximation is not None:
-        plain = complete_texture(sampled)
-        scores["psnr_filled_plain"] = region_scores(truth, plain.texture, plain.filled)[0]
+    plain = complete_texture(sampled)
+    scores["psnr_filled_plain"] = region_scores(truth, plain.texture, plain.filled)[0]
     scores["bake_psnr_covered"], scores["bake_ssim_covered"] = region_scores(truth, baked,
                                                                              result.warped)
     save_images(f"{case.name}_{method.replace(' ', '_')}", ours=result.texture, bake=baked,
@@ -386,15 +423,23 @@ def median_edge(vertices, faces):
 
 
 def sources_and_cases(args, rng):
-    chosen = [(synthetic_source(), synthetic_cases(args.scans, rng))]
+    """``(source, cases, model examples)`` per source; facefuns has no separate examples.
+
+    Colours and the model examples have their own generators, so the scans'
+    identities depend on ``rng`` alone.
+    """
+    colours, others = np.random.default_rng(1), np.random.default_rng(2)
+    chosen = [(synthetic_source(), synthetic_cases(args.scans, rng, colours),
+               synthetic_cases(MODEL_EXAMPLES, others, colours, "synthetic_example"))]
     if (DATA / "ict-facekit").is_dir():
         kit = load_ict_facekit(DATA / "ict-facekit")
-        chosen.append((ict_source(kit), ict_cases(kit, args.scans, rng)))
+        chosen.append((ict_source(kit), ict_cases(kit, args.scans, rng, colours),
+                       ict_cases(kit, MODEL_EXAMPLES, others, colours, "ict_example")))
     else:
         print(f"ICT-FaceKit absent ({DATA / 'ict-facekit'}): skipped")
     if (DATA / "facefuns").is_dir():
         names = sorted(p.stem for p in (DATA / "facefuns" / "ply").glob("*.ply"))
-        chosen.append((facefuns_source(), facefuns_cases(names)))
+        chosen.append((facefuns_source(), facefuns_cases(names), None))
     else:
         print(f"facefuns absent ({DATA / 'facefuns'}): skipped")
     return chosen
@@ -417,7 +462,8 @@ def summary(rows):
         return round(float(np.nanmean(values)), 3) if selected else None
 
     keys = ("psnr_covered", "psnr_filled", "ssim_covered", "seconds", "bake_psnr_covered",
-            "bake_seconds", "psnr_recovered", "bake_ssim_covered")
+            "bake_seconds", "psnr_recovered", "bake_ssim_covered", "psnr_filled_plain",
+            "model_fit_seconds")
     result = {key: mean(key, rows) for key in keys}
     for method in ("ground truth", "registration"):
         selected = [row for row in rows if row["correspondence"] == method]
@@ -442,15 +488,16 @@ def main():
     args.scan_size = 2 * args.size
     rng = np.random.default_rng(0)
     rows = []
-    for number, (source, cases) in enumerate(sources_and_cases(args, rng)):
+    for number, (source, cases, examples) in enumerate(sources_and_cases(args, rng)):
         chosen = cases[:1] if args.quick else cases
-        models = facefuns_models(cases, chosen) if source.name == "facefuns" else {}
+        models = texture_models(source, cases, chosen, examples)
         methods = ["ground truth"]
         if args.registration and source.landmarks and not (args.quick and number > 0):
             methods.append("registration")
         layout = uv_layout(source.uv, source.uv_faces, source.faces, args.size)
         reference = Reference.from_mesh(source.vertices, source.faces, source.landmarks,
-                                        source.face_mask) if source.landmarks else None
+                                        source.face_mask, uv=source.uv,
+                                        uv_faces=source.uv_faces) if source.landmarks else None
         for case in chosen:
             scan = make_scan(source, case, args.scan_size)
             for method in methods:

@@ -295,8 +295,9 @@ def _joint_solve(mean, components, wanted, sigma2, coefficients, transform):
         chroma = c - (c @ LUMINANCE)[:, None]
         matrix = ColorTransform(gains, contrast).matrix
         rows = len(c) * 3
+        contrasted = c @ contrast_matrix(contrast).T
         blocks = [np.einsum("ij,mjk->mik", matrix, components).reshape(rows, k),
-                  (np.eye(3)[None] * (c @ contrast_matrix(contrast).T)[:, :, None]).reshape(rows, 3),
+                  (np.eye(3)[None] * contrasted[:, :, None]).reshape(rows, 3),
                   (gains * chroma).reshape(rows, 1),
                   np.tile(np.eye(3), (len(c), 1))]
         prior = np.hstack([weight * np.eye(k), np.zeros((k, 7))])

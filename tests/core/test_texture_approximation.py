@@ -1,4 +1,4 @@
-"""Tests of the texture half of the approximation step (thesis 4.3) in registration and fill (4.6)."""
+"""Tests of the texture half of the approximation step (thesis 4.3): registration and fill (4.6)."""
 
 import numpy as np
 import pytest
@@ -7,7 +7,8 @@ from skimage.metrics import peak_signal_noise_ratio
 from facemorph_addon.color_transform import apply_color_transform
 from facemorph_addon.registration import Reference, RegistrationOptions, register
 from facemorph_addon.synthetic.reference_head import reference_head
-from facemorph_addon.texture import complete_texture, sample_scan_texture, vertex_colors_from_texture
+from facemorph_addon.texture import (complete_texture, sample_scan_texture,
+                                     vertex_colors_from_texture)
 from facemorph_addon.texture_approximation import complete_with_model, vertex_texture_model
 from facemorph_addon.texture_model import TextureModelError, fit_texture_model
 from facemorph_addon.texture_warp import texel_uv_grid, uv_layout
