@@ -159,13 +159,22 @@ def approximation_texture(model, sampled, layout, sweeps=DEFAULT_SWEEPS):
         ``transform(T(beta))`` at every texel; None when fewer than
         :data:`MIN_OBSERVED` model texels or vertices have colour.
     fit : TextureFit or None
+
+    Raises
+    ------
+    TextureModelError
+        If a ``"vertex"`` model has fewer vertices than the layout's mesh uses.
     """
     size = sampled.texture.shape[:2]
     if model.kind == "uv":
         target, observed = texture_target(sampled, tuple(model.texture_shape))
     else:
+        n_vertices = model.texture_shape[0]
+        if layout.triangles.max() >= n_vertices:
+            raise TextureModelError(f"texture model has {n_vertices} vertices, the reference's "
+                                    f"faces use {int(layout.triangles.max()) + 1}")
         target = vertex_colors_from_texture(sampled.texture, layout.uv, layout.uv_triangles,
-                                            layout.triangles, model.texture_shape[0])
+                                            layout.triangles, n_vertices)
         observed = np.isfinite(target).all(axis=1)
     if observed.sum() < MIN_OBSERVED:
         return None, None

@@ -126,3 +126,14 @@ def test_without_a_model_the_fill_is_plain_push_pull():
     completed, fit = complete_with_model(sampled, layout)
     assert fit is None
     assert np.array_equal(completed.texture, complete_texture(sampled).texture)
+
+
+def test_a_vertex_model_of_another_mesh_is_refused():
+    vertices, faces, uv, scan_faces = holed_grid_scan()
+    layout = uv_layout(uv, faces, faces, 64)
+    image = smooth_family((128, 128), BETA)[0]
+    sampled = sample_scan_texture(layout, vertices, vertices, scan_faces, uv, scan_faces, image,
+                                  max_distance=0.1)
+    small = fit_texture_model(np.random.default_rng(3).random((4, 10, 3)))
+    with pytest.raises(TextureModelError, match="10 vertices"):
+        complete_with_model(sampled, layout, small)
