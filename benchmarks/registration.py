@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 import skimage.io
 import trimesh
+from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -54,6 +55,9 @@ from facemorph_addon.registration import (Reference, RegistrationError,  # noqa:
 from facemorph_addon.registration_quality import surface_distances  # noqa: E402
 from facemorph_addon.shape_import import model_from_ict  # noqa: E402
 from facemorph_addon.synthetic.scanner import ScannerSettings, virtual_scan  # noqa: E402
+from facemorph_addon.texture_model import fit_texture_model  # noqa: E402
+from facemorph_addon.texture_warp import closest_points  # noqa: E402
+from texture import colour_field, person_field  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"
 OUT = ROOT / "out" / "benchmarks"
@@ -96,6 +100,12 @@ TUNED_THRESHOLD = 0.01
 
 MM_PER_CM = 10.0
 
+TEXTURE_MODEL_PERSONS = 8
+"""Virtual persons (not among the scans) whose skin colours make the texture model."""
+
+INDIVIDUAL_PATTERN = 1.0
+"""Amplitude of each person's own colour pattern relative to the pattern all persons share."""
+
 
 def scan_plan(count, identities):
     """(identity, expression) pairs: every identity neutral once, then expressions cycled
@@ -118,17 +128,57 @@ def summary(values):
             "p95": float(np.percentile(values, 95))}
 
 
+def skin_colours(ict, rng):
+    """Per-vertex skin colour (n, 3) in [0, 1] of one virtual person's face region.
+
+    The colour moves with the skin (a function of each vertex's position on
+    the neutral ICT head, mm): the procedural pattern every person shares
+    (``texture.colour_field``: 4 - 30 mm detail, like brows, lips and skin
+    structure) plus the person's own pattern of the same kind
+    (:data:`INDIVIDUAL_PATTERN`, a randomly turned and shifted field) under
+    the person's skin tone and lighting (``texture.person_field``).
+    """
+    material = ict.neutral[:FACE_VERTEX_COUNT] * MM_PER_CM
+    turn = Rotation.random(random_state=rng).as_matrix()
+    own = colour_field(material @ turn.T + rng.uniform(0.0, 50.0, 3)) - 0.5
+    shared_and_lighting = person_field(rng)
+    return np.clip(shared_and_lighting(material) + INDIVIDUAL_PATTERN * own, 0.0, 1.0)
+
+
+def scan_colours(scan, colours, faces):
+    """Colours (m, 3) of the scan vertices: the skin colour at their closest ground-truth point."""
+    triangles = triangulate(faces)
+    triangle, barycentric, _ = closest_points(scan.vertices, scan.truth[:FACE_VERTEX_COUNT],
+                                              triangles)
+    located = triangle >= 0
+    result = np.full((len(scan.vertices), 3), 0.5)
+    result[located] = np.einsum("mk,mkc->mc", barycentric[located],
+                                colours[triangles[triangle[located]]])
+    return result
+
+
+def texture_model(ict, seed):
+    """Per-vertex texture model of :data:`TEXTURE_MODEL_PERSONS` persons who are not scanned."""
+    rng = np.random.default_rng(seed + 1)
+    return fit_texture_model(np.stack([skin_colours(ict, rng)
+                                       for _ in range(TEXTURE_MODEL_PERSONS)]))
+
+
 def make_scans(ict, plan, seed):
-    """Virtual scans of ICT heads; returns a list of (label, expression, VirtualScan)."""
+    """Coloured virtual scans of ICT heads; a list of (label, expression, VirtualScan, colours)."""
     rng = np.random.default_rng(seed)
-    weights = rng.standard_normal((max(identity for identity, _ in plan) + 1, 100))
+    identities = max(identity for identity, _ in plan) + 1
+    weights = rng.standard_normal((identities, 100))
+    skins = [skin_colours(ict, rng) for _ in range(identities)]
     landmarks = {name: int(ict.landmarks_multipie68[i]) for name, i in THESIS_LANDMARKS.items()}
+    face_faces = ict.face_faces()
     scans = []
     for number, (identity, expression) in enumerate(plan):
         head = ict.head(weights[identity], EXPRESSIONS[expression])
         scan = virtual_scan(head, ict.faces, landmarks, ScannerSettings(), seed=seed + number,
                             source_units="cm")
-        scans.append((f"id{identity:02d}-{expression}", expression, scan))
+        scans.append((f"id{identity:02d}-{expression}", expression, scan,
+                      scan_colours(scan, skins[identity], face_faces)))
     return scans
 
 
@@ -160,10 +210,12 @@ def model_floor(reference, setup, scan, iterations=3):
     return float(np.linalg.norm(fitted - truth, axis=1).mean() * MM_PER_CM)
 
 
-def run_ours(reference, setup, scan, ict):
-    """Register one virtual scan with facemorph; returns a metrics dict."""
+def run_ours(reference, setup, scan, ict, colours=None, texture=None):
+    """Register one virtual scan with facemorph (with its colours and a texture model when
+    given); returns a metrics dict."""
     start, cpu = time.perf_counter(), time.process_time()
-    result = register(scan.vertices, scan.faces, scan.landmarks, reference, setup=setup)
+    result = register(scan.vertices, scan.faces, scan.landmarks, reference, setup=setup,
+                      scan_colors=colours, texture_model=texture)
     seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
     error, landmark_error = scan_errors(result.vertices, scan, ict)
     to_mm = MM_PER_CM / scan.scale
@@ -295,6 +347,28 @@ def tune_peer(reference, scans, ict):
     return min(scores, key=scores.get), scores
 
 
+def register_all(reference, setup, scans, ict, texture=None):
+    """Register every scan (with its colours and ``texture`` when given), printing a row each;
+    returns (label, expression, metrics) of those registered."""
+    print(f"{'scan':<18} {'verts':>6} {'mean':>6} {'med':>6} {'p95':>6} {'vis':>6} {'surf':>6} "
+          f"{'lmk':>6} {'nodata':>6} {'smooth':>6} {'floor':>6} {'s':>5} {'cpu':>5}", flush=True)
+    rows = []
+    for label, expression, scan, colours in scans:
+        try:
+            metrics = run_ours(reference, setup, scan, ict, colours if texture else None, texture)
+        except RegistrationError as error:
+            print(f"{label:<18} refused: {error}", flush=True)
+            continue
+        rows.append((label, expression, metrics))
+        e = metrics["error"]
+        print(f"{label:<18} {metrics['scan_vertices']:>6} {e['mean']:6.2f} {e['median']:6.2f} "
+              f"{e['p95']:6.2f} {metrics['visible_error']['mean']:6.2f} "
+              f"{metrics['surface_mm']:6.3f} {metrics['landmark_mm']:6.2f} "
+              f"{metrics['no_data']:6.2f} {metrics['smoothness']:6.3f} {metrics['floor_mm']:6.2f} "
+              f"{metrics['seconds']:5.1f} {metrics['cpu_seconds']:5.1f}", flush=True)
+    return rows
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
@@ -315,34 +389,23 @@ def main():
     model.expression = None
     setup = prepare(reference, model)
     scans = make_scans(ict, scan_plan(count, identities), args.seed)
-    rows = []
-    print(f"{'scan':<18} {'verts':>6} {'mean':>6} {'med':>6} {'p95':>6} {'vis':>6} {'surf':>6} "
-          f"{'lmk':>6} {'nodata':>6} {'smooth':>6} {'floor':>6} {'s':>5} {'cpu':>5}", flush=True)
-    for label, expression, scan in scans:
-        try:
-            metrics = run_ours(reference, setup, scan, ict)
-        except RegistrationError as error:
-            print(f"{label:<18} refused: {error}", flush=True)
-            continue
-        rows.append((label, expression, metrics))
-        e = metrics["error"]
-        print(f"{label:<18} {metrics['scan_vertices']:>6} {e['mean']:6.2f} {e['median']:6.2f} "
-              f"{e['p95']:6.2f} {metrics['visible_error']['mean']:6.2f} "
-              f"{metrics['surface_mm']:6.3f} {metrics['landmark_mm']:6.2f} "
-              f"{metrics['no_data']:6.2f} {metrics['smoothness']:6.3f} {metrics['floor_mm']:6.2f} "
-              f"{metrics['seconds']:5.1f} "
-              f"{metrics['cpu_seconds']:5.1f}",
-              flush=True)
+    texture = texture_model(ict, args.seed)
+    print("geometry only (normals flow, no colour):", flush=True)
+    geometry_rows = register_all(reference, setup, scans, ict)
+    print("with colour (normals and colour flow, texture model of other persons):", flush=True)
+    rows = register_all(reference, setup, scans, ict, texture)
+    peer_scans = scans[::max(1, len(scans) // peer_count)][:peer_count] if peer_count else []
     threshold, tuning = ((TUNED_THRESHOLD, {}) if args.quick or not peer_count
-                         else tune_peer(reference, scans[:2], ict))
+                         else tune_peer(reference, [entry[2] for entry in scans[:2]], ict))
     peer = []
-    for label, _, scan in scans[:peer_count]:
+    for label, _, scan, _ in peer_scans:
         run = run_peer(reference, scan, ict, threshold)
         peer.append(run)
         print(f"peer {label:<13} mean {run['error']['mean']:6.2f} p95 {run['error']['p95']:6.2f} "
               f"surf {run['surface_mm']:6.3f} lmk {run['landmark_mm']:6.2f} "
               f"{run['seconds']:6.1f} s ({run['cpu_seconds']:.1f} cpu)", flush=True)
-    ours_on_peer = [metrics for label, _, metrics in rows[:peer_count]]
+    peer_labels = {entry[0] for entry in peer_scans}
+    ours_on_peer = [metrics for label, _, metrics in rows if label in peer_labels]
     real = real_scans(reference, setup, ict, demoface=not args.quick)
     for name, values in real.items():
         print(name, json.dumps(values), flush=True)
@@ -350,11 +413,16 @@ def main():
     def overall(selected, key):
         return float(np.mean([metrics["error"][key] for _, _, metrics in selected]))
 
-    expressive = [row for row in rows if row[1] != "neutral"]
-    print(f"overall ours: mean {overall(rows, 'mean'):.3f} mm, median "
-          f"{overall(rows, 'median'):.3f}, p95 {overall(rows, 'p95'):.3f}; expressions mean "
-          f"{overall(expressive, 'mean'):.3f}; neutral mean "
-          f"{overall([r for r in rows if r[1] == 'neutral'], 'mean'):.3f}", flush=True)
+    def report(name, selected):
+        expressive = [row for row in selected if row[1] != "neutral"]
+        print(f"overall ours, {name}: mean {overall(selected, 'mean'):.3f} mm, median "
+              f"{overall(selected, 'median'):.3f}, p95 {overall(selected, 'p95'):.3f}; "
+              f"expressions mean {overall(expressive, 'mean'):.3f}; neutral mean "
+              f"{overall([r for r in selected if r[1] == 'neutral'], 'mean'):.3f}", flush=True)
+        return expressive
+
+    report("geometry only", geometry_rows)
+    expressive = report("with colour", rows)
     if peer:
         print(f"ours on the peer's scans: mean "
               f"{np.mean([m['error']['mean'] for m in ours_on_peer]):.3f} mm, "
@@ -373,6 +441,8 @@ def main():
         "surface_mm": float(np.mean([m["surface_mm"] for _, _, m in rows])),
         "visible_mean_mm": float(np.mean([m["visible_error"]["mean"] for _, _, m in rows])),
         "model_floor_mm": float(np.mean([m["floor_mm"] for _, _, m in rows])),
+        "geometry_mean_mm": overall(geometry_rows, "mean"),
+        "geometry_p95_mm": overall(geometry_rows, "p95"),
         "seconds_per_scan": float(np.mean([m["seconds"] for _, _, m in rows])),
         "cpu_seconds_per_scan": float(np.mean([m["cpu_seconds"] for _, _, m in rows])),
         "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
