@@ -126,7 +126,7 @@ class FitOptions:
         Iterations between visibility updates of the model's own projection.
     """
 
-    iterations: int = 12
+    iterations: int = 8
     data_sigma: float = 4.0
     landmark_sigma: float = 2.0
     scale_sigma: float = 0.05

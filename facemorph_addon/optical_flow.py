@@ -115,7 +115,7 @@ def optical_flow(reference_image, moving_image, reference_void=None, moving_void
         Constant ``t`` of the mass potential, relative to the unit springs.
     cg_maxiter : int
         Conjugate-gradient iterations per smoothing at the finest level; each
-        coarser level, with a quarter of the pixels, gets four times as many
+        coarser level, with a quarter of the pixels, gets twice as many
         so that the flow over low-contrast areas converges there.
     cg_rtol : float
         Relative residual tolerance of the conjugate gradients.
@@ -138,7 +138,7 @@ def optical_flow(reference_image, moving_image, reference_void=None, moving_void
     flow = np.zeros(reference_levels[-1][0].shape[:2] + (2,))
     for level in reversed(range(count)):
         settings = _Settings(window_size, order, contrast_threshold, stiffness,
-                             cg_maxiter * 4 ** level, cg_rtol)
+                             cg_maxiter * 2 ** level, cg_rtol)
         flow = _expand(flow, reference_levels[level][0].shape[:2])
         for _ in range(iterations):
             flow, fixed = _refine(reference_levels[level], moving_levels[level], flow, settings)

@@ -17,7 +17,8 @@ reference vertex keeps its meaning:
    (4.5.1), and the adaptive-smoothness energy (4.5.2) relative to the model
    approximation, refit to the correspondences and to the result (known
    correspondence, ``refit_model``); vertices without a correspondence are
-   filled from the model fit as in chapter 3;
+   filled from the model fit as in chapter 3; when the flow matches colours,
+   ``color_rounds`` more rounds refine the correspondence from the result;
 5. pulls the vertices with data onto the scan surface (:mod:`surface_fit`);
 6. measures the result (4.7) and maps it back to the scan's coordinates.
 
@@ -145,6 +146,13 @@ class RegistrationOptions:
         Fit the model's expression components too.
     iterations : int
         Correspondence / energy rounds.
+    color_rounds : int
+        Further rounds when the flow matches colours (scan colours and a
+        texture model), each from the current result with ``refine_flow``:
+        colour still tells where a vertex belongs on the surface once the
+        result has the scan's shape (normals alone then match everywhere).
+    refine_flow : FlowSettings
+        Flow of those rounds (small remaining displacements: few levels).
     refit_model : bool
         In each round, refit the model coefficients and anisotropic scale to
         the flow's correspondences, then to the energy's result where the
@@ -185,6 +193,8 @@ class RegistrationOptions:
     no_rec: bool = False
     use_expression: bool = True
     iterations: int = 1
+    color_rounds: int = 1
+    refine_flow: FlowSettings = FlowSettings(levels=1, iterations=1)
     refit_model: bool = True
     resolution: float = DEFAULT_PIXELS_PER_EDGE
     fit: FitOptions = FitOptions()
@@ -487,12 +497,12 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     n = len(approximation)
     current, base, debug = approximation, approximation, {}
     found, covered = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
-    for _ in range(options.iterations):
+    for flow_settings in _flow_rounds(options, texture_fit is not None):
         in_model = pose.inverse().apply(aligned)
         scan_image = project(frame, in_model, scan.triangles, colors=scan.colors)
         correspondence = estimate_correspondence(current, faces, scan_image,
                                                  visible=reference.face_mask,
-                                                 norm_cos=options.norm_cos, settings=options.flow,
+                                                 norm_cos=options.norm_cos, settings=flow_settings,
                                                  approximation_colors=_colors(texture_fit))
         found, covered = correspondence.found, correspondence.covered
         _check_coverage(covered, reference.face_mask, options, name)
@@ -557,6 +567,12 @@ def _fit_colors(setup, texture_model, scan_image, fit, name):
 def _colors(texture_fit):
     """Per-vertex approximation colours (n, 3) of a texture fit, or None."""
     return None if texture_fit is None else texture_fit.texture
+
+
+def _flow_rounds(options, with_colors):
+    """Flow settings of each correspondence round: ``iterations`` rounds, then the colour rounds."""
+    extra = options.color_rounds if with_colors else 0
+    return [options.flow] * options.iterations + [options.refine_flow] * extra
 
 
 def _refit_and_solve(setup, fit, targets, found, covered, options):

@@ -45,7 +45,7 @@ class SurfaceFitOptions:
         Least cosine between the vertex normal and the scan normal.
     """
 
-    iterations: int = 3
+    iterations: int = 2
     weight: float = 20.0
     free_weight: float = 0.01
     tangential: float = 1e-3
