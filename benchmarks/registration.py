@@ -17,10 +17,20 @@ model's best fit to the ground truth itself (known correspondence,
 only the scan data can recover and which bounds the error of the vertices the
 scan does not see.
 
+The scans carry skin colour that moves with the skin (:func:`skin_colours`:
+a pattern all persons share plus each person's own, tone and lighting), as
+a textured scanner delivers it. Every scan is registered twice: with
+geometry only (normals flow; ``geometry_mean_mm``, ``geometry_p95_mm``) and
+as Register Scan does with a texture model built from the skin colours of
+:data:`TEXTURE_MODEL_PERSONS` other persons (normals and colour flow; the
+main keys of the JSON).
+
 The peer, ``trimesh.registration.nricp_amberg``, gets the same template,
 scans and landmarks, after the same landmark similarity (it cannot undo a
 change of units or a large rotation by itself); its ``distance_threshold``
-is chosen on the first scans from a grid and kept for all.
+is chosen on the first scans from a grid and kept for all; it runs on
+``--peer-scans`` scans spread over the list (neutral and expressions) and
+"ours on the peer's scans" compares the coloured registrations of the same scans.
 
 Real part: MeshMonk ``DemoFace_10K.obj`` (5 landmarks) and menpo3d
 ``james.obj`` (68 landmarks; aligned with the thesis's 5, the other 63 are
