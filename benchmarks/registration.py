@@ -350,7 +350,7 @@ def tune_peer(reference, scans, ict):
     """The peer's distance_threshold with the lowest mean error on the given scans."""
     scores = {}
     for threshold in PEER_THRESHOLDS:
-        runs = [run_peer(reference, scan, ict, threshold) for _, _, scan in scans]
+        runs = [run_peer(reference, scan, ict, threshold) for _, _, scan, _ in scans]
         scores[threshold] = float(np.mean([run["error"]["mean"] for run in runs]))
         print(f"peer tuning: distance_threshold {threshold} -> mean {scores[threshold]:.3f} mm",
               flush=True)
@@ -406,7 +406,7 @@ def main():
     rows = register_all(reference, setup, scans, ict, texture)
     peer_scans = scans[::max(1, len(scans) // peer_count)][:peer_count] if peer_count else []
     threshold, tuning = ((TUNED_THRESHOLD, {}) if args.quick or not peer_count
-                         else tune_peer(reference, [entry[2] for entry in scans[:2]], ict))
+                         else tune_peer(reference, scans[:2], ict))
     peer = []
     for label, _, scan, _ in peer_scans:
         run = run_peer(reference, scan, ict, threshold)

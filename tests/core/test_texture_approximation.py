@@ -117,23 +117,24 @@ def test_model_approximation_fills_a_hole_better_than_plain_push_pull(kind):
     assert np.array_equal(completed.texture[known], sampled.texture[known])
 
 
-def test_without_a_model_the_fill_is_plain_push_pull():
+def sampled_holed_scan():
+    """The holed grid scan's smooth image sampled in a 64-texel layout: (layout, sampled)."""
     vertices, faces, uv, scan_faces = holed_grid_scan()
     layout = uv_layout(uv, faces, faces, 64)
     image = smooth_family((128, 128), BETA)[0]
-    sampled = sample_scan_texture(layout, vertices, vertices, scan_faces, uv, scan_faces, image,
-                                  max_distance=0.1)
+    return layout, sample_scan_texture(layout, vertices, vertices, scan_faces, uv, scan_faces,
+                                       image, max_distance=0.1)
+
+
+def test_without_a_model_the_fill_is_plain_push_pull():
+    layout, sampled = sampled_holed_scan()
     completed, fit = complete_with_model(sampled, layout)
     assert fit is None
     assert np.array_equal(completed.texture, complete_texture(sampled).texture)
 
 
 def test_a_vertex_model_of_another_mesh_is_refused():
-    vertices, faces, uv, scan_faces = holed_grid_scan()
-    layout = uv_layout(uv, faces, faces, 64)
-    image = smooth_family((128, 128), BETA)[0]
-    sampled = sample_scan_texture(layout, vertices, vertices, scan_faces, uv, scan_faces, image,
-                                  max_distance=0.1)
+    layout, sampled = sampled_holed_scan()
     small = fit_texture_model(np.random.default_rng(3).random((4, 10, 3)))
     with pytest.raises(TextureModelError, match="10 vertices"):
         complete_with_model(sampled, layout, small)
