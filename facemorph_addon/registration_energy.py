@@ -69,7 +69,7 @@ class EnergyOptions:
     fsm_high: float = 1.0
     lambda_high: float = 4.0
     wsmooth: float = 0.5
-    lambda_min: float = 0.01
+    lambda_min: float = 0.001
 
 
 def stiffness_matrix(faces, n_vertices, examples=None):
