@@ -24,7 +24,6 @@ Images are (H, W) or (H, W, C) float arrays in any unit; masks are (H, W) bool.
 
 import numpy as np
 from skimage.measure import block_reduce
-from skimage.transform import resize
 
 DEFAULT_SWEEPS = 12
 """Jacobi sweeps of the Laplace equation per pyramid level."""
@@ -104,12 +103,21 @@ def _upsample(values, shape):
     """Bilinear upsampling of a coarse level (h, w, C) to the finer level ``shape`` (H, W).
 
     The coarse level covers ``2h x 2w`` fine texels (zero padding past odd
-    sizes), so it is resized to that and cropped.
+    sizes), so it is doubled along both axes (fine texel ``i`` sits at coarse
+    coordinate ``i / 2 - 1/4``, clamped at the border) and cropped.
     """
-    height, width = values.shape[:2]
-    doubled = resize(values, (2 * height, 2 * width, values.shape[2]), order=1, mode="edge",
-                     anti_aliasing=False)
+    doubled = _double(_double(values, 0), 1)
     return doubled[:shape[0], :shape[1]]
+
+
+def _double(values, axis):
+    """Linear interpolation of ``values`` at twice the resolution along ``axis``, edges clamped."""
+    count = values.shape[axis]
+    before = np.take(values, np.maximum(np.arange(count) - 1, 0), axis=axis)
+    after = np.take(values, np.minimum(np.arange(count) + 1, count - 1), axis=axis)
+    even, odd = 0.75 * values + 0.25 * before, 0.75 * values + 0.25 * after
+    return np.stack([even, odd], axis=axis + 1).reshape(
+        values.shape[:axis] + (2 * count,) + values.shape[axis + 1:])
 
 
 def _relax(values, fixed, sweeps):
