@@ -182,8 +182,8 @@ def write_result(paths, reference, result, outcome):
 def register_one(path, name, args, reference, model, options, setup, colour):
     """Register one scan file and write its outputs; return its :class:`Outcome`."""
     started = time.perf_counter()
-    placed = read_landmarks(landmark_path(path, args.landmarks))
     source = read_scan_file(path)
+    placed = read_landmarks(landmark_path(path, args.landmarks))
     result = register(source.vertices, source.faces, placed, reference, model, scan_colors=scan_colours(source),
                       options=options, name=f"scan '{path}'", setup=setup, texture_model=colour.model)
     with_data = ~result.no_data
