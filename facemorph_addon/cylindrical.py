@@ -338,7 +338,9 @@ def project(frame, vertices, faces, colors=None, uv=None, uv_faces=None,
     Returns
     -------
     Projection
-        Triangles crossing the seam behind the axis (``phi = +-pi``) are not drawn.
+        Triangles crossing the seam behind the axis (``phi = +-pi``) are not
+        drawn. The normals face away from the axis on most of the image: a
+        mesh wound the other way (inward normals) gets its normals flipped.
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     triangles = triangulate(faces)
@@ -355,6 +357,8 @@ def project(frame, vertices, faces, colors=None, uv=None, uv_faces=None,
     radial = np.full_like(points, np.nan)
     radial[~void] = frame.radial_directions(points[~void])
     facing = np.einsum("hwc,hwc->hw", normals, radial)
+    if np.nanmedian(facing) < 0:
+        normals, facing = -normals, -facing
     triangle_image = np.where(void, -1, raster.triangle)
     rho_image = np.where(void, np.nan, np.linalg.norm(frame.to_local(points.reshape(-1, 3))[:, [0, 2]],
                                                       axis=1).reshape(void.shape))
