@@ -26,8 +26,8 @@ It refuses (:class:`RegistrationError`) inputs it cannot register and
 scans it fails on (landmarks that do not fit the reference, too little of
 the face covered, a result far from the scan) instead of returning garbage.
 
-:func:`register_sequence` registers a list of scans with bootstrapping
-(4.2): each accepted result can join the model before the next scan.
+Bootstrapping (4.2), where registered scans join the model before the next
+ones, is :mod:`facemorph_addon.bootstrapping`.
 
 Results are in the scan's units and coordinates; internal tolerances are
 multiples of the reference's median edge length (its *spacing*).
@@ -46,7 +46,6 @@ from .mesh import (MeshError, check_faces, check_vertices, edge_face_counts, tri
                    triangulate, unique_edges)
 from .model_file import FaceModel, ModelFileError, check_topology
 from .model_fit import FitOptions, fit_coefficients, fit_model, shape_basis
-from .ppca import ppca_from_components
 from .registration_energy import (EnergyOptions, RegistrationEnergy, adaptive_weights,
                                   model_examples, residual_rigid_motion, stiffness_matrix)
 from .registration_quality import (caricature_bounds, displacement_smoothness,
@@ -666,95 +665,3 @@ def _finish(setup, current, no_data, pose, alignment, scan, fit, approximation, 
         alignment=alignment, pose=_compose(to_scan, pose), coefficients=fit.coefficients,
         approximation=to_scan.apply(fit.vertices), timings=timings, warnings=scan.warnings,
         debug=debug if options.debug else None)
-
-
-@dataclass(frozen=True)
-class Scan:
-    """One input of :func:`register_sequence`; fields as the arguments of :func:`register`."""
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    landmarks: dict
-    colors: np.ndarray = None
-    exclude: np.ndarray = None
-    name: str = "scan"
-
-
-def extend_model(model, reference, shapes):
-    """A model whose identity part also spans registered shapes (bootstrapping, 4.2).
-
-    The identity covariance becomes ``C C^T + (1/m) sum_i d_i d_i^T`` with
-    ``d_i`` each shape minus the model mean: the new components are the old
-    ones followed by the deviations scaled by ``1 / sqrt(m)``. Without a
-    model the mean is the reference.
-
-    Parameters
-    ----------
-    model : FaceModel or None
-    reference : Reference
-    shapes : array_like, shape (m, n, 3)
-        Registered shapes in the reference frame (``RegistrationResult.model_vertices``).
-
-    Returns
-    -------
-    FaceModel
-    """
-    shapes = np.asarray(shapes, dtype=np.float64).reshape(len(shapes), -1)
-    if model is None:
-        mean, expression = reference.vertices.reshape(-1), None
-        components = np.zeros((len(mean), 0))
-        topology = {"landmarks": dict(reference.landmarks)}
-    else:
-        mean, components = model.identity.mean, model.identity.components
-        expression = model.expression
-        topology = {"landmarks": model.landmarks, "region_masks": model.region_masks,
-                    "units": model.units, "uv": model.uv, "uv_faces": model.uv_faces}
-    deviations = (shapes - mean).T / np.sqrt(len(shapes))
-    identity = ppca_from_components(mean.astype(np.float64),
-                                    np.hstack([components, deviations]))
-    return FaceModel(identity=identity, faces=reference.faces, expression=expression, **topology)
-
-
-def register_sequence(scans, reference, model=None, *, options=RegistrationOptions(),
-                      bootstrap=True, accept=None, texture_model=None):
-    """Register scans one after the other, optionally growing the model (bootstrapping, 4.2).
-
-    Parameters
-    ----------
-    scans : iterable of Scan
-    reference : Reference
-    model : FaceModel, optional
-        Initial model; None starts from the reference alone.
-    options : RegistrationOptions
-    bootstrap : bool
-        Add each accepted result to the model before the next scan.
-    accept : callable, optional
-        ``accept(result) -> bool``; by default every successful result is accepted.
-    texture_model : TextureModel, optional
-        As for :func:`register` (the texture model does not grow).
-
-    Returns
-    -------
-    results : list
-        A :class:`RegistrationResult` per scan, or the :class:`RegistrationError`
-        that refused it.
-    model : FaceModel or None
-        The final model.
-    """
-    results, accepted = [], []
-    initial = model
-    setup = prepare(reference, model, options)
-    for scan in scans:
-        try:
-            result = register(scan.vertices, scan.faces, scan.landmarks, reference, model,
-                              scan_colors=scan.colors, exclude=scan.exclude, options=options,
-                              name=scan.name, setup=setup, texture_model=texture_model)
-        except RegistrationError as error:
-            results.append(error)
-            continue
-        results.append(result)
-        if bootstrap and (accept is None or accept(result)):
-            accepted.append(result.model_vertices)
-            model = extend_model(initial, reference, accepted)
-            setup = prepare(reference, model, options)
-    return results, model

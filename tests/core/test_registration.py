@@ -8,8 +8,7 @@ from facemorph_addon.mesh import triangulate
 from facemorph_addon.model_file import FaceModel
 from facemorph_addon.ppca import ppca_from_components
 from facemorph_addon.registration import (Reference, RegistrationError, RegistrationOptions,
-                                          Scan, extend_model, prepare, register,
-                                          register_sequence)
+                                          prepare, register)
 from facemorph_addon.registration_quality import caricature_bounds, displacement_smoothness
 from facemorph_addon.synthetic.reference_head import reference_head
 
@@ -59,6 +58,17 @@ def test_moved_and_scaled_copy_is_recovered(reference, setup):
     error = face_error(result, scan, reference) / scale
     assert error.mean() < 0.1 and np.percentile(error, 99) < 1.0
     assert result.alignment.transform.scale == pytest.approx(1 / scale, rel=1e-6)
+
+
+def test_scan_wound_the_other_way_registers_as_well(reference, setup):
+    rng = np.random.default_rng(3)
+    scan = reference.vertices + rng.normal(0.0, 0.2, reference.vertices.shape)
+    triangles = triangulate(reference.faces)
+    results = [register(scan, faces, landmarks_of(scan, reference), reference, setup=setup,
+                        options=FAST) for faces in (triangles, triangles[:, ::-1])]
+    errors = [face_error(result, scan, reference).mean() for result in results]
+    assert errors[1] < 0.7
+    assert errors[1] == pytest.approx(errors[0], abs=0.02)
 
 
 def test_hole_is_flagged_and_filled_smoothly(head, reference, setup):
@@ -147,22 +157,6 @@ def test_caricature_bounds_of_a_scaled_shape():
     vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0]])
     lower, upper = caricature_bounds(vertices * 2.0, vertices, [[0, 1, 2]])
     assert lower[0] == pytest.approx(-1.0) and upper[0] == np.inf
-
-
-def test_bootstrapping_grows_the_model(reference, head):
-    rng = np.random.default_rng(1)
-    bump = np.exp(-np.sum((reference.vertices - reference.vertices[head.landmarks["chin"]]) ** 2,
-                          axis=1) / 400.0)
-    scans = []
-    for i in range(2):
-        vertices = reference.vertices + bump[:, None] * np.array([0.0, 0.0, rng.uniform(2, 4)])
-        scans.append(Scan(vertices, reference.faces, landmarks_of(vertices, reference),
-                          name=f"bump {i}"))
-    results, model = register_sequence(scans, reference, options=FAST)
-    assert all(not isinstance(result, Exception) for result in results)
-    assert model.identity.n_components == 2
-    extended = extend_model(model, reference, [results[0].model_vertices])
-    assert extended.identity.n_components == 3
 
 
 def test_ict_expression_scan_registers(ict):

@@ -1,0 +1,191 @@
+"""Bootstrapping (thesis 4.2): registered scans join the model that registers the next ones.
+
+A registered neutral face extends the identity model; a registered expression
+of a person whose neutral face is registered too extends the expression model
+by its displacement from that neutral face (the examples of section 2.1.1).
+:func:`register_sequence` does this while it registers a list of scans.
+
+Shapes are in the reference frame and units (``RegistrationResult.model_vertices``).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .example_sets import NEUTRAL
+from .model_file import FaceModel
+from .ppca import ppca_from_components
+from .registration import RegistrationError, RegistrationOptions, prepare, register
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One input of :func:`register_sequence`; fields as the arguments of
+    :func:`~facemorph_addon.registration.register`, plus the labels bootstrapping uses.
+
+    ``person`` names who was scanned (None: a person of its own);
+    ``expression`` is :data:`NEUTRAL` or None for a neutral face, else the
+    expression's name.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    landmarks: dict
+    colors: np.ndarray = None
+    exclude: np.ndarray = None
+    name: str = "scan"
+    person: str = None
+    expression: str = None
+
+    @property
+    def neutral(self):
+        return self.expression in (None, NEUTRAL)
+
+
+def extend_model(model, reference, shapes):
+    """A model whose identity part also spans registered neutral shapes.
+
+    The identity covariance becomes ``C C^T + (1/m) sum_i d_i d_i^T`` with
+    ``d_i`` each shape minus the model mean: the new components are the old
+    ones followed by the deviations scaled by ``1 / sqrt(m)``. Without a
+    model the mean is the reference.
+
+    Parameters
+    ----------
+    model : FaceModel or None
+    reference : Reference
+    shapes : array_like, shape (m, n, 3)
+        Registered neutral shapes in the reference frame.
+
+    Returns
+    -------
+    FaceModel
+    """
+    if model is None:
+        mean, components = reference.vertices.reshape(-1), np.zeros((reference.vertices.size, 0))
+        topology = {"landmarks": dict(reference.landmarks)}
+        expression = None
+    else:
+        mean, components = model.identity.mean, model.identity.components
+        topology = {"landmarks": model.landmarks, "region_masks": model.region_masks,
+                    "units": model.units, "uv": model.uv, "uv_faces": model.uv_faces}
+        expression = model.expression
+    identity = _spanning(mean.astype(np.float64), components, shapes)
+    return FaceModel(identity=identity, faces=reference.faces, expression=expression, **topology)
+
+
+def extend_expressions(model, displacements):
+    """A model whose expression part also spans registered expression displacements.
+
+    The expression covariance becomes ``C_xp C_xp^T + (1/m) sum_i d_i d_i^T``
+    with ``d_i`` each displacement (an expression shape minus its person's
+    neutral shape) minus the expression mean. The mean is kept, zero without
+    an expression model: the neutral face stays the expression model's
+    origin, so a neutral scan needs no coefficients to cancel an average
+    expression.
+
+    Parameters
+    ----------
+    model : FaceModel
+    displacements : array_like, shape (m, n, 3)
+
+    Returns
+    -------
+    FaceModel
+    """
+    displacements = np.asarray(displacements, dtype=np.float64)
+    if not len(displacements):
+        return model
+    if model.expression is None:
+        mean = np.zeros(model.identity.mean.shape)
+        components = np.zeros((len(mean), 0))
+    else:
+        mean, components = model.expression.mean, model.expression.components
+    expression = _spanning(mean, components, displacements)
+    return FaceModel(identity=model.identity, faces=model.faces, expression=expression,
+                     landmarks=model.landmarks, region_masks=model.region_masks,
+                     units=model.units, uv=model.uv, uv_faces=model.uv_faces)
+
+
+def _spanning(mean, components, examples):
+    """The PPCA model of ``mean`` with ``components`` followed by the examples' deviations
+    from it, scaled by ``1 / sqrt(m)``."""
+    examples = np.asarray(examples, dtype=np.float64).reshape(len(examples), len(mean))
+    deviations = (examples - mean).T / np.sqrt(max(len(examples), 1))
+    return ppca_from_components(mean, np.hstack([components, deviations]))
+
+
+def bootstrapped_model(initial, reference, scans, shapes):
+    """The initial model extended by registered shapes of labelled scans.
+
+    Parameters
+    ----------
+    initial : FaceModel or None
+    reference : Reference
+    scans : sequence of Scan
+        Labels of the registered scans.
+    shapes : sequence of ndarray, shape (n, 3)
+        Their registered shapes in the reference frame, in the same order.
+        An expression whose person has no neutral shape among them is left out.
+
+    Returns
+    -------
+    FaceModel
+    """
+    neutral_of = {scan.person: shape for scan, shape in zip(scans, shapes)
+                  if scan.neutral and scan.person is not None}
+    neutrals = [shape for scan, shape in zip(scans, shapes) if scan.neutral]
+    displacements = [shape - neutral_of[scan.person] for scan, shape in zip(scans, shapes)
+                     if not scan.neutral and scan.person in neutral_of]
+    model = extend_model(initial, reference, neutrals) if neutrals or initial is None else initial
+    return extend_expressions(model, displacements)
+
+
+def register_sequence(scans, reference, model=None, *, options=RegistrationOptions(),
+                      bootstrap=True, accept=None, texture_model=None):
+    """Register scans one after the other, optionally growing the model.
+
+    Parameters
+    ----------
+    scans : iterable of Scan
+        With ``bootstrap``, list a person's neutral scan before their
+        expressions: an expression joins the model only once its person's
+        neutral face has.
+    reference : Reference
+    model : FaceModel, optional
+        Initial model; None starts from the reference alone.
+    options : RegistrationOptions
+    bootstrap : bool
+        Add each accepted result to the model before the next scan
+        (:func:`bootstrapped_model`).
+    accept : callable, optional
+        ``accept(result) -> bool``; by default every successful result is accepted.
+    texture_model : TextureModel, optional
+        As for :func:`~facemorph_addon.registration.register` (it does not grow).
+
+    Returns
+    -------
+    results : list
+        A :class:`~facemorph_addon.registration.RegistrationResult` per scan,
+        or the :class:`~facemorph_addon.registration.RegistrationError` that refused it.
+    model : FaceModel or None
+        The final model.
+    """
+    results, accepted, shapes = [], [], []
+    initial = model
+    setup = prepare(reference, model, options)
+    for scan in scans:
+        try:
+            result = register(scan.vertices, scan.faces, scan.landmarks, reference, model,
+                              scan_colors=scan.colors, exclude=scan.exclude, options=options,
+                              name=scan.name, setup=setup, texture_model=texture_model)
+        except RegistrationError as error:
+            results.append(error)
+            continue
+        results.append(result)
+        if bootstrap and (accept is None or accept(result)):
+            accepted.append(scan)
+            shapes.append(result.model_vertices)
+            model = bootstrapped_model(initial, reference, accepted, shapes)
+            setup = prepare(reference, model, options)
+    return results, model

@@ -1,0 +1,79 @@
+"""Tests of bootstrapping (thesis 4.2): registered scans grow the identity and expression models."""
+
+import numpy as np
+import pytest
+
+from facemorph_addon.bootstrapping import (Scan, bootstrapped_model, extend_expressions,
+                                           extend_model, register_sequence)
+from facemorph_addon.registration import Reference, RegistrationOptions
+from facemorph_addon.synthetic.reference_head import reference_head
+
+FAST = RegistrationOptions(fit=RegistrationOptions().fit.__class__(iterations=8))
+
+
+@pytest.fixture(scope="module")
+def reference():
+    head = reference_head()
+    return Reference.from_mesh(head.vertices, head.faces, head.landmarks, head.regions["face"])
+
+
+def bump(reference, landmark, height, width=400.0):
+    """Displacement (n, 3) of a smooth bump along +z around a landmark, in the head's units."""
+    centre = reference.vertices[reference.landmarks[landmark]]
+    weight = np.exp(-np.sum((reference.vertices - centre) ** 2, axis=1) / width)
+    return weight[:, None] * np.array([0.0, 0.0, height])
+
+
+def scan_of(reference, vertices, name, person=None, expression=None):
+    landmarks = {key: vertices[index] for key, index in reference.landmarks.items()}
+    return Scan(vertices, reference.faces, landmarks, name=name, person=person,
+                expression=expression)
+
+
+def test_extend_expressions_keeps_a_zero_mean_and_spans_the_displacements(reference):
+    model = extend_model(None, reference, [reference.vertices + bump(reference, "chin", 3.0)])
+    displacements = np.stack([bump(reference, "nose_tip", h) for h in (1.0, -2.0)])
+    extended = extend_expressions(model, displacements)
+    assert np.all(extended.expression.mean == 0)
+    assert extended.expression.n_components == 2
+    covariance_diagonal = np.sum(extended.expression.components ** 2, axis=1)
+    expected = np.mean(displacements.reshape(2, -1) ** 2, axis=0)
+    np.testing.assert_allclose(covariance_diagonal, expected, atol=1e-12)
+    assert extended.identity is model.identity
+
+
+def test_bootstrapped_model_pairs_expressions_with_their_persons_neutral(reference):
+    neutral_a = reference.vertices + bump(reference, "chin", 3.0)
+    smile_a = neutral_a + bump(reference, "nose_tip", 2.0)
+    scans = [Scan(None, None, {}, person="a"), Scan(None, None, {}, person="a", expression="smile"),
+             Scan(None, None, {}, person="b", expression="smile")]
+    model = bootstrapped_model(None, reference, scans, [neutral_a, smile_a, smile_a + 5.0])
+    assert model.identity.n_components == 1
+    assert model.expression.n_components == 1
+    np.testing.assert_allclose(model.expression.components[:, 0],
+                               bump(reference, "nose_tip", 2.0).reshape(-1), atol=1e-12)
+
+
+def test_register_sequence_grows_both_models(reference):
+    scans = []
+    for person, chin in (("p0", 2.0), ("p1", 5.0)):
+        neutral = reference.vertices + bump(reference, "chin", chin)
+        scans.append(scan_of(reference, neutral, f"{person} neutral", person, "neutral"))
+        smile = neutral + bump(reference, "mouth_corner_left", 4.0, width=300.0)
+        scans.append(scan_of(reference, smile, f"{person} smile", person, "smile"))
+    results, model = register_sequence(scans, reference, options=FAST)
+    assert all(not isinstance(result, Exception) for result in results)
+    assert model.identity.n_components == 2
+    assert model.expression.n_components == 2
+    learned = model.expression.components.T.reshape(2, -1, 3)[..., 2] * np.sqrt(2)
+    corner, chin = reference.landmarks["mouth_corner_left"], reference.landmarks["chin"]
+    assert np.all(learned[:, corner] > 1.5)
+    assert np.all(np.abs(learned[:, chin]) < 1.5)
+
+
+def test_unlabelled_scans_all_join_the_identity_model(reference):
+    scans = [scan_of(reference, reference.vertices + bump(reference, "chin", h), f"bump {h}")
+             for h in (2.0, 3.5)]
+    results, model = register_sequence(scans, reference, options=FAST)
+    assert all(not isinstance(result, Exception) for result in results)
+    assert model.identity.n_components == 2 and model.expression is None
