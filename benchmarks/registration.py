@@ -7,15 +7,18 @@ modes) with neutral and the six basic expressions composed from ICT
 blendshapes are scanned by the virtual range scanner
 (:mod:`facemorph_addon.synthetic.scanner`: three views, occlusion holes,
 noise, outlier blobs, cropping, random pose and units). The template is the
-ICT neutral face region (vertices 0..9408, cm) and the prior model only its
-first 20 identity modes without expressions, so no test face is in the
-model. Errors are against the scanner's exact ground truth, in mm, on the
-whole face region (visible and occluded vertices); ``vis`` is the mean over
-the vertices the scanner saw. ``floor`` is the mean error of the prior
-model's best fit to the ground truth itself (known correspondence,
-:func:`model_floor`): the part of the face the model cannot express, which
-only the scan data can recover and which bounds the error of the vertices the
-scan does not see.
+ICT neutral face region (vertices 0..9408, cm). The prior model starts from
+the first 20 ICT identity modes without expressions and is bootstrapped
+(thesis 4.2, :func:`bootstrap_prior`) from the registered scans of
+:data:`BOOTSTRAP_PERSONS` other virtual persons (neutral and the six
+expressions each), so no test face is in the model and its expressions
+are learnt from registrations, never from the ICT blendshapes. Errors are
+against the scanner's exact ground truth, in mm, on the whole face region
+(visible and occluded vertices); ``vis`` is the mean over the vertices the
+scanner saw. ``floor`` is the mean error of the prior model's best fit to
+the ground truth itself (known correspondence, :func:`model_floor`): the
+part of the face the model cannot express, which only the scan data can
+recover and which bounds the error of the vertices the scan does not see.
 
 The scans carry skin colour that moves with the skin (:func:`skin_colours`:
 a pattern all persons share plus each person's own, tone and lighting), as
@@ -56,6 +59,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from facemorph_addon.alignment import align_landmarks, fit_similarity  # noqa: E402
+from facemorph_addon.bootstrapping import Scan, register_sequence  # noqa: E402
 from facemorph_addon.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
 from facemorph_addon.mesh import triangulate, vertex_normals  # noqa: E402
 from facemorph_addon.model_fit import fit_coefficients  # noqa: E402
@@ -112,6 +116,17 @@ MM_PER_CM = 10.0
 
 TEXTURE_MODEL_PERSONS = 8
 """Virtual persons (not among the scans) whose skin colours make the texture model."""
+
+BOOTSTRAP_PERSONS = 8
+"""Virtual persons, none of them among the test scans, whose registered neutral and expression
+scans bootstrap the prior (thesis 4.2); ``--bootstrap-persons`` changes it (0 with ``--quick``)."""
+
+BOOTSTRAP_JITTER = 0.4
+"""The bootstrap persons perform their own variants of the expressions (every blendshape weight
+scaled by a random factor in 1 +- this), not the test scans' exact recipes."""
+
+BOOTSTRAP_SEED_OFFSET = 7000
+"""Added to ``--seed`` for the bootstrap persons' identities and scans."""
 
 INDIVIDUAL_PATTERN = 1.0
 """Amplitude of each person's own colour pattern relative to the pattern all persons share."""
@@ -174,8 +189,13 @@ def texture_model(ict, seed):
                                        for _ in range(TEXTURE_MODEL_PERSONS)]))
 
 
-def make_scans(ict, plan, seed):
-    """Coloured virtual scans of ICT heads; a list of (label, expression, VirtualScan, colours)."""
+def make_scans(ict, plan, seed, expression_jitter=0.0):
+    """Coloured virtual scans of ICT heads; a list of (label, expression, VirtualScan, colours).
+
+    With ``expression_jitter`` every blendshape weight of an expression is
+    scaled by its own random factor in ``1 +- expression_jitter`` (capped at
+    1): each scan performs its own variant of the expression.
+    """
     rng = np.random.default_rng(seed)
     identities = max(identity for identity, _ in plan) + 1
     weights = rng.standard_normal((identities, 100))
@@ -184,12 +204,41 @@ def make_scans(ict, plan, seed):
     face_faces = ict.face_faces()
     scans = []
     for number, (identity, expression) in enumerate(plan):
-        head = ict.head(weights[identity], EXPRESSIONS[expression])
+        recipe = {name: min(1.0, weight * rng.uniform(1 - expression_jitter, 1 + expression_jitter))
+                  for name, weight in EXPRESSIONS[expression].items()}
+        head = ict.head(weights[identity], recipe)
         scan = virtual_scan(head, ict.faces, landmarks, ScannerSettings(), seed=seed + number,
                             source_units="cm")
         scans.append((f"id{identity:02d}-{expression}", expression, scan,
                       scan_colours(scan, skins[identity], face_faces)))
     return scans
+
+
+def bootstrap_prior(ict, reference, model, texture, persons, seed):
+    """The prior bootstrapped from other persons' coloured scans (thesis 4.2).
+
+    Every person's neutral face and six expressions (each its own variant,
+    :data:`BOOTSTRAP_JITTER`) are registered in turn
+    with :func:`~facemorph_addon.bootstrapping.register_sequence`, which adds
+    each neutral result to the identity model and each expression's
+    displacement from its person's neutral result to the expression model,
+    as Register Scan and Build Model do for an artist. Returns the model.
+    """
+    plan = [(person, expression) for person in range(persons) for expression in EXPRESSIONS]
+    sequence = [Scan(scan.vertices, scan.faces, scan.landmarks, colors=colours, name=label,
+                     person=label.split("-")[0], expression=expression)
+                for label, expression, scan, colours in make_scans(ict, plan, seed,
+                                                                   BOOTSTRAP_JITTER)]
+    start = time.perf_counter()
+    results, prior = register_sequence(sequence, reference, model, grow_identity=False,
+                                       texture_model=texture)
+    refused = [str(result) for result in results if isinstance(result, Exception)]
+    print(f"bootstrap: {len(results) - len(refused)} of {len(results)} scans of {persons} other "
+          f"persons registered in {time.perf_counter() - start:.0f} s; identity components "
+          f"{prior.identity.n_components}, expression components "
+          f"{prior.expression.n_components if prior.expression else 0}"
+          + "".join(f"\n  refused: {reason}" for reason in refused), flush=True)
+    return prior
 
 
 def scan_errors(vertices, scan, ict):
@@ -388,6 +437,9 @@ def main():
     parser.add_argument("--peer-scans", type=int, default=None,
                         help="scans the peer runs on (default 10; 0 with --quick)")
     parser.add_argument("--seed", type=int, default=2006)
+    parser.add_argument("--bootstrap-persons", type=int, default=None,
+                        help=f"other persons bootstrapping the prior (default {BOOTSTRAP_PERSONS}; "
+                             f"0 with --quick)")
     args = parser.parse_args()
     count, identities = (3, 2) if args.quick else (args.scans, args.identities)
     peer_count = args.peer_scans if args.peer_scans is not None else (0 if args.quick else 10)
@@ -397,9 +449,14 @@ def main():
                                     name="ICT neutral face")
     model = model_from_ict(ict, n_identity=20, units="cm")
     model.expression = None
+    texture = texture_model(ict, args.seed)
+    persons = (args.bootstrap_persons if args.bootstrap_persons is not None
+               else 0 if args.quick else BOOTSTRAP_PERSONS)
+    if persons:
+        model = bootstrap_prior(ict, reference, model, texture, persons,
+                                args.seed + BOOTSTRAP_SEED_OFFSET)
     setup = prepare(reference, model)
     scans = make_scans(ict, scan_plan(count, identities), args.seed)
-    texture = texture_model(ict, args.seed)
     print("geometry only (normals flow, no colour):", flush=True)
     geometry_rows = register_all(reference, setup, scans, ict)
     print("with colour (normals and colour flow, texture model of other persons):", flush=True)

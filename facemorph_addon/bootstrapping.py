@@ -115,7 +115,7 @@ def _spanning(mean, components, examples):
     return ppca_from_components(mean, np.hstack([components, deviations]))
 
 
-def bootstrapped_model(initial, reference, scans, shapes):
+def bootstrapped_model(initial, reference, scans, shapes, grow_identity=True):
     """The initial model extended by registered shapes of labelled scans.
 
     Parameters
@@ -127,6 +127,9 @@ def bootstrapped_model(initial, reference, scans, shapes):
     shapes : sequence of ndarray, shape (n, 3)
         Their registered shapes in the reference frame, in the same order.
         An expression whose person has no neutral shape among them is left out.
+    grow_identity : bool
+        Add the neutral shapes to the identity model; otherwise they only
+        pair with their person's expressions.
 
     Returns
     -------
@@ -134,7 +137,7 @@ def bootstrapped_model(initial, reference, scans, shapes):
     """
     neutral_of = {scan.person: shape for scan, shape in zip(scans, shapes)
                   if scan.neutral and scan.person is not None}
-    neutrals = [shape for scan, shape in zip(scans, shapes) if scan.neutral]
+    neutrals = [shape for scan, shape in zip(scans, shapes) if scan.neutral and grow_identity]
     displacements = [shape - neutral_of[scan.person] for scan, shape in zip(scans, shapes)
                      if not scan.neutral and scan.person in neutral_of]
     model = extend_model(initial, reference, neutrals) if neutrals or initial is None else initial
@@ -142,7 +145,7 @@ def bootstrapped_model(initial, reference, scans, shapes):
 
 
 def register_sequence(scans, reference, model=None, *, options=RegistrationOptions(),
-                      bootstrap=True, accept=None, texture_model=None):
+                      bootstrap=True, grow_identity=True, accept=None, texture_model=None):
     """Register scans one after the other, optionally growing the model.
 
     Parameters
@@ -158,6 +161,11 @@ def register_sequence(scans, reference, model=None, *, options=RegistrationOptio
     bootstrap : bool
         Add each accepted result to the model before the next scan
         (:func:`bootstrapped_model`).
+    grow_identity : bool
+        Neutral results join the identity model too (else only the
+        expression model grows). Where a scan has no data its registration
+        is the model's own fill, so a strong initial identity model can lose
+        more than it gains from them.
     accept : callable, optional
         ``accept(result) -> bool``; by default every successful result is accepted.
     texture_model : TextureModel, optional
@@ -186,6 +194,6 @@ def register_sequence(scans, reference, model=None, *, options=RegistrationOptio
         if bootstrap and (accept is None or accept(result)):
             accepted.append(scan)
             shapes.append(result.model_vertices)
-            model = bootstrapped_model(initial, reference, accepted, shapes)
+            model = bootstrapped_model(initial, reference, accepted, shapes, grow_identity)
             setup = prepare(reference, model, options)
     return results, model

@@ -52,6 +52,10 @@ def test_bootstrapped_model_pairs_expressions_with_their_persons_neutral(referen
     assert model.expression.n_components == 1
     np.testing.assert_allclose(model.expression.components[:, 0],
                                bump(reference, "nose_tip", 2.0).reshape(-1), atol=1e-12)
+    expressions_only = bootstrapped_model(model, reference, scans[:2], [neutral_a, smile_a],
+                                          grow_identity=False)
+    assert expressions_only.identity is model.identity
+    assert expressions_only.expression.n_components == 2
 
 
 def test_register_sequence_grows_both_models(reference):
