@@ -50,37 +50,93 @@ def closest_point_on_triangles(points, a, b, c):
         The closest point of each triangle (exact, also for degenerate
         triangles, which are treated as segments or points).
     """
-    p, a, b, c = (np.asarray(x, dtype=np.float64) for x in (points, a, b, c))
-    ab, ac, ap = b - a, c - a, p - a
-    bp, cp = p - b, p - c
-    d1, d2 = _dot(ab, ap), _dot(ac, ap)
-    d3, d4 = _dot(ab, bp), _dot(ac, bp)
-    d5, d6 = _dot(ab, cp), _dot(ac, cp)
+    points = np.asarray(points, dtype=np.float64)
+    return Triangles.from_corners(a, b, c).closest(points, slice(None))
+
+
+@dataclass(frozen=True)
+class Triangles:
+    """Per-triangle quantities for closest-point queries on a set of triangles.
+
+    Attributes
+    ----------
+    a, ab, ac : ndarray, shape (t, 3)
+        First corner and the edges from it to the second and third corners.
+    gram : ndarray, shape (t, 3)
+        ``ab . ab``, ``ab . ac`` and ``ac . ac``.
+    normal : ndarray, shape (t, 3)
+        ``ab x ac`` (twice the area along the normal).
+    flat : ndarray, shape (t,), bool
+        Degenerate (collinear or collapsed) triangles.
+    """
+
+    a: np.ndarray
+    ab: np.ndarray
+    ac: np.ndarray
+    gram: np.ndarray
+    normal: np.ndarray
+    flat: np.ndarray
+
+    @classmethod
+    def from_corners(cls, a, b, c):
+        """From corner positions ``a, b, c`` (t, 3)."""
+        a, b, c = (np.asarray(x, dtype=np.float64) for x in (a, b, c))
+        ab, ac = b - a, c - a
+        gram = np.stack([_dot(ab, ab), _dot(ab, ac), _dot(ac, ac)], axis=1)
+        normal = np.cross(ab, ac)
+        flat = _dot(normal, normal) <= 1e-24 * gram[:, 0] * gram[:, 2]
+        return cls(a, ab, ac, gram, normal, flat)
+
+    @classmethod
+    def of_mesh(cls, vertices, triangles):
+        """From mesh vertices (n, 3) and triangles (t, 3)."""
+        corners = np.asarray(vertices, dtype=np.float64)[triangles]
+        return cls.from_corners(corners[:, 0], corners[:, 1], corners[:, 2])
+
+    def closest(self, points, which):
+        """Closest points (m, 3) of triangles ``which`` to ``points`` (m, 3), pairwise.
+
+        ``which`` indexes the triangles: int array (m,) or a slice. The
+        region test is Ericson's (Real-Time Collision Detection, 5.1.5),
+        solved for the closest point's barycentric ``(v, w)``; degenerate
+        triangles are treated as segments or points.
+        """
+        a, ab, ac = self.a[which], self.ab[which], self.ac[which]
+        v, w = _closest_parameters(points - a, ab, ac, self.gram[which])
+        result = a + ab * v[:, None] + ac * w[:, None]
+        degenerate = self.flat[which] | ~np.isfinite(result).all(axis=1)
+        if degenerate.any():
+            a, ab, ac = a[degenerate], ab[degenerate], ac[degenerate]
+            result[degenerate] = _closest_on_degenerate(points[degenerate], a, a + ab, a + ac)
+        return result
+
+
+def _closest_parameters(offset, ab, ac, gram):
+    """Barycentric ``(v, w)`` (m,) of the closest point ``a + v ab + w ac`` to ``a + offset``.
+
+    ``gram`` (m, 3) holds ``ab . ab``, ``ab . ac``, ``ac . ac``; the dot
+    products of the edges with the offsets from ``b`` and ``c`` follow from it.
+    Degenerate triangles may give non-finite or wrong values.
+    """
+    d1, d2 = _dot(ab, offset), _dot(ac, offset)
+    d3, d4 = d1 - gram[:, 0], d2 - gram[:, 1]
+    d5, d6 = d1 - gram[:, 1], d2 - gram[:, 2]
     va = d3 * d6 - d5 * d4
     vb = d5 * d2 - d1 * d6
     vc = d1 * d4 - d3 * d2
-    denominator = va + vb + vc
-    with np.errstate(divide="ignore", invalid="ignore"):
-        v = vb / denominator
-        w = vc / denominator
-        face = a + ab * v[:, None] + ac * w[:, None]
-        edge_ab = a + ab * (d1 / (d1 - d3))[:, None]
-        edge_ac = a + ac * (d2 / (d2 - d6))[:, None]
-        edge_bc = b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None]
     regions = [
         (d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (d6 >= 0) & (d5 <= d6),
         (vc <= 0) & (d1 >= 0) & (d3 <= 0), (vb <= 0) & (d2 >= 0) & (d6 <= 0),
         (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
     ]
-    choices = [a, b, c, edge_ab, edge_ac, edge_bc]
-    result = np.select([r[:, None] for r in regions], choices, default=face)
-    normal = np.cross(ab, ac)
-    flat = _dot(normal, normal) <= 1e-24 * _dot(ab, ab) * _dot(ac, ac)
-    degenerate = flat | ~np.isfinite(result).all(axis=1)
-    if degenerate.any():
-        result[degenerate] = _closest_on_degenerate(p[degenerate], a[degenerate],
-                                                    b[degenerate], c[degenerate])
-    return result
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denominator = va + vb + vc
+        along_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        v = np.select(regions, [0.0, 1.0, 0.0, d1 / (d1 - d3), 0.0, 1.0 - along_bc],
+                      default=vb / denominator)
+        w = np.select(regions, [0.0, 0.0, 1.0, 0.0, d2 / (d2 - d6), along_bc],
+                      default=vc / denominator)
+    return v, w
 
 
 def point_surface_distance(points, vertices, faces, max_distance=np.inf, chunk_size=1 << 20):
@@ -140,14 +196,14 @@ def _nearest_of_pairs(points, vertices, triangles, pair_point, pair_triangle, ma
                       chunk_size):
     """Reduce candidate pairs to the closest triangle per point."""
     m = len(points)
+    surface = Triangles.of_mesh(vertices, triangles)
     best = np.full(m, np.inf)
     closest = np.full((m, 3), np.nan)
     owner = np.full(m, -1, dtype=np.int64)
     for start in range(0, len(pair_point), chunk_size):
         p_idx = pair_point[start:start + chunk_size]
         t_idx = pair_triangle[start:start + chunk_size]
-        corners = vertices[triangles[t_idx]]
-        q = closest_point_on_triangles(points[p_idx], corners[:, 0], corners[:, 1], corners[:, 2])
+        q = surface.closest(points[p_idx], t_idx)
         d = np.linalg.norm(q - points[p_idx], axis=1)
         order = np.lexsort((t_idx, d, p_idx))
         first = np.ones(len(order), dtype=bool)

@@ -42,9 +42,9 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 from skimage.util import img_as_float
 
-from .mesh import check_faces, check_vertices, face_normals, triangulate
+from .mesh import check_faces, check_vertices, triangulate
 from .raster import interpolate, rasterize
-from .surface_distance import closest_point_on_triangles
+from .surface_distance import Triangles
 
 DEFAULT_TEXTURE_SIZE = 1024
 """Side of the registered texture, texels (the thesis tool's ``--tsize``)."""
@@ -284,38 +284,47 @@ def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
         ``inf`` for points not located.
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    surface = Triangles.of_mesh(vertices, triangles)
+    pair_point, pair_triangle = _near_triangles(points, vertices, triangles, neighbours)
+    if normals is not None:
+        facing = surface.normal / np.maximum(np.linalg.norm(surface.normal, axis=1,
+                                                            keepdims=True), 1e-300)
+        keep = np.einsum("pd,pd->p", facing[pair_triangle], normals[pair_point]) >= normal_cos
+        pair_point, pair_triangle = pair_point[keep], pair_triangle[keep]
+    distance = np.empty(len(pair_point))
+    for first in range(0, len(pair_point), chunk_size):
+        part = slice(first, first + chunk_size)
+        on_triangle = surface.closest(points[pair_point[part]], pair_triangle[part])
+        distance[part] = np.linalg.norm(on_triangle - points[pair_point[part]], axis=1)
+    best = np.full(len(points), np.inf)
+    triangle = np.full(len(points), -1, dtype=np.int64)
+    if len(pair_point):
+        first_pair = np.flatnonzero(np.diff(pair_point, prepend=-1))
+        best[pair_point[first_pair]] = np.minimum.reduceat(distance, first_pair)
+        winner = distance <= best[pair_point]
+        triangle[pair_point[winner]] = pair_triangle[winner]
+    far = best > max_distance
+    triangle[far], best[far] = -1, np.inf
+    hit = triangle >= 0
+    barycentric = np.full((len(points), 3), np.nan)
+    barycentric[hit] = triangle_barycentric(surface.closest(points[hit], triangle[hit]),
+                                            vertices[triangles[triangle[hit]]])
+    return triangle, barycentric, best
+
+
+def _near_triangles(points, vertices, triangles, neighbours):
+    """Candidate ``(point, triangle)`` pairs of :func:`closest_points`, sorted by point.
+
+    The triangles of each point's ``neighbours`` nearest vertices (among
+    those used by a triangle), each pair once; two int64 arrays (p,).
+    """
     used = np.unique(triangles)
     _, nearest = cKDTree(vertices[used]).query(points, k=min(neighbours, len(used)))
     nearest = used[nearest.reshape(len(points), -1)]
     start, incident = _vertex_triangles(triangles, len(vertices))
     row, pair_triangle = _gather(start, incident, nearest.ravel())
     pairs = np.unique(row // nearest.shape[1] * len(triangles) + pair_triangle)
-    pair_point, pair_triangle = np.divmod(pairs, len(triangles))
-    if normals is not None:
-        facing = face_normals(vertices, triangles)
-        facing /= np.maximum(np.linalg.norm(facing, axis=1, keepdims=True), 1e-300)
-        keep = np.einsum("pd,pd->p", facing[pair_triangle], normals[pair_point]) >= normal_cos
-        pair_point, pair_triangle = pair_point[keep], pair_triangle[keep]
-    best = np.full(len(points), np.inf)
-    triangle = np.full(len(points), -1, dtype=np.int64)
-    closest = np.full((len(points), 3), np.nan)
-    for first in range(0, len(pair_point), chunk_size):
-        point = pair_point[first:first + chunk_size]
-        candidate = pair_triangle[first:first + chunk_size]
-        corners = vertices[triangles[candidate]]
-        on_triangle = closest_point_on_triangles(points[point], corners[:, 0], corners[:, 1],
-                                                 corners[:, 2])
-        distance = np.linalg.norm(on_triangle - points[point], axis=1)
-        np.minimum.at(best, point, distance)
-        winner = distance <= best[point]
-        triangle[point[winner]] = candidate[winner]
-        closest[point[winner]] = on_triangle[winner]
-    far = best > max_distance
-    triangle[far], best[far] = -1, np.inf
-    hit = triangle >= 0
-    barycentric = np.full((len(points), 3), np.nan)
-    barycentric[hit] = triangle_barycentric(closest[hit], vertices[triangles[triangle[hit]]])
-    return triangle, barycentric, best
+    return np.divmod(pairs, len(triangles))
 
 
 def triangle_barycentric(points, corners):
