@@ -31,6 +31,10 @@ DEFAULT_SWEEPS = 12
 DENSE_FRACTION = 0.2
 """Above this fraction of free texels a level is relaxed with whole-image operations."""
 
+PYRAMID_DTYPE = np.float32
+"""Precision of the pyramid and the sweeps; their rounding (about 1e-7 of the residual) is far
+below a 16-bit colour step, and single precision halves the memory traffic."""
+
 
 def push_pull(image, known, approximation=None, sweeps=DEFAULT_SWEEPS):
     """Fill the unknown texels of ``image`` by push-pull diffusion.
@@ -63,10 +67,10 @@ def push_pull(image, known, approximation=None, sweeps=DEFAULT_SWEEPS):
     if base.shape != image.shape:
         raise ValueError(f"approximation must have shape {image.shape}, got {base.shape}")
     channels = image.reshape(image.shape[:2] + (-1,))
-    residual = np.where(known[..., None], channels - base.reshape(channels.shape), 0.0)
-    filled = base + _fill(residual, known, sweeps).reshape(image.shape)
-    filled[known] = image[known]
-    return filled
+    residual = np.subtract(channels, base.reshape(channels.shape), where=known[..., None],
+                           out=np.zeros(channels.shape, dtype=PYRAMID_DTYPE))
+    filled = _fill(residual, known, sweeps).reshape(image.shape)
+    return np.where(known.reshape(known.shape + (1,) * (image.ndim - 2)), image, base + filled)
 
 
 def _fill(values, known, sweeps):
@@ -85,12 +89,15 @@ def _fill(values, known, sweeps):
 
 
 def _push(values, known):
-    """Pyramid ``[(values, known, fixed), ...]`` from full size down to 1 x 1 (or 1 x n)."""
+    """Pyramid ``[(values, known, fixed), ...]`` from full size down to 1 x 1 (or 1 x n).
+
+    ``values`` (H, W, C) are zero at unknown texels, on every level, so block
+    sums of ``values`` are sums of the known ones.
+    """
     levels = [(values, known, known)]
     while max(known.shape) > 1:
-        weight = known.astype(np.float64)
-        count = block_reduce(weight, (2, 2), np.sum)
-        total = block_reduce(values * weight[..., None], (2, 2, 1), np.sum)
+        count = block_reduce(known.astype(values.dtype), (2, 2), np.sum)
+        total = block_reduce(values, (2, 2, 1), np.sum)
         coarse_known = count > 0
         coarse = np.divide(total, count[..., None], out=np.zeros_like(total),
                            where=coarse_known[..., None])
@@ -131,12 +138,7 @@ def _relax(values, fixed, sweeps):
     if not free.any():
         return values
     if free.mean() > DENSE_FRACTION:
-        for _ in range(sweeps):
-            padded = np.pad(values, ((1, 1), (1, 1), (0, 0)), mode="edge")
-            mean = 0.25 * (padded[:-2, 1:-1] + padded[2:, 1:-1] + padded[1:-1, :-2]
-                           + padded[1:-1, 2:])
-            values = np.where(free[..., None], mean, values)
-        return values
+        return _relax_dense(values, free, sweeps)
     height, width = fixed.shape
     row, column = np.divmod(np.flatnonzero(free), width)
     neighbours = [np.maximum(row - 1, 0) * width + column,
@@ -149,3 +151,23 @@ def _relax(values, fixed, sweeps):
         flat[index] = 0.25 * (flat[neighbours[0]] + flat[neighbours[1]] + flat[neighbours[2]]
                               + flat[neighbours[3]])
     return flat.reshape(values.shape)
+
+
+def _relax_dense(values, free, sweeps):
+    """:func:`_relax` on whole images (H, W, C): a padded copy is updated in place.
+
+    The one-texel border of the copy repeats the edge texels (refreshed
+    after every sweep), so shifted views of it are the four neighbours.
+    """
+    padded = np.pad(values, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    inner = padded[1:-1, 1:-1]
+    mean = np.empty_like(values)
+    for _ in range(sweeps):
+        np.add(padded[:-2, 1:-1], padded[2:, 1:-1], out=mean)
+        mean += padded[1:-1, :-2]
+        mean += padded[1:-1, 2:]
+        mean *= 0.25
+        np.copyto(inner, mean, where=free[..., None])
+        padded[0], padded[-1] = padded[1], padded[-2]
+        padded[:, 0], padded[:, -1] = padded[:, 1], padded[:, -2]
+    return inner.copy()

@@ -3,6 +3,7 @@
 import numpy as np
 from skimage.metrics import peak_signal_noise_ratio
 
+from facemorph_addon import push_pull as push_pull_module
 from facemorph_addon.push_pull import push_pull
 from facemorph_addon.texture import (fill_texture_coordinates, register_texture,
                                      register_vertex_colors, texture_points,
@@ -38,6 +39,19 @@ def test_linear_ramp_with_a_hole_is_filled_close_to_the_ramp():
     filled = push_pull(np.where(known[..., None], truth, np.nan), known)
     span = np.ptp(truth[~known], axis=0)
     assert np.all(np.abs(filled - truth).max(axis=(0, 1)) < 0.02 * span)
+
+
+def test_whole_image_and_per_texel_sweeps_give_the_same_fill(monkeypatch):
+    truth = ramp()[..., 0] + 0.05 * np.sin(np.arange(128) / 4.0)
+    known = np.random.default_rng(5).random(truth.shape) > 0.6
+    image = np.where(known, truth, np.nan)
+    fills = []
+    for fraction in (0.0, 1.0):  # every level relaxed as whole images, then per texel
+        monkeypatch.setattr(push_pull_module, "DENSE_FRACTION", fraction)
+        fills.append(push_pull(image, known))
+    assert fills[0].shape == truth.shape and np.isfinite(fills[0]).all()
+    assert np.allclose(fills[0], fills[1], atol=1e-6)
+    assert np.array_equal(fills[0][known], truth[known])
 
 
 def test_fill_is_smooth():
