@@ -145,8 +145,11 @@ def texel_uv_grid(shape):
 
 
 def as_float_image(image):
-    """An image as float64 (H, W, 3): integers scaled to [0, 1], grey repeated, alpha dropped."""
-    image = img_as_float(np.asarray(image)).astype(np.float64)
+    """An image as float64 (H, W, 3): integers scaled to [0, 1], grey repeated, alpha dropped.
+
+    A float64 RGB image is returned as is, not copied.
+    """
+    image = img_as_float(np.asarray(image)).astype(np.float64, copy=False)
     if image.ndim == 2:
         image = image[..., None]
     if image.ndim != 3 or image.shape[2] not in (1, 2, 3, 4):
@@ -412,9 +415,10 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     triangles = layout.triangles
     whole = located.located[triangles].all(axis=1)
     on_seam = _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles)
-    smooth = whole & _consistent(points[triangles], vertex_uv[triangles],
-                                 located.triangle[triangles], on_seam[triangles], scan_vertices,
-                                 scan_triangles, scan_uv, scan_uv_triangles, stretch, agreement)
+    jacobian = _uv_jacobians(np.maximum(located.triangle, 0), scan_vertices, scan_triangles,
+                             scan_uv, scan_uv_triangles)
+    smooth = whole & _consistent(points[triangles], vertex_uv[triangles], jacobian[triangles],
+                                 on_seam[triangles], stretch, agreement)
     raster = layout.raster
     texel_triangle = np.maximum(raster.triangle, 0)
     texel_uv = interpolate(raster, np.where(smooth[:, None, None], vertex_uv[triangles], np.nan))
@@ -447,11 +451,10 @@ def _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles, toleran
     corner_uv = scan_uv[scan_uv_triangles].reshape(-1, 2)
     corner_vertex = scan_triangles.ravel()
     n_vertices = int(corner_vertex.max()) + 1
-    low = np.full((n_vertices, 2), np.inf)
-    high = np.full((n_vertices, 2), -np.inf)
-    np.minimum.at(low, corner_vertex, corner_uv)
-    np.maximum.at(high, corner_vertex, corner_uv)
-    seam_vertex = (high > low).any(axis=1)
+    some_uv = np.empty((n_vertices, 2))
+    some_uv[corner_vertex] = corner_uv  # one of each vertex's coordinates
+    seam_vertex = np.zeros(n_vertices, dtype=bool)
+    seam_vertex[corner_vertex[(corner_uv != some_uv[corner_vertex]).any(axis=1)]] = True
     hit = np.flatnonzero(located.located)
     corner = np.argmax(located.barycentric[hit], axis=1)
     at_vertex = located.barycentric[hit, corner] >= 1.0 - tolerance
@@ -460,9 +463,13 @@ def _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles, toleran
     return result
 
 
-def _consistent(corner_points, corner_uv, corner_triangle, seam_corner, scan_vertices,
-                scan_triangles, scan_uv, scan_uv_triangles, stretch, agreement):
+def _consistent(corner_points, corner_uv, corner_jacobian, seam_corner, stretch, agreement):
     """Triangles (t,) whose corner coordinates can be interpolated.
+
+    ``corner_points`` (t, 3, 3) and ``corner_uv`` (t, 3, 2) are the corners'
+    registered positions and scan coordinates, ``corner_jacobian`` (t, 3, 2, 3)
+    the affine uv maps of the scan triangles under them, ``seam_corner``
+    (t, 3) the corners on a scan vertex with several coordinates.
 
     For each corner in turn, the triangle's 3D edges from that corner are
     mapped through the affine uv map of the scan triangle under it. The uv
@@ -479,10 +486,8 @@ def _consistent(corner_points, corner_uv, corner_triangle, seam_corner, scan_ver
     lengths_agree = np.ones(len(corner_points), dtype=bool)
     vouched = np.zeros(len(corner_points), dtype=bool)
     for corner in range(3):
-        jacobian = _uv_jacobians(np.maximum(corner_triangle[:, corner], 0), scan_vertices,
-                                 scan_triangles, scan_uv, scan_uv_triangles)
         offsets = np.delete(corner_points, corner, axis=1) - corner_points[:, corner:corner + 1]
-        predicted = np.einsum("tij,tcj->tci", jacobian, offsets)
+        predicted = np.einsum("tij,tcj->tci", corner_jacobian[:, corner], offsets)
         actual = np.delete(corner_uv, corner, axis=1) - corner_uv[:, corner:corner + 1]
         scale = np.linalg.norm(predicted, axis=2).max(axis=1)
         with np.errstate(invalid="ignore"):
@@ -558,7 +563,9 @@ def warp_texture(texel_uv, covered, image):
         Bilinear samples of the image; NaN outside ``covered``.
     """
     covered = np.asarray(covered, dtype=bool)
-    return sample_texture(as_float_image(image), np.where(covered[..., None], texel_uv, np.nan))
+    warped = np.full(covered.shape + (3,), np.nan)
+    warped[covered] = sample_texture(as_float_image(image), np.asarray(texel_uv)[covered])
+    return warped
 
 
 def vertex_colors_on_surface(located, scan_colors, scan_faces):
