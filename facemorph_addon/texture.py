@@ -132,9 +132,9 @@ def sample_scan_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan
     normals = _registered_normals(layout, points, normal_cos)
     located = locate_on_surface(points, scan_vertices, scan_faces, valid, max_distance, normals,
                                 normal_cos or 0.0)
-    texel_uv, warped = scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
-                                                scan_uv, scan_uv_faces, max_distance=max_distance,
-                                                normals=normals, normal_cos=normal_cos or 0.0)
+    texel_uv, warped = scan_texture_coordinates(layout, points, located, scan_uv, scan_uv_faces,
+                                                max_distance=max_distance, normals=normals,
+                                                normal_cos=normal_cos or 0.0)
     recovered = np.zeros_like(warped)
     if coordinate_region is not None:
         texel_uv, recovered = fill_texture_coordinates(texel_uv, warped, coordinate_region, sweeps)

@@ -106,16 +106,110 @@ class SurfacePoints:
         for points not located.
     distance : ndarray, shape (m,)
         Distance to the surface, mesh units; ``inf`` for points not located.
+    surface : SurfaceIndex
+        The mesh they were located on, ready for more queries.
     """
 
     triangle: np.ndarray
     barycentric: np.ndarray
     distance: np.ndarray
+    surface: "SurfaceIndex"
 
     @property
     def located(self):
         """Points (m,) that have a closest point."""
         return self.triangle >= 0
+
+
+@dataclass(frozen=True)
+class SurfaceIndex:
+    """A triangle mesh prepared for :func:`closest_points`: built once, queried many times.
+
+    Attributes
+    ----------
+    vertices : ndarray, shape (n, 3), float64
+    triangles : ndarray, shape (t, 3), int64
+    frames : Triangles
+        Per-triangle quantities of the closest-point computation.
+    facing : ndarray, shape (t, 3)
+        Unit triangle normals.
+    used : ndarray, shape (u,), int64
+        The vertices used by a triangle.
+    tree : scipy.spatial.cKDTree
+        Of ``vertices[used]``.
+    start : ndarray, shape (n + 1,), int64
+    incident : ndarray, shape (3 t,), int64
+        Vertex -> triangle incidence: the triangles of vertex ``i`` are
+        ``incident[start[i]:start[i + 1]]``.
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    frames: Triangles
+    facing: np.ndarray
+    used: np.ndarray
+    tree: cKDTree
+    start: np.ndarray
+    incident: np.ndarray
+
+    @classmethod
+    def of_mesh(cls, vertices, faces):
+        """From mesh vertices (n, 3) and faces (f, 3) or (f, 4), checked and triangulated."""
+        vertices = check_vertices(vertices, "scan")
+        return cls.of_triangles(vertices, triangulate(check_faces(faces, len(vertices), "scan")))
+
+    @classmethod
+    def of_triangles(cls, vertices, triangles):
+        """From mesh vertices (n, 3) and triangles (t, 3)."""
+        vertices = np.asarray(vertices, dtype=np.float64)
+        triangles = np.asarray(triangles, dtype=np.int64)
+        frames = Triangles.of_mesh(vertices, triangles)
+        length = np.linalg.norm(frames.normal, axis=1, keepdims=True)
+        used = np.unique(triangles)
+        start, incident = _vertex_triangles(triangles, len(vertices))
+        return cls(vertices, triangles, frames, frames.normal / np.maximum(length, 1e-300), used,
+                   cKDTree(vertices[used]), start, incident)
+
+    def closest_points(self, points, neighbours=NEAREST_VERTICES, max_distance=np.inf,
+                       normals=None, normal_cos=0.0, chunk_size=1 << 20):
+        """:func:`closest_points` of ``points`` on this mesh."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        pair_point, pair_triangle = self._near_triangles(points, neighbours)
+        if normals is not None:
+            keep = np.einsum("pd,pd->p", self.facing[pair_triangle],
+                             normals[pair_point]) >= normal_cos
+            pair_point, pair_triangle = pair_point[keep], pair_triangle[keep]
+        distance = np.empty(len(pair_point))
+        for first in range(0, len(pair_point), chunk_size):
+            part = slice(first, first + chunk_size)
+            on_triangle = self.frames.closest(points[pair_point[part]], pair_triangle[part])
+            distance[part] = np.linalg.norm(on_triangle - points[pair_point[part]], axis=1)
+        best = np.full(len(points), np.inf)
+        triangle = np.full(len(points), -1, dtype=np.int64)
+        if len(pair_point):
+            first_pair = np.flatnonzero(np.diff(pair_point, prepend=-1))
+            best[pair_point[first_pair]] = np.minimum.reduceat(distance, first_pair)
+            winner = distance <= best[pair_point]
+            triangle[pair_point[winner]] = pair_triangle[winner]
+        far = best > max_distance
+        triangle[far], best[far] = -1, np.inf
+        hit = triangle >= 0
+        barycentric = np.full((len(points), 3), np.nan)
+        barycentric[hit] = triangle_barycentric(self.frames.closest(points[hit], triangle[hit]),
+                                                self.vertices[self.triangles[triangle[hit]]])
+        return triangle, barycentric, best
+
+    def _near_triangles(self, points, neighbours):
+        """Candidate ``(point, triangle)`` pairs of :func:`closest_points`, sorted by point.
+
+        The triangles of each point's ``neighbours`` nearest vertices (among
+        those used by a triangle), each pair once; two int64 arrays (p,).
+        """
+        _, nearest = self.tree.query(points, k=min(neighbours, len(self.used)))
+        nearest = self.used[nearest.reshape(len(points), -1)]
+        row, pair_triangle = _gather(self.start, self.incident, nearest.ravel())
+        pairs = np.unique(row // nearest.shape[1] * len(self.triangles) + pair_triangle)
+        return np.divmod(pairs, len(self.triangles))
 
 
 def uv_to_pixel(uv, shape):
@@ -234,8 +328,7 @@ def locate_on_surface(points, vertices, faces, valid=None, max_distance=np.inf, 
     SurfacePoints
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    vertices = check_vertices(vertices, "scan")
-    triangles = triangulate(check_faces(faces, len(vertices), "scan"))
+    surface = SurfaceIndex.of_mesh(vertices, faces)
     valid = np.ones(len(points), dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
     valid = valid & np.isfinite(points).all(axis=1)
     triangle = np.full(len(points), -1, dtype=np.int64)
@@ -243,11 +336,11 @@ def locate_on_surface(points, vertices, faces, valid=None, max_distance=np.inf, 
     distance = np.full(len(points), np.inf)
     if valid.any():
         facing = None if normals is None else np.asarray(normals, dtype=np.float64)[valid]
-        found = closest_points(points[valid], vertices, triangles, max_distance=max_distance,
-                               normals=facing, normal_cos=normal_cos)
+        found = surface.closest_points(points[valid], max_distance=max_distance, normals=facing,
+                                       normal_cos=normal_cos)
         index = np.flatnonzero(valid)
         triangle[index], barycentric[index], distance[index] = found
-    return SurfacePoints(triangle, barycentric, distance)
+    return SurfacePoints(triangle, barycentric, distance, surface)
 
 
 def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
@@ -286,48 +379,8 @@ def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
     distance : ndarray, shape (m,)
         ``inf`` for points not located.
     """
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    surface = Triangles.of_mesh(vertices, triangles)
-    pair_point, pair_triangle = _near_triangles(points, vertices, triangles, neighbours)
-    if normals is not None:
-        facing = surface.normal / np.maximum(np.linalg.norm(surface.normal, axis=1,
-                                                            keepdims=True), 1e-300)
-        keep = np.einsum("pd,pd->p", facing[pair_triangle], normals[pair_point]) >= normal_cos
-        pair_point, pair_triangle = pair_point[keep], pair_triangle[keep]
-    distance = np.empty(len(pair_point))
-    for first in range(0, len(pair_point), chunk_size):
-        part = slice(first, first + chunk_size)
-        on_triangle = surface.closest(points[pair_point[part]], pair_triangle[part])
-        distance[part] = np.linalg.norm(on_triangle - points[pair_point[part]], axis=1)
-    best = np.full(len(points), np.inf)
-    triangle = np.full(len(points), -1, dtype=np.int64)
-    if len(pair_point):
-        first_pair = np.flatnonzero(np.diff(pair_point, prepend=-1))
-        best[pair_point[first_pair]] = np.minimum.reduceat(distance, first_pair)
-        winner = distance <= best[pair_point]
-        triangle[pair_point[winner]] = pair_triangle[winner]
-    far = best > max_distance
-    triangle[far], best[far] = -1, np.inf
-    hit = triangle >= 0
-    barycentric = np.full((len(points), 3), np.nan)
-    barycentric[hit] = triangle_barycentric(surface.closest(points[hit], triangle[hit]),
-                                            vertices[triangles[triangle[hit]]])
-    return triangle, barycentric, best
-
-
-def _near_triangles(points, vertices, triangles, neighbours):
-    """Candidate ``(point, triangle)`` pairs of :func:`closest_points`, sorted by point.
-
-    The triangles of each point's ``neighbours`` nearest vertices (among
-    those used by a triangle), each pair once; two int64 arrays (p,).
-    """
-    used = np.unique(triangles)
-    _, nearest = cKDTree(vertices[used]).query(points, k=min(neighbours, len(used)))
-    nearest = used[nearest.reshape(len(points), -1)]
-    start, incident = _vertex_triangles(triangles, len(vertices))
-    row, pair_triangle = _gather(start, incident, nearest.ravel())
-    pairs = np.unique(row // nearest.shape[1] * len(triangles) + pair_triangle)
-    return np.divmod(pairs, len(triangles))
+    return SurfaceIndex.of_triangles(vertices, triangles).closest_points(
+        points, neighbours, max_distance, normals, normal_cos, chunk_size)
 
 
 def triangle_barycentric(points, corners):
@@ -361,8 +414,7 @@ def _pseudo_inverse(edges):
     return pseudo
 
 
-def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces, scan_uv,
-                             scan_uv_faces, stretch=SEAM_STRETCH, agreement=SEAM_AGREEMENT,
+def scan_texture_coordinates(layout, points, located, scan_uv, scan_uv_faces, stretch=SEAM_STRETCH, agreement=SEAM_AGREEMENT,
                              max_distance=np.inf, normals=None, normal_cos=0.0):
     """Scan texture coordinate of every reference texel whose triangle lies on the scan.
 
@@ -375,10 +427,8 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     located : SurfacePoints
         ``points`` located on the scan (:func:`locate_on_surface`); the
         triangles whose three corners are located are covered.
-    scan_vertices : array_like, shape (s, 3)
-    scan_faces : array_like, shape (g, 3) or (g, 4)
     scan_uv : array_like, shape (q, 2)
-    scan_uv_faces : array_like, shape like ``scan_faces``
+    scan_uv_faces : array_like, shape like the scan faces
         Indices into ``scan_uv`` per corner.
     stretch : float
         A triangle is interpolated from its corners unless one of its scan uv
@@ -406,8 +456,8 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
         Coordinates in the scan image, NaN outside ``covered``.
     covered : ndarray, shape (H, W), bool
     """
-    scan_vertices = check_vertices(scan_vertices, "scan")
-    scan_triangles = triangulate(check_faces(scan_faces, len(scan_vertices), "scan"))
+    surface = located.surface
+    scan_vertices, scan_triangles = surface.vertices, surface.triangles
     scan_uv = np.asarray(scan_uv, dtype=np.float64)
     scan_uv_triangles = triangulate(check_faces(scan_uv_faces, len(scan_uv), "scan uv_faces"))
     points = np.asarray(points, dtype=np.float64)
@@ -425,8 +475,8 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     covered = raster.covered & smooth[texel_triangle]
     seam = raster.covered & whole[texel_triangle] & ~smooth[texel_triangle]
     if seam.any():
-        seam_uv = _locate_texels(raster, seam, points, triangles, scan_vertices, scan_triangles,
-                                 scan_uv, scan_uv_triangles, max_distance, normals, normal_cos)
+        seam_uv = _locate_texels(raster, seam, points, triangles, surface, scan_uv,
+                                 scan_uv_triangles, max_distance, normals, normal_cos)
         texel_uv[seam] = seam_uv
         covered[seam] = np.isfinite(seam_uv).all(axis=1)
     texel_uv[~covered] = np.nan
@@ -508,8 +558,8 @@ def _uv_jacobians(which, scan_vertices, scan_triangles, scan_uv, scan_uv_triangl
     return np.einsum("tij,tjk->tik", uv_edges, _pseudo_inverse(edges))
 
 
-def _locate_texels(raster, texels, points, triangles, scan_vertices, scan_triangles, scan_uv,
-                   scan_uv_triangles, max_distance, normals, normal_cos):
+def _locate_texels(raster, texels, points, triangles, surface, scan_uv, scan_uv_triangles,
+                   max_distance, normals, normal_cos):
     """Scan coordinates (m, 2) of the ``texels`` mask, each located on the scan on its own.
 
     The 3D point (and, with ``normals``, the normalised interpolated normal)
@@ -523,9 +573,9 @@ def _locate_texels(raster, texels, points, triangles, scan_vertices, scan_triang
     if normals is not None:
         texel_normals = np.einsum("mc,mcd->md", weights, np.asarray(normals)[owner])
         texel_normals /= np.maximum(np.linalg.norm(texel_normals, axis=1, keepdims=True), 1e-300)
-    triangle, barycentric, _ = closest_points(texel_points, scan_vertices, scan_triangles,
-                                              max_distance=max_distance, normals=texel_normals,
-                                              normal_cos=normal_cos)
+    triangle, barycentric, _ = surface.closest_points(texel_points, max_distance=max_distance,
+                                                      normals=texel_normals,
+                                                      normal_cos=normal_cos)
     return _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles)
 
 

@@ -8,9 +8,9 @@ from facemorph_addon.push_pull import push_pull
 from facemorph_addon.surface_distance import point_surface_distance
 from facemorph_addon.synthetic.reference_head import reference_head
 from facemorph_addon.texture import register_texture, texture_points
-from facemorph_addon.texture_warp import (closest_points, locate_on_surface, pixel_to_uv, sample_texture,
-                                          scan_texture_coordinates, texel_uv_grid, uv_layout,
-                                          uv_to_pixel, vertex_color_texture,
+from facemorph_addon.texture_warp import (closest_points, locate_on_surface, pixel_to_uv,
+                                          sample_texture, scan_texture_coordinates, texel_uv_grid,
+                                          uv_layout, uv_to_pixel, vertex_color_texture,
                                           vertex_colors_on_surface, warp_texture)
 
 
@@ -83,8 +83,8 @@ def test_warp_of_the_reference_onto_itself_gives_back_its_texture():
     layout = uv_layout(head.uv, head.uv_faces, head.faces, 512)
     image = rendered_texture(layout, head.vertices)
     located = locate_on_surface(head.vertices, head.vertices, head.faces)
-    texel_uv, covered = scan_texture_coordinates(layout, head.vertices, located, head.vertices,
-                                                 head.faces, head.uv, head.uv_faces)
+    texel_uv, covered = scan_texture_coordinates(layout, head.vertices, located, head.uv,
+                                                 head.uv_faces)
     warped = warp_texture(texel_uv, covered, image)
     assert covered.sum() == layout.inside.sum()
     assert np.isnan(warped[~covered]).all()
@@ -100,8 +100,8 @@ def test_warp_across_a_scan_seam_recovers_the_texture():
     scan_image = rendered_texture(scan_layout, vertices)
     shifted = vertices + [1.3, -0.7, 0.0]  # registered vertices between the scan vertices
     located = locate_on_surface(shifted, vertices, faces)
-    texel_uv, covered = scan_texture_coordinates(layout, shifted, located, vertices, faces,
-                                                 scan_uv, scan_uv_faces)
+    texel_uv, covered = scan_texture_coordinates(layout, shifted, located, scan_uv,
+                                                 scan_uv_faces)
     warped = warp_texture(texel_uv, covered, scan_image)
     expected = pattern(np.nan_to_num(texture_points(layout, shifted)))
     assert covered.sum() > 0.9 * layout.inside.sum()
@@ -115,7 +115,7 @@ def test_triangles_without_correspondence_are_not_covered():
     layout = uv_layout(uv, faces, faces, 128)
     valid = vertices[:, 0] < 50.0
     located = locate_on_surface(vertices, vertices, faces, valid=valid)
-    _, covered = scan_texture_coordinates(layout, vertices, located, vertices, faces, uv, faces)
+    _, covered = scan_texture_coordinates(layout, vertices, located, uv, faces)
     position = texture_points(layout, vertices)[..., 0]
     assert not covered[position > 50.0 + 1e-9].any()
     assert covered[position < 45.0].all()
@@ -139,8 +139,7 @@ def test_integer_images_are_scaled_to_unit_range(dtype):
     vertices, faces, uv = grid_mesh(size=5)
     layout = uv_layout(uv, faces, faces, 16)
     located = locate_on_surface(vertices, vertices, faces)
-    texel_uv, covered = scan_texture_coordinates(layout, vertices, located, vertices, faces, uv,
-                                                 faces)
+    texel_uv, covered = scan_texture_coordinates(layout, vertices, located, uv, faces)
     image = np.full((16, 16, 4), np.iinfo(dtype).max, dtype=dtype)
     assert np.allclose(warp_texture(texel_uv, covered, image)[covered], 1.0)
 
