@@ -38,7 +38,7 @@ and uint16 images are scaled to [0, 1]).
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, sparse
 from scipy.spatial import cKDTree
 from skimage.util import img_as_float
 
@@ -165,8 +165,8 @@ class SurfaceIndex:
         triangles = np.asarray(triangles, dtype=np.int64)
         frames = Triangles.of_mesh(vertices, triangles)
         length = np.linalg.norm(frames.normal, axis=1, keepdims=True)
-        used = np.unique(triangles)
         start, incident = _vertex_triangles(triangles, len(vertices))
+        used = np.flatnonzero(np.diff(start))
         return cls(vertices, triangles, frames, frames.normal / np.maximum(length, 1e-300), used,
                    cKDTree(vertices[used]), start, incident)
 
@@ -254,20 +254,23 @@ def as_float_image(image):
 def sample_texture(image, uv):
     """Bilinear samples of ``image`` (H, W, C) at texture coordinates ``uv`` (..., 2).
 
+    The image is read in single precision (colours need no more: its
+    rounding is about 1e-7 of their range, and it halves the memory read).
+
     Returns
     -------
-    ndarray, shape uv.shape[:-1] + (C,)
+    ndarray, shape uv.shape[:-1] + (C,), float64
         NaN where ``uv`` is not finite; positions past the border are clamped.
     """
-    image = np.asarray(image, dtype=np.float64)
+    image = np.asarray(image, dtype=np.float32)
     uv = np.asarray(uv, dtype=np.float64)
     xy = uv_to_pixel(uv.reshape(-1, 2), image.shape)
     finite = np.isfinite(xy).all(axis=1)
     coordinates = np.stack([xy[finite, 1] - 0.5, xy[finite, 0] - 0.5])
     values = np.full((len(xy), image.shape[2]), np.nan)
-    for channel in range(image.shape[2]):
-        values[finite, channel] = ndimage.map_coordinates(image[..., channel], coordinates,
-                                                          order=1, mode="nearest")
+    values[finite] = np.stack([ndimage.map_coordinates(image[..., channel], coordinates, order=1,
+                                                       mode="nearest", output=np.float64)
+                               for channel in range(image.shape[2])], axis=1)
     return values.reshape(uv.shape[:-1] + (image.shape[2],))
 
 
@@ -580,10 +583,16 @@ def _locate_texels(raster, texels, points, triangles, surface, scan_uv, scan_uv_
 
 
 def _vertex_triangles(triangles, n_vertices):
-    """Vertex -> triangle incidence as CSR ``(start (n + 1,), triangle indices)``."""
-    order = np.argsort(triangles.ravel(), kind="stable")
-    start = np.searchsorted(triangles.ravel()[order], np.arange(n_vertices + 1))
-    return start, order // 3
+    """Vertex -> triangle incidence as CSR ``(start (n + 1,), triangle indices)``.
+
+    Each vertex's triangles are in increasing order, once per corner; the
+    conversion to scipy's compressed rows is a linear-time bucket sort.
+    """
+    corners = triangles.ravel()
+    incidence = sparse.csr_matrix((np.ones(len(corners), dtype=np.int8),
+                                   (corners, np.arange(len(corners)))),
+                                  shape=(n_vertices, len(corners)))
+    return incidence.indptr, incidence.indices // 3
 
 
 def _gather(start, incident, vertices):
