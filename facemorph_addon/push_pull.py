@@ -23,7 +23,6 @@ Images are (H, W) or (H, W, C) float arrays in any unit; masks are (H, W) bool.
 """
 
 import numpy as np
-from skimage.measure import block_reduce
 
 DEFAULT_SWEEPS = 12
 """Jacobi sweeps of the Laplace equation per pyramid level."""
@@ -96,14 +95,25 @@ def _push(values, known):
     """
     levels = [(values, known, known)]
     while max(known.shape) > 1:
-        count = block_reduce(known.astype(values.dtype), (2, 2), np.sum)
-        total = block_reduce(values, (2, 2, 1), np.sum)
+        count = _block_sums(known.astype(np.uint8))
+        total = _block_sums(values)
         coarse_known = count > 0
         coarse = np.divide(total, count[..., None], out=np.zeros_like(total),
                            where=coarse_known[..., None])
         levels.append((coarse, coarse_known, count == 4))
         values, known = coarse, coarse_known
     return levels
+
+
+def _block_sums(values):
+    """Sums (ceil(H / 2), ceil(W / 2), ...) of the 2 x 2 blocks of ``values`` (H, W, ...).
+
+    Past odd sizes the blocks are padded with zeros.
+    """
+    height, width = values.shape[:2]
+    if height % 2 or width % 2:
+        values = np.pad(values, ((0, height % 2), (0, width % 2)) + ((0, 0),) * (values.ndim - 2))
+    return values[0::2, 0::2] + values[1::2, 0::2] + values[0::2, 1::2] + values[1::2, 1::2]
 
 
 def _upsample(values, shape):
