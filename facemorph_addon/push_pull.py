@@ -172,12 +172,13 @@ def _relax_dense(values, free, sweeps):
     padded = np.pad(values, ((1, 1), (1, 1), (0, 0)), mode="edge")
     inner = padded[1:-1, 1:-1]
     mean = np.empty_like(values)
+    update = np.repeat(free[..., None], values.shape[2], axis=2)  # a broadcast mask is slower
     for _ in range(sweeps):
         np.add(padded[:-2, 1:-1], padded[2:, 1:-1], out=mean)
         mean += padded[1:-1, :-2]
         mean += padded[1:-1, 2:]
         mean *= 0.25
-        np.copyto(inner, mean, where=free[..., None])
+        np.copyto(inner, mean, where=update)
         padded[0], padded[-1] = padded[1], padded[-2]
         padded[:, 0], padded[:, -1] = padded[:, 1], padded[:, -2]
     return inner.copy()
