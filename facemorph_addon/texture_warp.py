@@ -417,8 +417,9 @@ def _pseudo_inverse(edges):
     return pseudo
 
 
-def scan_texture_coordinates(layout, points, located, scan_uv, scan_uv_faces, stretch=SEAM_STRETCH, agreement=SEAM_AGREEMENT,
-                             max_distance=np.inf, normals=None, normal_cos=0.0):
+def scan_texture_coordinates(layout, points, located, scan_uv, scan_uv_faces,
+                             stretch=SEAM_STRETCH, agreement=SEAM_AGREEMENT, max_distance=np.inf,
+                             normals=None, normal_cos=0.0):
     """Scan texture coordinate of every reference texel whose triangle lies on the scan.
 
     Parameters
