@@ -137,10 +137,11 @@ class SurfaceIndex:
         The vertices used by a triangle.
     tree : scipy.spatial.cKDTree
         Of ``vertices[used]``.
-    start : ndarray, shape (n + 1,), int64
-    incident : ndarray, shape (3 t,), int64
-        Vertex -> triangle incidence: the triangles of vertex ``i`` are
-        ``incident[start[i]:start[i + 1]]``.
+    start : ndarray, shape (n + 1,)
+    corners : ndarray, shape (3 t,)
+        Vertex -> corner incidence: the corners (flat indices into
+        ``triangles``) of vertex ``i`` are ``corners[start[i]:start[i + 1]]``,
+        in increasing order.
     """
 
     vertices: np.ndarray
@@ -150,7 +151,7 @@ class SurfaceIndex:
     used: np.ndarray
     tree: cKDTree
     start: np.ndarray
-    incident: np.ndarray
+    corners: np.ndarray
 
     @classmethod
     def of_mesh(cls, vertices, faces):
@@ -165,10 +166,10 @@ class SurfaceIndex:
         triangles = np.asarray(triangles, dtype=np.int64)
         frames = Triangles.of_mesh(vertices, triangles)
         length = np.linalg.norm(frames.normal, axis=1, keepdims=True)
-        start, incident = _vertex_triangles(triangles, len(vertices))
+        start, corners = _vertex_corners(triangles, len(vertices))
         used = np.flatnonzero(np.diff(start))
         return cls(vertices, triangles, frames, frames.normal / np.maximum(length, 1e-300), used,
-                   cKDTree(vertices[used]), start, incident)
+                   cKDTree(vertices[used]), start, corners)
 
     def closest_points(self, points, neighbours=NEAREST_VERTICES, max_distance=np.inf,
                        normals=None, normal_cos=0.0, chunk_size=1 << 20):
@@ -207,8 +208,8 @@ class SurfaceIndex:
         """
         _, nearest = self.tree.query(points, k=min(neighbours, len(self.used)))
         nearest = self.used[nearest.reshape(len(points), -1)]
-        row, pair_triangle = _gather(self.start, self.incident, nearest.ravel())
-        pairs = np.unique(row // nearest.shape[1] * len(self.triangles) + pair_triangle)
+        row, corner = _gather(self.start, self.corners, nearest.ravel())
+        pairs = np.unique(row // nearest.shape[1] * len(self.triangles) + corner // 3)
         return np.divmod(pairs, len(self.triangles))
 
 
@@ -468,7 +469,7 @@ def scan_texture_coordinates(layout, points, located, scan_uv, scan_uv_faces,
     vertex_uv = _surface_uv(located.triangle, located.barycentric, scan_uv, scan_uv_triangles)
     triangles = layout.triangles
     whole = located.located[triangles].all(axis=1)
-    on_seam = _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles)
+    on_seam = _on_seam_vertex(located, scan_uv, scan_uv_triangles)
     jacobian = _uv_jacobians(np.maximum(located.triangle, 0), scan_vertices, scan_triangles,
                              scan_uv, scan_uv_triangles)
     smooth = whole & _consistent(points[triangles], vertex_uv[triangles], jacobian[triangles],
@@ -495,25 +496,24 @@ def _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles):
     return uv
 
 
-def _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles, tolerance=1e-9):
+def _on_seam_vertex(located, scan_uv, scan_uv_triangles, tolerance=1e-9):
     """Located points (m,) lying on a scan vertex that has several texture coordinates.
 
     Such a point (a reference vertex on a seam vertex or a pole of the scan)
     has one texture coordinate per side, and the one its closest triangle
-    gave it may belong to another side than its reference triangles.
+    gave it may belong to another side than its reference triangles. Only
+    the scan vertices under located points are examined.
     """
-    corner_uv = scan_uv[scan_uv_triangles].reshape(-1, 2)
-    corner_vertex = scan_triangles.ravel()
-    n_vertices = int(corner_vertex.max()) + 1
-    some_uv = np.empty((n_vertices, 2))
-    some_uv[corner_vertex] = corner_uv  # one of each vertex's coordinates
-    seam_vertex = np.zeros(n_vertices, dtype=bool)
-    seam_vertex[corner_vertex[(corner_uv != some_uv[corner_vertex]).any(axis=1)]] = True
+    surface = located.surface
     hit = np.flatnonzero(located.located)
     corner = np.argmax(located.barycentric[hit], axis=1)
     at_vertex = located.barycentric[hit, corner] >= 1.0 - tolerance
+    point, own = hit[at_vertex], located.triangle[hit[at_vertex]] * 3 + corner[at_vertex]
+    row, other = _gather(surface.start, surface.corners, surface.triangles.ravel()[own])
+    corner_uv = scan_uv[scan_uv_triangles.ravel()]
+    differs = (corner_uv[other] != corner_uv[own[row]]).any(axis=1)
     result = np.zeros(len(located.triangle), dtype=bool)
-    result[hit] = at_vertex & seam_vertex[scan_triangles[located.triangle[hit], corner]]
+    result[point[row[differs]]] = True
     return result
 
 
@@ -583,21 +583,21 @@ def _locate_texels(raster, texels, points, triangles, surface, scan_uv, scan_uv_
     return _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles)
 
 
-def _vertex_triangles(triangles, n_vertices):
-    """Vertex -> triangle incidence as CSR ``(start (n + 1,), triangle indices)``.
+def _vertex_corners(triangles, n_vertices):
+    """Vertex -> corner incidence as CSR ``(start (n + 1,), flat corner indices (3 t,))``.
 
-    Each vertex's triangles are in increasing order, once per corner; the
-    conversion to scipy's compressed rows is a linear-time bucket sort.
+    Each vertex's corners are in increasing order; the conversion to scipy's
+    compressed rows is a linear-time bucket sort.
     """
     corners = triangles.ravel()
     incidence = sparse.csr_matrix((np.ones(len(corners), dtype=np.int8),
                                    (corners, np.arange(len(corners)))),
                                   shape=(n_vertices, len(corners)))
-    return incidence.indptr, incidence.indices // 3
+    return incidence.indptr, incidence.indices
 
 
 def _gather(start, incident, vertices):
-    """``(row, triangle)``: the triangles of each of ``vertices``, ``row`` indexing ``vertices``."""
+    """``(row, item)``: the CSR items of each of ``vertices``, ``row`` indexing ``vertices``."""
     count = start[vertices + 1] - start[vertices]
     row = np.repeat(np.arange(len(vertices)), count)
     offset = np.arange(len(row)) - np.repeat(np.cumsum(count) - count, count)
