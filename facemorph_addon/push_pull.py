@@ -28,7 +28,8 @@ DEFAULT_SWEEPS = 12
 """Jacobi sweeps of the Laplace equation per pyramid level."""
 
 DENSE_FRACTION = 0.2
-"""Above this fraction of free texels a level is relaxed with whole-image operations."""
+"""Above this fraction of free (or unknown) texels a level is relaxed (or upsampled) with
+whole-image operations; below it only those texels are computed."""
 
 PYRAMID_DTYPE = np.float32
 """Precision of the pyramid and the sweeps; their rounding (about 1e-7 of the residual) is far
@@ -81,10 +82,34 @@ def _fill(values, known, sweeps):
     filled = np.where(coarse_known[..., None], coarse_values,
                       coarse_values[coarse_known].mean(axis=0))
     for level_values, level_known, level_fixed in reversed(levels[:-1]):
-        guess = _upsample(filled, level_known.shape)
-        filled = np.where(level_known[..., None], level_values, guess)
-        filled = _relax(filled, level_fixed, sweeps)
+        filled = _relax(_pull(filled, level_values, level_known), level_fixed, sweeps)
     return filled
+
+
+def _pull(coarse, values, known):
+    """A level (H, W, C): ``values`` at ``known`` texels, the upsampled ``coarse`` elsewhere."""
+    unknown = ~known
+    if unknown.mean() > DENSE_FRACTION:
+        return np.where(known[..., None], values, _upsample(coarse, known.shape))
+    rows, columns = np.nonzero(unknown)
+    (row, next_row), (column, next_column) = (_coarse_neighbours(rows, coarse.shape[0]),
+                                              _coarse_neighbours(columns, coarse.shape[1]))
+    near = 0.75 * coarse[row, column] + 0.25 * coarse[next_row, column]
+    far = 0.75 * coarse[row, next_column] + 0.25 * coarse[next_row, next_column]
+    pulled = values.copy()
+    pulled[rows, columns] = 0.75 * near + 0.25 * far
+    return pulled
+
+
+def _coarse_neighbours(index, count):
+    """The coarse texel over fine texels ``index`` along an axis, and the next nearest one.
+
+    The sparse form of :func:`_double`: fine texel ``2k`` is 3/4 of coarse
+    ``k`` and 1/4 of ``k - 1``, ``2k + 1`` 3/4 of ``k`` and 1/4 of ``k + 1``
+    (clamped to ``[0, count)``).
+    """
+    half = index // 2
+    return half, np.clip(np.where(index % 2 == 1, half + 1, half - 1), 0, count - 1)
 
 
 def _push(values, known):
