@@ -67,10 +67,20 @@ def push_pull(image, known, approximation=None, sweeps=DEFAULT_SWEEPS):
     if base.shape != image.shape:
         raise ValueError(f"approximation must have shape {image.shape}, got {base.shape}")
     channels = image.reshape(image.shape[:2] + (-1,))
-    residual = np.subtract(channels, base.reshape(channels.shape), where=known[..., None],
+    given = _per_channel(known, channels.shape[2])
+    residual = np.subtract(channels, base.reshape(channels.shape), where=given,
                            out=np.zeros(channels.shape, dtype=PYRAMID_DTYPE))
-    filled = _fill(residual, known, sweeps).reshape(image.shape)
-    return np.where(known.reshape(known.shape + (1,) * (image.ndim - 2)), image, base + filled)
+    filled = base.reshape(channels.shape) + _fill(residual, known, sweeps)
+    np.copyto(filled, channels, where=given)
+    return filled.reshape(image.shape)
+
+
+def _per_channel(mask, channels):
+    """A texel mask (H, W) repeated over ``channels``: (H, W, C).
+
+    Ufunc ``where`` and ``copyto`` take several times longer with a broadcast mask.
+    """
+    return np.repeat(mask[..., None], channels, axis=2)
 
 
 def _fill(values, known, sweeps):
@@ -90,7 +100,9 @@ def _pull(coarse, values, known):
     """A level (H, W, C): ``values`` at ``known`` texels, the upsampled ``coarse`` elsewhere."""
     unknown = ~known
     if unknown.mean() > DENSE_FRACTION:
-        return np.where(known[..., None], values, _upsample(coarse, known.shape))
+        pulled = _upsample(coarse, known.shape)
+        np.copyto(pulled, values, where=_per_channel(known, values.shape[2]))
+        return pulled
     rows, columns = np.nonzero(unknown)
     (row, next_row), (column, next_column) = (_coarse_neighbours(rows, coarse.shape[0]),
                                               _coarse_neighbours(columns, coarse.shape[1]))
@@ -197,7 +209,7 @@ def _relax_dense(values, free, sweeps):
     padded = np.pad(values, ((1, 1), (1, 1), (0, 0)), mode="edge")
     inner = padded[1:-1, 1:-1]
     mean = np.empty_like(values)
-    update = np.repeat(free[..., None], values.shape[2], axis=2)  # a broadcast mask is slower
+    update = _per_channel(free, values.shape[2])
     for _ in range(sweeps):
         np.add(padded[:-2, 1:-1], padded[2:, 1:-1], out=mean)
         mean += padded[1:-1, :-2]
