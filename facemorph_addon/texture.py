@@ -140,7 +140,7 @@ def sample_scan_texture(layout, points, scan_vertices, scan_faces, scan_uv, scan
         texel_uv, recovered = fill_texture_coordinates(texel_uv, warped, coordinate_region, sweeps)
     known = warped | recovered
     return RegisteredTexture(warp_texture(texel_uv, known, image), warped, recovered,
-                             layout.inside & ~known, np.where(known[..., None], texel_uv, np.nan))
+                             layout.inside & ~known, texel_uv)  # NaN where not known
 
 
 def _registered_normals(layout, points, normal_cos):

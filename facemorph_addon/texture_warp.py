@@ -267,11 +267,13 @@ def sample_texture(image, uv):
     uv = np.asarray(uv, dtype=np.float64)
     xy = uv_to_pixel(uv.reshape(-1, 2), image.shape)
     finite = np.isfinite(xy).all(axis=1)
-    coordinates = np.stack([xy[finite, 1] - 0.5, xy[finite, 0] - 0.5])
+    coordinates = (xy if finite.all() else xy[finite])[:, ::-1].T - 0.5
+    samples = np.empty((image.shape[2], coordinates.shape[1]))
+    for channel, output in enumerate(samples):
+        ndimage.map_coordinates(image[..., channel], coordinates, output=output, order=1,
+                                mode="nearest")
     values = np.full((len(xy), image.shape[2]), np.nan)
-    values[finite] = np.stack([ndimage.map_coordinates(image[..., channel], coordinates, order=1,
-                                                       mode="nearest", output=np.float64)
-                               for channel in range(image.shape[2])], axis=1)
+    values[finite] = samples.T
     return values.reshape(uv.shape[:-1] + (image.shape[2],))
 
 
