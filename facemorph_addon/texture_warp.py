@@ -26,10 +26,12 @@ side, and a reference triangle straddling the seam has corners on both. Such
 triangles are recognised because their scan uv edges are much longer than
 the affine uv map of the scan triangle under a corner predicts, or because a
 corner sits exactly on a scan vertex with several coordinates and the one it
-got disagrees with its neighbours' prediction; each of
-their texels is then located on the scan on its own (closest point of the
-texel's 3D point on the registered surface), which puts it on the right side
-of the seam.
+got disagrees with its neighbours' prediction. Such a corner first takes,
+among its scan vertex's coordinates, the one nearest to the prediction from
+a corner that is not on a seam vertex, and the triangle is checked again;
+each texel of the triangles that still fail is then located on the scan on
+its own (closest point of the texel's 3D point on the registered surface),
+which puts it on the right side of the seam.
 
 Lengths are in the scan's units; colours in the image's, as floats (uint8
 and uint16 images are scaled to [0, 1]).
@@ -471,14 +473,21 @@ def scan_texture_coordinates(layout, points, located, scan_uv, scan_uv_faces,
     vertex_uv = _surface_uv(located.triangle, located.barycentric, scan_uv, scan_uv_triangles)
     triangles = layout.triangles
     whole = located.located[triangles].all(axis=1)
-    on_seam = _on_seam_vertex(located, scan_uv, scan_uv_triangles)
+    options = _vertex_options(located, scan_uv, scan_uv_triangles)
+    seam_corner = _on_seam_vertex(options, len(points))[triangles]
     jacobian = _uv_jacobians(np.maximum(located.triangle, 0), scan_vertices, scan_triangles,
-                             scan_uv, scan_uv_triangles)
-    smooth = whole & _consistent(points[triangles], vertex_uv[triangles], jacobian[triangles],
-                                 on_seam[triangles], stretch, agreement)
+                             scan_uv, scan_uv_triangles)[triangles]
+    corner_points, corner_uv = points[triangles], vertex_uv[triangles]
+    smooth = whole & _consistent(corner_points, corner_uv, jacobian, seam_corner, stretch,
+                                 agreement)
+    retry = np.flatnonzero(whole & ~smooth & seam_corner.any(axis=1) & ~seam_corner.all(axis=1))
+    corner_uv[retry] = _seam_sides(corner_points[retry], corner_uv[retry], jacobian[retry],
+                                   seam_corner[retry], triangles[retry], options)
+    smooth[retry] = _consistent(corner_points[retry], corner_uv[retry], jacobian[retry],
+                                seam_corner[retry], stretch, agreement)
     raster = layout.raster
     texel_triangle = np.maximum(raster.triangle, 0)
-    texel_uv = interpolate(raster, np.where(smooth[:, None, None], vertex_uv[triangles], np.nan))
+    texel_uv = interpolate(raster, np.where(smooth[:, None, None], corner_uv, np.nan))
     covered = raster.covered & smooth[texel_triangle]
     seam = raster.covered & whole[texel_triangle] & ~smooth[texel_triangle]
     if seam.any():
@@ -498,13 +507,15 @@ def _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles):
     return uv
 
 
-def _on_seam_vertex(located, scan_uv, scan_uv_triangles, tolerance=1e-9):
-    """Located points (m,) lying on a scan vertex that has several texture coordinates.
+def _vertex_options(located, scan_uv, scan_uv_triangles, tolerance=1e-9):
+    """The scan coordinates of the scan vertex under each located point that lies on one.
 
-    Such a point (a reference vertex on a seam vertex or a pole of the scan)
-    has one texture coordinate per side, and the one its closest triangle
-    gave it may belong to another side than its reference triangles. Only
-    the scan vertices under located points are examined.
+    Returns
+    -------
+    start : ndarray, shape (m + 1,)
+    options : ndarray, shape (k, 2)
+        Point ``i``'s options are ``options[start[i]:start[i + 1]]``, one per
+        corner of its scan vertex (none for points not on a vertex).
     """
     surface = located.surface
     hit = np.flatnonzero(located.located)
@@ -512,10 +523,52 @@ def _on_seam_vertex(located, scan_uv, scan_uv_triangles, tolerance=1e-9):
     at_vertex = located.barycentric[hit, corner] >= 1.0 - tolerance
     point, own = hit[at_vertex], located.triangle[hit[at_vertex]] * 3 + corner[at_vertex]
     row, other = _gather(surface.start, surface.corners, surface.triangles.ravel()[own])
-    corner_uv = scan_uv[scan_uv_triangles.ravel()]
-    differs = (corner_uv[other] != corner_uv[own[row]]).any(axis=1)
-    result = np.zeros(len(located.triangle), dtype=bool)
-    result[point[row[differs]]] = True
+    start = np.searchsorted(point[row], np.arange(len(located.triangle) + 1))
+    return start, scan_uv[scan_uv_triangles.ravel()[other]]
+
+
+def _on_seam_vertex(options, n_points):
+    """Points (m,) lying on a scan vertex that has several texture coordinates.
+
+    Such a point (a reference vertex on a seam vertex or a pole of the scan)
+    has one texture coordinate per side, and the one its closest triangle
+    gave it may belong to another side than its reference triangles.
+    ``options`` are those of :func:`_vertex_options`.
+    """
+    start, uv = options
+    count = np.diff(start)
+    first = np.repeat(start[:-1], count)
+    point = np.repeat(np.arange(n_points), count)
+    result = np.zeros(n_points, dtype=bool)
+    result[point[(uv != uv[first]).any(axis=1)]] = True
+    return result
+
+
+def _seam_sides(corner_points, corner_uv, corner_jacobian, seam_corner, corner_vertex, options):
+    """Corner coordinates (r, 3, 2) with the seam corners' put on the triangles' side.
+
+    Each seam corner on a plain seam (a scan vertex with two coordinates,
+    not a pole or a junction, whose map is degenerate) takes the option of
+    its scan vertex (:func:`_vertex_options`) nearest to the prediction from
+    the triangle's first corner not on a seam; the arrays are those of
+    :func:`_consistent` for triangles with such a corner, ``corner_vertex``
+    (r, 3) the points at their corners.
+    """
+    start, uv = options
+    triangle, corner = np.nonzero(seam_corner)
+    base = np.argmax(~seam_corner, axis=1)[triangle]
+    predicted = corner_uv[triangle, base] + np.einsum(
+        "kij,kj->ki", corner_jacobian[triangle, base],
+        corner_points[triangle, corner] - corner_points[triangle, base])
+    row, option = _gather(start, np.arange(len(uv)), corner_vertex[triangle, corner])
+    distinct = np.unique(np.column_stack([row, uv[option]]), axis=0)[:, 0].astype(np.int64)
+    plain = np.bincount(distinct, minlength=len(triangle)) == 2
+    miss = np.where(plain[row], np.linalg.norm(uv[option] - predicted[row], axis=1), np.inf)
+    order = np.lexsort((miss, row))
+    nearest = order[np.flatnonzero(np.diff(row[order], prepend=-1))]
+    nearest = nearest[plain[row[nearest]]]
+    result = corner_uv.copy()
+    result[triangle[row[nearest]], corner[row[nearest]]] = uv[option[nearest]]
     return result
 
 

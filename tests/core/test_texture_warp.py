@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from skimage.metrics import peak_signal_noise_ratio
 
+from facemorph_addon import texture_warp
 from facemorph_addon.push_pull import push_pull
 from facemorph_addon.surface_distance import point_surface_distance
 from facemorph_addon.synthetic.reference_head import reference_head
@@ -108,6 +109,25 @@ def test_warp_across_a_scan_seam_recovers_the_texture():
     assert peak_signal_noise_ratio(expected[covered], warped[covered], data_range=1.0) > 40.0
     seam = np.abs(texture_points(layout, shifted)[..., 0] - 50.0) < 3.0
     assert (covered & seam).sum() > 0.9 * (layout.inside & seam).sum()
+
+
+def test_corners_on_a_scan_seam_vertex_take_their_triangles_side(monkeypatch):
+    vertices, faces, uv = grid_mesh()
+    layout = uv_layout(uv, faces, faces, 256)
+    scan_uv, scan_uv_faces = split_uv(vertices, faces, uv)
+    scan_image = rendered_texture(uv_layout(scan_uv, scan_uv_faces, faces, 512), vertices)
+
+    def no_texel_search(*args):
+        raise AssertionError("triangles on a plain seam need no per-texel search")
+
+    monkeypatch.setattr(texture_warp, "_locate_texels", no_texel_search)
+    located = locate_on_surface(vertices, vertices, faces)  # every corner on a scan vertex
+    texel_uv, covered = scan_texture_coordinates(layout, vertices, located, scan_uv,
+                                                 scan_uv_faces)
+    warped = warp_texture(texel_uv, covered, scan_image)
+    expected = pattern(np.nan_to_num(texture_points(layout, vertices)))
+    assert covered.sum() == layout.inside.sum()
+    assert peak_signal_noise_ratio(expected[covered], warped[covered], data_range=1.0) > 40.0
 
 
 def test_triangles_without_correspondence_are_not_covered():
