@@ -104,7 +104,7 @@ class Triangles:
         a, ab, ac = self.a[which], self.ab[which], self.ac[which]
         v, w = _closest_parameters(points - a, ab, ac, self.gram[which])
         result = a + ab * v[:, None] + ac * w[:, None]
-        degenerate = self.flat[which] | ~np.isfinite(result).all(axis=1)
+        degenerate = self.flat[which] | ~(np.isfinite(v) & np.isfinite(w))
         if degenerate.any():
             a, ab, ac = a[degenerate], ab[degenerate], ac[degenerate]
             result[degenerate] = _closest_on_degenerate(points[degenerate], a, a + ab, a + ac)

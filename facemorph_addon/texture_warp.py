@@ -185,8 +185,9 @@ class SurfaceIndex:
         distance = np.empty(len(pair_point))
         for first in range(0, len(pair_point), chunk_size):
             part = slice(first, first + chunk_size)
-            on_triangle = self.frames.closest(points[pair_point[part]], pair_triangle[part])
-            distance[part] = np.linalg.norm(on_triangle - points[pair_point[part]], axis=1)
+            offset = self.frames.closest(points[pair_point[part]], pair_triangle[part]) \
+                - points[pair_point[part]]
+            distance[part] = np.sqrt(np.einsum("pd,pd->p", offset, offset))
         best = np.full(len(points), np.inf)
         triangle = np.full(len(points), -1, dtype=np.int64)
         if len(pair_point):
