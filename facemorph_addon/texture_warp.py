@@ -450,7 +450,9 @@ def scan_texture_coordinates(layout, points, located, scan_uv, scan_uv_faces,
         A corner lying exactly on a scan vertex with several texture
         coordinates keeps the one it was given only when it matches the
         prediction from another corner within this fraction of the predicted
-        length; otherwise the triangle's texels are located on their own.
+        length; otherwise, on a plain seam, it takes the vertex's coordinate
+        nearest to that prediction, and the triangle's texels are located on
+        their own if it still does not match.
     max_distance : float
         Texels located on their own farther than this from the scan (scan
         units) stay uncovered.
