@@ -117,12 +117,12 @@ def interpolate(raster, values, triangles=None, fill=np.nan):
     """
     values = np.asarray(values, dtype=np.float64)
     corners = values if triangles is None else values[np.asarray(triangles)]
-    covered = raster.covered
-    weights = raster.barycentric[covered]
-    seen = corners[raster.triangle[covered]]
-    image = np.full(raster.shape + corners.shape[2:], fill, dtype=np.float64)
+    covered = np.flatnonzero(raster.covered)  # flat indices: much faster than the mask here
+    weights = np.take(raster.barycentric.reshape(-1, 3), covered, axis=0)
+    seen = corners[np.take(raster.triangle, covered)]
+    image = np.full((raster.triangle.size,) + corners.shape[2:], fill, dtype=np.float64)
     image[covered] = np.einsum("pc,pc...->p...", weights, seen)
-    return image
+    return image.reshape(raster.shape + corners.shape[2:])
 
 
 def perspective_barycentric(raster, corner_depth):

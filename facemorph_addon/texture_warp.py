@@ -681,9 +681,11 @@ def warp_texture(texel_uv, covered, image):
         Bilinear samples of the image; NaN outside ``covered``.
     """
     covered = np.asarray(covered, dtype=bool)
-    warped = np.full(covered.shape + (3,), np.nan)
-    warped[covered] = sample_texture(as_float_image(image), np.asarray(texel_uv)[covered])
-    return warped
+    index = np.flatnonzero(covered)  # flat indices: much faster than the mask here
+    warped = np.full((covered.size, 3), np.nan)
+    warped[index] = sample_texture(as_float_image(image),
+                                   np.take(np.reshape(texel_uv, (-1, 2)), index, axis=0))
+    return warped.reshape(covered.shape + (3,))
 
 
 def vertex_colors_on_surface(located, scan_colors, scan_faces):
