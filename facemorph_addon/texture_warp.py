@@ -628,8 +628,9 @@ def _locate_texels(raster, texels, points, triangles, surface, scan_uv, scan_uv_
     of each texel on the registered surface is located with
     :func:`closest_points`.
     """
-    owner = triangles[raster.triangle[texels]]
-    weights = raster.barycentric[texels]
+    index = np.flatnonzero(texels)
+    owner = triangles[np.take(raster.triangle, index)]
+    weights = np.take(raster.barycentric.reshape(-1, 3), index, axis=0)
     texel_points = np.einsum("mc,mcd->md", weights, points[owner])
     texel_normals = None
     if normals is not None:
