@@ -23,13 +23,17 @@ Images are (H, W) or (H, W, C) float arrays in any unit; masks are (H, W) bool.
 """
 
 import numpy as np
-from skimage.measure import block_reduce
 
 DEFAULT_SWEEPS = 12
 """Jacobi sweeps of the Laplace equation per pyramid level."""
 
 DENSE_FRACTION = 0.2
-"""Above this fraction of free texels a level is relaxed with whole-image operations."""
+"""Above this fraction of free (or unknown) texels a level is relaxed (or upsampled) with
+whole-image operations; below it only those texels are computed."""
+
+PYRAMID_DTYPE = np.float32
+"""Precision of the pyramid and the sweeps; their rounding (about 1e-7 of the residual) is far
+below a 16-bit colour step, and single precision halves the memory traffic."""
 
 
 def push_pull(image, known, approximation=None, sweeps=DEFAULT_SWEEPS):
@@ -63,10 +67,20 @@ def push_pull(image, known, approximation=None, sweeps=DEFAULT_SWEEPS):
     if base.shape != image.shape:
         raise ValueError(f"approximation must have shape {image.shape}, got {base.shape}")
     channels = image.reshape(image.shape[:2] + (-1,))
-    residual = np.where(known[..., None], channels - base.reshape(channels.shape), 0.0)
-    filled = base + _fill(residual, known, sweeps).reshape(image.shape)
-    filled[known] = image[known]
-    return filled
+    given = _per_channel(known, channels.shape[2])
+    residual = np.subtract(channels, base.reshape(channels.shape), where=given,
+                           out=np.zeros(channels.shape, dtype=PYRAMID_DTYPE))
+    filled = base.reshape(channels.shape) + _fill(residual, known, sweeps)
+    np.copyto(filled, channels, where=given)
+    return filled.reshape(image.shape)
+
+
+def _per_channel(mask, channels):
+    """A texel mask (H, W) repeated over ``channels``: (H, W, C).
+
+    Ufunc ``where`` and ``copyto`` take several times longer with a broadcast mask.
+    """
+    return np.repeat(mask[..., None], channels, axis=2)
 
 
 def _fill(values, known, sweeps):
@@ -78,25 +92,65 @@ def _fill(values, known, sweeps):
     filled = np.where(coarse_known[..., None], coarse_values,
                       coarse_values[coarse_known].mean(axis=0))
     for level_values, level_known, level_fixed in reversed(levels[:-1]):
-        guess = _upsample(filled, level_known.shape)
-        filled = np.where(level_known[..., None], level_values, guess)
-        filled = _relax(filled, level_fixed, sweeps)
+        filled = _relax(_pull(filled, level_values, level_known), level_fixed, sweeps)
     return filled
 
 
+def _pull(coarse, values, known):
+    """A level (H, W, C): ``values`` at ``known`` texels, the upsampled ``coarse`` elsewhere."""
+    unknown = ~known
+    if unknown.mean() > DENSE_FRACTION:
+        pulled = _upsample(coarse, known.shape)
+        np.copyto(pulled, values, where=_per_channel(known, values.shape[2]))
+        return pulled
+    rows, columns = np.nonzero(unknown)
+    (row, next_row), (column, next_column) = (_coarse_neighbours(rows, coarse.shape[0]),
+                                              _coarse_neighbours(columns, coarse.shape[1]))
+    near = 0.75 * coarse[row, column] + 0.25 * coarse[next_row, column]
+    far = 0.75 * coarse[row, next_column] + 0.25 * coarse[next_row, next_column]
+    pulled = values.copy()
+    pulled[rows, columns] = 0.75 * near + 0.25 * far
+    return pulled
+
+
+def _coarse_neighbours(index, count):
+    """The coarse texel over fine texels ``index`` along an axis, and the next nearest one.
+
+    The sparse form of :func:`_double`: fine texel ``2k`` is 3/4 of coarse
+    ``k`` and 1/4 of ``k - 1``, ``2k + 1`` 3/4 of ``k`` and 1/4 of ``k + 1``
+    (clamped to ``[0, count)``).
+    """
+    half = index // 2
+    return half, np.clip(np.where(index % 2 == 1, half + 1, half - 1), 0, count - 1)
+
+
 def _push(values, known):
-    """Pyramid ``[(values, known, fixed), ...]`` from full size down to 1 x 1 (or 1 x n)."""
+    """Pyramid ``[(values, known, fixed), ...]`` from full size down to 1 x 1 (or 1 x n).
+
+    ``values`` (H, W, C) are zero at unknown texels, on every level, so block
+    sums of ``values`` are sums of the known ones.
+    """
     levels = [(values, known, known)]
     while max(known.shape) > 1:
-        weight = known.astype(np.float64)
-        count = block_reduce(weight, (2, 2), np.sum)
-        total = block_reduce(values * weight[..., None], (2, 2, 1), np.sum)
+        count = _block_sums(known.astype(np.uint8))
+        total = _block_sums(values)
         coarse_known = count > 0
         coarse = np.divide(total, count[..., None], out=np.zeros_like(total),
                            where=coarse_known[..., None])
         levels.append((coarse, coarse_known, count == 4))
         values, known = coarse, coarse_known
     return levels
+
+
+def _block_sums(values):
+    """Sums (ceil(H / 2), ceil(W / 2), ...) of the 2 x 2 blocks of ``values`` (H, W, ...).
+
+    Past odd sizes the blocks are padded with zeros.
+    """
+    height, width = values.shape[:2]
+    if height % 2 or width % 2:
+        values = np.pad(values, ((0, height % 2), (0, width % 2)) + ((0, 0),) * (values.ndim - 2))
+    return values[0::2, 0::2] + values[1::2, 0::2] + values[0::2, 1::2] + values[1::2, 1::2]
 
 
 def _upsample(values, shape):
@@ -131,12 +185,7 @@ def _relax(values, fixed, sweeps):
     if not free.any():
         return values
     if free.mean() > DENSE_FRACTION:
-        for _ in range(sweeps):
-            padded = np.pad(values, ((1, 1), (1, 1), (0, 0)), mode="edge")
-            mean = 0.25 * (padded[:-2, 1:-1] + padded[2:, 1:-1] + padded[1:-1, :-2]
-                           + padded[1:-1, 2:])
-            values = np.where(free[..., None], mean, values)
-        return values
+        return _relax_dense(values, free, sweeps)
     height, width = fixed.shape
     row, column = np.divmod(np.flatnonzero(free), width)
     neighbours = [np.maximum(row - 1, 0) * width + column,
@@ -149,3 +198,24 @@ def _relax(values, fixed, sweeps):
         flat[index] = 0.25 * (flat[neighbours[0]] + flat[neighbours[1]] + flat[neighbours[2]]
                               + flat[neighbours[3]])
     return flat.reshape(values.shape)
+
+
+def _relax_dense(values, free, sweeps):
+    """:func:`_relax` on whole images (H, W, C): a padded copy is updated in place.
+
+    The one-texel border of the copy repeats the edge texels (refreshed
+    after every sweep), so shifted views of it are the four neighbours.
+    """
+    padded = np.pad(values, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    inner = padded[1:-1, 1:-1]
+    mean = np.empty_like(values)
+    update = _per_channel(free, values.shape[2])
+    for _ in range(sweeps):
+        np.add(padded[:-2, 1:-1], padded[2:, 1:-1], out=mean)
+        mean += padded[1:-1, :-2]
+        mean += padded[1:-1, 2:]
+        mean *= 0.25
+        np.copyto(inner, mean, where=update)
+        padded[0], padded[-1] = padded[1], padded[-2]
+        padded[:, 0], padded[:, -1] = padded[:, 1], padded[:, -2]
+    return inner.copy()

@@ -26,10 +26,12 @@ side, and a reference triangle straddling the seam has corners on both. Such
 triangles are recognised because their scan uv edges are much longer than
 the affine uv map of the scan triangle under a corner predicts, or because a
 corner sits exactly on a scan vertex with several coordinates and the one it
-got disagrees with its neighbours' prediction; each of
-their texels is then located on the scan on its own (closest point of the
-texel's 3D point on the registered surface), which puts it on the right side
-of the seam.
+got disagrees with its neighbours' prediction. Such a corner first takes,
+among its scan vertex's coordinates, the one nearest to the prediction from
+a corner that is not on a seam vertex, and the triangle is checked again;
+each texel of the triangles that still fail is then located on the scan on
+its own (closest point of the texel's 3D point on the registered surface),
+which puts it on the right side of the seam.
 
 Lengths are in the scan's units; colours in the image's, as floats (uint8
 and uint16 images are scaled to [0, 1]).
@@ -38,13 +40,13 @@ and uint16 images are scaled to [0, 1]).
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, sparse
 from scipy.spatial import cKDTree
 from skimage.util import img_as_float
 
-from .mesh import check_faces, check_vertices, face_normals, triangulate
+from .mesh import check_faces, check_vertices, triangulate
 from .raster import interpolate, rasterize
-from .surface_distance import closest_point_on_triangles
+from .surface_distance import Triangles
 
 DEFAULT_TEXTURE_SIZE = 1024
 """Side of the registered texture, texels (the thesis tool's ``--tsize``)."""
@@ -106,16 +108,112 @@ class SurfacePoints:
         for points not located.
     distance : ndarray, shape (m,)
         Distance to the surface, mesh units; ``inf`` for points not located.
+    surface : SurfaceIndex
+        The mesh they were located on, ready for more queries.
     """
 
     triangle: np.ndarray
     barycentric: np.ndarray
     distance: np.ndarray
+    surface: "SurfaceIndex"
 
     @property
     def located(self):
         """Points (m,) that have a closest point."""
         return self.triangle >= 0
+
+
+@dataclass(frozen=True)
+class SurfaceIndex:
+    """A triangle mesh prepared for :func:`closest_points`: built once, queried many times.
+
+    Attributes
+    ----------
+    vertices : ndarray, shape (n, 3), float64
+    triangles : ndarray, shape (t, 3), int64
+    frames : Triangles
+        Per-triangle quantities of the closest-point computation.
+    facing : ndarray, shape (t, 3)
+        Unit triangle normals.
+    used : ndarray, shape (u,), int64
+        The vertices used by a triangle.
+    tree : scipy.spatial.cKDTree
+        Of ``vertices[used]``.
+    start : ndarray, shape (n + 1,)
+    corners : ndarray, shape (3 t,)
+        Vertex -> corner incidence: the corners (flat indices into
+        ``triangles``) of vertex ``i`` are ``corners[start[i]:start[i + 1]]``,
+        in increasing order.
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    frames: Triangles
+    facing: np.ndarray
+    used: np.ndarray
+    tree: cKDTree
+    start: np.ndarray
+    corners: np.ndarray
+
+    @classmethod
+    def of_mesh(cls, vertices, faces):
+        """From mesh vertices (n, 3) and faces (f, 3) or (f, 4), checked and triangulated."""
+        vertices = check_vertices(vertices, "scan")
+        return cls.of_triangles(vertices, triangulate(check_faces(faces, len(vertices), "scan")))
+
+    @classmethod
+    def of_triangles(cls, vertices, triangles):
+        """From mesh vertices (n, 3) and triangles (t, 3)."""
+        vertices = np.asarray(vertices, dtype=np.float64)
+        triangles = np.asarray(triangles, dtype=np.int64)
+        frames = Triangles.of_mesh(vertices, triangles)
+        length = np.linalg.norm(frames.normal, axis=1, keepdims=True)
+        start, corners = _vertex_corners(triangles, len(vertices))
+        used = np.flatnonzero(np.diff(start))
+        return cls(vertices, triangles, frames, frames.normal / np.maximum(length, 1e-300), used,
+                   cKDTree(vertices[used]), start, corners)
+
+    def closest_points(self, points, neighbours=NEAREST_VERTICES, max_distance=np.inf,
+                       normals=None, normal_cos=0.0, chunk_size=1 << 20):
+        """:func:`closest_points` of ``points`` on this mesh."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        pair_point, pair_triangle = self._near_triangles(points, neighbours)
+        if normals is not None:
+            keep = np.einsum("pd,pd->p", self.facing[pair_triangle],
+                             normals[pair_point]) >= normal_cos
+            pair_point, pair_triangle = pair_point[keep], pair_triangle[keep]
+        distance = np.empty(len(pair_point))
+        for first in range(0, len(pair_point), chunk_size):
+            part = slice(first, first + chunk_size)
+            offset = self.frames.closest(points[pair_point[part]], pair_triangle[part]) \
+                - points[pair_point[part]]
+            distance[part] = np.sqrt(np.einsum("pd,pd->p", offset, offset))
+        best = np.full(len(points), np.inf)
+        triangle = np.full(len(points), -1, dtype=np.int64)
+        if len(pair_point):
+            first_pair = np.flatnonzero(np.diff(pair_point, prepend=-1))
+            best[pair_point[first_pair]] = np.minimum.reduceat(distance, first_pair)
+            winner = distance <= best[pair_point]
+            triangle[pair_point[winner]] = pair_triangle[winner]
+        far = best > max_distance
+        triangle[far], best[far] = -1, np.inf
+        hit = triangle >= 0
+        barycentric = np.full((len(points), 3), np.nan)
+        barycentric[hit] = triangle_barycentric(self.frames.closest(points[hit], triangle[hit]),
+                                                self.vertices[self.triangles[triangle[hit]]])
+        return triangle, barycentric, best
+
+    def _near_triangles(self, points, neighbours):
+        """Candidate ``(point, triangle)`` pairs of :func:`closest_points`, sorted by point.
+
+        The triangles of each point's ``neighbours`` nearest vertices (among
+        those used by a triangle), each pair once; two int64 arrays (p,).
+        """
+        _, nearest = self.tree.query(points, k=min(neighbours, len(self.used)))
+        nearest = self.used[nearest.reshape(len(points), -1)]
+        row, corner = _gather(self.start, self.corners, nearest.ravel())
+        pairs = np.unique(row // nearest.shape[1] * len(self.triangles) + corner // 3)
+        return np.divmod(pairs, len(self.triangles))
 
 
 def uv_to_pixel(uv, shape):
@@ -145,8 +243,11 @@ def texel_uv_grid(shape):
 
 
 def as_float_image(image):
-    """An image as float64 (H, W, 3): integers scaled to [0, 1], grey repeated, alpha dropped."""
-    image = img_as_float(np.asarray(image)).astype(np.float64)
+    """An image as float64 (H, W, 3): integers scaled to [0, 1], grey repeated, alpha dropped.
+
+    A float64 RGB image is returned as is, not copied.
+    """
+    image = img_as_float(np.asarray(image)).astype(np.float64, copy=False)
     if image.ndim == 2:
         image = image[..., None]
     if image.ndim != 3 or image.shape[2] not in (1, 2, 3, 4):
@@ -157,20 +258,25 @@ def as_float_image(image):
 def sample_texture(image, uv):
     """Bilinear samples of ``image`` (H, W, C) at texture coordinates ``uv`` (..., 2).
 
+    The image is read in single precision (colours need no more: its
+    rounding is about 1e-7 of their range, and it halves the memory read).
+
     Returns
     -------
-    ndarray, shape uv.shape[:-1] + (C,)
+    ndarray, shape uv.shape[:-1] + (C,), float64
         NaN where ``uv`` is not finite; positions past the border are clamped.
     """
-    image = np.asarray(image, dtype=np.float64)
+    image = np.asarray(image, dtype=np.float32)
     uv = np.asarray(uv, dtype=np.float64)
     xy = uv_to_pixel(uv.reshape(-1, 2), image.shape)
     finite = np.isfinite(xy).all(axis=1)
-    coordinates = np.stack([xy[finite, 1] - 0.5, xy[finite, 0] - 0.5])
+    coordinates = (xy if finite.all() else xy[finite])[:, ::-1].T - 0.5
+    samples = np.empty((image.shape[2], coordinates.shape[1]))
+    for channel, output in enumerate(samples):
+        ndimage.map_coordinates(image[..., channel], coordinates, output=output, order=1,
+                                mode="nearest")
     values = np.full((len(xy), image.shape[2]), np.nan)
-    for channel in range(image.shape[2]):
-        values[finite, channel] = ndimage.map_coordinates(image[..., channel], coordinates,
-                                                          order=1, mode="nearest")
+    values[finite] = samples.T
     return values.reshape(uv.shape[:-1] + (image.shape[2],))
 
 
@@ -231,8 +337,7 @@ def locate_on_surface(points, vertices, faces, valid=None, max_distance=np.inf, 
     SurfacePoints
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    vertices = check_vertices(vertices, "scan")
-    triangles = triangulate(check_faces(faces, len(vertices), "scan"))
+    surface = SurfaceIndex.of_mesh(vertices, faces)
     valid = np.ones(len(points), dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
     valid = valid & np.isfinite(points).all(axis=1)
     triangle = np.full(len(points), -1, dtype=np.int64)
@@ -240,11 +345,11 @@ def locate_on_surface(points, vertices, faces, valid=None, max_distance=np.inf, 
     distance = np.full(len(points), np.inf)
     if valid.any():
         facing = None if normals is None else np.asarray(normals, dtype=np.float64)[valid]
-        found = closest_points(points[valid], vertices, triangles, max_distance=max_distance,
-                               normals=facing, normal_cos=normal_cos)
+        found = surface.closest_points(points[valid], max_distance=max_distance, normals=facing,
+                                       normal_cos=normal_cos)
         index = np.flatnonzero(valid)
         triangle[index], barycentric[index], distance[index] = found
-    return SurfacePoints(triangle, barycentric, distance)
+    return SurfacePoints(triangle, barycentric, distance, surface)
 
 
 def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
@@ -283,39 +388,8 @@ def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
     distance : ndarray, shape (m,)
         ``inf`` for points not located.
     """
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    used = np.unique(triangles)
-    _, nearest = cKDTree(vertices[used]).query(points, k=min(neighbours, len(used)))
-    nearest = used[nearest.reshape(len(points), -1)]
-    start, incident = _vertex_triangles(triangles, len(vertices))
-    row, pair_triangle = _gather(start, incident, nearest.ravel())
-    pairs = np.unique(row // nearest.shape[1] * len(triangles) + pair_triangle)
-    pair_point, pair_triangle = np.divmod(pairs, len(triangles))
-    if normals is not None:
-        facing = face_normals(vertices, triangles)
-        facing /= np.maximum(np.linalg.norm(facing, axis=1, keepdims=True), 1e-300)
-        keep = np.einsum("pd,pd->p", facing[pair_triangle], normals[pair_point]) >= normal_cos
-        pair_point, pair_triangle = pair_point[keep], pair_triangle[keep]
-    best = np.full(len(points), np.inf)
-    triangle = np.full(len(points), -1, dtype=np.int64)
-    closest = np.full((len(points), 3), np.nan)
-    for first in range(0, len(pair_point), chunk_size):
-        point = pair_point[first:first + chunk_size]
-        candidate = pair_triangle[first:first + chunk_size]
-        corners = vertices[triangles[candidate]]
-        on_triangle = closest_point_on_triangles(points[point], corners[:, 0], corners[:, 1],
-                                                 corners[:, 2])
-        distance = np.linalg.norm(on_triangle - points[point], axis=1)
-        np.minimum.at(best, point, distance)
-        winner = distance <= best[point]
-        triangle[point[winner]] = candidate[winner]
-        closest[point[winner]] = on_triangle[winner]
-    far = best > max_distance
-    triangle[far], best[far] = -1, np.inf
-    hit = triangle >= 0
-    barycentric = np.full((len(points), 3), np.nan)
-    barycentric[hit] = triangle_barycentric(closest[hit], vertices[triangles[triangle[hit]]])
-    return triangle, barycentric, best
+    return SurfaceIndex.of_triangles(vertices, triangles).closest_points(
+        points, neighbours, max_distance, normals, normal_cos, chunk_size)
 
 
 def triangle_barycentric(points, corners):
@@ -349,9 +423,9 @@ def _pseudo_inverse(edges):
     return pseudo
 
 
-def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces, scan_uv,
-                             scan_uv_faces, stretch=SEAM_STRETCH, agreement=SEAM_AGREEMENT,
-                             max_distance=np.inf, normals=None, normal_cos=0.0):
+def scan_texture_coordinates(layout, points, located, scan_uv, scan_uv_faces,
+                             stretch=SEAM_STRETCH, agreement=SEAM_AGREEMENT, max_distance=np.inf,
+                             normals=None, normal_cos=0.0):
     """Scan texture coordinate of every reference texel whose triangle lies on the scan.
 
     Parameters
@@ -363,10 +437,8 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
     located : SurfacePoints
         ``points`` located on the scan (:func:`locate_on_surface`); the
         triangles whose three corners are located are covered.
-    scan_vertices : array_like, shape (s, 3)
-    scan_faces : array_like, shape (g, 3) or (g, 4)
     scan_uv : array_like, shape (q, 2)
-    scan_uv_faces : array_like, shape like ``scan_faces``
+    scan_uv_faces : array_like, shape like the scan faces
         Indices into ``scan_uv`` per corner.
     stretch : float
         A triangle is interpolated from its corners unless one of its scan uv
@@ -378,7 +450,9 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
         A corner lying exactly on a scan vertex with several texture
         coordinates keeps the one it was given only when it matches the
         prediction from another corner within this fraction of the predicted
-        length; otherwise the triangle's texels are located on their own.
+        length; otherwise, on a plain seam, it takes the vertex's coordinate
+        nearest to that prediction, and the triangle's texels are located on
+        their own if it still does not match.
     max_distance : float
         Texels located on their own farther than this from the scan (scan
         units) stay uncovered.
@@ -394,26 +468,34 @@ def scan_texture_coordinates(layout, points, located, scan_vertices, scan_faces,
         Coordinates in the scan image, NaN outside ``covered``.
     covered : ndarray, shape (H, W), bool
     """
-    scan_vertices = check_vertices(scan_vertices, "scan")
-    scan_triangles = triangulate(check_faces(scan_faces, len(scan_vertices), "scan"))
+    surface = located.surface
+    scan_vertices, scan_triangles = surface.vertices, surface.triangles
     scan_uv = np.asarray(scan_uv, dtype=np.float64)
     scan_uv_triangles = triangulate(check_faces(scan_uv_faces, len(scan_uv), "scan uv_faces"))
     points = np.asarray(points, dtype=np.float64)
     vertex_uv = _surface_uv(located.triangle, located.barycentric, scan_uv, scan_uv_triangles)
     triangles = layout.triangles
     whole = located.located[triangles].all(axis=1)
-    on_seam = _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles)
-    smooth = whole & _consistent(points[triangles], vertex_uv[triangles],
-                                 located.triangle[triangles], on_seam[triangles], scan_vertices,
-                                 scan_triangles, scan_uv, scan_uv_triangles, stretch, agreement)
+    options = _vertex_options(located, scan_uv, scan_uv_triangles)
+    seam_corner = _on_seam_vertex(options, len(points))[triangles]
+    jacobian = _uv_jacobians(np.maximum(located.triangle, 0), scan_vertices, scan_triangles,
+                             scan_uv, scan_uv_triangles)[triangles]
+    corner_points, corner_uv = points[triangles], vertex_uv[triangles]
+    smooth = whole & _consistent(corner_points, corner_uv, jacobian, seam_corner, stretch,
+                                 agreement)
+    retry = np.flatnonzero(whole & ~smooth & seam_corner.any(axis=1) & ~seam_corner.all(axis=1))
+    corner_uv[retry] = _seam_sides(corner_points[retry], corner_uv[retry], jacobian[retry],
+                                   seam_corner[retry], triangles[retry], options)
+    smooth[retry] = _consistent(corner_points[retry], corner_uv[retry], jacobian[retry],
+                                seam_corner[retry], stretch, agreement)
     raster = layout.raster
     texel_triangle = np.maximum(raster.triangle, 0)
-    texel_uv = interpolate(raster, np.where(smooth[:, None, None], vertex_uv[triangles], np.nan))
+    texel_uv = interpolate(raster, np.where(smooth[:, None, None], corner_uv, np.nan))
     covered = raster.covered & smooth[texel_triangle]
     seam = raster.covered & whole[texel_triangle] & ~smooth[texel_triangle]
     if seam.any():
-        seam_uv = _locate_texels(raster, seam, points, triangles, scan_vertices, scan_triangles,
-                                 scan_uv, scan_uv_triangles, max_distance, normals, normal_cos)
+        seam_uv = _locate_texels(raster, seam, points, triangles, surface, scan_uv,
+                                 scan_uv_triangles, max_distance, normals, normal_cos)
         texel_uv[seam] = seam_uv
         covered[seam] = np.isfinite(seam_uv).all(axis=1)
     texel_uv[~covered] = np.nan
@@ -428,32 +510,78 @@ def _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles):
     return uv
 
 
-def _on_seam_vertex(located, scan_triangles, scan_uv, scan_uv_triangles, tolerance=1e-9):
-    """Located points (m,) lying on a scan vertex that has several texture coordinates.
+def _vertex_options(located, scan_uv, scan_uv_triangles, tolerance=1e-9):
+    """The scan coordinates of the scan vertex under each located point that lies on one.
+
+    Returns
+    -------
+    start : ndarray, shape (m + 1,)
+    options : ndarray, shape (k, 2)
+        Point ``i``'s options are ``options[start[i]:start[i + 1]]``, one per
+        corner of its scan vertex (none for points not on a vertex).
+    """
+    surface = located.surface
+    hit = np.flatnonzero(located.located)
+    corner = np.argmax(located.barycentric[hit], axis=1)
+    at_vertex = located.barycentric[hit, corner] >= 1.0 - tolerance
+    point, own = hit[at_vertex], located.triangle[hit[at_vertex]] * 3 + corner[at_vertex]
+    row, other = _gather(surface.start, surface.corners, surface.triangles.ravel()[own])
+    start = np.searchsorted(point[row], np.arange(len(located.triangle) + 1))
+    return start, scan_uv[scan_uv_triangles.ravel()[other]]
+
+
+def _on_seam_vertex(options, n_points):
+    """Points (m,) lying on a scan vertex that has several texture coordinates.
 
     Such a point (a reference vertex on a seam vertex or a pole of the scan)
     has one texture coordinate per side, and the one its closest triangle
     gave it may belong to another side than its reference triangles.
+    ``options`` are those of :func:`_vertex_options`.
     """
-    corner_uv = scan_uv[scan_uv_triangles].reshape(-1, 2)
-    corner_vertex = scan_triangles.ravel()
-    n_vertices = int(corner_vertex.max()) + 1
-    low = np.full((n_vertices, 2), np.inf)
-    high = np.full((n_vertices, 2), -np.inf)
-    np.minimum.at(low, corner_vertex, corner_uv)
-    np.maximum.at(high, corner_vertex, corner_uv)
-    seam_vertex = (high > low).any(axis=1)
-    hit = np.flatnonzero(located.located)
-    corner = np.argmax(located.barycentric[hit], axis=1)
-    at_vertex = located.barycentric[hit, corner] >= 1.0 - tolerance
-    result = np.zeros(len(located.triangle), dtype=bool)
-    result[hit] = at_vertex & seam_vertex[scan_triangles[located.triangle[hit], corner]]
+    start, uv = options
+    count = np.diff(start)
+    first = np.repeat(start[:-1], count)
+    point = np.repeat(np.arange(n_points), count)
+    result = np.zeros(n_points, dtype=bool)
+    result[point[(uv != uv[first]).any(axis=1)]] = True
     return result
 
 
-def _consistent(corner_points, corner_uv, corner_triangle, seam_corner, scan_vertices,
-                scan_triangles, scan_uv, scan_uv_triangles, stretch, agreement):
+def _seam_sides(corner_points, corner_uv, corner_jacobian, seam_corner, corner_vertex, options):
+    """Corner coordinates (r, 3, 2) with the seam corners' put on the triangles' side.
+
+    Each seam corner on a plain seam (a scan vertex with two coordinates,
+    not a pole or a junction, whose map is degenerate) takes the option of
+    its scan vertex (:func:`_vertex_options`) nearest to the prediction from
+    the triangle's first corner not on a seam; the arrays are those of
+    :func:`_consistent` for triangles with such a corner, ``corner_vertex``
+    (r, 3) the points at their corners.
+    """
+    start, uv = options
+    triangle, corner = np.nonzero(seam_corner)
+    base = np.argmax(~seam_corner, axis=1)[triangle]
+    predicted = corner_uv[triangle, base] + np.einsum(
+        "kij,kj->ki", corner_jacobian[triangle, base],
+        corner_points[triangle, corner] - corner_points[triangle, base])
+    row, option = _gather(start, np.arange(len(uv)), corner_vertex[triangle, corner])
+    distinct = np.unique(np.column_stack([row, uv[option]]), axis=0)[:, 0].astype(np.int64)
+    plain = np.bincount(distinct, minlength=len(triangle)) == 2
+    miss = np.where(plain[row], np.linalg.norm(uv[option] - predicted[row], axis=1), np.inf)
+    order = np.lexsort((miss, row))
+    nearest = order[np.flatnonzero(np.diff(row[order], prepend=-1))]
+    nearest = nearest[plain[row[nearest]]]
+    result = corner_uv.copy()
+    result[triangle[row[nearest]], corner[row[nearest]]] = uv[option[nearest]]
+    return result
+
+
+def _consistent(corner_points, corner_uv, corner_jacobian, seam_corner, stretch, agreement):
     """Triangles (t,) whose corner coordinates can be interpolated.
+
+    ``corner_points`` (t, 3, 3) and ``corner_uv`` (t, 3, 2) are the corners'
+    registered positions and scan coordinates, ``corner_jacobian`` (t, 3, 2, 3)
+    the affine uv maps of the scan triangles under them, ``seam_corner``
+    (t, 3) the corners on a scan vertex with several coordinates.
 
     For each corner in turn, the triangle's 3D edges from that corner are
     mapped through the affine uv map of the scan triangle under it. The uv
@@ -470,10 +598,8 @@ def _consistent(corner_points, corner_uv, corner_triangle, seam_corner, scan_ver
     lengths_agree = np.ones(len(corner_points), dtype=bool)
     vouched = np.zeros(len(corner_points), dtype=bool)
     for corner in range(3):
-        jacobian = _uv_jacobians(np.maximum(corner_triangle[:, corner], 0), scan_vertices,
-                                 scan_triangles, scan_uv, scan_uv_triangles)
         offsets = np.delete(corner_points, corner, axis=1) - corner_points[:, corner:corner + 1]
-        predicted = np.einsum("tij,tcj->tci", jacobian, offsets)
+        predicted = np.einsum("tij,tcj->tci", corner_jacobian[:, corner], offsets)
         actual = np.delete(corner_uv, corner, axis=1) - corner_uv[:, corner:corner + 1]
         scale = np.linalg.norm(predicted, axis=2).max(axis=1)
         with np.errstate(invalid="ignore"):
@@ -494,36 +620,43 @@ def _uv_jacobians(which, scan_vertices, scan_triangles, scan_uv, scan_uv_triangl
     return np.einsum("tij,tjk->tik", uv_edges, _pseudo_inverse(edges))
 
 
-def _locate_texels(raster, texels, points, triangles, scan_vertices, scan_triangles, scan_uv,
-                   scan_uv_triangles, max_distance, normals, normal_cos):
+def _locate_texels(raster, texels, points, triangles, surface, scan_uv, scan_uv_triangles,
+                   max_distance, normals, normal_cos):
     """Scan coordinates (m, 2) of the ``texels`` mask, each located on the scan on its own.
 
     The 3D point (and, with ``normals``, the normalised interpolated normal)
     of each texel on the registered surface is located with
     :func:`closest_points`.
     """
-    owner = triangles[raster.triangle[texels]]
-    weights = raster.barycentric[texels]
+    index = np.flatnonzero(texels)
+    owner = triangles[np.take(raster.triangle, index)]
+    weights = np.take(raster.barycentric.reshape(-1, 3), index, axis=0)
     texel_points = np.einsum("mc,mcd->md", weights, points[owner])
     texel_normals = None
     if normals is not None:
         texel_normals = np.einsum("mc,mcd->md", weights, np.asarray(normals)[owner])
         texel_normals /= np.maximum(np.linalg.norm(texel_normals, axis=1, keepdims=True), 1e-300)
-    triangle, barycentric, _ = closest_points(texel_points, scan_vertices, scan_triangles,
-                                              max_distance=max_distance, normals=texel_normals,
-                                              normal_cos=normal_cos)
+    triangle, barycentric, _ = surface.closest_points(texel_points, max_distance=max_distance,
+                                                      normals=texel_normals,
+                                                      normal_cos=normal_cos)
     return _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles)
 
 
-def _vertex_triangles(triangles, n_vertices):
-    """Vertex -> triangle incidence as CSR ``(start (n + 1,), triangle indices)``."""
-    order = np.argsort(triangles.ravel(), kind="stable")
-    start = np.searchsorted(triangles.ravel()[order], np.arange(n_vertices + 1))
-    return start, order // 3
+def _vertex_corners(triangles, n_vertices):
+    """Vertex -> corner incidence as CSR ``(start (n + 1,), flat corner indices (3 t,))``.
+
+    Each vertex's corners are in increasing order; the conversion to scipy's
+    compressed rows is a linear-time bucket sort.
+    """
+    corners = triangles.ravel()
+    incidence = sparse.csr_matrix((np.ones(len(corners), dtype=np.int8),
+                                   (corners, np.arange(len(corners)))),
+                                  shape=(n_vertices, len(corners)))
+    return incidence.indptr, incidence.indices
 
 
 def _gather(start, incident, vertices):
-    """``(row, triangle)``: the triangles of each of ``vertices``, ``row`` indexing ``vertices``."""
+    """``(row, item)``: the CSR items of each of ``vertices``, ``row`` indexing ``vertices``."""
     count = start[vertices + 1] - start[vertices]
     row = np.repeat(np.arange(len(vertices)), count)
     offset = np.arange(len(row)) - np.repeat(np.cumsum(count) - count, count)
@@ -549,7 +682,11 @@ def warp_texture(texel_uv, covered, image):
         Bilinear samples of the image; NaN outside ``covered``.
     """
     covered = np.asarray(covered, dtype=bool)
-    return sample_texture(as_float_image(image), np.where(covered[..., None], texel_uv, np.nan))
+    index = np.flatnonzero(covered)  # flat indices: much faster than the mask here
+    warped = np.full((covered.size, 3), np.nan)
+    warped[index] = sample_texture(as_float_image(image),
+                                   np.take(np.reshape(texel_uv, (-1, 2)), index, axis=0))
+    return warped.reshape(covered.shape + (3,))
 
 
 def vertex_colors_on_surface(located, scan_colors, scan_faces):

@@ -4,12 +4,14 @@ import numpy as np
 import pytest
 from skimage.metrics import peak_signal_noise_ratio
 
+from facemorph_addon import texture_warp
 from facemorph_addon.push_pull import push_pull
+from facemorph_addon.surface_distance import point_surface_distance
 from facemorph_addon.synthetic.reference_head import reference_head
 from facemorph_addon.texture import register_texture, texture_points
-from facemorph_addon.texture_warp import (locate_on_surface, pixel_to_uv, sample_texture,
-                                          scan_texture_coordinates, texel_uv_grid, uv_layout,
-                                          uv_to_pixel, vertex_color_texture,
+from facemorph_addon.texture_warp import (closest_points, locate_on_surface, pixel_to_uv,
+                                          sample_texture, scan_texture_coordinates, texel_uv_grid,
+                                          uv_layout, uv_to_pixel, vertex_color_texture,
                                           vertex_colors_on_surface, warp_texture)
 
 
@@ -52,6 +54,21 @@ def split_uv(vertices, faces, uv):
     return scan_uv, scan_uv_faces
 
 
+def test_closest_points_near_a_regular_mesh_are_the_exact_ones():
+    vertices, faces, _ = grid_mesh()
+    vertices[:, 2] = 5.0 * np.sin(vertices[:, 0] / 15.0) * np.cos(vertices[:, 1] / 20.0)
+    rng = np.random.default_rng(1)
+    points = rng.uniform([0, 0, -6], [100, 100, 6], size=(400, 3))
+    exact = point_surface_distance(points, vertices, faces)
+    triangle, barycentric, distance = closest_points(points, vertices, faces)
+    assert np.allclose(distance, exact.distance, atol=1e-9)
+    on_surface = np.einsum("mc,mcd->md", barycentric, vertices[faces[triangle]])
+    assert np.allclose(on_surface, exact.closest, atol=1e-9)
+    far, _, far_distance = closest_points(points, vertices, faces, max_distance=1.0)
+    assert np.array_equal(far >= 0, exact.distance <= 1.0)
+    assert np.isinf(far_distance[far < 0]).all()
+
+
 def test_uv_convention_round_trip_and_orientation():
     shape = (4, 8)
     grid = texel_uv_grid(shape)
@@ -67,8 +84,8 @@ def test_warp_of_the_reference_onto_itself_gives_back_its_texture():
     layout = uv_layout(head.uv, head.uv_faces, head.faces, 512)
     image = rendered_texture(layout, head.vertices)
     located = locate_on_surface(head.vertices, head.vertices, head.faces)
-    texel_uv, covered = scan_texture_coordinates(layout, head.vertices, located, head.vertices,
-                                                 head.faces, head.uv, head.uv_faces)
+    texel_uv, covered = scan_texture_coordinates(layout, head.vertices, located, head.uv,
+                                                 head.uv_faces)
     warped = warp_texture(texel_uv, covered, image)
     assert covered.sum() == layout.inside.sum()
     assert np.isnan(warped[~covered]).all()
@@ -84,8 +101,8 @@ def test_warp_across_a_scan_seam_recovers_the_texture():
     scan_image = rendered_texture(scan_layout, vertices)
     shifted = vertices + [1.3, -0.7, 0.0]  # registered vertices between the scan vertices
     located = locate_on_surface(shifted, vertices, faces)
-    texel_uv, covered = scan_texture_coordinates(layout, shifted, located, vertices, faces,
-                                                 scan_uv, scan_uv_faces)
+    texel_uv, covered = scan_texture_coordinates(layout, shifted, located, scan_uv,
+                                                 scan_uv_faces)
     warped = warp_texture(texel_uv, covered, scan_image)
     expected = pattern(np.nan_to_num(texture_points(layout, shifted)))
     assert covered.sum() > 0.9 * layout.inside.sum()
@@ -94,12 +111,31 @@ def test_warp_across_a_scan_seam_recovers_the_texture():
     assert (covered & seam).sum() > 0.9 * (layout.inside & seam).sum()
 
 
+def test_corners_on_a_scan_seam_vertex_take_their_triangles_side(monkeypatch):
+    vertices, faces, uv = grid_mesh()
+    layout = uv_layout(uv, faces, faces, 256)
+    scan_uv, scan_uv_faces = split_uv(vertices, faces, uv)
+    scan_image = rendered_texture(uv_layout(scan_uv, scan_uv_faces, faces, 512), vertices)
+
+    def no_texel_search(*args):
+        raise AssertionError("triangles on a plain seam need no per-texel search")
+
+    monkeypatch.setattr(texture_warp, "_locate_texels", no_texel_search)
+    located = locate_on_surface(vertices, vertices, faces)  # every corner on a scan vertex
+    texel_uv, covered = scan_texture_coordinates(layout, vertices, located, scan_uv,
+                                                 scan_uv_faces)
+    warped = warp_texture(texel_uv, covered, scan_image)
+    expected = pattern(np.nan_to_num(texture_points(layout, vertices)))
+    assert covered.sum() == layout.inside.sum()
+    assert peak_signal_noise_ratio(expected[covered], warped[covered], data_range=1.0) > 40.0
+
+
 def test_triangles_without_correspondence_are_not_covered():
     vertices, faces, uv = grid_mesh()
     layout = uv_layout(uv, faces, faces, 128)
     valid = vertices[:, 0] < 50.0
     located = locate_on_surface(vertices, vertices, faces, valid=valid)
-    _, covered = scan_texture_coordinates(layout, vertices, located, vertices, faces, uv, faces)
+    _, covered = scan_texture_coordinates(layout, vertices, located, uv, faces)
     position = texture_points(layout, vertices)[..., 0]
     assert not covered[position > 50.0 + 1e-9].any()
     assert covered[position < 45.0].all()
@@ -123,8 +159,7 @@ def test_integer_images_are_scaled_to_unit_range(dtype):
     vertices, faces, uv = grid_mesh(size=5)
     layout = uv_layout(uv, faces, faces, 16)
     located = locate_on_surface(vertices, vertices, faces)
-    texel_uv, covered = scan_texture_coordinates(layout, vertices, located, vertices, faces, uv,
-                                                 faces)
+    texel_uv, covered = scan_texture_coordinates(layout, vertices, located, uv, faces)
     image = np.full((16, 16, 4), np.iinfo(dtype).max, dtype=dtype)
     assert np.allclose(warp_texture(texel_uv, covered, image)[covered], 1.0)
 
