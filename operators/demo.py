@@ -116,6 +116,7 @@ def model_heads(registered, out_dir, step):
 
 def run(args):
     out_dir = Path(args.output)
+    out_dir.mkdir(parents=True, exist_ok=True)
     scene.empty_scene()
     (closed, opened), scans = load_samples(args.samples)
     step = line_up(closed, [opened], scans)

@@ -7,7 +7,7 @@ import pytest
 
 @pytest.fixture(scope="module")
 def demo_output(facemorph, tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo")
+    out = tmp_path_factory.mktemp("demo") / "new" / "folder"
     assert facemorph.operators.cli.main(["demo", "-o", str(out)]) == 0
     return out
 
