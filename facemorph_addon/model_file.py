@@ -33,13 +33,13 @@ a wrong dtype or shape, a non-finite value or an out-of-range index raises
 """
 
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import npz_file
+from .files import atomic_path
 from .mesh import MeshError, check_faces
 from .ppca import PPCAModel, check_ppca_model
 
@@ -222,7 +222,7 @@ def _model_arrays(model):
 
 
 def save_model(path, model, compress=False):
-    """Write ``model`` to ``path`` atomically (temporary file in the same folder, then rename).
+    """Write ``model`` to ``path`` atomically (:func:`~facemorph_addon.files.atomic_path`).
 
     Parameters
     ----------
@@ -240,17 +240,10 @@ def save_model(path, model, compress=False):
     path = Path(path)
     check_face_model(model, f"model to save to {path}")
     arrays = _model_arrays(model)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            (np.savez_compressed if compress else np.savez)(stream, **arrays)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
-        raise
+    with atomic_path(path) as temporary, open(temporary, "wb") as stream:
+        (np.savez_compressed if compress else np.savez)(stream, **arrays)
+        stream.flush()
+        os.fsync(stream.fileno())
 
 
 def _read_arrays(path):

@@ -1,5 +1,6 @@
 """The versioned face-model file, its validation, and model building from shapes and ICT."""
 
+import os
 import zipfile
 
 import numpy as np
@@ -89,6 +90,16 @@ def test_model_without_expression_or_uv_round_trips(tmp_path):
     loaded = load_model(path)
     assert loaded.expression is None and loaded.uv is None
     assert_models_equal(model, loaded)
+
+
+def test_model_is_saved_into_a_new_folder_with_the_usual_permissions(tmp_path):
+    path = tmp_path / "new" / "folder" / "face.npz"
+    save_model(path, small_model())
+    assert_models_equal(small_model(), load_model(path))
+    umask = os.umask(0)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask
+    assert [entry.name for entry in path.parent.iterdir()] == ["face.npz"]
 
 
 def test_named_expressions_are_mean_labelled_deltas():
