@@ -7,12 +7,12 @@ modes) with neutral and the six basic expressions composed from ICT
 blendshapes are scanned by the virtual range scanner
 (:mod:`facemorph_addon.synthetic.scanner`: three views, occlusion holes,
 noise, outlier blobs, cropping, random pose and units). The template is the
-ICT neutral face region (vertices 0..9408, cm). The prior model starts from
-the first 20 ICT identity modes without expressions and is bootstrapped
-(thesis 4.2, :func:`bootstrap_prior`) from the registered scans of
-:data:`BOOTSTRAP_PERSONS` other virtual persons (neutral and the six
-expressions each), so no test face is in the model and its expressions
-are learnt from registrations, never from the ICT blendshapes. Errors are
+ICT neutral face region (vertices 0..9408, cm). The prior model is the
+first 20 ICT identity modes with an expression model bootstrapped (thesis
+4.2, :func:`bootstrap_prior`) from the registered scans of
+:data:`BOOTSTRAP_PERSONS` other virtual persons (neutral and their own
+variants of the six expressions), so no test face is in the model and its
+expressions are learnt from registrations, never from the ICT blendshapes. Errors are
 against the scanner's exact ground truth, in mm, on the whole face region
 (visible and occluded vertices); ``vis`` is the mean over the vertices the
 scanner saw. ``floor`` is the mean error of the prior model's best fit to
@@ -215,14 +215,16 @@ def make_scans(ict, plan, seed, expression_jitter=0.0):
 
 
 def bootstrap_prior(ict, reference, model, texture, persons, seed):
-    """The prior bootstrapped from other persons' coloured scans (thesis 4.2).
+    """The prior with an expression model bootstrapped from other persons' coloured scans (4.2).
 
     Every person's neutral face and six expressions (each its own variant,
-    :data:`BOOTSTRAP_JITTER`) are registered in turn
-    with :func:`~facemorph_addon.bootstrapping.register_sequence`, which adds
-    each neutral result to the identity model and each expression's
-    displacement from its person's neutral result to the expression model,
-    as Register Scan and Build Model do for an artist. Returns the model.
+    :data:`BOOTSTRAP_JITTER`) are registered in turn with
+    :func:`~facemorph_addon.bootstrapping.register_sequence`, which adds each
+    expression's displacement from its person's registered neutral face to
+    the expression model before the next scan. The identity model stays the
+    given one (``grow_identity=False``: the registered neutrals' unseen parts
+    are the model's own fill, and adding them made the benchmark's errors
+    larger). Returns the model.
     """
     plan = [(person, expression) for person in range(persons) for expression in EXPRESSIONS]
     sequence = [Scan(scan.vertices, scan.faces, scan.landmarks, colors=colours, name=label,
