@@ -8,7 +8,7 @@ by its displacement from that neutral face (the examples of section 2.1.1).
 Shapes are in the reference frame and units (``RegistrationResult.model_vertices``).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -101,10 +101,7 @@ def extend_expressions(model, displacements):
         components = np.zeros((len(mean), 0))
     else:
         mean, components = model.expression.mean, model.expression.components
-    expression = _spanning(mean, components, displacements)
-    return FaceModel(identity=model.identity, faces=model.faces, expression=expression,
-                     landmarks=model.landmarks, region_masks=model.region_masks,
-                     units=model.units, uv=model.uv, uv_faces=model.uv_faces)
+    return replace(model, expression=_spanning(mean, components, displacements))
 
 
 def _spanning(mean, components, examples):
