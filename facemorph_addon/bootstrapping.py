@@ -38,8 +38,9 @@ class Scan:
     expression: str = None
 
     @property
-    def neutral(self):
-        return self.expression in (None, NEUTRAL)
+    def label(self):
+        """``(person, expression)`` for :func:`bootstrapped_model`."""
+        return self.person, self.expression
 
 
 def extend_model(model, reference, shapes):
@@ -112,15 +113,20 @@ def _spanning(mean, components, examples):
     return ppca_from_components(mean, np.hstack([components, deviations]))
 
 
-def bootstrapped_model(initial, reference, scans, shapes, grow_identity=True):
+def is_neutral(expression):
+    """Whether an expression label (None or a name) means a neutral face."""
+    return expression in (None, NEUTRAL)
+
+
+def bootstrapped_model(initial, reference, labels, shapes, grow_identity=True):
     """The initial model extended by registered shapes of labelled scans.
 
     Parameters
     ----------
     initial : FaceModel or None
     reference : Reference
-    scans : sequence of Scan
-        Labels of the registered scans.
+    labels : sequence of (str or None, str or None)
+        ``(person, expression)`` of each registered scan, as in :class:`Scan`.
     shapes : sequence of ndarray, shape (n, 3)
         Their registered shapes in the reference frame, in the same order.
         An expression whose person has no neutral shape among them is left out.
@@ -132,11 +138,12 @@ def bootstrapped_model(initial, reference, scans, shapes, grow_identity=True):
     -------
     FaceModel
     """
-    neutral_of = {scan.person: shape for scan, shape in zip(scans, shapes)
-                  if scan.neutral and scan.person is not None}
-    neutrals = [shape for scan, shape in zip(scans, shapes) if scan.neutral and grow_identity]
-    displacements = [shape - neutral_of[scan.person] for scan, shape in zip(scans, shapes)
-                     if not scan.neutral and scan.person in neutral_of]
+    neutral_of = {person: shape for (person, expression), shape in zip(labels, shapes)
+                  if is_neutral(expression) and person is not None}
+    neutrals = [shape for (_, expression), shape in zip(labels, shapes)
+                if is_neutral(expression) and grow_identity]
+    displacements = [shape - neutral_of[person] for (person, expression), shape in zip(labels, shapes)
+                     if not is_neutral(expression) and person in neutral_of]
     model = extend_model(initial, reference, neutrals) if neutrals or initial is None else initial
     return extend_expressions(model, displacements)
 
@@ -189,7 +196,7 @@ def register_sequence(scans, reference, model=None, *, options=RegistrationOptio
             continue
         results.append(result)
         if bootstrap and (accept is None or accept(result)):
-            accepted.append(scan)
+            accepted.append(scan.label)
             shapes.append(result.model_vertices)
             model = bootstrapped_model(initial, reference, accepted, shapes, grow_identity)
             setup = prepare(reference, model, options)

@@ -13,17 +13,27 @@ beside it, or in ``--landmarks DIR``), write into OUTDIR::
 
 Every file is written atomically. A scan whose ``.json`` exists is skipped (resume after
 a kill); a bad scan is reported and the batch goes on; the exit code is 1 if any failed.
+
+With ``--bootstrap`` (thesis 4.2) each registered scan joins the model before the next:
+scans are labelled ``<person>_<expression>`` by file name (a name without ``_`` is the
+person's neutral face), neutral faces are registered first, and an expression adds its
+displacement from its person's registered neutral face to the expression model
+(``both``: the neutral faces join the identity model too). A resumed batch rebuilds the
+model from the ``model_vertices`` of the scans already done.
 """
 
 import json
 import re
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
 import numpy as np
 
+from ..facemorph_addon.bootstrapping import bootstrapped_model, is_neutral
+from ..facemorph_addon.example_sets import label_from_name
 from ..facemorph_addon.files import atomic_path, write_text_atomic
 from ..facemorph_addon.landmark_file import read_landmarks
 from ..facemorph_addon.registration import Reference, RegistrationOptions, prepare, register
@@ -157,7 +167,7 @@ def output_paths(out_dir, name):
     return {suffix: stem.with_suffix(suffix) for suffix in (".obj", ".npz", ".png", ".json")}
 
 
-def write_result(paths, reference, result, outcome):
+def write_result(paths, reference, result, outcome, model):
     """Write mesh, measures and (last) the summary of one registered scan, atomically."""
     mesh = mesh_data.new_mesh(outcome.name, result.model_vertices, reference.faces, reference.uv,
                               reference.uv_faces)
@@ -171,16 +181,27 @@ def write_result(paths, reference, result, outcome):
     with atomic_path(paths[".npz"]) as temporary:
         np.savez_compressed(temporary, no_data=result.no_data, distance=result.distance,
                             smoothness=result.smoothness, caricature_lower=result.caricature_lower,
-                            caricature_upper=result.caricature_upper)
+                            caricature_upper=result.caricature_upper,
+                            model_vertices=result.model_vertices)
     summary = {"scan": outcome.name, "seconds": outcome.seconds, "median_distance_reference_units": outcome.median_distance,
                "no_data_percent": outcome.no_data_percent, "landmark_rms": float(result.alignment.rms),
                "reference_to_scan": result.pose.matrix().tolist(),
-               "timings": result.timings, "warnings": list(result.warnings)}
+               "timings": result.timings, "warnings": list(result.warnings),
+               "model_components": model_components(model)}
     write_text_atomic(paths[".json"], json.dumps(summary, indent=1) + "\n")
 
 
+def model_components(model):
+    """``{"identity": k_id, "expression": k_xp}`` of a model (zeros without one)."""
+    if model is None:
+        return {"identity": 0, "expression": 0}
+    return {"identity": model.identity.n_components,
+            "expression": model.expression.n_components if model.expression is not None else 0}
+
+
 def register_one(path, name, args, reference, model, options, setup, colour):
-    """Register one scan file and write its outputs; return its :class:`Outcome`."""
+    """Register one scan file and write its outputs; return its :class:`Outcome` and the
+    registered shape (n, 3) in the reference frame."""
     started = time.perf_counter()
     source = read_scan_file(path)
     placed = read_landmarks(landmark_path(path, args.landmarks))
@@ -195,10 +216,27 @@ def register_one(path, name, args, reference, model, options, setup, colour):
     if args.texture and has_colour and reference.uv is not None:
         texture = texture_data.registered_texture(source, reference, result, args.tsize, colour.model, colour.eyes)
         save_picture(paths[".png"], texture.texture)
-    write_result(paths, reference, result, outcome)
+    write_result(paths, reference, result, outcome, model)
     if result.debug:
         save_debug_pictures(result.debug, Path(args.output) / "debug", name)
-    return outcome
+    return outcome, result.model_vertices
+
+
+def neutral_first(paths, names):
+    """Paths and names reordered so that every neutral face (by name) comes before the
+    expressions, each group in its given order."""
+    order = sorted(range(len(names)), key=lambda i: not is_neutral(label_from_name(names[i])[1]))
+    return [paths[i] for i in order], [names[i] for i in order]
+
+
+def registered_shape(paths):
+    """The registered shape (n, 3) a finished scan's ``.npz`` holds, or None (unreadable, or
+    written by a version without it)."""
+    try:
+        with np.load(paths[".npz"]) as data:
+            return data["model_vertices"] if "model_vertices" in data else None
+    except (OSError, ValueError, zipfile.BadZipFile):
+        return None
 
 
 def remove_partial_files(out_dir):
@@ -231,15 +269,28 @@ def run(args):
                                   no_rec=args.no_rec, debug=args.debug)
     setup = prepare(reference, model, options)
     paths = scan_paths(args.scans)
+    names = unique_names(paths)
+    if args.bootstrap:
+        paths, names = neutral_first(paths, names)
+    initial, labels, shapes = model, [], []
     outcomes = []
-    for index, (path, name) in enumerate(zip(paths, unique_names(paths)), start=1):
+    for index, (path, name) in enumerate(zip(paths, names), start=1):
+        shape = None
         if output_paths(out_dir, name)[".json"].is_file():
             outcome = Outcome(name, "skipped", message="already registered")
+            shape = registered_shape(output_paths(out_dir, name)) if args.bootstrap else None
         else:
             try:
-                outcome = register_one(path, name, args, reference, model, options, setup, colour)
+                outcome, shape = register_one(path, name, args, reference, model, options, setup,
+                                              colour)
             except (ValueError, OSError) as error:
                 outcome = Outcome(name, "failed", message=str(error))
+        if args.bootstrap and shape is not None:
+            labels.append(label_from_name(name))
+            shapes.append(shape)
+            model = bootstrapped_model(initial, reference, labels, shapes,
+                                       grow_identity=args.bootstrap == "both")
+            setup = prepare(reference, model, options)
         outcomes.append(outcome)
         progress(f"[{index}/{len(paths)}] {name}: {outcome.status}"
                  + (f" in {outcome.seconds:.1f} s" if outcome.status == "ok" else f" ({outcome.message})"))
@@ -270,4 +321,8 @@ def add_command(subparsers):
                         help="do not register the scans' textures or vertex colours")
     parser.add_argument("--tsize", type=int, default=texture_data.DEFAULT_TEXTURE_SIZE,
                         help="side of the registered texture in pixels (default %(default)s)")
+    parser.add_argument("--bootstrap", choices=("expressions", "both"),
+                        help="grow the model from each registered scan before the next (thesis 4.2): "
+                             "<person>_<expression> names, neutral faces first; 'expressions' grows "
+                             "the expression model, 'both' the identity model too")
     parser.set_defaults(run=run)

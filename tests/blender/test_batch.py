@@ -136,3 +136,28 @@ def test_output_names_cannot_leave_the_output_folder(facemorph):
     assert batch.safe_name("../x") == "_x"
     assert batch.safe_name("..") == "scan"
     assert batch.unique_names([Path("a/s.ply"), Path("b/s.ply")]) == ["s", "s_2"]
+
+
+def test_bootstrap_grows_the_model_scan_by_scan_and_again_after_a_resume(facemorph, tmp_path):
+    folder, out = tmp_path / "scans", tmp_path / "out"
+    folder.mkdir()
+    for name in ("anna_neutral", "anna_smile", "ben_anger", "ben_neutral"):
+        copy_scan(name, folder)
+    command = ["register", str(folder), "--reference", str(REFERENCE), "-o", str(out),
+               "--bootstrap", "both", "--no-texture"]
+
+    def used_components():
+        return {name: tuple(json.loads((out / f"{name}_registered.json").read_text())
+                            ["model_components"].values())
+                for name in ("anna_neutral", "ben_neutral", "anna_smile", "ben_anger")}
+
+    expected = {"anna_neutral": (0, 0), "ben_neutral": (1, 0), "anna_smile": (2, 0),
+                "ben_anger": (2, 1)}
+    assert facemorph.operators.cli.main(command) == 0
+    assert used_components() == expected
+    for path in out.glob("ben_anger_registered.*"):
+        path.unlink()
+    assert facemorph.operators.cli.main(command) == 0
+    assert used_components() == expected
+    with np.load(out / "anna_smile_registered.npz") as data:
+        assert data["model_vertices"].shape == (11352, 3)

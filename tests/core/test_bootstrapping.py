@@ -45,14 +45,13 @@ def test_extend_expressions_keeps_a_zero_mean_and_spans_the_displacements(refere
 def test_bootstrapped_model_pairs_expressions_with_their_persons_neutral(reference):
     neutral_a = reference.vertices + bump(reference, "chin", 3.0)
     smile_a = neutral_a + bump(reference, "nose_tip", 2.0)
-    scans = [Scan(None, None, {}, person="a"), Scan(None, None, {}, person="a", expression="smile"),
-             Scan(None, None, {}, person="b", expression="smile")]
-    model = bootstrapped_model(None, reference, scans, [neutral_a, smile_a, smile_a + 5.0])
+    labels = [("a", None), ("a", "smile"), ("b", "smile")]
+    model = bootstrapped_model(None, reference, labels, [neutral_a, smile_a, smile_a + 5.0])
     assert model.identity.n_components == 1
     assert model.expression.n_components == 1
     np.testing.assert_allclose(model.expression.components[:, 0],
                                bump(reference, "nose_tip", 2.0).reshape(-1), atol=1e-12)
-    expressions_only = bootstrapped_model(model, reference, scans[:2], [neutral_a, smile_a],
+    expressions_only = bootstrapped_model(model, reference, labels[:2], [neutral_a, smile_a],
                                           grow_identity=False)
     assert expressions_only.identity is model.identity
     assert expressions_only.expression.n_components == 2
