@@ -11,6 +11,7 @@ edge of the mesh), so every triangle closer than ``d0`` has a corner within
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 from scipy.spatial import cKDTree
 
 from .mesh import check_faces, check_vertices, triangulate
@@ -168,8 +169,8 @@ def point_surface_distance(points, vertices, faces, max_distance=np.inf, chunk_s
     longest = _longest_edge(vertices, triangles)
     radius = np.minimum(nearest, max_distance) + longest / np.sqrt(3.0)
     pair_point, pair_triangle = _candidate_pairs(tree, points, radius, triangles, len(vertices))
-    return _nearest_of_pairs(points, vertices, triangles, pair_point, pair_triangle,
-                             max_distance, chunk_size)
+    return nearest_of_pairs(points, Triangles.of_mesh(vertices, triangles), pair_point,
+                            pair_triangle, max_distance, chunk_size)
 
 
 def _candidate_pairs(tree, points, radius, triangles, n_vertices):
@@ -179,45 +180,71 @@ def _candidate_pairs(tree, points, radius, triangles, n_vertices):
     near_vertex = np.fromiter((i for n in neighbours for i in n), dtype=np.int64,
                               count=int(counts.sum()))
     near_point = np.repeat(np.arange(len(points)), counts)
-    owner_order = np.argsort(triangles.ravel(), kind="stable")
-    owner_triangle = owner_order // 3
-    per_vertex = np.bincount(triangles.ravel(), minlength=n_vertices)
-    start = np.concatenate([[0], np.cumsum(per_vertex)])
-    fan = per_vertex[near_vertex]
-    pair_point = np.repeat(near_point, fan)
-    first = np.repeat(start[near_vertex], fan)
-    within = np.arange(len(pair_point)) - np.repeat(np.cumsum(fan) - fan, fan)
-    pair_triangle = owner_triangle[first + within]
+    row, corner = gather(*vertex_corners(triangles, n_vertices), near_vertex)
+    pair_point, pair_triangle = near_point[row], corner // 3
     pairs = np.unique(pair_point * len(triangles) + pair_triangle)
     return pairs // len(triangles), pairs % len(triangles)
 
 
-def _nearest_of_pairs(points, vertices, triangles, pair_point, pair_triangle, max_distance,
-                      chunk_size):
-    """Reduce candidate pairs to the closest triangle per point."""
-    m = len(points)
-    surface = Triangles.of_mesh(vertices, triangles)
-    best = np.full(m, np.inf)
-    closest = np.full((m, 3), np.nan)
-    owner = np.full(m, -1, dtype=np.int64)
-    for start in range(0, len(pair_point), chunk_size):
-        p_idx = pair_point[start:start + chunk_size]
-        t_idx = pair_triangle[start:start + chunk_size]
-        q = surface.closest(points[p_idx], t_idx)
-        d = np.linalg.norm(q - points[p_idx], axis=1)
-        order = np.lexsort((t_idx, d, p_idx))
-        first = np.ones(len(order), dtype=bool)
-        first[1:] = p_idx[order][1:] != p_idx[order][:-1]
-        win = order[first]
-        better = d[win] < best[p_idx[win]]
-        target = p_idx[win][better]
-        best[target] = d[win][better]
-        closest[target] = q[win][better]
-        owner[target] = t_idx[win][better]
+def vertex_corners(triangles, n_vertices):
+    """Vertex -> corner incidence as CSR ``(start (n + 1,), flat corner indices (3 t,))``.
+
+    Each vertex's corners are in increasing order; the conversion to scipy's
+    compressed rows is a linear-time bucket sort.
+    """
+    corners = np.asarray(triangles).ravel()
+    incidence = sparse.csr_matrix((np.ones(len(corners), dtype=np.int8),
+                                   (corners, np.arange(len(corners)))),
+                                  shape=(n_vertices, len(corners)))
+    return incidence.indptr, incidence.indices
+
+
+def gather(start, incident, vertices):
+    """``(row, item)``: the CSR items of each of ``vertices``, ``row`` indexing ``vertices``."""
+    count = start[vertices + 1] - start[vertices]
+    row = np.repeat(np.arange(len(vertices)), count)
+    offset = np.arange(len(row)) - np.repeat(np.cumsum(count) - count, count)
+    return row, incident[start[vertices][row] + offset]
+
+
+def nearest_of_pairs(points, triangles, pair_point, pair_triangle, max_distance=np.inf,
+                     chunk_size=1 << 20):
+    """The closest triangle of each point among candidate (point, triangle) pairs.
+
+    Parameters
+    ----------
+    points : ndarray, shape (m, 3)
+    triangles : Triangles
+    pair_point, pair_triangle : ndarray, shape (p,), int
+        Candidate pairs, sorted by point.
+    max_distance : float
+        Points farther than this from their closest candidate get none.
+    chunk_size : int
+        Maximum number of pairs evaluated at once.
+
+    Returns
+    -------
+    SurfaceDistance
+        With ``triangle`` indexing ``triangles``.
+    """
+    distance = np.empty(len(pair_point))
+    for first in range(0, len(pair_point), chunk_size):
+        part = slice(first, first + chunk_size)
+        offset = triangles.closest(points[pair_point[part]], pair_triangle[part]) \
+            - points[pair_point[part]]
+        distance[part] = np.sqrt(np.einsum("pd,pd->p", offset, offset))
+    best = np.full(len(points), np.inf)
+    owner = np.full(len(points), -1, dtype=np.int64)
+    if len(pair_point):
+        first_pair = np.flatnonzero(np.diff(pair_point, prepend=-1))
+        best[pair_point[first_pair]] = np.minimum.reduceat(distance, first_pair)
+        winner = distance <= best[pair_point]
+        owner[pair_point[winner]] = pair_triangle[winner]
     far = best > max_distance
-    best[far] = np.inf
-    closest[far] = np.nan
-    owner[far] = -1
+    owner[far], best[far] = -1, np.inf
+    closest = np.full((len(points), 3), np.nan)
+    hit = owner >= 0
+    closest[hit] = triangles.closest(points[hit], owner[hit])
     return SurfaceDistance(best, closest, owner)
 
 

@@ -40,13 +40,13 @@ and uint16 images are scaled to [0, 1]).
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, sparse
+from scipy import ndimage
 from scipy.spatial import cKDTree
 from skimage.util import img_as_float
 
 from .mesh import check_faces, check_vertices, triangulate
 from .raster import interpolate, rasterize
-from .surface_distance import Triangles
+from .surface_distance import Triangles, gather, nearest_of_pairs, vertex_corners
 
 DEFAULT_TEXTURE_SIZE = 1024
 """Side of the registered texture, texels (the thesis tool's ``--tsize``)."""
@@ -168,7 +168,7 @@ class SurfaceIndex:
         triangles = np.asarray(triangles, dtype=np.int64)
         frames = Triangles.of_mesh(vertices, triangles)
         length = np.linalg.norm(frames.normal, axis=1, keepdims=True)
-        start, corners = _vertex_corners(triangles, len(vertices))
+        start, corners = vertex_corners(triangles, len(vertices))
         used = np.flatnonzero(np.diff(start))
         return cls(vertices, triangles, frames, frames.normal / np.maximum(length, 1e-300), used,
                    cKDTree(vertices[used]), start, corners)
@@ -182,26 +182,13 @@ class SurfaceIndex:
             keep = np.einsum("pd,pd->p", self.facing[pair_triangle],
                              normals[pair_point]) >= normal_cos
             pair_point, pair_triangle = pair_point[keep], pair_triangle[keep]
-        distance = np.empty(len(pair_point))
-        for first in range(0, len(pair_point), chunk_size):
-            part = slice(first, first + chunk_size)
-            offset = self.frames.closest(points[pair_point[part]], pair_triangle[part]) \
-                - points[pair_point[part]]
-            distance[part] = np.sqrt(np.einsum("pd,pd->p", offset, offset))
-        best = np.full(len(points), np.inf)
-        triangle = np.full(len(points), -1, dtype=np.int64)
-        if len(pair_point):
-            first_pair = np.flatnonzero(np.diff(pair_point, prepend=-1))
-            best[pair_point[first_pair]] = np.minimum.reduceat(distance, first_pair)
-            winner = distance <= best[pair_point]
-            triangle[pair_point[winner]] = pair_triangle[winner]
-        far = best > max_distance
-        triangle[far], best[far] = -1, np.inf
-        hit = triangle >= 0
+        found = nearest_of_pairs(points, self.frames, pair_point, pair_triangle, max_distance,
+                                 chunk_size)
+        hit = found.triangle >= 0
         barycentric = np.full((len(points), 3), np.nan)
-        barycentric[hit] = triangle_barycentric(self.frames.closest(points[hit], triangle[hit]),
-                                                self.vertices[self.triangles[triangle[hit]]])
-        return triangle, barycentric, best
+        barycentric[hit] = triangle_barycentric(found.closest[hit],
+                                                self.vertices[self.triangles[found.triangle[hit]]])
+        return found.triangle, barycentric, found.distance
 
     def _near_triangles(self, points, neighbours):
         """Candidate ``(point, triangle)`` pairs of :func:`closest_points`, sorted by point.
@@ -211,7 +198,7 @@ class SurfaceIndex:
         """
         _, nearest = self.tree.query(points, k=min(neighbours, len(self.used)))
         nearest = self.used[nearest.reshape(len(points), -1)]
-        row, corner = _gather(self.start, self.corners, nearest.ravel())
+        row, corner = gather(self.start, self.corners, nearest.ravel())
         pairs = np.unique(row // nearest.shape[1] * len(self.triangles) + corner // 3)
         return np.divmod(pairs, len(self.triangles))
 
@@ -525,7 +512,7 @@ def _vertex_options(located, scan_uv, scan_uv_triangles, tolerance=1e-9):
     corner = np.argmax(located.barycentric[hit], axis=1)
     at_vertex = located.barycentric[hit, corner] >= 1.0 - tolerance
     point, own = hit[at_vertex], located.triangle[hit[at_vertex]] * 3 + corner[at_vertex]
-    row, other = _gather(surface.start, surface.corners, surface.triangles.ravel()[own])
+    row, other = gather(surface.start, surface.corners, surface.triangles.ravel()[own])
     start = np.searchsorted(point[row], np.arange(len(located.triangle) + 1))
     return start, scan_uv[scan_uv_triangles.ravel()[other]]
 
@@ -563,7 +550,7 @@ def _seam_sides(corner_points, corner_uv, corner_jacobian, seam_corner, corner_v
     predicted = corner_uv[triangle, base] + np.einsum(
         "kij,kj->ki", corner_jacobian[triangle, base],
         corner_points[triangle, corner] - corner_points[triangle, base])
-    row, option = _gather(start, np.arange(len(uv)), corner_vertex[triangle, corner])
+    row, option = gather(start, np.arange(len(uv)), corner_vertex[triangle, corner])
     distinct = np.unique(np.column_stack([row, uv[option]]), axis=0)[:, 0].astype(np.int64)
     plain = np.bincount(distinct, minlength=len(triangle)) == 2
     miss = np.where(plain[row], np.linalg.norm(uv[option] - predicted[row], axis=1), np.inf)
@@ -640,27 +627,6 @@ def _locate_texels(raster, texels, points, triangles, surface, scan_uv, scan_uv_
                                                       normals=texel_normals,
                                                       normal_cos=normal_cos)
     return _surface_uv(triangle, barycentric, scan_uv, scan_uv_triangles)
-
-
-def _vertex_corners(triangles, n_vertices):
-    """Vertex -> corner incidence as CSR ``(start (n + 1,), flat corner indices (3 t,))``.
-
-    Each vertex's corners are in increasing order; the conversion to scipy's
-    compressed rows is a linear-time bucket sort.
-    """
-    corners = triangles.ravel()
-    incidence = sparse.csr_matrix((np.ones(len(corners), dtype=np.int8),
-                                   (corners, np.arange(len(corners)))),
-                                  shape=(n_vertices, len(corners)))
-    return incidence.indptr, incidence.indices
-
-
-def _gather(start, incident, vertices):
-    """``(row, item)``: the CSR items of each of ``vertices``, ``row`` indexing ``vertices``."""
-    count = start[vertices + 1] - start[vertices]
-    row = np.repeat(np.arange(len(vertices)), count)
-    offset = np.arange(len(row)) - np.repeat(np.cumsum(count) - count, count)
-    return row, incident[start[vertices][row] + offset]
 
 
 def warp_texture(texel_uv, covered, image):
