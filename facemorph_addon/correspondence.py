@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from .cylindrical import project, sample_image
+from .cylindrical import project
 from .optical_flow import optical_flow
 
 
@@ -130,10 +130,8 @@ def estimate_correspondence(approximation, faces, scan, *, visible=None, norm_co
                         own.void, scan.void, channel_weights=weights, levels=settings.levels,
                         window_size=settings.window_size, iterations=settings.iterations,
                         stiffness=settings.stiffness)
-    xy, rho = frame.to_image(approximation)
-    outermost, seen = sample_image(own.rho, own.void, xy)
-    spacing = frame.pixel_size
-    allowed &= seen & (rho >= outermost - spacing)
+    xy, _ = frame.to_image(approximation)
+    allowed &= own.outermost(approximation)
     moved, flow_valid, confidence = _displace(xy, flow)
     points, covered = scan.sample(scan.points, moved)
     covered &= allowed & flow_valid

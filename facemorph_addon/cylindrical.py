@@ -293,6 +293,24 @@ class Projection:
         """
         return sample_image(image, self.void, xy)
 
+    def outermost(self, vertices, tolerance=None):
+        """Vertices (m, 3) of the rasterized mesh that its own image shows: not hidden behind it.
+
+        A vertex is shown when its image position has data and its distance
+        from the axis is at least the outermost surface's there minus
+        ``tolerance`` (one pixel size by default). Only such a vertex can see
+        the scan point along its projection ray; the others (inner eyelids,
+        inner lips, under the chin) lie behind the surface the image shows.
+
+        Returns
+        -------
+        ndarray, shape (m,), bool
+        """
+        tolerance = self.frame.pixel_size if tolerance is None else tolerance
+        xy, rho = self.frame.to_image(np.asarray(vertices, dtype=np.float64))
+        outermost, seen = self.sample(self.rho, xy)
+        return seen & (rho >= outermost - tolerance)
+
 
 def sample_image(image, void, xy):
     """Bilinear samples of ``image`` (H, W[, C]) at ``xy`` (m, 2) not blended across ``void``.

@@ -12,7 +12,9 @@ only a little (their correspondence is kept) and stay smooth.
 A vertex gets a surface target only where the scan projection has data
 around its image position (never across a hole: the four neighbouring
 pixels must be non-void), within ``max_distance`` of it, with agreeing
-normals. The others keep a weak pull towards their current position and
+normals, and where the registered surface itself shows the vertex along its
+ray (a vertex behind it, such as an inner eyelid behind the eyeball's
+outline or an inner lip, would be pulled onto the wrong surface). The others keep a weak pull towards their current position and
 follow their neighbours.
 
 Lengths are in the units of the vertices given.
@@ -22,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .cylindrical import project
 from .mesh import vertex_normals
 
 
@@ -40,7 +43,10 @@ class SurfaceFitOptions:
     tangential : float
         Relative weight of sliding along the surface.
     max_distance : float
-        Largest accepted distance to the target, in spacings.
+        Largest accepted distance to the target, in spacings. The
+        correspondence rounds leave vertices with data well within it; a
+        farther scan point along the ray is another surface (the eyeball
+        seen through the template's open eye, a lip over the other).
     min_normal_cos : float
         Least cosine between the vertex normal and the scan normal.
     """
@@ -49,7 +55,7 @@ class SurfaceFitOptions:
     weight: float = 20.0
     free_weight: float = 0.01
     tangential: float = 1e-3
-    max_distance: float = 2.0
+    max_distance: float = 0.5
     min_normal_cos: float = 0.5
 
 
@@ -98,6 +104,7 @@ def surface_targets(vertices, faces, scan, max_distance, min_normal_cos, allowed
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
     if allowed is not None:
         usable &= np.asarray(allowed, dtype=bool)
+    usable &= project(scan.frame, vertices, faces).outermost(vertices)
     close = np.linalg.norm(np.nan_to_num(targets) - vertices, axis=1) <= max_distance
     agree = np.einsum("ij,ij->i", normals, vertex_normals(vertices, faces)) >= min_normal_cos
     usable &= close & agree

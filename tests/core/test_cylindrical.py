@@ -85,3 +85,12 @@ def test_flow_recovers_a_shift_of_the_projection(head, frame):
     error = np.linalg.norm(match.points - moved, axis=1)[match.found]
     assert match.found.sum() > 0.5 * face.sum()
     assert np.median(error) < 0.25 * frame.pixel_size
+
+
+def test_vertices_behind_the_surface_are_not_outermost(head, frame):
+    image = project(frame, head.vertices, head.faces)
+    face = head.regions["face"]
+    xy, rho = frame.to_image(head.vertices[face])
+    inner = frame.from_image(xy, rho - 3 * frame.pixel_size)
+    assert image.outermost(head.vertices[face]).mean() > 0.9
+    assert not image.outermost(inner).any()
