@@ -238,7 +238,7 @@ def fit_model(scan, basis, faces, frame, spacing, *, mask=None, landmark_vertice
         used = found & visible & (area > 0) & (np.abs(residual_all) <= distance)
         residual = residual_all[used]
         seen = residual_all[found & visible & (area > 0)]
-        distance = max(options.min_distance * spacing, 3.0 * _robust_sigma(residual)) \
+        distance = max(options.min_distance * spacing, 3.0 * robust_sigma(residual)) \
             if len(residual) else distance
         step = _gauss_newton_step(state, basis, frame, centre, shape, scaled, used, normal,
                                   residual, area, landmark_vertices, landmarks, posed, spacing,
@@ -310,8 +310,8 @@ def _correspondence(scan, frame, posed, faces, min_normal_cos):
     return np.where(found[:, None], target, 0.0), normal, found
 
 
-def _robust_sigma(residual):
-    """Median absolute deviation scaled to a Gaussian standard deviation."""
+def robust_sigma(residual):
+    """Median absolute deviation of ``residual`` (m,) scaled to a Gaussian standard deviation."""
     return 1.4826 * float(np.median(np.abs(residual - np.median(residual))))
 
 

@@ -45,7 +45,7 @@ from .laplacian import edge_lengths
 from .mesh import (MeshError, check_faces, check_vertices, edge_face_counts, triangle_areas,
                    triangulate, unique_edges)
 from .model_file import FaceModel, ModelFileError, check_topology
-from .model_fit import FitOptions, fit_coefficients, fit_model, shape_basis
+from .model_fit import FitOptions, fit_coefficients, fit_model, robust_sigma, shape_basis
 from .registration_energy import (EnergyOptions, RegistrationEnergy, adaptive_weights,
                                   model_examples, residual_rigid_motion, stiffness_matrix)
 from .registration_quality import (caricature_bounds, displacement_smoothness,
@@ -606,8 +606,7 @@ def _trim_corrections(base, targets, found, mad_factor):
     if mad_factor <= 0 or not found.any():
         return found
     correction = np.linalg.norm(targets[found] - base[found], axis=1)
-    median = np.median(correction)
-    limit = median + mad_factor * 1.4826 * np.median(np.abs(correction - median))
+    limit = np.median(correction) + mad_factor * robust_sigma(correction)
     kept = found.copy()
     kept[np.flatnonzero(found)[correction > limit]] = False
     return kept

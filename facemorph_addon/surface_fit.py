@@ -11,11 +11,14 @@ only a little (their correspondence is kept) and stay smooth.
 
 A vertex gets a surface target only where the scan projection has data
 around its image position (never across a hole: the four neighbouring
-pixels must be non-void), within ``max_distance`` of it, with agreeing
-normals, and where the registered surface itself shows the vertex along its
-ray (a vertex behind it, such as an inner eyelid behind the eyeball's
-outline or an inner lip, would be pulled onto the wrong surface). The others keep a weak pull towards their current position and
-follow their neighbours.
+pixels must be non-void), within reach of it, with agreeing normals, and
+where the registered surface itself shows the vertex along its ray. A
+vertex hidden behind the registered surface (an inner lip, the skin under
+the chin) cannot see the scan along that ray, and a scan point well in front
+of the vertex is mostly another surface over its skin (the eyeball seen
+through the template's open eye), so those targets have a shorter reach.
+The others keep a weak pull towards their current position and follow their
+neighbours.
 
 Lengths are in the units of the vertices given.
 """
@@ -43,10 +46,14 @@ class SurfaceFitOptions:
     tangential : float
         Relative weight of sliding along the surface.
     max_distance : float
-        Largest accepted distance to the target, in spacings. The
-        correspondence rounds leave vertices with data well within it; a
-        farther scan point along the ray is another surface (the eyeball
-        seen through the template's open eye, a lip over the other).
+        Largest accepted distance to a target behind the vertex (towards
+        the axis), in spacings.
+    front_distance : float
+        Largest accepted distance to a target in front of it, in spacings.
+        The correspondence rounds leave vertices with data near the scan; a
+        scan point far in front along the ray is mostly another surface over
+        the skin the vertex stands for (the eyeball seen through the
+        template's open eye, one lip over the other).
     min_normal_cos : float
         Least cosine between the vertex normal and the scan normal.
     """
@@ -55,7 +62,8 @@ class SurfaceFitOptions:
     weight: float = 20.0
     free_weight: float = 0.01
     tangential: float = 1e-3
-    max_distance: float = 0.5
+    max_distance: float = 2.0
+    front_distance: float = 1.0
     min_normal_cos: float = 0.5
 
 
@@ -74,7 +82,8 @@ class SurfaceFit:
     on_surface: np.ndarray
 
 
-def surface_targets(vertices, faces, scan, max_distance, min_normal_cos, allowed=None):
+def surface_targets(vertices, faces, scan, max_distance, min_normal_cos, allowed=None, *,
+                    front_distance=np.inf):
     """Scan points and normals along each vertex's projection ray, and where they are usable.
 
     Parameters
@@ -87,6 +96,9 @@ def surface_targets(vertices, faces, scan, max_distance, min_normal_cos, allowed
         Largest accepted vertex-to-target distance, in the vertices' units.
     min_normal_cos : float
     allowed : array_like, shape (n,), bool, optional
+    front_distance : float
+        Largest accepted distance to a target farther from the axis than
+        the vertex, in the vertices' units.
 
     Returns
     -------
@@ -105,9 +117,12 @@ def surface_targets(vertices, faces, scan, max_distance, min_normal_cos, allowed
     if allowed is not None:
         usable &= np.asarray(allowed, dtype=bool)
     usable &= project(scan.frame, vertices, faces).outermost(vertices)
-    close = np.linalg.norm(np.nan_to_num(targets) - vertices, axis=1) <= max_distance
+    distance = np.linalg.norm(np.nan_to_num(targets) - vertices, axis=1)
+    _, rho_target = scan.frame.to_image(np.nan_to_num(targets))
+    _, rho_vertex = scan.frame.to_image(vertices)
+    reach = np.where(rho_target > rho_vertex, min(front_distance, max_distance), max_distance)
     agree = np.einsum("ij,ij->i", normals, vertex_normals(vertices, faces)) >= min_normal_cos
-    usable &= close & agree
+    usable &= (distance <= reach) & agree
     targets[~usable] = np.nan
     normals[~usable] = 0.0
     return targets, normals, usable
@@ -139,9 +154,9 @@ def fit_to_surface(vertices, faces, energy, scan, spacing, *, allowed=None,
     vertices = np.asarray(vertices, dtype=np.float64)
     usable = np.zeros(len(vertices), dtype=bool)
     for _ in range(options.iterations):
-        targets, normals, usable = surface_targets(vertices, faces, scan,
-                                                   options.max_distance * spacing,
-                                                   options.min_normal_cos, allowed)
+        targets, normals, usable = surface_targets(
+            vertices, faces, scan, options.max_distance * spacing, options.min_normal_cos,
+            allowed, front_distance=options.front_distance * spacing)
         lambdas = np.where(usable, options.weight, options.free_weight)
         vertices = energy.solve_point_to_plane(vertices, targets, normals, lambdas,
                                                options.tangential)
