@@ -109,7 +109,7 @@ def surface_targets(vertices, faces, scan, max_distance, min_normal_cos, allowed
     usable : ndarray, shape (n,), bool
     """
     vertices = np.asarray(vertices, dtype=np.float64)
-    xy, _ = scan.frame.to_image(vertices)
+    xy, rho = scan.frame.to_image(vertices)
     targets, usable = scan.sample(scan.points, xy)
     normals, _ = scan.sample(scan.normals, xy)
     normals = np.nan_to_num(normals)
@@ -118,9 +118,8 @@ def surface_targets(vertices, faces, scan, max_distance, min_normal_cos, allowed
         usable &= np.asarray(allowed, dtype=bool)
     usable &= project(scan.frame, vertices, faces).outermost(vertices)
     distance = np.linalg.norm(np.nan_to_num(targets) - vertices, axis=1)
-    _, rho_target = scan.frame.to_image(np.nan_to_num(targets))
-    _, rho_vertex = scan.frame.to_image(vertices)
-    reach = np.where(rho_target > rho_vertex, min(front_distance, max_distance), max_distance)
+    in_front = scan.frame.to_image(np.nan_to_num(targets))[1] > rho
+    reach = np.where(in_front, min(front_distance, max_distance), max_distance)
     agree = np.einsum("ij,ij->i", normals, vertex_normals(vertices, faces)) >= min_normal_cos
     usable &= (distance <= reach) & agree
     targets[~usable] = np.nan
