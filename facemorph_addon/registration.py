@@ -496,9 +496,10 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     n = len(approximation)
     current, base, debug = approximation, approximation, {}
     found, covered = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    scan_image, rigid = None, Similarity(1.0, np.eye(3), np.zeros(3))
     for flow_settings in _flow_rounds(options, texture_fit is not None):
-        in_model = pose.inverse().apply(aligned)
-        scan_image = project(frame, in_model, scan.triangles, colors=scan.colors)
+        scan_image = project(frame, pose.inverse().apply(aligned), scan.triangles,
+                             colors=scan.colors)
         correspondence = estimate_correspondence(current, faces, scan_image,
                                                  visible=reference.face_mask,
                                                  norm_cos=options.norm_cos, settings=flow_settings,
@@ -516,7 +517,9 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
             current = _solve(setup, base, targets, found, options)
         debug = {"scan": scan_image, "correspondence": correspondence}
     lap("correspondence_energy")
-    current, no_data = _pull_to_surface(setup, current, aligned, scan, pose, covered, options)
+    if scan_image is None:
+        scan_image = project(frame, pose.inverse().apply(aligned), scan.triangles)
+    current, no_data = _pull_to_surface(setup, current, scan_image, rigid, covered, options)
     lap("surface_fit")
     result = _finish(setup, current, no_data, pose, alignment, scan, fit, approximation,
                      timings, options, name, debug)
@@ -629,16 +632,19 @@ def _check_coverage(covered, face_mask, options, name):
             f"the reference's face, or it covers too little of it")
 
 
-def _pull_to_surface(setup, current, aligned, scan, pose, covered, options):
-    """Surface fit; returns the vertices and the no-data flags."""
+def _pull_to_surface(setup, current, scan_image, rigid, covered, options):
+    """Surface fit; returns the vertices and the no-data flags.
+
+    ``scan_image`` is the last correspondence round's projection of the scan,
+    whose frame the round's residual ``rigid`` motion maps the current
+    vertices into (the scan is not rasterized again).
+    """
     if options.surface.iterations == 0:
         return current, ~covered
-    in_model = pose.inverse().apply(aligned)
-    scan_image = project(setup.frame, in_model, scan.triangles)
-    pulled = fit_to_surface(current, setup.reference.faces, setup.energy, scan_image,
-                            setup.spacing, allowed=setup.reference.face_mask,
+    pulled = fit_to_surface(rigid.apply(current), setup.reference.faces, setup.energy,
+                            scan_image, setup.spacing, allowed=setup.reference.face_mask,
                             options=options.surface)
-    return pulled.vertices, ~(pulled.on_surface | covered)
+    return rigid.inverse().apply(pulled.vertices), ~(pulled.on_surface | covered)
 
 
 def _finish(setup, current, no_data, pose, alignment, scan, fit, approximation, timings, options,
