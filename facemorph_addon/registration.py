@@ -517,7 +517,7 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
             current = _solve(setup, base, targets, found, options)
         debug = {"scan": scan_image, "correspondence": correspondence}
     lap("correspondence_energy")
-    if scan_image is None:
+    if scan_image is None and options.surface.iterations:
         scan_image = project(frame, pose.inverse().apply(aligned), scan.triangles)
     current, no_data = _pull_to_surface(setup, current, scan_image, rigid, covered, options)
     lap("surface_fit")
