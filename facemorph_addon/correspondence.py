@@ -131,7 +131,7 @@ def estimate_correspondence(approximation, faces, scan, *, visible=None, norm_co
                         window_size=settings.window_size, iterations=settings.iterations,
                         stiffness=settings.stiffness)
     xy, _ = frame.to_image(approximation)
-    allowed &= own.outermost(approximation)
+    allowed &= own.outermost(approximation)[0]
     moved, flow_valid, confidence = _displace(xy, flow)
     points, covered = scan.sample(scan.points, moved)
     covered &= allowed & flow_valid

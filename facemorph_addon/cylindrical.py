@@ -294,7 +294,7 @@ class Projection:
         return sample_image(image, self.void, xy)
 
     def outermost(self, vertices, tolerance=None):
-        """Vertices (m, 3) of the rasterized mesh that its own image shows: not hidden behind it.
+        """Which vertices (m, 3) of the rasterized mesh its own image shows, not hidden behind it.
 
         A vertex is shown when its image position has data and its distance
         from the axis is at least the outermost surface's there minus
@@ -304,12 +304,14 @@ class Projection:
 
         Returns
         -------
-        ndarray, shape (m,), bool
+        shown : ndarray, shape (m,), bool
+        seen : ndarray, shape (m,), bool
+            The image has data at the vertex's position.
         """
         tolerance = self.frame.pixel_size if tolerance is None else tolerance
         xy, rho = self.frame.to_image(np.asarray(vertices, dtype=np.float64))
         outermost, seen = self.sample(self.rho, xy)
-        return seen & (rho >= outermost - tolerance)
+        return seen & (rho >= outermost - tolerance), seen
 
 
 def sample_image(image, void, xy):

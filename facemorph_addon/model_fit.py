@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from .cylindrical import project, sample_image
+from .cylindrical import project
 from .mesh import triangle_areas, triangulate, vertex_normals
 
 
@@ -292,10 +292,8 @@ def _scale(frame, shape, scale):
 
 def _visible(frame, vertices, faces, spacing):
     """Vertices not hidden behind the mesh's own outermost surface in the projection."""
-    own = project(frame, vertices, faces)
-    xy, rho = frame.to_image(vertices)
-    outermost, valid = sample_image(own.rho, own.void, xy)
-    return ~valid | (rho >= outermost - spacing)
+    shown, seen = project(frame, vertices, faces).outermost(vertices, spacing)
+    return shown | ~seen
 
 
 def _correspondence(scan, frame, posed, faces, min_normal_cos):

@@ -116,7 +116,7 @@ def surface_targets(vertices, faces, scan, max_distance, min_normal_cos, allowed
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
     if allowed is not None:
         usable &= np.asarray(allowed, dtype=bool)
-    usable &= project(scan.frame, vertices, faces).outermost(vertices)
+    usable &= project(scan.frame, vertices, faces).outermost(vertices)[0]
     distance = np.linalg.norm(np.nan_to_num(targets) - vertices, axis=1)
     in_front = scan.frame.to_image(np.nan_to_num(targets))[1] > rho
     reach = np.where(in_front, min(front_distance, max_distance), max_distance)

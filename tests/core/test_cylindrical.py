@@ -92,5 +92,5 @@ def test_vertices_behind_the_surface_are_not_outermost(head, frame):
     face = head.regions["face"]
     xy, rho = frame.to_image(head.vertices[face])
     inner = frame.from_image(xy, rho - 3 * frame.pixel_size)
-    assert image.outermost(head.vertices[face]).mean() > 0.9
-    assert not image.outermost(inner).any()
+    assert image.outermost(head.vertices[face])[0].mean() > 0.9
+    assert not image.outermost(inner)[0].any()
