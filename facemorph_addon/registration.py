@@ -8,7 +8,8 @@ reference vertex keeps its meaning:
    excluded vertices handled) and its landmarks;
 2. aligns the scan to the reference with the landmark similarity (4.2.1,
    A.1), which also converts its units;
-3. rasterizes it on the reference's cylinder (4.2.1) and fits the morphable
+3. rasterizes it once on the reference's cylinder (4.2.1; later stages place the
+   current vertices in that image by the fitted pose) and fits the morphable
    model to it (4.3), unless ``no_rec``; with a texture model and scan
    colours also the texture coefficients and the colour transform;
 4. repeats ``iterations`` times (the thesis does it once): optical-flow
@@ -488,27 +489,24 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     aligned = alignment.transform.apply(scan.vertices)
     lap("alignment")
     frame, spacing, faces = setup.frame, setup.spacing, reference.faces
-    fit, texture_fit = _approximate(setup, aligned, scan, alignment, scan_landmarks, options,
-                                    name, texture_model)
+    fit, texture_fit, scan_image = _approximate(setup, aligned, scan, alignment, scan_landmarks,
+                                                options, name, texture_model)
     pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
     approximation = fit.approximation
     lap("model_fit")
     n = len(approximation)
     current, base, debug = approximation, approximation, {}
     found, covered = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
-    scan_image, rigid = None, Similarity(1.0, np.eye(3), np.zeros(3))
     for flow_settings in _flow_rounds(options, texture_fit is not None):
-        scan_image = project(frame, pose.inverse().apply(aligned), scan.triangles,
-                             colors=scan.colors)
-        correspondence = estimate_correspondence(current, faces, scan_image,
+        placed = pose.apply(current)
+        correspondence = estimate_correspondence(placed, faces, scan_image,
                                                  visible=reference.face_mask,
                                                  norm_cos=options.norm_cos, settings=flow_settings,
                                                  approximation_colors=_colors(texture_fit))
         found, covered = correspondence.found, correspondence.covered
         _check_coverage(covered, reference.face_mask, options, name)
-        rigid = residual_rigid_motion(current, correspondence.points, found)
-        pose = _compose(pose, rigid)
-        targets = rigid.inverse().apply(correspondence.points)
+        pose = _compose(residual_rigid_motion(placed, correspondence.points, found), pose)
+        targets = pose.inverse().apply(correspondence.points)
         found = _trim_corrections(base, targets, found, options.max_correction_mad)
         targets[~found] = np.nan
         if options.refit_model and setup.basis.n_components:
@@ -517,9 +515,7 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
             current = _solve(setup, base, targets, found, options)
         debug = {"scan": scan_image, "correspondence": correspondence}
     lap("correspondence_energy")
-    if scan_image is None and options.surface.iterations:
-        scan_image = project(frame, pose.inverse().apply(aligned), scan.triangles)
-    current, no_data = _pull_to_surface(setup, current, scan_image, rigid, covered, options)
+    current, no_data = _pull_to_surface(setup, current, scan_image, pose, covered, options)
     lap("surface_fit")
     result = _finish(setup, current, no_data, pose, alignment, scan, fit, approximation,
                      timings, options, name, debug)
@@ -531,8 +527,9 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name=
                  texture_model=None):
     """The model fit of :func:`register` (pose-only without a model, identity with no_rec).
 
-    Returns the :class:`~facemorph_addon.model_fit.ModelFit` and the texture
-    model's fit to the scan colours there (None without either).
+    Returns the :class:`~facemorph_addon.model_fit.ModelFit`, the texture
+    model's fit to the scan colours there (None without either) and the
+    scan's projection in the aligned frame, which every later stage reuses.
     """
     reference = setup.reference
     names = alignment.names
@@ -550,7 +547,7 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name=
             f"{name}: the model fit failed: 10% of the face region is more than "
             f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
             f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
-    return fit, _fit_colors(setup, texture_model, scan_image, fit, name)
+    return fit, _fit_colors(setup, texture_model, scan_image, fit, name), scan_image
 
 
 def _fit_colors(setup, texture_model, scan_image, fit, name):
@@ -615,11 +612,11 @@ def _trim_corrections(base, targets, found, mad_factor):
     return kept
 
 
-def _compose(pose, rigid):
-    """The similarity ``x -> pose(rigid(x))``."""
-    rotation = pose.rotation @ rigid.rotation
-    translation = pose.apply(rigid.translation)
-    return Similarity(pose.scale * rigid.scale, rotation, translation)
+def _compose(outer, inner):
+    """The similarity ``x -> outer(inner(x))``."""
+    rotation = outer.rotation @ inner.rotation
+    translation = outer.apply(inner.translation)
+    return Similarity(outer.scale * inner.scale, rotation, translation)
 
 
 def _check_coverage(covered, face_mask, options, name):
@@ -632,19 +629,18 @@ def _check_coverage(covered, face_mask, options, name):
             f"the reference's face, or it covers too little of it")
 
 
-def _pull_to_surface(setup, current, scan_image, rigid, covered, options):
+def _pull_to_surface(setup, current, scan_image, pose, covered, options):
     """Surface fit; returns the vertices and the no-data flags.
 
-    ``scan_image`` is the last correspondence round's projection of the scan,
-    whose frame the round's residual ``rigid`` motion maps the current
-    vertices into (the scan is not rasterized again).
+    ``scan_image`` is the scan's projection in the aligned frame, which
+    ``pose`` maps the current vertices into.
     """
     if options.surface.iterations == 0:
         return current, ~covered
-    pulled = fit_to_surface(rigid.apply(current), setup.reference.faces, setup.energy,
+    pulled = fit_to_surface(pose.apply(current), setup.reference.faces, setup.energy,
                             scan_image, setup.spacing, allowed=setup.reference.face_mask,
                             options=options.surface)
-    return rigid.inverse().apply(pulled.vertices), ~(pulled.on_surface | covered)
+    return pose.inverse().apply(pulled.vertices), ~(pulled.on_surface | covered)
 
 
 def _finish(setup, current, no_data, pose, alignment, scan, fit, approximation, timings, options,
