@@ -53,9 +53,9 @@ class FlowSettings:
     levels: int = 4
     window_size: int = 5
     iterations: int = 2
-    color_weight: float = 0.5
+    color_weight: float = 4.0
     min_confidence: float = 0.5
-    stiffness: float = 0.05
+    stiffness: float = 0.02
 
 
 @dataclass(frozen=True)
