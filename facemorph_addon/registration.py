@@ -194,7 +194,7 @@ class RegistrationOptions:
     use_expression: bool = True
     iterations: int = 1
     color_rounds: int = 1
-    refine_flow: FlowSettings = FlowSettings(levels=1, iterations=1)
+    refine_flow: FlowSettings = FlowSettings(levels=2, iterations=1)
     refit_model: bool = True
     resolution: float = DEFAULT_PIXELS_PER_EDGE
     fit: FitOptions = FitOptions()
