@@ -488,7 +488,7 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     alignment = align_scan(scan, scan_landmarks, reference, options, name)
     aligned = alignment.transform.apply(scan.vertices)
     lap("alignment")
-    frame, spacing, faces = setup.frame, setup.spacing, reference.faces
+    faces = reference.faces
     fit, texture_fit, scan_image = _approximate(setup, aligned, scan, alignment, scan_landmarks,
                                                 options, name, texture_model)
     pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
