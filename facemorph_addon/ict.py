@@ -16,6 +16,12 @@ FACE_VERTEX_COUNT = 9409
 
 CENTIMETRES_TO_MILLIMETRES = 10.0
 
+SCANNED_MATERIALS = ("M_Face", "M_BackHead", "M_GumsTongue", "M_Teeth", "M_ScleraLeft",
+                     "M_IrisLeft", "M_ScleraRight", "M_IrisRight")
+"""Materials of the surfaces a range scanner measures: skin, mouth interior and eyeballs. The
+others are render helpers a scanner cannot see: transparent shells over the eyes (lacrimal
+fluid, eye blend, eye occlusion) and alpha-mapped eyelash cards (real lashes give holes)."""
+
 
 @dataclass(frozen=True)
 class IctFaceKit:
@@ -84,6 +90,11 @@ class IctFaceKit:
         """Faces (f, 4) of the face sub-mesh, whose vertices are 0 .. 9408."""
         keep = (self.faces < FACE_VERTEX_COUNT).all(axis=1)
         return self.faces[keep]
+
+    def scanned_faces(self):
+        """Faces (f, 4) of the surfaces a scanner sees (:data:`SCANNED_MATERIALS`)."""
+        scanned = [self.material_names.index(name) for name in SCANNED_MATERIALS]
+        return self.faces[np.isin(self.face_material, scanned)]
 
 
 def load_ict_facekit(path):

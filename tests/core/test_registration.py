@@ -172,7 +172,7 @@ def test_ict_expression_scan_registers(ict):
     weights = np.random.default_rng(4).standard_normal(100)
     source = ict.head(weights, {"mouthSmile_L": 0.7, "mouthSmile_R": 0.7, "browInnerUp_L": 0.5,
                                 "browInnerUp_R": 0.5})
-    scan = virtual_scan(source, ict.faces, picks, ScannerSettings(units="mm"), seed=2,
+    scan = virtual_scan(source, ict.scanned_faces(), picks, ScannerSettings(units="mm"), seed=2,
                         source_units="cm")
     result = register(scan.vertices, scan.faces, scan.landmarks, reference, model)
     error = np.linalg.norm(result.vertices - scan.truth[:n], axis=1)
