@@ -18,7 +18,8 @@ reference vertex keeps its meaning:
    (4.5.1), and the adaptive-smoothness energy (4.5.2) relative to the model
    approximation, refit to the correspondences and to the result (known
    correspondence, ``refit_model``); vertices without a correspondence are
-   filled from the model fit as in chapter 3; when the flow matches colours,
+   filled from the model fit as in chapter 3, at the end of each round from
+   its identity part only (``fill_with_expression``); when the flow matches colours,
    ``color_rounds`` more rounds refine the correspondence from the result;
 5. pulls the vertices with data onto the scan surface (:mod:`surface_fit`);
 6. measures the result (4.7) and maps it back to the scan's coordinates.
@@ -159,6 +160,16 @@ class RegistrationOptions:
         scan has data (point-to-point), solving the energy again relative to
         each better approximation, which fills the vertices without data
         (outlook 4.7.1).
+    fill_with_expression : bool
+        After each round, the vertices without scan data are filled again,
+        guided by the identity part of the model refit to the result (the
+        person's neutral face, chapter 3), and the vertices with data are
+        kept with weight ``fill_weight``. True guides the fill with the
+        expression model too, which suits one learnt from complete shapes;
+        one bootstrapped from registrations knows its examples' unseen parts
+        only as their own fills (see the README's registration results).
+    fill_weight : float
+        Data weight of that last fill for the vertices with scan data.
     resolution : float
         Image pixels per reference edge length.
     fit : FitOptions
@@ -196,6 +207,8 @@ class RegistrationOptions:
     color_rounds: int = 1
     refine_flow: FlowSettings = FlowSettings(levels=2, iterations=1)
     refit_model: bool = True
+    fill_with_expression: bool = False
+    fill_weight: float = 1.0
     resolution: float = DEFAULT_PIXELS_PER_EDGE
     fit: FitOptions = FitOptions()
     flow: FlowSettings = FlowSettings()
@@ -281,6 +294,7 @@ class RegistrationSetup:
     spacing: float
     energy: RegistrationEnergy
     basis: object
+    fill_basis: object
 
 
 def prepare(reference, model=None, options=RegistrationOptions()):
@@ -319,7 +333,9 @@ def prepare(reference, model=None, options=RegistrationOptions()):
     energy = RegistrationEnergy(stiffness_matrix(reference.faces, n, examples))
     use_model = model is not None and not options.no_rec
     basis = shape_basis(model if use_model else None, reference.vertices, options.use_expression)
-    return RegistrationSetup(reference, model, frame, spacing, energy, basis)
+    fill_basis = shape_basis(model if use_model else None, reference.vertices,
+                             options.use_expression and options.fill_with_expression)
+    return RegistrationSetup(reference, model, frame, spacing, energy, basis, fill_basis)
 
 
 @dataclass(frozen=True)
@@ -575,16 +591,32 @@ def _flow_rounds(options, with_colors):
 
 
 def _refit_and_solve(setup, fit, targets, found, covered, options):
-    """Refit the model and solve the energy relative to it, twice; returns (base, result).
+    """Refit the model and solve the energy relative to it, twice, then fill; returns
+    (base, result).
 
     The first refit matches the flow's trusted correspondences, the second
     the energy's result on every vertex with scan data (the smoothed flow
-    also covers the low-confidence areas there).
+    also covers the low-confidence areas there); :func:`_fill` then fills
+    the vertices without data.
     """
     base = _refit(setup, fit, targets, found, options)
     current = _solve(setup, base, targets, found, options)
     base = _refit(setup, fit, current, covered, options)
-    return base, _solve(setup, base, targets, found, options)
+    current = _solve(setup, base, targets, found, options)
+    return base, _fill(setup, fit, current, covered, options)
+
+
+def _fill(setup, fit, current, covered, options):
+    """The result refilled where the scan has no data, guided by ``setup.fill_basis``.
+
+    That basis (the identity model unless ``fill_with_expression``) is fit
+    to the result on the ``covered`` vertices, which keep the result with
+    weight ``fill_weight``; the others are the fit plus the harmonically
+    diffused residual of their border (chapter 3).
+    """
+    guide = _refit(setup, fit, current, covered, options, setup.fill_basis)
+    weights = np.where(covered, options.fill_weight, options.lambda_min)
+    return setup.energy.solve(guide, np.where(covered[:, None], current, np.nan), weights)
 
 
 def _solve(setup, base, targets, found, options):
@@ -593,11 +625,15 @@ def _solve(setup, base, targets, found, options):
     return setup.energy.solve(base, targets, lambdas)
 
 
-def _refit(setup, fit, targets, found, options):
-    """The model refit to known correspondences (thesis 4.3) as the new approximation."""
-    _, _, base = fit_coefficients(setup.basis, setup.frame, fit.coefficients, fit.scale, targets,
-                                  found, options.fit.data_sigma * setup.spacing,
-                                  options.fit.scale_sigma)
+def _refit(setup, fit, targets, found, options, basis=None):
+    """The model refit to known correspondences (thesis 4.3) as the new approximation.
+
+    ``basis`` is ``setup.basis`` (default) or its identity part ``setup.fill_basis``.
+    """
+    basis = setup.basis if basis is None else basis
+    coefficients = fit.coefficients[:basis.n_components]
+    _, _, base = fit_coefficients(basis, setup.frame, coefficients, fit.scale, targets, found,
+                                  options.fit.data_sigma * setup.spacing, options.fit.scale_sigma)
     return base
 
 

@@ -1,10 +1,12 @@
 """Tests of the registration pipeline (thesis chapter 4) on the procedural reference head."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from facemorph_addon.mesh import triangulate
+from facemorph_addon.mesh import triangulate, vertex_normals
 from facemorph_addon.model_file import FaceModel
 from facemorph_addon.ppca import ppca_from_components
 from facemorph_addon.registration import (Reference, RegistrationError, RegistrationOptions,
@@ -71,12 +73,17 @@ def test_scan_wound_the_other_way_registers_as_well(reference, setup):
     assert errors[1] == pytest.approx(errors[0], abs=0.02)
 
 
+def _cheek_centre(head, reference, side):
+    """The face-region vertex position nearest a point on one cheek (side +1 or -1)."""
+    guess = reference.vertices[head.landmarks["nose_tip"]] + np.array([35.0 * side, 0.0, -20.0])
+    face = np.flatnonzero(reference.face_mask)
+    return reference.vertices[face[np.argmin(np.linalg.norm(reference.vertices[face] - guess,
+                                                            axis=1))]]
+
+
 def test_hole_is_flagged_and_filled_smoothly(head, reference, setup):
     triangles = triangulate(reference.faces)
-    guess = reference.vertices[head.landmarks["nose_tip"]] + np.array([35.0, 0.0, -20.0])
-    face = np.flatnonzero(reference.face_mask)
-    centre = reference.vertices[face[np.argmin(np.linalg.norm(reference.vertices[face] - guess,
-                                                              axis=1))]]
+    centre = _cheek_centre(head, reference, 1)
     in_hole = np.linalg.norm(reference.vertices - centre, axis=1) < 15.0
     kept = triangles[~in_hole[triangles].any(axis=1)]
     result = register(reference.vertices, kept, landmarks_of(reference.vertices, reference),
@@ -90,6 +97,39 @@ def test_hole_is_flagged_and_filled_smoothly(head, reference, setup):
     smoothness = displacement_smoothness(result.vertices - reference.vertices,
                                          reference.vertices, reference.faces)
     assert np.nanmax(smoothness[inner]) < 0.01
+
+
+def _cheek_bump(head, reference, side, radius=8.0):
+    """A smooth outward bump (n, 3), 1 at the centre of one cheek (side +1 or -1)."""
+    distance = np.linalg.norm(reference.vertices - _cheek_centre(head, reference, side), axis=1)
+    weight = np.exp(-(distance / radius) ** 2)
+    return weight[:, None] * vertex_normals(reference.vertices, reference.faces), weight
+
+
+@pytest.mark.parametrize("fill_with_expression, low, high", [(False, 0.0, 1.0), (True, 3.0, 9.0)])
+def test_unseen_vertices_follow_the_expression_model_only_when_asked(head, reference,
+                                                                     fill_with_expression, low,
+                                                                     high):
+    """The expression moves a seen cheek and, falsely, an unseen one: by default the hole is
+    filled from the (identity) model refit and stays where the scan is."""
+    seen_bump, _ = _cheek_bump(head, reference, 1, radius=20.0)
+    unseen_bump, weight = _cheek_bump(head, reference, -1)
+    n = len(reference.vertices)
+    identity = ppca_from_components(reference.vertices.ravel(), np.zeros((3 * n, 0)))
+    expression = ppca_from_components(np.zeros(3 * n), (5.0 * seen_bump + 8.0 * unseen_bump)
+                                      .reshape(-1, 1))
+    model = FaceModel(identity=identity, expression=expression, faces=reference.faces)
+    scan = reference.vertices + 5.0 * seen_bump
+    triangles = triangulate(reference.faces)
+    hole = weight > 0.02
+    kept = triangles[~hole[triangles].any(axis=1)]
+    options = replace(FAST, fill_with_expression=fill_with_expression)
+    result = register(scan, kept, landmarks_of(scan, reference), reference, model,
+                      options=options)
+    error = np.linalg.norm(result.vertices - scan, axis=1)
+    assert result.no_data[weight > 0.5].all()
+    assert low <= error[weight > 0.9].mean() < high
+    assert error[(weight < 0.01) & reference.face_mask].mean() < 0.3
 
 
 def test_degenerate_and_non_manifold_faces_are_handled(reference, setup):
