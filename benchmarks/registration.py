@@ -6,7 +6,10 @@ Synthetic part: ICT-FaceKit heads of random identities (all 100 identity
 modes) with neutral and the six basic expressions composed from ICT
 blendshapes are scanned by the virtual range scanner
 (:mod:`facemorph_addon.synthetic.scanner`: three views, occlusion holes,
-noise, outlier blobs, cropping, random pose and units). The template is the
+noise, outlier blobs, cropping, random pose and units). It sees the surfaces
+a range scanner measures (skin, mouth interior, eyeballs:
+``IctFaceKit.scanned_faces``), not ICT's render helpers (the transparent
+shells over the eyes and the eyelash cards). The template is the
 ICT neutral face region (vertices 0..9408, cm). The prior model is the
 first 20 ICT identity modes with an expression model bootstrapped (thesis
 4.2, :func:`bootstrap_prior`) from the registered scans of
