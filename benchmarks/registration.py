@@ -210,8 +210,8 @@ def make_scans(ict, plan, seed, expression_jitter=0.0):
         recipe = {name: min(1.0, weight * rng.uniform(1 - expression_jitter, 1 + expression_jitter))
                   for name, weight in EXPRESSIONS[expression].items()}
         head = ict.head(weights[identity], recipe)
-        scan = virtual_scan(head, ict.scanned_faces(), landmarks, ScannerSettings(), seed=seed + number,
-                            source_units="cm")
+        scan = virtual_scan(head, ict.scanned_faces(), landmarks, ScannerSettings(),
+                            seed=seed + number, source_units="cm")
         scans.append((f"id{identity:02d}-{expression}", expression, scan,
                       scan_colours(scan, skins[identity], face_faces)))
     return scans

@@ -628,7 +628,7 @@ def _solve(setup, base, targets, found, options):
 def _refit(setup, fit, targets, found, options, basis=None):
     """The model refit to known correspondences (thesis 4.3) as the new approximation.
 
-    ``basis`` is ``setup.basis`` (default) or its identity part ``setup.fill_basis``.
+    ``basis`` is ``setup.basis`` (default) or ``setup.fill_basis``.
     """
     basis = setup.basis if basis is None else basis
     coefficients = fit.coefficients[:basis.n_components]

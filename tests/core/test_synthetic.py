@@ -400,9 +400,9 @@ def test_scanning_ict_facekit(ict):
 def test_scanning_ict_facekit_sees_the_eyelids_without_render_helpers(ict):
     scanned = ict.scanned_faces()
     assert scanned[scanned >= 0].max() == 24590
-    eye = np.linalg.norm(ict.neutral[:FACE_VERTEX_COUNT]
-                         - ict.neutral[ict.landmarks_multipie68[[36, 39]]].mean(axis=0), axis=1) < 2.0
+    corner = ict.neutral[ict.landmarks_multipie68[[36, 39]]].mean(axis=0)
+    eye = np.linalg.norm(ict.neutral[:FACE_VERTEX_COUNT] - corner, axis=1) < 2.0
     landmarks = {"nose_tip": int(ict.landmarks_multipie68[30])}
-    seen = [virtual_scan(ict.head(), faces, landmarks, seed=9, source_units="cm").visible[:FACE_VERTEX_COUNT]
-            for faces in (ict.faces, scanned)]
+    seen = [virtual_scan(ict.head(), faces, landmarks, seed=9, source_units="cm")
+            .visible[:FACE_VERTEX_COUNT] for faces in (ict.faces, scanned)]
     assert seen[1][eye].mean() > seen[0][eye].mean() + 0.15
