@@ -48,6 +48,11 @@ class FlowSettings:
     stiffness : float
         Weight ``t`` of the data anchors of the flow smoothing relative to its
         springs (appendix A.3); lower is smoother.
+    smoothing_iterations : int
+        Conjugate-gradient iterations of that smoothing at the finest level
+        (twice as many per coarser level); on the registration benchmark 20
+        correspond as well as 50 (10 scans: 1.056 against 1.058 mm) in 0.7 s
+        less per scan.
     """
 
     levels: int = 4
@@ -56,6 +61,7 @@ class FlowSettings:
     color_weight: float = 4.0
     min_confidence: float = 0.5
     stiffness: float = 0.02
+    smoothing_iterations: int = 20
 
 
 @dataclass(frozen=True)
@@ -129,7 +135,7 @@ def estimate_correspondence(approximation, faces, scan, *, visible=None, norm_co
     flow = optical_flow(feature_image(own, use_colors), feature_image(scan, use_colors),
                         own.void, scan.void, channel_weights=weights, levels=settings.levels,
                         window_size=settings.window_size, iterations=settings.iterations,
-                        stiffness=settings.stiffness)
+                        stiffness=settings.stiffness, cg_maxiter=settings.smoothing_iterations)
     xy, _ = frame.to_image(approximation)
     allowed &= own.outermost(approximation)[0]
     moved, flow_valid, confidence = _displace(xy, flow)
