@@ -266,7 +266,8 @@ def run(args):
     model = model_cache.load_cached(args.model) if args.model else None
     colour = Colour(model_texture.texture_model_beside(args.model) if args.model else None, eyes)
     options = RegistrationOptions(fsm_low=args.fsm_low, wsmooth=args.wsmooth, norm_cos=args.norm_cos,
-                                  no_rec=args.no_rec, debug=args.debug)
+                                  no_rec=args.no_rec, fill_with_expression=args.fill_with_expression,
+                                  debug=args.debug)
     setup = prepare(reference, model, options)
     paths = scan_paths(args.scans)
     names = unique_names(paths)
@@ -316,6 +317,9 @@ def add_command(subparsers):
     parser.add_argument("--wsmooth", type=float, default=defaults.wsmooth)
     parser.add_argument("--norm-cos", type=float, default=defaults.norm_cos)
     parser.add_argument("--no-rec", action="store_true", help="skip the model fit")
+    parser.add_argument("--fill-with-expression", action="store_true",
+                        help="fill what a scan lacks from the expression model too (for a model built "
+                             "from complete shapes; one built from registrations knows only its own fills)")
     parser.add_argument("--debug", action="store_true", help="save the intermediate images into OUTDIR/debug")
     parser.add_argument("--no-texture", dest="texture", action="store_false",
                         help="do not register the scans' textures or vertex colours")

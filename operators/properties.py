@@ -42,6 +42,11 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
     no_rec: bpy.props.BoolProperty(
         name="No Model Fit", default=DEFAULT_OPTIONS.no_rec,
         description="Skip the model fit: start from the reference itself (--no-rec)")
+    fill_with_expression: bpy.props.BoolProperty(
+        name="Fill with Expression", default=DEFAULT_OPTIONS.fill_with_expression,
+        description="Fill the parts the scan lacks from the expression model too; right for a model "
+                    "built from complete shapes, not for one built from registrations, which knows only "
+                    "its own fills there (--fill-with-expression)")
     identify_gallery: bpy.props.PointerProperty(
         name="Gallery", type=bpy.types.Collection,
         description="One neutral mesh per person (in the model's topology) that Identify ranks probes against")

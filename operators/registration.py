@@ -65,7 +65,8 @@ def scan_inputs(obj, mask_group):
 def registration_options(settings):
     """:class:`RegistrationOptions` from the scene settings."""
     return RegistrationOptions(fsm_low=settings.fsm_low, wsmooth=settings.wsmooth,
-                               norm_cos=settings.norm_cos, no_rec=settings.no_rec)
+                               norm_cos=settings.norm_cos, no_rec=settings.no_rec,
+                               fill_with_expression=settings.fill_with_expression)
 
 
 def heatmap_limit(reference_core, result):
@@ -274,7 +275,8 @@ class FACEMORPH_PT_register(FacemorphPanel, bpy.types.Panel):
         settings = context.scene.facemorph
         layout = self.layout
         column = layout.column(align=True)
-        for name in ("fsm_low", "wsmooth", "norm_cos", "no_rec", "register_texture"):
+        for name in ("fsm_low", "wsmooth", "norm_cos", "no_rec", "fill_with_expression",
+                     "register_texture"):
             column.prop(settings, name)
         texture = layout.column(align=True)
         texture.enabled = settings.register_texture

@@ -69,3 +69,12 @@ def test_register_scan_refuses_nan_coordinates(facemorph, sample_scene):
     mesh_data.set_vertex_coordinates(scan.data, vertices)
     with pytest.raises(RuntimeError, match="NaN or infinite coordinates"):
         bpy.ops.facemorph.register_scan()
+
+
+def test_the_panel_settings_reach_the_registration_options(facemorph, empty_scene):
+    settings = empty_scene.facemorph
+    options = facemorph.operators.registration.registration_options
+    assert options(settings).fill_with_expression is False
+    settings.fill_with_expression, settings.norm_cos = True, 0.25
+    assert options(settings).fill_with_expression is True
+    assert options(settings).norm_cos == pytest.approx(0.25)
