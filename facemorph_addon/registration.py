@@ -333,8 +333,8 @@ def prepare(reference, model=None, options=RegistrationOptions()):
     energy = RegistrationEnergy(stiffness_matrix(reference.faces, n, examples))
     use_model = model is not None and not options.no_rec
     basis = shape_basis(model if use_model else None, reference.vertices, options.use_expression)
-    fill_basis = shape_basis(model if use_model else None, reference.vertices,
-                             options.use_expression and options.fill_with_expression)
+    fill_basis = basis if options.fill_with_expression else shape_basis(
+        model if use_model else None, reference.vertices, include_expression=False)
     return RegistrationSetup(reference, model, frame, spacing, energy, basis, fill_basis)
 
 
