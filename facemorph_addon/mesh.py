@@ -86,14 +86,16 @@ def polygon_edges(faces):
 
 def unique_edges(faces):
     """Undirected edges of the polygons (not of a triangulation), shape (e, 2), i < j."""
-    edges = np.sort(polygon_edges(faces), axis=1)
-    return np.unique(edges, axis=0)
+    return edge_face_counts(faces)[0]
 
 
 def edge_face_counts(faces):
-    """Return ``(edges, counts)``: each undirected polygon edge and how many faces share it."""
+    """Return ``(edges, counts)``: each undirected polygon edge (rows sorted, i < j) and how
+    many faces share it."""
     edges = np.sort(polygon_edges(faces), axis=1)
-    return np.unique(edges, axis=0, return_counts=True)
+    width = int(edges.max()) + 1 if len(edges) else 1
+    keys, counts = np.unique(edges[:, 0] * width + edges[:, 1], return_counts=True)
+    return np.stack([keys // width, keys % width], axis=1), counts
 
 
 def boundary_edges(faces):

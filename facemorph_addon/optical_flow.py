@@ -186,7 +186,7 @@ def smooth_flow(flow, tensor, threshold, *, stiffness=0.3, maxiter=50, rtol=1e-6
         The smoothed flow, pixels.
     """
     flow = np.asarray(flow, dtype=np.float64)
-    eigenvalues, eigenvectors = np.linalg.eigh(np.asarray(tensor, dtype=np.float64))
+    eigenvalues, eigenvectors = _symmetric_eigen(np.asarray(tensor, dtype=np.float64))
     return _smooth(flow, _anchors(eigenvectors, eigenvalues > threshold), stiffness, maxiter, rtol)
 
 
@@ -210,7 +210,7 @@ def _refine(reference, moving, flow, settings):
     """
     warped = _warp(*moving, _targets(flow), settings.order)
     tensor, rhs = _windowed_system(*reference, *warped, settings.window_size)
-    eigenvalues, eigenvectors = np.linalg.eigh(tensor)
+    eigenvalues, eigenvectors = _symmetric_eigen(tensor)
     fixed = eigenvalues > _threshold(eigenvalues, settings.contrast_threshold)
     step = _solve_fixed(eigenvalues, eigenvectors, fixed, rhs)
     composed = step + _sample(flow, _targets(step), order=1)
@@ -396,6 +396,18 @@ def _windowed_system(reference, reference_valid, warped, warped_valid, window_si
     windowed = ndimage.uniform_filter(products, size=(window_size, window_size, 1),
                                       mode="constant")
     return windowed[..., :4].reshape(usable.shape + (2, 2)), windowed[..., 4:]
+
+
+def _symmetric_eigen(tensor):
+    """Eigenvalues (..., 2), ascending, and unit eigenvectors (..., 2, 2), as columns, of
+    symmetric 2 x 2 matrices (..., 2, 2); the closed form of ``np.linalg.eigh``."""
+    a, b, c = tensor[..., 0, 0], tensor[..., 0, 1], tensor[..., 1, 1]
+    mean, radius = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
+    angle = 0.5 * np.arctan2(2.0 * b, a - c)
+    cos, sin = np.cos(angle), np.sin(angle)
+    eigenvectors = np.stack([np.stack([-sin, cos], axis=-1), np.stack([cos, sin], axis=-1)],
+                            axis=-1)
+    return np.stack([mean - radius, mean + radius], axis=-1), eigenvectors
 
 
 def _threshold(eigenvalues, contrast_threshold):

@@ -174,6 +174,7 @@ class RegistrationEnergy:
 
     def __init__(self, stiffness):
         self.laplacian = symmetric_laplacian(sp.csr_matrix(stiffness))
+        self._order = fill_reducing_order(self.laplacian)
 
     @property
     def n_vertices(self):
@@ -202,8 +203,7 @@ class RegistrationEnergy:
         lambdas = np.asarray(lambdas, dtype=np.float64)
         pull = _pull(approximation, targets)
         half = sp.diags(0.5 * lambdas)
-        factor = splu((half + self.laplacian).tocsc())
-        return approximation + factor.solve(half @ pull)
+        return approximation + solve_ordered(half + self.laplacian, half @ pull, self._order)
 
     def solve_point_to_plane(self, approximation, targets, normals, lambdas, tangential=0.05):
         """Minimiser when each data term measures distance along a normal (surface fit).
@@ -240,7 +240,39 @@ class RegistrationEnergy:
         data = sp.csc_matrix((blocks.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * n, 3 * n))
         system = data + sp.kron(self.laplacian, sp.identity(3), format="csc")
         rhs = np.einsum("iab,ib->ia", blocks, pull).ravel()
-        return approximation + splu(system.tocsc()).solve(rhs).reshape(n, 3)
+        order = (3 * self._order[:, None] + np.arange(3)).ravel()
+        return approximation + solve_ordered(system, rhs, order).reshape(n, 3)
+
+
+def fill_reducing_order(laplacian):
+    """Vertex order (n,) whose factors of ``diag + laplacian`` stay sparse.
+
+    Minimum degree on the laplacian's symmetric pattern; every system of the
+    energy has that pattern (per vertex, or per vertex and coordinate), so
+    one order serves them all.
+    """
+    n = laplacian.shape[0]
+    factor = splu((laplacian + sp.identity(n)).tocsc(), permc_spec="MMD_AT_PLUS_A",
+                  options={"SymmetricMode": True})
+    return np.argsort(factor.perm_c)
+
+
+def solve_ordered(matrix, rhs, order):
+    """``matrix^-1 rhs`` for a positive definite sparse matrix, factored in the given order.
+
+    Parameters
+    ----------
+    matrix : scipy.sparse matrix, shape (m, m)
+    rhs : ndarray, shape (m,) or (m, k)
+    order : ndarray, shape (m,)
+        Row and column order of the factorization (:func:`fill_reducing_order`).
+    """
+    matrix = sp.csr_matrix(matrix)
+    permuted = matrix[order][:, order].tocsc()
+    factor = splu(permuted, permc_spec="NATURAL", options={"SymmetricMode": True})
+    result = np.empty_like(rhs, dtype=np.float64)
+    result[order] = factor.solve(np.asarray(rhs, dtype=np.float64)[order])
+    return result
 
 
 def _pull(approximation, targets):

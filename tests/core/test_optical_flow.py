@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from facemorph_addon.optical_flow import FlowError, optical_flow, smooth_flow
+from facemorph_addon.optical_flow import FlowError, _symmetric_eigen, optical_flow, smooth_flow
 
 SIZE = 128
 MARGIN = 16
@@ -220,3 +220,16 @@ def test_flow_on_face_normals_follows_the_vertex_correspondence(ict):
     assert np.median(displacement) > 2.0
     assert np.median(error) < 0.3 * np.median(displacement)
     assert error.mean() < 0.35 * displacement.mean()
+
+
+def test_the_closed_form_eigen_decomposition_reconstructs_symmetric_tensors():
+    rng = np.random.default_rng(2)
+    gradients = rng.standard_normal((40, 30, 2, 3))
+    tensors = gradients @ np.swapaxes(gradients, -1, -2)
+    tensors[0, :3] = [np.eye(2), np.zeros((2, 2)), np.diag([1.0, 3.0])]
+    eigenvalues, eigenvectors = _symmetric_eigen(tensors)
+    np.testing.assert_allclose(eigenvalues, np.linalg.eigvalsh(tensors), atol=1e-12)
+    rebuilt = eigenvectors @ (eigenvalues[..., :, None] * np.swapaxes(eigenvectors, -1, -2))
+    np.testing.assert_allclose(rebuilt, tensors, atol=1e-12)
+    np.testing.assert_allclose(np.swapaxes(eigenvectors, -1, -2) @ eigenvectors,
+                               np.broadcast_to(np.eye(2), tensors.shape), atol=1e-12)
