@@ -128,6 +128,11 @@ BOOTSTRAP_JITTER = 0.4
 """The bootstrap persons perform their own variants of the expressions (every blendshape weight
 scaled by a random factor in 1 +- this), not the test scans' exact recipes."""
 
+BOOTSTRAP_PASSES = 2
+"""How often the bootstrap scans are registered (``register_sequence(passes=...)``): the second
+pass registers each of them with the expressions of the other persons (10 scans: mean 1.025 ->
+1.005 mm, p95 2.98 -> 2.90); a third gained less than 0.01 mm."""
+
 BOOTSTRAP_SEED_OFFSET = 7000
 """Added to ``--seed`` for the bootstrap persons' identities and scans."""
 
@@ -224,7 +229,8 @@ def bootstrap_prior(ict, reference, model, texture, persons, seed):
     :data:`BOOTSTRAP_JITTER`) are registered in turn with
     :func:`~facemorph_addon.bootstrapping.register_sequence`, which adds each
     expression's displacement from its person's registered neutral face to
-    the expression model before the next scan. The identity model stays the
+    the expression model before the next scan, and then registers them all
+    again (:data:`BOOTSTRAP_PASSES`). The identity model stays the
     given one (``grow_identity=False``: the registered neutrals' unseen parts
     are the model's own fill, and adding them made the benchmark's errors
     larger). Returns the model.
@@ -236,10 +242,11 @@ def bootstrap_prior(ict, reference, model, texture, persons, seed):
                                                                    BOOTSTRAP_JITTER)]
     start = time.perf_counter()
     results, prior = register_sequence(sequence, reference, model, grow_identity=False,
-                                       texture_model=texture)
+                                       texture_model=texture, passes=BOOTSTRAP_PASSES)
     refused = [str(result) for result in results if isinstance(result, Exception)]
     print(f"bootstrap: {len(results) - len(refused)} of {len(results)} scans of {persons} other "
-          f"persons registered in {time.perf_counter() - start:.0f} s; identity components "
+          f"persons registered ({BOOTSTRAP_PASSES} passes) in {time.perf_counter() - start:.0f} s; "
+          f"identity components "
           f"{prior.identity.n_components}, expression components "
           f"{prior.expression.n_components if prior.expression else 0}"
           + "".join(f"\n  refused: {reason}" for reason in refused), flush=True)

@@ -149,7 +149,8 @@ def bootstrapped_model(initial, reference, labels, shapes, grow_identity=True):
 
 
 def register_sequence(scans, reference, model=None, *, options=RegistrationOptions(),
-                      bootstrap=True, grow_identity=True, accept=None, texture_model=None):
+                      bootstrap=True, grow_identity=True, accept=None, texture_model=None,
+                      passes=1):
     """Register scans one after the other, optionally growing the model.
 
     Parameters
@@ -174,30 +175,83 @@ def register_sequence(scans, reference, model=None, *, options=RegistrationOptio
         ``accept(result) -> bool``; by default every successful result is accepted.
     texture_model : TextureModel, optional
         As for :func:`~facemorph_addon.registration.register` (it does not grow).
+    passes : int
+        With ``bootstrap``, how often the whole list is registered (the
+        iterated bootstrapping of [VJP97], thesis 4.2). Every pass after the
+        first registers each scan again with the initial model grown by the
+        other persons' accepted results of the pass before (and, for an
+        expression, by its person's neutral face), never by its own person's
+        expressions, which would hold their earlier errors in place. The
+        early scans of the first pass, registered with little or no grown
+        model, gain the most.
 
     Returns
     -------
     results : list
         A :class:`~facemorph_addon.registration.RegistrationResult` per scan,
-        or the :class:`~facemorph_addon.registration.RegistrationError` that refused it.
+        or the :class:`~facemorph_addon.registration.RegistrationError` that refused it,
+        of the last pass.
     model : FaceModel or None
         The final model.
     """
-    results, accepted, shapes = [], [], []
-    initial = model
+    if int(passes) != passes or passes < 1:
+        raise ValueError(f"passes must be a positive integer, got {passes!r}")
+    scans = list(scans)
+    results, grown = [], model
     setup = prepare(reference, model, options)
     for scan in scans:
-        try:
-            result = register(scan.vertices, scan.faces, scan.landmarks, reference, model,
-                              scan_colors=scan.colors, exclude=scan.exclude, options=options,
-                              name=scan.name, setup=setup, texture_model=texture_model)
-        except RegistrationError as error:
-            results.append(error)
-            continue
-        results.append(result)
-        if bootstrap and (accept is None or accept(result)):
-            accepted.append(scan.label)
-            shapes.append(result.model_vertices)
-            model = bootstrapped_model(initial, reference, accepted, shapes, grow_identity)
-            setup = prepare(reference, model, options)
-    return results, model
+        results.append(_register_scan(scan, reference, grown, setup, options, texture_model))
+        if bootstrap and _accepted(results[-1], accept):
+            grown = _grown_model(model, reference, scans, results, accept, grow_identity)
+            setup = prepare(reference, grown, options)
+    for _ in range(passes - 1 if bootstrap else 0):
+        results = _other_persons_pass(scans, results, reference, model, options, grow_identity,
+                                      accept, texture_model)
+        grown = _grown_model(model, reference, scans, results, accept, grow_identity)
+    return results, grown
+
+
+def _register_scan(scan, reference, model, setup, options, texture_model):
+    """The registration of one :class:`Scan`, or the RegistrationError that refused it."""
+    try:
+        return register(scan.vertices, scan.faces, scan.landmarks, reference, model,
+                        scan_colors=scan.colors, exclude=scan.exclude, options=options,
+                        name=scan.name, setup=setup, texture_model=texture_model)
+    except RegistrationError as error:
+        return error
+
+
+def _accepted(result, accept):
+    """Whether a result of :func:`register_sequence` joins the model."""
+    return not isinstance(result, RegistrationError) and (accept is None or accept(result))
+
+
+def _grown_model(initial, reference, scans, results, accept, grow_identity, among=None):
+    """The initial model grown by the accepted results (of the scans ``among``, default all)."""
+    among = range(len(results)) if among is None else among
+    kept = [i for i in among if _accepted(results[i], accept)]
+    return bootstrapped_model(initial, reference, [scans[i].label for i in kept],
+                              [results[i].model_vertices for i in kept], grow_identity)
+
+
+def _person_key(scans, index):
+    """Who scan ``index`` shows: its person, or the scan itself when it has none."""
+    person = scans[index].person
+    return ("scan", index) if person is None else ("person", person)
+
+
+def _other_persons_pass(scans, results, reference, initial, options, grow_identity, accept,
+                        texture_model):
+    """Every scan registered again, with the initial model grown by the other persons' results
+    (and, for an expression, by its own person's neutral face)."""
+    again, groups = list(results), {}
+    for i, scan in enumerate(scans):
+        groups.setdefault((_person_key(scans, i), is_neutral(scan.expression)), []).append(i)
+    for (person, neutral), members in groups.items():
+        among = [j for j, scan in enumerate(scans) if _person_key(scans, j) != person
+                 or (not neutral and is_neutral(scan.expression))]
+        model = _grown_model(initial, reference, scans, results, accept, grow_identity, among)
+        setup = prepare(reference, model, options)
+        for i in members:
+            again[i] = _register_scan(scans[i], reference, model, setup, options, texture_model)
+    return again

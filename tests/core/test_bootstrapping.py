@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
+from facemorph_addon import bootstrapping
 from facemorph_addon.bootstrapping import (Scan, bootstrapped_model, extend_expressions,
                                            extend_model, register_sequence)
-from facemorph_addon.registration import Reference, RegistrationOptions
+from facemorph_addon.registration import Reference, RegistrationOptions, register
 from facemorph_addon.synthetic.reference_head import reference_head
 
 FAST = RegistrationOptions(fit=RegistrationOptions().fit.__class__(iterations=8))
@@ -28,6 +29,17 @@ def scan_of(reference, vertices, name, person=None, expression=None):
     landmarks = {key: vertices[index] for key, index in reference.landmarks.items()}
     return Scan(vertices, reference.faces, landmarks, name=name, person=person,
                 expression=expression)
+
+
+def two_persons_smiling(reference):
+    """Scans of persons p0 and p1 (different chins), each neutral and smiling."""
+    scans = []
+    for person, chin in (("p0", 2.0), ("p1", 5.0)):
+        neutral = reference.vertices + bump(reference, "chin", chin)
+        scans.append(scan_of(reference, neutral, f"{person} neutral", person, "neutral"))
+        smile = neutral + bump(reference, "mouth_corner_left", 4.0, width=300.0)
+        scans.append(scan_of(reference, smile, f"{person} smile", person, "smile"))
+    return scans
 
 
 def test_extend_expressions_keeps_a_zero_mean_and_spans_the_displacements(reference):
@@ -58,12 +70,7 @@ def test_bootstrapped_model_pairs_expressions_with_their_persons_neutral(referen
 
 
 def test_register_sequence_grows_both_models(reference):
-    scans = []
-    for person, chin in (("p0", 2.0), ("p1", 5.0)):
-        neutral = reference.vertices + bump(reference, "chin", chin)
-        scans.append(scan_of(reference, neutral, f"{person} neutral", person, "neutral"))
-        smile = neutral + bump(reference, "mouth_corner_left", 4.0, width=300.0)
-        scans.append(scan_of(reference, smile, f"{person} smile", person, "smile"))
+    scans = two_persons_smiling(reference)
     results, model = register_sequence(scans, reference, options=FAST)
     assert all(not isinstance(result, Exception) for result in results)
     assert model.identity.n_components == 2
@@ -80,3 +87,28 @@ def test_unlabelled_scans_all_join_the_identity_model(reference):
     results, model = register_sequence(scans, reference, options=FAST)
     assert all(not isinstance(result, Exception) for result in results)
     assert model.identity.n_components == 2 and model.expression is None
+
+
+def test_a_second_pass_registers_each_scan_with_the_model_of_the_others(reference, monkeypatch):
+    scans = two_persons_smiling(reference)
+    seen = []
+
+    def observed_register(*args, name, **kwargs):
+        model = args[4]
+        seen.append((name, 0 if model is None else model.identity.n_components,
+                     0 if model is None or model.expression is None
+                     else model.expression.n_components))
+        return register(*args, name=name, **kwargs)
+
+    monkeypatch.setattr(bootstrapping, "register", observed_register)
+    results, model = register_sequence(scans, reference, options=FAST, passes=2)
+    assert seen == [("p0 neutral", 0, 0), ("p0 smile", 1, 0), ("p1 neutral", 1, 1),
+                    ("p1 smile", 2, 1),
+                    ("p0 neutral", 1, 1), ("p0 smile", 2, 1), ("p1 neutral", 1, 1),
+                    ("p1 smile", 2, 1)]
+    shapes = [result.model_vertices for result in results]
+    displacements = np.stack([shapes[1] - shapes[0], shapes[3] - shapes[2]]).reshape(2, -1)
+    np.testing.assert_allclose(model.expression.components.T * np.sqrt(2), displacements,
+                               atol=1e-9)
+    with pytest.raises(ValueError, match="passes"):
+        register_sequence(scans, reference, options=FAST, passes=0)
