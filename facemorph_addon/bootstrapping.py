@@ -127,9 +127,10 @@ def bootstrapped_model(initial, reference, labels, shapes, grow_identity=True):
     reference : Reference
     labels : sequence of (str or None, str or None)
         ``(person, expression)`` of each registered scan, as in :class:`Scan`.
-    shapes : sequence of ndarray, shape (n, 3)
-        Their registered shapes in the reference frame, in the same order.
-        An expression whose person has no neutral shape among them is left out.
+    shapes : sequence of ndarray, shape (n, 3), or None
+        Their registered shapes in the reference frame, in the same order;
+        None leaves a scan out. An expression whose person has no neutral
+        shape among them is left out.
     grow_identity : bool
         Add the neutral shapes to the identity model; otherwise they only
         pair with their person's expressions.
@@ -138,6 +139,8 @@ def bootstrapped_model(initial, reference, labels, shapes, grow_identity=True):
     -------
     FaceModel
     """
+    pairs = [(label, shape) for label, shape in zip(labels, shapes) if shape is not None]
+    labels, shapes = [label for label, _ in pairs], [shape for _, shape in pairs]
     neutral_of = {person: shape for (person, expression), shape in zip(labels, shapes)
                   if is_neutral(expression) and person is not None}
     neutrals = [shape for (_, expression), shape in zip(labels, shapes)
@@ -146,6 +149,42 @@ def bootstrapped_model(initial, reference, labels, shapes, grow_identity=True):
                      if not is_neutral(expression) and person in neutral_of]
     model = extend_model(initial, reference, neutrals) if neutrals or initial is None else initial
     return extend_expressions(model, displacements)
+
+
+def other_persons_model(initial, reference, labels, shapes, index, grow_identity=True):
+    """The model a later bootstrap pass registers scan ``index`` with.
+
+    The initial model grown (:func:`bootstrapped_model`) by the other
+    persons' shapes and, for an expression, by its own person's neutral
+    shape; never by the person's own expressions (nor, for a neutral face,
+    by itself), which would hold their earlier errors in place.
+
+    Parameters
+    ----------
+    initial : FaceModel or None
+    reference : Reference
+    labels : sequence of (str or None, str or None)
+        ``(person, expression)`` of every scan; person None is a person of its own.
+    shapes : sequence of ndarray, shape (n, 3), or None
+        Their shapes registered so far (None: none).
+    index : int
+    grow_identity : bool
+
+    Returns
+    -------
+    FaceModel
+    """
+    person, expression = labels[index]
+
+    def usable(other):
+        other_person, other_expression = labels[other]
+        if other == index or person is None or other_person != person:
+            return other != index
+        return not is_neutral(expression) and is_neutral(other_expression)
+
+    return bootstrapped_model(initial, reference, labels,
+                              [shape if usable(other) else None
+                               for other, shape in enumerate(shapes)], grow_identity)
 
 
 def register_sequence(scans, reference, model=None, *, options=RegistrationOptions(),
@@ -197,22 +236,28 @@ def register_sequence(scans, reference, model=None, *, options=RegistrationOptio
     if int(passes) != passes or passes < 1:
         raise ValueError(f"passes must be a positive integer, got {passes!r}")
     scans = list(scans)
-    results, grown = [], model
+    labels = [scan.label for scan in scans]
+    results, shapes, grown = [], [], model
     setup = prepare(reference, model, options)
     for scan in scans:
         results.append(_register_scan(scan, reference, grown, setup, options, texture_model))
-        if bootstrap and _accepted(results[-1], accept):
-            grown = _grown_model(model, reference, scans, results, accept, grow_identity)
+        shapes.append(_accepted_shape(results[-1], accept))
+        if bootstrap and shapes[-1] is not None:
+            grown = bootstrapped_model(model, reference, labels, shapes, grow_identity)
             setup = prepare(reference, grown, options)
     for _ in range(passes - 1 if bootstrap else 0):
-        results = _other_persons_pass(scans, results, reference, model, options, grow_identity,
-                                      accept, texture_model)
-        grown = _grown_model(model, reference, scans, results, accept, grow_identity)
+        results = [_register_scan(scan, reference,
+                                  other_persons_model(model, reference, labels, shapes, index,
+                                                      grow_identity), None, options, texture_model)
+                   for index, scan in enumerate(scans)]
+        shapes = [_accepted_shape(result, accept) for result in results]
+        grown = bootstrapped_model(model, reference, labels, shapes, grow_identity)
     return results, grown
 
 
 def _register_scan(scan, reference, model, setup, options, texture_model):
-    """The registration of one :class:`Scan`, or the RegistrationError that refused it."""
+    """The registration of one :class:`Scan` (``setup`` None: prepared here), or the
+    RegistrationError that refused it."""
     try:
         return register(scan.vertices, scan.faces, scan.landmarks, reference, model,
                         scan_colors=scan.colors, exclude=scan.exclude, options=options,
@@ -221,37 +266,8 @@ def _register_scan(scan, reference, model, setup, options, texture_model):
         return error
 
 
-def _accepted(result, accept):
-    """Whether a result of :func:`register_sequence` joins the model."""
-    return not isinstance(result, RegistrationError) and (accept is None or accept(result))
-
-
-def _grown_model(initial, reference, scans, results, accept, grow_identity, among=None):
-    """The initial model grown by the accepted results (of the scans ``among``, default all)."""
-    among = range(len(results)) if among is None else among
-    kept = [i for i in among if _accepted(results[i], accept)]
-    return bootstrapped_model(initial, reference, [scans[i].label for i in kept],
-                              [results[i].model_vertices for i in kept], grow_identity)
-
-
-def _person_key(scans, index):
-    """Who scan ``index`` shows: its person, or the scan itself when it has none."""
-    person = scans[index].person
-    return ("scan", index) if person is None else ("person", person)
-
-
-def _other_persons_pass(scans, results, reference, initial, options, grow_identity, accept,
-                        texture_model):
-    """Every scan registered again, with the initial model grown by the other persons' results
-    (and, for an expression, by its own person's neutral face)."""
-    again, groups = list(results), {}
-    for i, scan in enumerate(scans):
-        groups.setdefault((_person_key(scans, i), is_neutral(scan.expression)), []).append(i)
-    for (person, neutral), members in groups.items():
-        among = [j for j, scan in enumerate(scans) if _person_key(scans, j) != person
-                 or (not neutral and is_neutral(scan.expression))]
-        model = _grown_model(initial, reference, scans, results, accept, grow_identity, among)
-        setup = prepare(reference, model, options)
-        for i in members:
-            again[i] = _register_scan(scans[i], reference, model, setup, options, texture_model)
-    return again
+def _accepted_shape(result, accept):
+    """The registered shape of an accepted result of :func:`register_sequence`, else None."""
+    if isinstance(result, RegistrationError) or (accept is not None and not accept(result)):
+        return None
+    return result.model_vertices

@@ -19,9 +19,14 @@ scans are labelled ``<person>_<expression>`` by file name (a name without ``_`` 
 person's neutral face), neutral faces are registered first, and an expression adds its
 displacement from its person's registered neutral face to the expression model
 (``both``: the neutral faces join the identity model too). A resumed batch rebuilds the
-model from the ``model_vertices`` of the scans already done.
+model from the ``model_vertices`` of the scans already done. ``--bootstrap-passes N``
+registers the scans again N - 1 times, each with the model of the other persons' shapes of
+the pass before (:func:`~facemorph_addon.bootstrapping.other_persons_model`) and overwriting
+its outputs; the summary records the pass (``bootstrap_pass``), so a resumed batch goes on
+with the pass it was in.
 """
 
+import argparse
 import json
 import re
 import time
@@ -32,7 +37,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..facemorph_addon.bootstrapping import bootstrapped_model, is_neutral
+from ..facemorph_addon.bootstrapping import bootstrapped_model, is_neutral, other_persons_model
 from ..facemorph_addon.example_sets import label_from_name
 from ..facemorph_addon.files import atomic_path, write_text_atomic
 from ..facemorph_addon.landmark_file import read_landmarks
@@ -167,7 +172,7 @@ def output_paths(out_dir, name):
     return {suffix: stem.with_suffix(suffix) for suffix in (".obj", ".npz", ".png", ".json")}
 
 
-def write_result(paths, reference, result, outcome, model):
+def write_result(paths, reference, result, outcome, model, bootstrap_pass=None):
     """Write mesh, measures and (last) the summary of one registered scan, atomically."""
     mesh = mesh_data.new_mesh(outcome.name, result.model_vertices, reference.faces, reference.uv,
                               reference.uv_faces)
@@ -188,6 +193,8 @@ def write_result(paths, reference, result, outcome, model):
                "reference_to_scan": result.pose.matrix().tolist(),
                "timings": result.timings, "warnings": list(result.warnings),
                "model_components": model_components(model)}
+    if bootstrap_pass is not None:
+        summary["bootstrap_pass"] = bootstrap_pass
     write_text_atomic(paths[".json"], json.dumps(summary, indent=1) + "\n")
 
 
@@ -199,9 +206,10 @@ def model_components(model):
             "expression": model.expression.n_components if model.expression is not None else 0}
 
 
-def register_one(path, name, args, reference, model, options, setup, colour):
+def register_one(path, name, args, reference, model, options, setup, colour, bootstrap_pass=None):
     """Register one scan file and write its outputs; return its :class:`Outcome` and the
-    registered shape (n, 3) in the reference frame."""
+    registered shape (n, 3) in the reference frame. ``setup`` None prepares one for ``model``;
+    ``bootstrap_pass`` goes into the summary."""
     started = time.perf_counter()
     source = read_scan_file(path)
     placed = read_landmarks(landmark_path(path, args.landmarks))
@@ -216,7 +224,7 @@ def register_one(path, name, args, reference, model, options, setup, colour):
     if args.texture and has_colour and reference.uv is not None:
         texture = texture_data.registered_texture(source, reference, result, args.tsize, colour.model, colour.eyes)
         save_picture(paths[".png"], texture.texture)
-    write_result(paths, reference, result, outcome, model)
+    write_result(paths, reference, result, outcome, model, bootstrap_pass)
     if result.debug:
         save_debug_pictures(result.debug, Path(args.output) / "debug", name)
     return outcome, result.model_vertices
@@ -227,6 +235,47 @@ def neutral_first(paths, names):
     expressions, each group in its given order."""
     order = sorted(range(len(names)), key=lambda i: not is_neutral(label_from_name(names[i])[1]))
     return [paths[i] for i in order], [names[i] for i in order]
+
+
+def finished_pass(paths):
+    """The bootstrap pass a finished scan's summary records (1 if it records none), 0 if
+    the summary is unreadable."""
+    try:
+        return int(json.loads(paths[".json"].read_text(encoding="utf-8")).get("bootstrap_pass", 1))
+    except (OSError, ValueError, AttributeError, TypeError):
+        return 0
+
+
+def bootstrap_pass(number, paths, names, labels, shapes, args, reference, initial, options, colour,
+                   outcomes):
+    """Pass ``number`` of ``--bootstrap-passes``: every scan with a registered shape again,
+    with the initial model grown by the other persons' ``shapes`` (:func:`other_persons_model`).
+
+    Updates ``outcomes`` and returns the new shapes. A scan whose summary records this
+    pass already is skipped; one that fails keeps its outputs of the pass before.
+    """
+    again = list(shapes)
+    for index, (path, name) in enumerate(zip(paths, names)):
+        if shapes[index] is None:
+            continue
+        if finished_pass(output_paths(args.output, name)) >= number:
+            outcomes[index] = Outcome(name, "skipped", message=f"bootstrap pass {number} already done")
+        else:
+            model = other_persons_model(initial, reference, labels, shapes, index,
+                                        grow_identity=args.bootstrap == "both")
+            try:
+                outcomes[index], again[index] = register_one(path, name, args, reference, model, options,
+                                                             None, colour, bootstrap_pass=number)
+            except (ValueError, OSError) as error:
+                outcomes[index] = Outcome(name, "failed", message=f"bootstrap pass {number}: {error}")
+        report(f"pass {number}, ", index, len(paths), outcomes[index])
+    return again
+
+
+def report(prefix, index, count, outcome):
+    """The progress line of one scan of the batch (``index`` from 0)."""
+    progress(f"[{prefix}{index + 1}/{count}] {outcome.name}: {outcome.status}"
+             + (f" in {outcome.seconds:.1f} s" if outcome.status == "ok" else f" ({outcome.message})"))
 
 
 def registered_shape(paths):
@@ -273,9 +322,10 @@ def run(args):
     names = unique_names(paths)
     if args.bootstrap:
         paths, names = neutral_first(paths, names)
-    initial, labels, shapes = model, [], []
+    initial, labels, shapes = model, [label_from_name(name) for name in names], [None] * len(paths)
+    first_pass = 1 if args.bootstrap else None
     outcomes = []
-    for index, (path, name) in enumerate(zip(paths, names), start=1):
+    for index, (path, name) in enumerate(zip(paths, names)):
         shape = None
         if output_paths(out_dir, name)[".json"].is_file():
             outcome = Outcome(name, "skipped", message="already registered")
@@ -283,20 +333,29 @@ def run(args):
         else:
             try:
                 outcome, shape = register_one(path, name, args, reference, model, options, setup,
-                                              colour)
+                                              colour, first_pass)
             except (ValueError, OSError) as error:
                 outcome = Outcome(name, "failed", message=str(error))
         if args.bootstrap and shape is not None:
-            labels.append(label_from_name(name))
-            shapes.append(shape)
+            shapes[index] = shape
             model = bootstrapped_model(initial, reference, labels, shapes,
                                        grow_identity=args.bootstrap == "both")
             setup = prepare(reference, model, options)
         outcomes.append(outcome)
-        progress(f"[{index}/{len(paths)}] {name}: {outcome.status}"
-                 + (f" in {outcome.seconds:.1f} s" if outcome.status == "ok" else f" ({outcome.message})"))
+        report("", index, len(paths), outcome)
+    for number in range(2, args.bootstrap_passes + 1 if args.bootstrap else 2):
+        shapes = bootstrap_pass(number, paths, names, labels, shapes, args, reference, initial,
+                                options, colour, outcomes)
     print(summary_table(outcomes, units), flush=True)
     return 1 if any(o.status == "failed" for o in outcomes) else 0
+
+
+def positive_count(text):
+    """An argparse type: an integer of at least 1."""
+    value = int(text) if text.strip().isdigit() else 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number of at least 1, got {text!r}")
+    return value
 
 
 def add_command(subparsers):
@@ -329,4 +388,8 @@ def add_command(subparsers):
                         help="grow the model from each registered scan before the next (thesis 4.2): "
                              "<person>_<expression> names, neutral faces first; 'expressions' grows "
                              "the expression model, 'both' the identity model too")
+    parser.add_argument("--bootstrap-passes", type=positive_count, default=1, metavar="N",
+                        help="with --bootstrap, register all scans N times: every pass after the first "
+                             "registers each scan with the model of the other persons' results "
+                             "(default %(default)s)")
     parser.set_defaults(run=run)

@@ -161,3 +161,31 @@ def test_bootstrap_grows_the_model_scan_by_scan_and_again_after_a_resume(facemor
     assert used_components() == expected
     with np.load(out / "anna_smile_registered.npz") as data:
         assert data["model_vertices"].shape == (11352, 3)
+
+
+def test_a_second_bootstrap_pass_uses_the_other_persons_and_resumes(facemorph, tmp_path):
+    folder, out = tmp_path / "scans", tmp_path / "out"
+    folder.mkdir()
+    for name in ("anna_neutral", "anna_smile", "ben_anger", "ben_neutral"):
+        copy_scan(name, folder)
+    command = ["register", str(folder), "--reference", str(REFERENCE), "-o", str(out),
+               "--bootstrap", "both", "--bootstrap-passes", "2", "--no-texture"]
+
+    def summaries():
+        return {name: json.loads((out / f"{name}_registered.json").read_text())
+                for name in ("anna_neutral", "ben_neutral", "anna_smile", "ben_anger")}
+
+    expected = {"anna_neutral": (1, 1), "ben_neutral": (1, 1), "anna_smile": (2, 1),
+                "ben_anger": (2, 1)}
+    assert facemorph.operators.cli.main(command) == 0
+    first = summaries()
+    assert {name: tuple(s["model_components"].values()) for name, s in first.items()} == expected
+    assert {s["bootstrap_pass"] for s in first.values()} == {2}
+    for path in out.glob("ben_anger_registered.*"):
+        path.unlink()
+    assert facemorph.operators.cli.main(command) == 0
+    again = summaries()
+    assert {name: tuple(s["model_components"].values()) for name, s in again.items()} == expected
+    assert again["anna_smile"] == first["anna_smile"]
+    assert again["ben_anger"]["bootstrap_pass"] == 2
+    assert facemorph.operators.cli.main(command[:-2] + ["0", "--no-texture"]) == 2

@@ -5,7 +5,7 @@ import pytest
 
 from facemorph_addon import bootstrapping
 from facemorph_addon.bootstrapping import (Scan, bootstrapped_model, extend_expressions,
-                                           extend_model, register_sequence)
+                                           extend_model, other_persons_model, register_sequence)
 from facemorph_addon.registration import Reference, RegistrationOptions, register
 from facemorph_addon.synthetic.reference_head import reference_head
 
@@ -112,3 +112,18 @@ def test_a_second_pass_registers_each_scan_with_the_model_of_the_others(referenc
                                atol=1e-9)
     with pytest.raises(ValueError, match="passes"):
         register_sequence(scans, reference, options=FAST, passes=0)
+
+
+def test_a_later_pass_leaves_out_the_persons_own_expressions(reference):
+    labels = [("a", None), ("a", "smile"), ("b", None), ("b", "smile"), (None, None)]
+    shapes = [reference.vertices + bump(reference, "chin", height) for height in range(1, 6)]
+
+    def components(index, known=shapes):
+        model = other_persons_model(None, reference, labels, known, index)
+        return (model.identity.n_components,
+                0 if model.expression is None else model.expression.n_components)
+
+    assert components(0) == (2, 1)
+    assert components(1) == (3, 1)
+    assert components(4) == (2, 2)
+    assert components(0, shapes[:2] + [None] + shapes[3:]) == (1, 0)
