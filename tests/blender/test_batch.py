@@ -138,54 +138,62 @@ def test_output_names_cannot_leave_the_output_folder(facemorph):
     assert batch.unique_names([Path("a/s.ply"), Path("b/s.ply")]) == ["s", "s_2"]
 
 
-def test_bootstrap_grows_the_model_scan_by_scan_and_again_after_a_resume(facemorph, tmp_path):
+BOOTSTRAP_SCANS = ("anna_neutral", "ben_neutral", "anna_smile", "ben_anger")
+"""Two persons, neutral and one expression each, in the order --bootstrap registers them."""
+
+
+def bootstrap_batch(tmp_path, *options):
+    """``(command, summaries)``: a --bootstrap both batch of :data:`BOOTSTRAP_SCANS` and a
+    function reading each scan's summary JSON."""
     folder, out = tmp_path / "scans", tmp_path / "out"
     folder.mkdir()
-    for name in ("anna_neutral", "anna_smile", "ben_anger", "ben_neutral"):
+    for name in BOOTSTRAP_SCANS:
         copy_scan(name, folder)
     command = ["register", str(folder), "--reference", str(REFERENCE), "-o", str(out),
-               "--bootstrap", "both", "--no-texture"]
+               "--bootstrap", "both", "--no-texture", *options]
 
-    def used_components():
-        return {name: tuple(json.loads((out / f"{name}_registered.json").read_text())
-                            ["model_components"].values())
-                for name in ("anna_neutral", "ben_neutral", "anna_smile", "ben_anger")}
+    def summaries():
+        return {name: json.loads((out / f"{name}_registered.json").read_text())
+                for name in BOOTSTRAP_SCANS}
 
+    return command, summaries
+
+
+def used_components(summaries):
+    return {name: tuple(summary["model_components"].values()) for name, summary in summaries.items()}
+
+
+def forget(out, name):
+    """Delete a scan's outputs, as if the batch had been killed before it."""
+    for path in out.glob(f"{name}_registered.*"):
+        path.unlink()
+
+
+def test_bootstrap_grows_the_model_scan_by_scan_and_again_after_a_resume(facemorph, tmp_path):
+    command, summaries = bootstrap_batch(tmp_path)
     expected = {"anna_neutral": (0, 0), "ben_neutral": (1, 0), "anna_smile": (2, 0),
                 "ben_anger": (2, 1)}
     assert facemorph.operators.cli.main(command) == 0
-    assert used_components() == expected
-    for path in out.glob("ben_anger_registered.*"):
-        path.unlink()
+    assert used_components(summaries()) == expected
+    forget(tmp_path / "out", "ben_anger")
     assert facemorph.operators.cli.main(command) == 0
-    assert used_components() == expected
-    with np.load(out / "anna_smile_registered.npz") as data:
+    assert used_components(summaries()) == expected
+    with np.load(tmp_path / "out" / "anna_smile_registered.npz") as data:
         assert data["model_vertices"].shape == (11352, 3)
 
 
 def test_a_second_bootstrap_pass_uses_the_other_persons_and_resumes(facemorph, tmp_path):
-    folder, out = tmp_path / "scans", tmp_path / "out"
-    folder.mkdir()
-    for name in ("anna_neutral", "anna_smile", "ben_anger", "ben_neutral"):
-        copy_scan(name, folder)
-    command = ["register", str(folder), "--reference", str(REFERENCE), "-o", str(out),
-               "--bootstrap", "both", "--bootstrap-passes", "2", "--no-texture"]
-
-    def summaries():
-        return {name: json.loads((out / f"{name}_registered.json").read_text())
-                for name in ("anna_neutral", "ben_neutral", "anna_smile", "ben_anger")}
-
+    command, summaries = bootstrap_batch(tmp_path, "--bootstrap-passes", "2")
     expected = {"anna_neutral": (1, 1), "ben_neutral": (1, 1), "anna_smile": (2, 1),
                 "ben_anger": (2, 1)}
     assert facemorph.operators.cli.main(command) == 0
     first = summaries()
-    assert {name: tuple(s["model_components"].values()) for name, s in first.items()} == expected
-    assert {s["bootstrap_pass"] for s in first.values()} == {2}
-    for path in out.glob("ben_anger_registered.*"):
-        path.unlink()
+    assert used_components(first) == expected
+    assert {summary["bootstrap_pass"] for summary in first.values()} == {2}
+    forget(tmp_path / "out", "ben_anger")
     assert facemorph.operators.cli.main(command) == 0
     again = summaries()
-    assert {name: tuple(s["model_components"].values()) for name, s in again.items()} == expected
+    assert used_components(again) == expected
     assert again["anna_smile"] == first["anna_smile"]
     assert again["ben_anger"]["bootstrap_pass"] == 2
-    assert facemorph.operators.cli.main(command[:-2] + ["0", "--no-texture"]) == 2
+    assert facemorph.operators.cli.main(command[:-1] + ["0"]) == 2
