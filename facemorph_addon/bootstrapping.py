@@ -177,9 +177,11 @@ def other_persons_model(initial, reference, labels, shapes, index, grow_identity
     person, expression = labels[index]
 
     def usable(other):
+        if other == index:
+            return False
         other_person, other_expression = labels[other]
-        if other == index or person is None or other_person != person:
-            return other != index
+        if person is None or other_person != person:
+            return True
         return not is_neutral(expression) and is_neutral(other_expression)
 
     return bootstrapped_model(initial, reference, labels,
