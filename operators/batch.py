@@ -230,6 +230,16 @@ def register_one(path, name, args, reference, model, options, setup, colour, boo
     return outcome, result.model_vertices
 
 
+def attempt(path, name, args, reference, model, options, setup, colour, bootstrap_pass=None,
+            failure_prefix=""):
+    """:func:`register_one`, or a failed :class:`Outcome` (message: the error) and no shape."""
+    try:
+        return register_one(path, name, args, reference, model, options, setup, colour,
+                            bootstrap_pass)
+    except (ValueError, OSError) as error:
+        return Outcome(name, "failed", message=f"{failure_prefix}{error}"), None
+
+
 def neutral_first(paths, names):
     """Paths and names reordered so that every neutral face (by name) comes before the
     expressions, each group in its given order."""
@@ -263,11 +273,9 @@ def bootstrap_pass(number, paths, names, labels, shapes, args, reference, initia
         else:
             model = other_persons_model(initial, reference, labels, shapes, index,
                                         grow_identity=args.bootstrap == "both")
-            try:
-                outcomes[index], again[index] = register_one(path, name, args, reference, model, options,
-                                                             None, colour, bootstrap_pass=number)
-            except (ValueError, OSError) as error:
-                outcomes[index] = Outcome(name, "failed", message=f"bootstrap pass {number}: {error}")
+            outcomes[index], shape = attempt(path, name, args, reference, model, options, None,
+                                             colour, number, f"bootstrap pass {number}: ")
+            again[index] = shape if shape is not None else shapes[index]
         report(f"pass {number}, ", index, len(paths), outcomes[index])
     return again
 
@@ -326,16 +334,12 @@ def run(args):
     first_pass = 1 if args.bootstrap else None
     outcomes = []
     for index, (path, name) in enumerate(zip(paths, names)):
-        shape = None
         if output_paths(out_dir, name)[".json"].is_file():
             outcome = Outcome(name, "skipped", message="already registered")
             shape = registered_shape(output_paths(out_dir, name)) if args.bootstrap else None
         else:
-            try:
-                outcome, shape = register_one(path, name, args, reference, model, options, setup,
-                                              colour, first_pass)
-            except (ValueError, OSError) as error:
-                outcome = Outcome(name, "failed", message=str(error))
+            outcome, shape = attempt(path, name, args, reference, model, options, setup, colour,
+                                     first_pass)
         if args.bootstrap and shape is not None:
             shapes[index] = shape
             model = bootstrapped_model(initial, reference, labels, shapes,
