@@ -374,11 +374,8 @@ def project(frame, vertices, faces, colors=None, uv=None, uv_faces=None,
     points = np.where(void[..., None], np.nan, interpolate(raster, vertices, triangles))
     smoothed = _smoothed(points, void, normal_smoothing)
     normals = _image_normals(smoothed, interpolate(raster, vertex_normals(vertices, faces), triangles))
-    radial = np.full_like(points, np.nan)
-    radial[~void] = frame.radial_directions(points[~void])
-    facing = np.einsum("hwc,hwc->hw", normals, radial)
-    if np.nanmedian(facing) < 0:
-        normals, facing = -normals, -facing
+    facing = np.full(frame.shape, np.nan)
+    normals[~void], facing[~void] = orient_outward(frame, points[~void], normals[~void])
     triangle_image = np.where(void, -1, raster.triangle)
     rho_image = np.where(void, np.nan, np.linalg.norm(frame.to_local(points.reshape(-1, 3))[:, [0, 2]],
                                                       axis=1).reshape(void.shape))
@@ -386,6 +383,19 @@ def project(frame, vertices, faces, colors=None, uv=None, uv_faces=None,
     uv_image = None if uv is None else _voided(_uv_image(raster, uv, triangles, uv_faces), void)
     return Projection(frame, void, points, rho_image, normals, facing, triangle_image,
                       color_image, uv_image)
+
+
+def orient_outward(frame, points, normals):
+    """Unit normals (m, 3) at ``points`` (m, 3), all flipped when most of them face the axis.
+
+    Returns the normals and their cosines (m,) with the outward radial
+    direction: a mesh wound the other way (inward normals) is oriented
+    like any other.
+    """
+    facing = np.einsum("mc,mc->m", normals, frame.radial_directions(points))
+    if len(facing) and np.nanmedian(facing) < 0:
+        return -normals, -facing
+    return normals, facing
 
 
 def _image_border(shape, width=2):

@@ -21,7 +21,8 @@ reference vertex keeps its meaning:
    filled from the model fit as in chapter 3, at the end of each round from
    its identity part only (``fill_with_expression``); when the flow matches colours,
    ``color_rounds`` more rounds refine the correspondence from the result;
-5. pulls the vertices with data onto the scan surface (:mod:`surface_fit`);
+5. pulls the vertices with data onto the scan surface (:mod:`surface_fit`): along
+   their projection rays, and to the nearest scan vertex where the cylinder hides them;
 6. measures the result (4.7) and maps it back to the scan's coordinates.
 
 It refuses (:class:`RegistrationError`) inputs it cannot register and
@@ -52,7 +53,7 @@ from .registration_energy import (EnergyOptions, RegistrationEnergy, adaptive_we
                                   model_examples, residual_rigid_motion, stiffness_matrix)
 from .registration_quality import (caricature_bounds, displacement_smoothness,
                                    surface_distances)
-from .surface_fit import SurfaceFitOptions, fit_to_surface
+from .surface_fit import ScanPoints, SurfaceFitOptions, fit_to_surface
 from .texture_approximation import fit_scan_colors, vertex_texture_model
 
 
@@ -533,7 +534,8 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
             current = _solve(setup, base, targets, found, options)
         debug = {"scan": scan_image, "correspondence": correspondence}
     lap("correspondence_energy")
-    current, no_data = _pull_to_surface(setup, current, scan_image, pose, covered, options)
+    current, no_data = _pull_to_surface(setup, current, scan_image, aligned, scan.triangles, pose,
+                                        covered, options)
     lap("surface_fit")
     result = _finish(setup, current, no_data, pose, alignment, scan, fit, approximation,
                      timings, options, name, debug)
@@ -667,17 +669,20 @@ def _check_coverage(covered, face_mask, options, name):
             f"the reference's face, or it covers too little of it")
 
 
-def _pull_to_surface(setup, current, scan_image, pose, covered, options):
+def _pull_to_surface(setup, current, scan_image, aligned, triangles, pose, covered, options):
     """Surface fit; returns the vertices and the no-data flags.
 
-    ``scan_image`` is the scan's projection in the aligned frame, which
-    ``pose`` maps the current vertices into.
+    ``scan_image`` is the projection of the scan mesh (``aligned`` vertices,
+    ``triangles``) in the aligned frame, which ``pose`` maps the current
+    vertices into.
     """
     if options.surface.iterations == 0:
         return current, ~covered
+    scan_points = (ScanPoints.of_mesh(setup.frame, aligned, triangles)
+                   if options.surface.closest_distance > 0 else None)
     pulled = fit_to_surface(pose.apply(current), setup.reference.faces, setup.energy,
                             scan_image, setup.spacing, allowed=setup.reference.face_mask,
-                            options=options.surface)
+                            scan_points=scan_points, options=options.surface)
     return pose.inverse().apply(pulled.vertices), ~(pulled.on_surface | covered)
 
 

@@ -13,11 +13,18 @@ A vertex gets a surface target only where the scan projection has data
 around its image position (never across a hole: the four neighbouring
 pixels must be non-void), within reach of it, with agreeing normals, and
 where the registered surface itself shows the vertex along its ray. A
-vertex hidden behind the registered surface (an inner lip, the skin under
-the chin) cannot see the scan along that ray, and a scan point well in front
-of the vertex is mostly another surface over its skin (the eyeball seen
-through the template's open eye), so those targets have a shorter reach.
-The others keep a weak pull towards their current position and follow their
+scan point well in front of the vertex is mostly another surface over its
+skin (the eyeball seen through the template's open eye), so those targets
+have a shorter reach. A vertex hidden behind the registered surface (the
+back of an ear, the skin behind its rim or under the chin, an inner lip)
+cannot see the scan along its ray; such a vertex, and any other without a
+ray target, takes the nearest scan vertex instead (point-to-plane on that
+vertex's normal, ICP-style) when it lies within a short reach and the
+normals agree (:class:`ScanPoints`). A range scanner sees much of what the
+cylinder hides (its views look at the side of the head from the front and
+the back), and on the benchmark's virtual scans these targets take the 95th
+percentile of the correspondence error from 2.64 to 2.43 mm (10 scans). The
+rest keep a weak pull towards their current position and follow their
 neighbours.
 
 Lengths are in the units of the vertices given.
@@ -26,8 +33,9 @@ Lengths are in the units of the vertices given.
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from .cylindrical import project
+from .cylindrical import orient_outward, project
 from .mesh import vertex_normals
 
 
@@ -56,6 +64,14 @@ class SurfaceFitOptions:
         template's open eye, one lip over the other).
     min_normal_cos : float
         Least cosine between the vertex normal and the scan normal.
+    closest_distance : float
+        Reach of the nearest-scan-vertex target of a vertex without a ray
+        target, in spacings; 0 disables those targets. On the benchmark's
+        10 scans the 95th percentile is 2.55 mm at 0.5, 2.43 at 1.0 and
+        1.25, 2.46 at 1.5 and 2.64 at 2.
+    closest_normal_cos : float
+        Least cosine between the vertex normal and that scan vertex's
+        normal (0.5 and 0.85 gave 2.46 mm).
     """
 
     iterations: int = 2
@@ -65,6 +81,8 @@ class SurfaceFitOptions:
     max_distance: float = 2.0
     front_distance: float = 1.0
     min_normal_cos: float = 0.5
+    closest_distance: float = 1.0
+    closest_normal_cos: float = 0.7
 
 
 @dataclass(frozen=True)
@@ -80,6 +98,71 @@ class SurfaceFit:
 
     vertices: np.ndarray
     on_surface: np.ndarray
+
+
+@dataclass(frozen=True)
+class ScanPoints:
+    """The scan's vertices with outward unit normals and a KD-tree, for nearest-vertex targets.
+
+    Attributes
+    ----------
+    points : ndarray, shape (u, 3)
+        The scan vertices used by a triangle.
+    normals : ndarray, shape (u, 3)
+        Their area-weighted vertex normals, facing away from the cylinder
+        axis like the projection's.
+    tree : scipy.spatial.cKDTree
+        Of ``points``.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    tree: cKDTree
+
+    @classmethod
+    def of_mesh(cls, frame, vertices, triangles):
+        """From scan vertices (m, 3) in the frame's coordinates and its triangles (t, 3)."""
+        vertices = np.asarray(vertices, dtype=np.float64)
+        used = np.unique(triangles)
+        normals, _ = orient_outward(frame, vertices[used], vertex_normals(vertices, triangles)[used])
+        return cls(vertices[used], normals, cKDTree(vertices[used]))
+
+
+def closest_targets(vertices, faces, scan_points, candidates, max_distance, min_normal_cos):
+    """The nearest scan vertex of each candidate vertex, with its normal, and where usable.
+
+    Parameters
+    ----------
+    vertices : array_like, shape (n, 3)
+    faces : array_like, shape (f, 3) or (f, 4)
+    scan_points : ScanPoints
+        In the frame of ``vertices``.
+    candidates : array_like, shape (n,), bool
+        Vertices that may get a target.
+    max_distance : float
+        Largest vertex-to-target distance, in the vertices' units.
+    min_normal_cos : float
+        Least cosine between the vertex normal and the scan vertex's normal.
+
+    Returns
+    -------
+    targets, normals, usable
+        As :func:`surface_targets` returns them.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    targets = np.full_like(vertices, np.nan)
+    normals = np.zeros_like(vertices)
+    usable = np.zeros(len(vertices), dtype=bool)
+    index = np.flatnonzero(candidates)
+    distance, nearest = scan_points.tree.query(vertices[index], distance_upper_bound=max_distance)
+    index, nearest = index[np.isfinite(distance)], nearest[np.isfinite(distance)]
+    agree = np.einsum("ij,ij->i", vertex_normals(vertices, faces)[index],
+                      scan_points.normals[nearest]) >= min_normal_cos
+    index, nearest = index[agree], nearest[agree]
+    targets[index] = scan_points.points[nearest]
+    normals[index] = scan_points.normals[nearest]
+    usable[index] = True
+    return targets, normals, usable
 
 
 def surface_targets(vertices, faces, scan, max_distance, min_normal_cos, allowed=None, *,
@@ -127,7 +210,7 @@ def surface_targets(vertices, faces, scan, max_distance, min_normal_cos, allowed
     return targets, normals, usable
 
 
-def fit_to_surface(vertices, faces, energy, scan, spacing, *, allowed=None,
+def fit_to_surface(vertices, faces, energy, scan, spacing, *, allowed=None, scan_points=None,
                    options=SurfaceFitOptions()):
     """Pull vertices with data onto the scan surface, keeping the energy's smoothness.
 
@@ -144,6 +227,9 @@ def fit_to_surface(vertices, faces, energy, scan, spacing, *, allowed=None,
         Reference edge length, the unit of ``options`` distances.
     allowed : array_like, shape (n,), bool, optional
         Vertices that may get a surface target (e.g. the face region).
+    scan_points : ScanPoints, optional
+        The scan's vertices in the frame of ``scan``: vertices without a ray
+        target take their nearest one (``options.closest_distance``).
     options : SurfaceFitOptions
 
     Returns
@@ -151,11 +237,17 @@ def fit_to_surface(vertices, faces, energy, scan, spacing, *, allowed=None,
     SurfaceFit
     """
     vertices = np.asarray(vertices, dtype=np.float64)
+    allowed = np.ones(len(vertices), dtype=bool) if allowed is None else np.asarray(allowed, bool)
     usable = np.zeros(len(vertices), dtype=bool)
     for _ in range(options.iterations):
         targets, normals, usable = surface_targets(
             vertices, faces, scan, options.max_distance * spacing, options.min_normal_cos,
             allowed, front_distance=options.front_distance * spacing)
+        if scan_points is not None and options.closest_distance > 0:
+            near, near_normals, found = closest_targets(
+                vertices, faces, scan_points, allowed & ~usable,
+                options.closest_distance * spacing, options.closest_normal_cos)
+            targets[found], normals[found], usable = near[found], near_normals[found], usable | found
         lambdas = np.where(usable, options.weight, options.free_weight)
         vertices = energy.solve_point_to_plane(vertices, targets, normals, lambdas,
                                                options.tangential)

@@ -6,7 +6,7 @@ import pytest
 from facemorph_addon.cylindrical import project
 from facemorph_addon.mesh import triangulate, vertex_normals
 from facemorph_addon.registration import Reference, prepare
-from facemorph_addon.surface_fit import fit_to_surface
+from facemorph_addon.surface_fit import ScanPoints, SurfaceFitOptions, closest_targets, fit_to_surface
 from facemorph_addon.synthetic.reference_head import reference_head
 
 
@@ -21,10 +21,11 @@ def setup(head):
                                        head.regions["face"]))
 
 
-def pulled(setup, vertices, scan_vertices, scan_faces):
+def pulled(setup, vertices, scan_vertices, scan_faces, options=SurfaceFitOptions()):
     scan = project(setup.frame, scan_vertices, scan_faces)
+    points = ScanPoints.of_mesh(setup.frame, scan_vertices, triangulate(scan_faces))
     return fit_to_surface(vertices, setup.reference.faces, setup.energy, scan, setup.spacing,
-                          allowed=setup.reference.face_mask)
+                          allowed=setup.reference.face_mask, scan_points=points, options=options)
 
 
 def test_vertices_off_the_surface_are_pulled_onto_it(head, setup):
@@ -83,3 +84,53 @@ def test_another_surface_in_front_is_not_taken(head, setup):
     under = np.linalg.norm(head.vertices - eye, axis=1) < 5.0
     assert np.linalg.norm(fit.vertices - head.vertices, axis=1)[under].max() < 1.0
     assert not fit.on_surface[under].any()
+
+
+def test_skin_the_cylinder_cannot_see_takes_its_nearest_scan_vertex(head, setup):
+    """Under a shell 5 mm over the cheek the rays see only the shell; the skin is in the scan.
+
+    Vertices 0.5 mm off the skin there get no ray target (the shell is out of
+    reach in front): with nearest-vertex targets they go onto the skin (their
+    height over it, along its normal, is measured: they may slide along it),
+    never towards the shell; without them they stay off it.
+    """
+    face = setup.reference.face_mask
+    normals = vertex_normals(head.vertices, head.faces)
+    below_eye = head.vertices[[head.landmarks["eye_outer_left"],
+                               head.landmarks["mouth_corner_left"]]].mean(axis=0)
+    cheek = np.argmin(np.linalg.norm(head.vertices - below_eye, axis=1))
+    shell, shell_faces = disk(head.vertices[cheek] + 5.0 * normals[cheek], normals[cheek], 16.0)
+    scan_vertices = np.vstack([head.vertices, shell])
+    scan_faces = np.vstack([triangulate(head.faces), shell_faces + len(head.vertices)])
+    start = head.vertices + 0.5 * normals
+    under = face & (np.linalg.norm(head.vertices - head.vertices[cheek], axis=1) < 5.0)
+    nearest = pulled(setup, start, scan_vertices, scan_faces)
+    rays_only = pulled(setup, start, scan_vertices, scan_faces,
+                       SurfaceFitOptions(closest_distance=0.0))
+
+    def height(fit):
+        return np.einsum("ij,ij->i", fit.vertices - head.vertices, normals)[under]
+
+    assert under.sum() >= 3
+    assert nearest.on_surface[under].all() and np.abs(height(nearest)).max() < 0.05
+    assert not rays_only.on_surface[under].any() and height(rays_only).min() > 0.3
+
+
+def test_nearest_scan_vertex_targets_need_reach_and_agreeing_normals(head, setup):
+    """2 mm off (0.6 spacings) found, 4 mm off not; flipped faces disagree; scan winding is moot."""
+    normals = vertex_normals(head.vertices, head.faces)
+    triangles = triangulate(head.faces)
+    points = ScanPoints.of_mesh(setup.frame, head.vertices, triangles)
+    inward = ScanPoints.of_mesh(setup.frame, head.vertices, triangles[:, ::-1])
+    every = np.ones(len(head.vertices), dtype=bool)
+
+    def found(vertices, faces=head.faces, scan_points=points):
+        return closest_targets(vertices, faces, scan_points, every, setup.spacing, 0.7)
+
+    targets, target_normals, near = found(head.vertices + 2.0 * normals)
+    assert near.mean() > 0.95
+    assert np.abs(np.einsum("ij,ij->i", targets[near] - head.vertices[near],
+                            target_normals[near])).max() < 1e-9
+    assert not found(head.vertices + 4.0 * normals)[2].any()
+    assert found(head.vertices, head.faces[:, ::-1])[2].mean() < 0.01
+    assert np.array_equal(found(head.vertices + 2.0 * normals, scan_points=inward)[2], near)
