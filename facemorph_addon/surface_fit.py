@@ -21,10 +21,10 @@ cannot see the scan along its ray; such a vertex, and any other without a
 ray target, takes the nearest scan vertex instead (point-to-plane on that
 vertex's normal, ICP-style) when it lies within a short reach and the
 normals agree (:class:`ScanPoints`). A range scanner sees much of what the
-cylinder hides (its views look at the side of the head from the front and
-the back), and on the benchmark's virtual scans these targets take the 95th
-percentile of the correspondence error from 2.64 to 2.43 mm (10 scans). The
-rest keep a weak pull towards their current position and follow their
+cylinder hides (its cameras are not on the axis: views from the front-left
+and front-right look behind an ear's rim), and on the benchmark's virtual
+scans these targets take the 95th percentile of the correspondence error
+from 2.64 to 2.43 mm (10 scans). The rest keep a weak pull towards their current position and follow their
 neighbours.
 
 Lengths are in the units of the vertices given.
