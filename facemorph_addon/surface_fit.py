@@ -24,8 +24,8 @@ normals agree (:class:`ScanPoints`). A range scanner sees much of what the
 cylinder hides (its cameras are not on the axis: views from the front-left
 and front-right look behind an ear's rim), and on the benchmark's virtual
 scans these targets take the 95th percentile of the correspondence error
-from 2.64 to 2.43 mm (10 scans). The rest keep a weak pull towards their current position and follow their
-neighbours.
+from 2.64 to 2.43 mm (10 scans). The rest keep a weak pull towards their
+current position and follow their neighbours.
 
 Lengths are in the units of the vertices given.
 """
