@@ -1,6 +1,6 @@
 """Morphable-model benchmark: PPCA fit speed and memory, and model quality on ICT faces.
 
-Part 1 fits :func:`facemorph_addon.ppca.fit_ppca` (all ``m - 1`` components,
+Part 1 fits :func:`facemorph_addon.models.ppca.fit_ppca` (all ``m - 1`` components,
 the most memory-hungry case) to ``m`` = 100, 500, 2000 examples of ``n`` =
 9,409 (ICT face region) and 26,719 (whole ICT head) vertices, and in the same
 run times a plain ``numpy.linalg.svd(X, full_matrices=False)`` of the same
@@ -37,10 +37,10 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from facemorph_addon.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
+from facemorph_addon.models.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
                                  load_ict_facekit)
-from facemorph_addon.model_quality import compactness, generalization, specificity  # noqa: E402
-from facemorph_addon.ppca import fit_ppca  # noqa: E402
+from facemorph_addon.models.quality import compactness, generalization, specificity  # noqa: E402
+from facemorph_addon.models.ppca import fit_ppca  # noqa: E402
 
 ICT_FOLDER = ROOT.parent / "shared" / "data" / "ict-facekit"
 HEAD_VERTEX_COUNT = 26719

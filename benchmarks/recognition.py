@@ -21,7 +21,7 @@ and a few extra blendshapes of their own per expression.
 D3 (and the extra gallery neutrals) are scanned with the virtual range
 scanner (:mod:`facemorph_addon.synthetic.scanner`: full head, three views,
 noise, holes, crop, outliers, random pose and units) and registered with
-:func:`facemorph_addon.registration.register`, template the ICT neutral face
+:func:`facemorph_addon.registration.pipeline.register`, template the ICT neutral face
 region and a model built from the D1 and D2 ground truth (it contains no test
 person); registered faces are rigidly aligned to the template on the vertices
 expressions hardly move. D1 and D2 come from ground truth unless
@@ -49,14 +49,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from facemorph_addon.alignment import fit_rigid  # noqa: E402
-from facemorph_addon.expression_model import fit_expression_model  # noqa: E402
-from facemorph_addon.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
+from facemorph_addon.geometry.alignment import fit_rigid  # noqa: E402
+from facemorph_addon.models.expression import fit_expression_model  # noqa: E402
+from facemorph_addon.models.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
                                  load_ict_facekit)
-from facemorph_addon.mesh import vertex_normals  # noqa: E402
-from facemorph_addon.model_file import FaceModel  # noqa: E402
-from facemorph_addon.ppca import fit_ppca, reconstruct  # noqa: E402
-from facemorph_addon.recognition import (evaluate, identity_features, leave_one_out,  # noqa: E402
+from facemorph_addon.geometry.mesh import vertex_normals  # noqa: E402
+from facemorph_addon.models.model_file import FaceModel  # noqa: E402
+from facemorph_addon.models.ppca import fit_ppca, reconstruct  # noqa: E402
+from facemorph_addon.recognition.identification import (evaluate, identity_features, leave_one_out,  # noqa: E402
                                          neutralize, sweep_identity_components,
                                          training_spectra)
 
@@ -320,8 +320,8 @@ class Registrar:
     """Scans heads and registers them (cached), returning face vertices in mm, scan frame."""
 
     def __init__(self, ict, model, model_key, reference_vertices, jobs):
-        from facemorph_addon.registration import Reference, RegistrationOptions
-        from facemorph_addon.synthetic.scanner import ScannerSettings
+        from facemorph_addon.registration.pipeline import Reference, RegistrationOptions
+        from facemorph_addon.synthetic.scanner import ScannerOptions
 
         landmarks = face_landmarks(ict)
         self.faces, self.jobs = ict.faces, jobs
@@ -330,7 +330,7 @@ class Registrar:
         self.reference = Reference.from_mesh(reference_vertices, ict.face_faces(), landmarks)
         self.model, self.options = model, RegistrationOptions()
         digest = hashlib.sha1(model_key.encode())
-        digest.update(repr((self.options, ScannerSettings(), sorted(self.landmarks.items()),
+        digest.update(repr((self.options, ScannerOptions(), sorted(self.landmarks.items()),
                             self.reference.vertices.sum())).encode())
         for module in REGISTRATION_MODULES:
             digest.update((REPO / "facemorph_addon" / module).read_bytes())
@@ -344,7 +344,7 @@ class Registrar:
 
     def register_all(self, samples):
         """Registered face vertices (count, n_face, 3) or None per sample, and their stats."""
-        from facemorph_addon.registration import prepare
+        from facemorph_addon.registration.pipeline import prepare
 
         CACHE.mkdir(parents=True, exist_ok=True)
         keys = [self.key(sample) for sample in samples]
@@ -368,7 +368,7 @@ _WORKER = {}
 
 def _register_job(job):
     """Scan and register one head; writes the result to the cache."""
-    from facemorph_addon.registration import RegistrationError, register
+    from facemorph_addon.registration.pipeline import RegistrationError, register
     from facemorph_addon.synthetic.scanner import MILLIMETRES_PER_UNIT, virtual_scan
 
     key, name, head, seed = job

@@ -3,7 +3,7 @@
 Faces are generated from the ICT-FaceKit face region (vertices 0 .. 9408):
 random identity weights on all identity modes plus, per face, random smooth
 detail (Gaussian bumps along the normals) that no training set spans. In a
-k-fold cross-validation a PPCA model (``facemorph_addon.ppca``) and the
+k-fold cross-validation a PPCA model (``facemorph_addon.models.ppca``) and the
 edge-length variances are learnt from the training faces; a region (nose as in
 the thesis, eyes, chin, a random cheek patch) is removed from each test face
 and rebuilt by
@@ -36,13 +36,13 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from facemorph_addon.hole_filling import (HoleFiller, hole_border_edges,  # noqa: E402
+from facemorph_addon.holes.reconstruction import (HoleFiller, hole_border_edges,  # noqa: E402
                                           statistical_guide)
-from facemorph_addon.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
+from facemorph_addon.models.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
                                  load_ict_facekit)
-from facemorph_addon.laplacian import mesh_laplacian  # noqa: E402
-from facemorph_addon.mesh import vertex_normals  # noqa: E402
-from facemorph_addon.ppca import fit_ppca  # noqa: E402
+from facemorph_addon.geometry.laplacian import mesh_laplacian  # noqa: E402
+from facemorph_addon.geometry.mesh import vertex_normals  # noqa: E402
+from facemorph_addon.models.ppca import fit_ppca  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 METHODS = ("statistical", "poisson_variance", "poisson_umbrella", "poisson_mean", "laplace")

@@ -61,19 +61,19 @@ from scipy.spatial.transform import Rotation
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from facemorph_addon.alignment import align_landmarks, fit_similarity  # noqa: E402
-from facemorph_addon.bootstrapping import Scan, register_sequence  # noqa: E402
-from facemorph_addon.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
-from facemorph_addon.mesh import triangulate, vertex_normals  # noqa: E402
-from facemorph_addon.model_fit import fit_coefficients  # noqa: E402
-from facemorph_addon.raster import interpolate, rasterize  # noqa: E402
-from facemorph_addon.registration import (Reference, RegistrationError,  # noqa: E402
+from facemorph_addon.geometry.alignment import align_landmarks, fit_similarity  # noqa: E402
+from facemorph_addon.registration.bootstrapping import Scan, register_sequence  # noqa: E402
+from facemorph_addon.models.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
+from facemorph_addon.geometry.mesh import triangulate, vertex_normals  # noqa: E402
+from facemorph_addon.registration.model_fit import fit_coefficients  # noqa: E402
+from facemorph_addon.geometry.raster import interpolate, rasterize  # noqa: E402
+from facemorph_addon.registration.pipeline import (Reference, RegistrationError,  # noqa: E402
                                           prepare, register)
-from facemorph_addon.registration_quality import surface_distances  # noqa: E402
-from facemorph_addon.shape_import import model_from_ict  # noqa: E402
-from facemorph_addon.synthetic.scanner import ScannerSettings, virtual_scan  # noqa: E402
-from facemorph_addon.texture_model import fit_texture_model  # noqa: E402
-from facemorph_addon.texture_warp import closest_points  # noqa: E402
+from facemorph_addon.registration.quality import surface_distances  # noqa: E402
+from facemorph_addon.models.shape_import import model_from_ict  # noqa: E402
+from facemorph_addon.synthetic.scanner import ScannerOptions, virtual_scan  # noqa: E402
+from facemorph_addon.texture.model import fit_texture_model  # noqa: E402
+from facemorph_addon.texture.warp import closest_points  # noqa: E402
 from texture import colour_field, person_field  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"
@@ -215,7 +215,7 @@ def make_scans(ict, plan, seed, expression_jitter=0.0):
         recipe = {name: min(1.0, weight * rng.uniform(1 - expression_jitter, 1 + expression_jitter))
                   for name, weight in EXPRESSIONS[expression].items()}
         head = ict.head(weights[identity], recipe)
-        scan = virtual_scan(head, ict.scanned_faces(), landmarks, ScannerSettings(),
+        scan = virtual_scan(head, ict.scanned_faces(), landmarks, ScannerOptions(),
                             seed=seed + number, source_units="cm")
         scans.append((f"id{identity:02d}-{expression}", expression, scan,
                       scan_colours(scan, skins[identity], face_faces)))
@@ -227,7 +227,7 @@ def bootstrap_prior(ict, reference, model, texture, persons, seed):
 
     Every person's neutral face and six expressions (each its own variant,
     :data:`BOOTSTRAP_JITTER`) are registered in turn with
-    :func:`~facemorph_addon.bootstrapping.register_sequence`, which adds each
+    :func:`~facemorph_addon.registration.bootstrapping.register_sequence`, which adds each
     expression's displacement from its person's registered neutral face to
     the expression model before the next scan, and then registers them all
     again (:data:`BOOTSTRAP_PASSES`). The identity model stays the
@@ -266,7 +266,7 @@ def model_floor(reference, setup, scan, iterations=3):
     """Mean error (mm) of the prior model's best fit to the ground truth with known correspondence.
 
     Coefficients and anisotropic scale fitted point-to-point to the true
-    vertices (:func:`~facemorph_addon.model_fit.fit_coefficients`), alternating
+    vertices (:func:`~facemorph_addon.registration.model_fit.fit_coefficients`), alternating
     with the best similarity: what the model alone explains of the face, a
     floor for the vertices the scan does not see.
     """

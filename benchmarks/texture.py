@@ -19,11 +19,11 @@ texture model's approximation, 4.3, 4.6). The texture model never contains the
 scan's own texture: for synthetic and ICT it is built from the ground-truth
 textures of other virtual persons (:data:`MODEL_EXAMPLES`, not among the
 scans), for facefuns from the other composites (leave one out); the fit is
-:func:`facemorph_addon.texture_approximation.approximation_texture`.
+:func:`facemorph_addon.texture.approximation.approximation_texture`.
 
 Correspondence: every scan is measured with the ground-truth correspondence
 (the true head in the reference topology) and, for the synthetic and ICT
-scans, also with ``facemorph_addon.registration.register`` as Register Scan
+scans, also with ``facemorph_addon.registration.pipeline.register`` as Register Scan
 runs it with a texture model (no shape model; the texture model and the
 scan's vertex colours, so the flow matches normals and colours; the
 ground-truth landmarks that are not in a hole); a scan the registration
@@ -66,18 +66,18 @@ from skimage.transform import resize
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from facemorph_addon.color_transform import ColorTransform, apply_color_transform  # noqa: E402
-from facemorph_addon.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
+from facemorph_addon.texture.color_transform import ColorTransform, apply_color_transform  # noqa: E402
+from facemorph_addon.models.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
                                  load_ict_facekit)
-from facemorph_addon.mesh import triangulate, unique_edges  # noqa: E402
-from facemorph_addon.push_pull import push_pull  # noqa: E402
-from facemorph_addon.registration import Reference, RegistrationError, register  # noqa: E402
+from facemorph_addon.geometry.mesh import triangulate, unique_edges  # noqa: E402
+from facemorph_addon.texture.push_pull import push_pull  # noqa: E402
+from facemorph_addon.registration.pipeline import Reference, RegistrationError, register  # noqa: E402
 from facemorph_addon.synthetic import random_identity, reference_head, synthetic_head  # noqa: E402
-from facemorph_addon.texture import (complete_texture, sample_scan_texture,  # noqa: E402
+from facemorph_addon.texture.registration import (complete_texture, sample_scan_texture,  # noqa: E402
                                      texture_points, vertex_colors_from_texture, vertex_mask_texels)
-from facemorph_addon.texture_approximation import approximation_texture  # noqa: E402
-from facemorph_addon.texture_model import fit_texture_model  # noqa: E402
-from facemorph_addon.texture_warp import (as_float_image, sample_texture,  # noqa: E402
+from facemorph_addon.texture.approximation import approximation_texture  # noqa: E402
+from facemorph_addon.texture.model import fit_texture_model  # noqa: E402
+from facemorph_addon.texture.warp import (as_float_image, sample_texture,  # noqa: E402
                                           texel_uv_grid, uv_layout)
 
 DATA = REPO.parent / "shared" / "data"

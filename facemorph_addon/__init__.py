@@ -1,5 +1,19 @@
 """facemorph registration core: numpy, scipy and scikit-image only, never ``bpy``.
 
+The subpackages follow the thesis:
+
+- :mod:`.geometry`: meshes, Laplacians, rasters, landmark alignment, the cylindrical
+  projection, point-to-surface distances (3.3, 4.2.1, A.1).
+- :mod:`.models`: PPCA, expression, combined, reduced and bilinear models, their files
+  and their quality (chapter 2, 5.1).
+- :mod:`.holes`: statistical, Laplace and Poisson hole filling (chapter 3).
+- :mod:`.registration`: the registration pipeline, its quality measures and
+  bootstrapping (chapter 4).
+- :mod:`.texture`: texture warping, push-pull, the texture model (4.3, 4.6).
+- :mod:`.recognition`: recognition across expressions (5.1).
+- :mod:`.synthetic`: reference heads, synthetic faces and the virtual scanner (4.7).
+- :mod:`.files`: atomic writes, checked ``.npz`` archives, pictures.
+
 Every function takes and returns plain arrays. Lengths are in the units of
 the data passed in (the scan's units); nothing here assumes millimetres.
 

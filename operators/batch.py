@@ -21,7 +21,7 @@ displacement from its person's registered neutral face to the expression model
 (``both``: the neutral faces join the identity model too). A resumed batch rebuilds the
 model from the ``model_vertices`` of the scans already done. ``--bootstrap-passes N``
 registers the scans again N - 1 times, each with the model of the other persons' shapes of
-the pass before (:func:`~facemorph_addon.bootstrapping.other_persons_model`) and overwriting
+the pass before (:func:`~facemorph_addon.registration.bootstrapping.other_persons_model`) and overwriting
 its outputs; the summary records the pass (``bootstrap_pass``), so a resumed batch goes on
 with the pass it was in.
 """
@@ -37,15 +37,14 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..facemorph_addon.bootstrapping import bootstrapped_model, is_neutral, other_persons_model
-from ..facemorph_addon.example_sets import label_from_name
-from ..facemorph_addon.files import atomic_path, write_text_atomic
-from ..facemorph_addon.landmark_file import read_landmarks
-from ..facemorph_addon.registration import Reference, RegistrationOptions, prepare, register
-from ..facemorph_addon.pictures import save_picture
-from ..facemorph_addon.registration_debug import save_debug_pictures
+from ..facemorph_addon.registration.bootstrapping import bootstrapped_model, is_neutral, other_persons_model
+from ..facemorph_addon.models.example_sets import label_from_name
+from ..facemorph_addon.files.atomic import atomic_path, write_text_atomic
+from ..facemorph_addon.registration.landmarks import missing_required, read_landmarks
+from ..facemorph_addon.registration.pipeline import Reference, RegistrationOptions, prepare, register
+from ..facemorph_addon.files.pictures import save_picture
+from ..facemorph_addon.registration.debug import save_debug_pictures
 from . import mesh_data, model_cache, model_texture, texture_data
-from .landmark_tool import REQUIRED_LANDMARKS
 from .progress import progress
 from .registration import BLENDER_UP, EYES_GROUP, FACE_GROUP, REGISTERED_SUFFIX, scan_colours
 
@@ -120,7 +119,7 @@ def read_reference_file(path):
         stored = {name: int(index) for name, index in info["landmarks"].items()}
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
         raise ValueError(f"reference file '{path}' is not usable: {error!r}") from error
-    lacking = [name for name in REQUIRED_LANDMARKS if name not in stored]
+    lacking = missing_required(stored)
     if lacking:
         raise ValueError(f"reference file '{path}' lacks the landmarks {lacking}")
     vertices, faces, uv, uv_faces = read_mesh_arrays(mesh_path)

@@ -14,12 +14,12 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..facemorph_addon.coefficients import fit_coefficients
-from ..facemorph_addon.example_sets import NEUTRAL, label_from_name, model_from_labelled
-from ..facemorph_addon.files import write_text_atomic
-from ..facemorph_addon.ict import load_ict_facekit
-from ..facemorph_addon.model_file import save_model
-from ..facemorph_addon.shape_import import model_from_ict, model_from_modes
+from ..facemorph_addon.models.coefficients import fit_coefficients
+from ..facemorph_addon.models.example_sets import NEUTRAL, label_from_name, model_from_labelled
+from ..facemorph_addon.files.atomic import write_text_atomic
+from ..facemorph_addon.models.ict import load_ict_facekit
+from ..facemorph_addon.models.model_file import save_model
+from ..facemorph_addon.models.shape_import import model_from_ict, model_from_modes
 from . import mesh_data, model_cache, model_head, model_texture, scene
 from .panels import FacemorphPanel
 from .progress import progress

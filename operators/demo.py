@@ -17,10 +17,10 @@ from pathlib import Path
 
 from mathutils import Matrix
 
-from ..facemorph_addon.alignment import align_landmarks
-from ..facemorph_addon.coefficients import fit_coefficients
-from ..facemorph_addon.model_file import save_model
-from . import build_model, landmarks, mesh_data, model_head, reference, render, samples, scene
+from ..facemorph_addon.geometry.alignment import align_landmarks
+from ..facemorph_addon.models.coefficients import fit_coefficients
+from ..facemorph_addon.models.model_file import save_model
+from . import build_model, landmark_objects, mesh_data, model_head, reference, render, samples, scene
 from .progress import progress
 from .registration import RegistrationJob
 
@@ -48,7 +48,7 @@ def load_samples(folder):
         for owner in list(obj.users_collection):
             owner.objects.unlink(obj)
         scans_collection.objects.link(obj)
-        landmarks.set_scan_landmarks(obj, sample.landmarks())
+        landmark_objects.set_scan_landmarks(obj, sample.landmarks())
         obj.facemorph_person, obj.facemorph_expression = sample.person, sample.expression
         scan_objects.append(obj)
         progress(f"scan {sample.name}: {len(obj.data.vertices)} vertices ({sample.units})")
@@ -63,12 +63,12 @@ def line_up(reference_obj, others, scans):
     """
     reference_vertices = mesh_data.mesh_vertices(reference_obj.data)
     targets = {name: reference_vertices[index]
-               for name, index in landmarks.reference_landmarks(reference_obj).items()}
+               for name, index in landmark_objects.reference_landmarks(reference_obj).items()}
     step = SPACING * reference_obj.dimensions.x
     for position, obj in enumerate(others, start=1):
         obj.location.x += position * step
     for position, scan in enumerate(scans, start=1 + len(others)):
-        alignment = align_landmarks(landmarks.scan_landmarks(scan), targets).transform
+        alignment = align_landmarks(landmark_objects.scan_landmarks(scan), targets).transform
         scan.matrix_world = Matrix.Translation((position * step, 0.0, 0.0)) @ Matrix(alignment.matrix().tolist())
     return step
 

@@ -11,9 +11,9 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..facemorph_addon.files import atomic_path
-from ..facemorph_addon.fill_holes import FILL_METHODS, fill_holes
-from ..facemorph_addon.model_file import check_topology
+from ..facemorph_addon.files.atomic import atomic_path
+from ..facemorph_addon.holes.fill import FILL_METHODS, fill_holes
+from ..facemorph_addon.models.model_file import check_topology
 from . import mesh_data, model_cache, polls
 from .panels import FacemorphPanel
 from .progress import progress

@@ -4,7 +4,7 @@ A gallery holds one mesh per person (their neutral face); each probe is ranked a
 it by the distance between features: the identity coefficients of the combined identity
 + expression model (expression coefficients discarded) when the model has an expression
 part, else of the identity-only model, else the shape vectors themselves. Distances and
-ranks come from :mod:`facemorph_addon.recognition`.
+ranks come from :mod:`facemorph_addon.recognition.identification`.
 
 Command: ``identify --model M --gallery DIR --probes DIR [-o OUT.csv] [--norm angle|l2]``.
 """
@@ -18,10 +18,10 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..facemorph_addon.example_sets import label_from_name
-from ..facemorph_addon.files import write_text_atomic
-from ..facemorph_addon.model_file import check_topology
-from ..facemorph_addon.recognition import NORMS, identification_from_distances, model_features, pairwise_distances
+from ..facemorph_addon.models.example_sets import label_from_name
+from ..facemorph_addon.files.atomic import write_text_atomic
+from ..facemorph_addon.models.model_file import check_topology
+from ..facemorph_addon.recognition.identification import NORMS, identification_from_distances, model_features, pairwise_distances
 from . import mesh_data, model_cache
 from .batch import read_mesh_arrays, scan_paths
 from .build_model import object_label

@@ -12,28 +12,18 @@ from bpy_extras import view3d_utils
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 from mathutils import Vector
 
-from ..facemorph_addon.landmark_file import read_landmarks, write_landmarks
-from . import landmarks, mesh_data, polls, reference
+from ..facemorph_addon.registration.landmarks import (OPTIONAL_LANDMARKS, REQUIRED_LANDMARKS, missing_required,
+                                                      read_landmarks, write_landmarks)
+from . import landmark_objects, mesh_data, polls, reference
 from .panels import FacemorphPanel
 
-REQUIRED_LANDMARKS = ("eye_outer_right", "eye_outer_left", "nose_tip",
-                      "mouth_corner_right", "mouth_corner_left")
-"""The thesis's five landmarks (section 4.2.1): every reference needs them."""
-OPTIONAL_LANDMARKS = ("eye_inner_right", "eye_inner_left", "nasion", "subnasale",
-                      "nose_ala_right", "nose_ala_left", "upper_lip_centre", "lower_lip_centre", "chin")
 
 
 def landmark_order(context):
     """Names asked for, in order: the current reference's landmarks, else the defaults."""
     ref = context.scene.facemorph.reference
-    names = list(landmarks.reference_landmarks(ref)) if ref is not None else []
+    names = list(landmark_objects.reference_landmarks(ref)) if ref is not None else []
     return names or [*REQUIRED_LANDMARKS, *OPTIONAL_LANDMARKS]
-
-
-def missing_required(obj):
-    """The required landmarks a reference object lacks."""
-    present = landmarks.reference_landmarks(obj)
-    return [name for name in REQUIRED_LANDMARKS if name not in present]
 
 
 def place_landmark(obj, name, local_point):
@@ -44,25 +34,25 @@ def place_landmark(obj, name, local_point):
     if reference.is_reference(obj):
         vertices = mesh_data.mesh_vertices(obj.data)
         index = int(np.argmin(np.linalg.norm(vertices - np.asarray(local_point), axis=1)))
-        stored = landmarks.reference_landmarks(obj)
+        stored = landmark_objects.reference_landmarks(obj)
         stored[name] = index
-        landmarks.set_reference_landmarks(obj, stored)
+        landmark_objects.set_reference_landmarks(obj, stored)
         return
-    placed = landmarks.scan_landmarks(obj)
+    placed = landmark_objects.scan_landmarks(obj)
     placed[name] = np.asarray(local_point, dtype=np.float64)
-    landmarks.set_scan_landmarks(obj, placed)
+    landmark_objects.set_scan_landmarks(obj, placed)
 
 
 def remove_landmark(obj, name):
     """Remove landmark ``name`` from a scan or a reference (no-op if absent)."""
     if reference.is_reference(obj):
-        stored = landmarks.reference_landmarks(obj)
+        stored = landmark_objects.reference_landmarks(obj)
         stored.pop(name, None)
-        landmarks.set_reference_landmarks(obj, stored)
+        landmark_objects.set_reference_landmarks(obj, stored)
         return
-    placed = landmarks.scan_landmarks(obj)
+    placed = landmark_objects.scan_landmarks(obj)
     if placed.pop(name, None) is not None:
-        landmarks.set_scan_landmarks(obj, placed)
+        landmark_objects.set_scan_landmarks(obj, placed)
 
 
 def hit_on_object(obj, origin, direction):
@@ -153,10 +143,10 @@ class FACEMORPH_OT_make_reference(bpy.types.Operator):
 
     def execute(self, context):
         obj = context.active_object
-        stored = landmarks.reference_landmarks(obj)
+        stored = landmark_objects.reference_landmarks(obj)
         reference.mark_reference(obj, stored, {}, context.scene.facemorph.units)
         context.scene.facemorph.reference = obj
-        lacking = missing_required(obj)
+        lacking = missing_required(landmark_objects.reference_landmarks(obj))
         if lacking:
             self.report({"WARNING"}, f"reference '{obj.name}' still needs landmarks {lacking}: "
                                      "place them with Place Landmarks")
@@ -213,8 +203,8 @@ def landmark_positions(obj):
     """``{name: xyz}`` of a scan's or a reference's landmarks, in object coordinates."""
     if reference.is_reference(obj):
         vertices = mesh_data.mesh_vertices(obj.data)
-        return {name: vertices[index] for name, index in landmarks.reference_landmarks(obj).items()}
-    return landmarks.scan_landmarks(obj)
+        return {name: vertices[index] for name, index in landmark_objects.reference_landmarks(obj).items()}
+    return landmark_objects.scan_landmarks(obj)
 
 
 class FACEMORPH_PT_landmarks(FacemorphPanel, bpy.types.Panel):
@@ -238,8 +228,9 @@ class FACEMORPH_PT_landmarks(FacemorphPanel, bpy.types.Panel):
             row = column.row(align=True)
             row.label(text=name, icon="CHECKMARK" if name in placed else "BLANK1")
             row.operator("facemorph.place_landmarks", text="", icon="RESTRICT_SELECT_OFF").only = name
-        if reference.is_reference(obj) and missing_required(obj):
-            layout.label(text=f"Missing: {', '.join(missing_required(obj))}", icon="ERROR")
+        lacking = missing_required(landmark_objects.reference_landmarks(obj)) if reference.is_reference(obj) else []
+        if lacking:
+            layout.label(text=f"Missing: {', '.join(lacking)}", icon="ERROR")
         if not reference.is_reference(obj):
             layout.prop_search(context.scene.facemorph, "mask_group", obj, "vertex_groups",
                                text="Mask")

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import bpy
 
-from ..facemorph_addon.model_file import load_model
+from ..facemorph_addon.models.model_file import load_model
 
 _cache = {}
 

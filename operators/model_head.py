@@ -10,7 +10,7 @@ fitted coefficient lies beyond.
 
 import numpy as np
 
-from . import landmarks, mesh_data, model_cache
+from . import landmark_objects, mesh_data, model_cache
 
 MODEL_PATH_PROPERTY = "facemorph_model"
 IDENTITY_PREFIX = "id_"
@@ -52,7 +52,7 @@ def create_model_head(model, model_path, name="model_head", collection=None):
                        columns(model.expression))
     named = model.named_expressions
     add_delta_keys(obj, base, list(named), [delta.reshape(-1, 3) for delta in named.values()])
-    landmarks.set_reference_landmarks(obj, model.landmarks)
+    landmark_objects.set_reference_landmarks(obj, model.landmarks)
     for region, mask in model.region_masks.items():
         obj.vertex_groups.new(name=region).add(np.flatnonzero(mask).tolist(), 1.0, "REPLACE")
     obj[MODEL_PATH_PROPERTY] = str(model_path)
@@ -113,7 +113,7 @@ def clear_expression(obj, model):
 
 
 def apply_fit(obj, fit):
-    """Set the sliders from a :class:`~facemorph_addon.coefficients.ModelFit`."""
+    """Set the sliders from a :class:`~facemorph_addon.models.coefficients.ModelFit`."""
     model = head_model(obj)
     clear_expression(obj, model)
     set_coefficients(obj, IDENTITY_PREFIX, fit.identity)

@@ -11,7 +11,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..facemorph_addon.texture_model import (fit_texture_model, load_texture_model, save_texture_model,
+from ..facemorph_addon.texture.model import (fit_texture_model, load_texture_model, save_texture_model,
                                              texture_coefficients, texture_vectors)
 from . import texture_data
 

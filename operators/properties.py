@@ -2,7 +2,7 @@
 
 import bpy
 
-from ..facemorph_addon.registration import RegistrationOptions
+from ..facemorph_addon.registration.pipeline import RegistrationOptions
 
 DEFAULT_OPTIONS = RegistrationOptions()
 BLEND_RELATIVE = {"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (5, 0, 0) else set()

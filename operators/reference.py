@@ -1,6 +1,6 @@
 """Reference heads in Blender: landmarks as vertex indices, regions as vertex groups."""
 
-from . import landmarks, mesh_data
+from . import landmark_objects, mesh_data
 
 REFERENCE_PROPERTY = "facemorph_reference"
 UNITS_PROPERTY = "facemorph_units"
@@ -8,7 +8,7 @@ UNITS_PROPERTY = "facemorph_units"
 
 def mark_reference(obj, landmark_indices, regions, units):
     """Make ``obj`` a reference: store its landmarks, regions (vertex groups) and units."""
-    landmarks.set_reference_landmarks(obj, landmark_indices)
+    landmark_objects.set_reference_landmarks(obj, landmark_indices)
     for name, indices in regions.items():
         group = obj.vertex_groups.get(name) or obj.vertex_groups.new(name=name)
         group.add([int(i) for i in indices], 1.0, "REPLACE")

@@ -1,6 +1,6 @@
 """Register Scan (operator) and ``blender -c facemorph register`` (batch command).
 
-Both turn Blender meshes into arrays and call :func:`facemorph_addon.registration.register`;
+Both turn Blender meshes into arrays and call :func:`facemorph_addon.registration.pipeline.register`;
 the result is a new object ``<scan>_registered`` in the reference's topology, with its UVs
 and materials, the quality measures as attributes and a heatmap. The scan is never modified.
 """
@@ -12,11 +12,11 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from ..facemorph_addon.heatmap import heatmap_colors
-from ..facemorph_addon.mesh import median_edge_length
-from ..facemorph_addon.registration import Reference, RegistrationCancelled, RegistrationOptions, register
-from . import landmarks, mesh_data, model_cache, model_texture, polls, reference, texture_data
-from .landmark_tool import REQUIRED_LANDMARKS
+from ..facemorph_addon.geometry.heatmap import heatmap_colors
+from ..facemorph_addon.geometry.mesh import median_edge_length
+from ..facemorph_addon.registration.landmarks import missing_required
+from ..facemorph_addon.registration.pipeline import Reference, RegistrationCancelled, RegistrationOptions, register
+from . import landmark_objects, mesh_data, model_cache, model_texture, polls, reference, texture_data
 from .panels import FacemorphPanel
 
 REGISTERED_SUFFIX = "_registered"
@@ -40,8 +40,8 @@ def core_reference(obj):
     ValueError
         If the object lacks any of the required landmarks.
     """
-    stored = landmarks.reference_landmarks(obj)
-    lacking = [name for name in REQUIRED_LANDMARKS if name not in stored]
+    stored = landmark_objects.reference_landmarks(obj)
+    lacking = missing_required(stored)
     if lacking:
         raise ValueError(f"reference '{obj.name}' lacks the landmarks {lacking}: "
                          "place them with Place Landmarks")
@@ -54,7 +54,7 @@ def core_reference(obj):
 
 def scan_inputs(obj, mask_group):
     """``(vertices, faces, landmarks, exclude)`` of a scan object, in its local coordinates."""
-    placed = landmarks.scan_landmarks(obj)
+    placed = landmark_objects.scan_landmarks(obj)
     if len(placed) < 3:
         raise ValueError(f"scan '{obj.name}' has {len(placed)} landmarks, needs at least 3: "
                          "place them with Place Landmarks")

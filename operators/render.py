@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from ..facemorph_addon.pictures import stack_pictures
+from ..facemorph_addon.files.pictures import stack_pictures
 
 ROW_RESOLUTION = (1600, 420)
 MARGIN = 1.08

@@ -22,9 +22,9 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..facemorph_addon.files import atomic_path, write_text_atomic
-from ..facemorph_addon.landmark_file import read_landmarks, write_landmarks
-from ..facemorph_addon.synthetic import ScannerSettings, random_identity, reference_head, synthetic_head, virtual_scan
+from ..facemorph_addon.files.atomic import atomic_path, write_text_atomic
+from ..facemorph_addon.registration.landmarks import read_landmarks, write_landmarks
+from ..facemorph_addon.synthetic import ScannerOptions, random_identity, reference_head, synthetic_head, virtual_scan
 from . import mesh_data
 from .progress import progress
 
@@ -43,7 +43,7 @@ SAMPLE_SCANS = (
 
 
 @dataclass
-class Reference:
+class SampleReference:
     """A reference head read from a sample folder (Blender frame, ``units``)."""
 
     closed_path: Path
@@ -86,7 +86,7 @@ def read_reference(folder=BUNDLED_SAMPLES):
     folder = Path(folder) / "reference"
     info = json.loads((folder / "reference.json").read_text(encoding="utf-8"))
     regions = {name: np.array(indices, dtype=np.int64) for name, indices in info["regions"].items()}
-    return Reference(folder / "head_closed.obj", folder / "head_open.obj", info["units"],
+    return SampleReference(folder / "head_closed.obj", folder / "head_open.obj", info["units"],
                      dict(info["landmarks"]), regions)
 
 
@@ -108,7 +108,7 @@ def write_samples(out_dir, seed=DEFAULT_SEED, report=print):
     closed = reference_head(mouth="closed")
     write_reference(out_dir / "reference", closed, reference_head(mouth="open"))
     report(f"reference head: {len(closed.vertices)} vertices, {len(closed.faces)} faces")
-    settings = ScannerSettings()
+    settings = ScannerOptions()
     identities = {}
     entries = []
     for index, (person, expression, intensity) in enumerate(SAMPLE_SCANS):

@@ -2,7 +2,7 @@
 
 import bpy
 
-from ..facemorph_addon.files import atomic_path
+from ..facemorph_addon.files.atomic import atomic_path
 
 
 def ensure_collection(name, parent=None):

@@ -4,7 +4,7 @@ transfer expression."""
 import bpy
 import numpy as np
 
-from ..facemorph_addon.coefficients import fit_coefficients
+from ..facemorph_addon.models.coefficients import fit_coefficients
 from . import mesh_data, model_head, model_texture
 from .panels import FacemorphPanel
 

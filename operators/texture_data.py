@@ -10,11 +10,11 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..facemorph_addon.mesh import median_edge_length
-from ..facemorph_addon.texture import (sample_scan_texture, sample_vertex_colors, vertex_colors_from_texture,
+from ..facemorph_addon.geometry.mesh import median_edge_length
+from ..facemorph_addon.texture.registration import (sample_scan_texture, sample_vertex_colors, vertex_colors_from_texture,
                                        vertex_mask_texels)
-from ..facemorph_addon.texture_approximation import complete_with_model
-from ..facemorph_addon.texture_warp import uv_layout
+from ..facemorph_addon.texture.approximation import complete_with_model
+from ..facemorph_addon.texture.warp import uv_layout
 from . import mesh_data
 
 DEFAULT_TEXTURE_SIZE = 1024

@@ -19,6 +19,6 @@ def shared_data():
 @pytest.fixture(scope="session")
 def ict(shared_data):
     """ICT-FaceKit loaded once per session (centimetres)."""
-    from facemorph_addon.ict import load_ict_facekit
+    from facemorph_addon.models.ict import load_ict_facekit
 
     return load_ict_facekit(shared_data / "ict-facekit")

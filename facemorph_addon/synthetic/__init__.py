@@ -15,7 +15,7 @@ All lengths are millimetres unless a result says otherwise (a
 from .face_variation import (ACTION_UNITS, EXPRESSIONS, IDENTITY_MODES, random_identity,
                              synthetic_head)
 from .reference_head import ReferenceHead, reference_head
-from .scanner import ScannerSettings, VirtualScan, virtual_scan
+from .scanner import ScannerOptions, VirtualScan, virtual_scan
 
-__all__ = ["ACTION_UNITS", "EXPRESSIONS", "IDENTITY_MODES", "ReferenceHead", "ScannerSettings",
+__all__ = ["ACTION_UNITS", "EXPRESSIONS", "IDENTITY_MODES", "ReferenceHead", "ScannerOptions",
            "VirtualScan", "random_identity", "reference_head", "synthetic_head", "virtual_scan"]

@@ -1,7 +1,7 @@
 """A virtual range scanner: scans any triangle or quad mesh like a structured-light device.
 
 Each view renders a depth image of the mesh with the z-buffer rasterizer
-(:mod:`facemorph_addon.raster`), samples the exact surface point seen by
+(:mod:`facemorph_addon.geometry.raster`), samples the exact surface point seen by
 every pixel centre and triangulates the pixel grid: every 2x2 cell whose
 three corners of a half-cell have depth and no depth jump above
 ``max_depth_jump`` gives a triangle. The result has its own topology,
@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..mesh import check_faces, check_vertices, triangulate, vertex_normals
-from ..raster import perspective_barycentric, rasterize
+from ..geometry.mesh import check_faces, check_vertices, triangulate, vertex_normals
+from ..geometry.raster import perspective_barycentric, rasterize
 
 MILLIMETRES_PER_UNIT = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
 
@@ -32,7 +32,7 @@ PROJECTIONS = ("orthographic", "pinhole")
 
 
 @dataclass(frozen=True)
-class ScannerSettings:
+class ScannerOptions:
     """How the virtual scanner works; lengths in millimetres, angles in degrees.
 
     Attributes
@@ -175,7 +175,7 @@ class DepthView:
     cells: np.ndarray
 
 
-def virtual_scan(vertices, faces, landmarks=None, settings=ScannerSettings(), seed=0,
+def virtual_scan(vertices, faces, landmarks=None, settings=ScannerOptions(), seed=0,
                  source_units="mm"):
     """Scan a mesh with a virtual range scanner.
 
@@ -187,7 +187,7 @@ def virtual_scan(vertices, faces, landmarks=None, settings=ScannerSettings(), se
         Triangles or quads (-1 padded).
     landmarks : dict of str to int, optional
         Source vertex index of each landmark to place on the scan.
-    settings : ScannerSettings
+    settings : ScannerOptions
     seed : int
         Seed of every random choice; equal seeds give identical scans.
     source_units : {"mm", "cm", "m"}
@@ -228,7 +228,7 @@ def outlier_blobs(rng, vertices, triangles, settings, rings=4, spokes=12):
     vertices : ndarray, shape (n, 3)
         Mesh in mm.
     triangles : ndarray, shape (t, 3)
-    settings : ScannerSettings
+    settings : ScannerOptions
     rings, spokes : int
         Resolution of each disc.
 

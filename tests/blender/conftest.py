@@ -58,7 +58,7 @@ def cli(facemorph):
 
 @pytest.fixture
 def core(facemorph):
-    """Import a module of the installed extension's core: ``core("surface_distance")``."""
+    """Import a module of the installed extension's core: ``core("geometry.surface_distance")``."""
     return lambda name: importlib.import_module(f"{facemorph.__name__}.facemorph_addon.{name}")
 
 
@@ -75,7 +75,7 @@ def load_sample(facemorph, empty_scene):
         sample = next(s for s in ops.samples.read_scans() if s.name == name)
         scan = ops.mesh_data.import_mesh_file(sample.mesh_path)
         scan.name = sample.name
-        ops.landmarks.set_scan_landmarks(scan, sample.landmarks())
+        ops.landmark_objects.set_scan_landmarks(scan, sample.landmarks())
         bpy.context.view_layer.objects.active = scan
         return ref, scan, sample
 

@@ -21,7 +21,7 @@ def test_demo_saves_a_blend_with_references_and_landmarked_scans(facemorph, demo
     scan_objects = [o for o in bpy.data.collections["Scans"].objects if o.type == "MESH"]
     assert sorted(o.name for o in scan_objects) == sorted(s.name for s in scans)
     for obj in scan_objects:
-        assert len(facemorph.operators.landmarks.scan_landmarks(obj)) >= 5
+        assert len(facemorph.operators.landmark_objects.scan_landmarks(obj)) >= 5
     registered = bpy.data.collections["Registered"].objects
     assert sorted(o.name for o in registered) == sorted(f"{s.name}_registered" for s in scans)
     for obj in registered:

@@ -36,9 +36,9 @@ def grid_model(core, vertices, faces, tmp_path):
     bump = np.zeros((2, len(vertices), 3))
     bump[0, :, 2] = np.exp(-((x - 5.5) ** 2 + (y - 5.5) ** 2) / 18.0)
     bump[1, :, 2] = np.sin(x / 3.0) * np.cos(y / 4.0)
-    model = core("shape_import").model_from_modes(vertices, bump, faces, units="mm")
+    model = core("models.shape_import").model_from_modes(vertices, bump, faces, units="mm")
     path = tmp_path / "grid_model.npz"
-    core("model_file").save_model(path, model)
+    core("models.model_file").save_model(path, model)
     return path, bump
 
 

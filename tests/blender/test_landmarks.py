@@ -28,11 +28,11 @@ def test_clicks_place_landmarks_on_a_scan_and_survive_a_reload(tools, facemorph,
     path = tmp_path / "scene.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     bpy.ops.wm.open_mainfile(filepath=str(path))
-    placed = facemorph.operators.landmarks.scan_landmarks(bpy.data.objects["scan"])
+    placed = facemorph.operators.landmark_objects.scan_landmarks(bpy.data.objects["scan"])
     assert set(placed) == {"chin", "nose_tip"}
     np.testing.assert_allclose(placed["nose_tip"], (0.0, -9.5, 1.0), atol=1e-6)
     tools.remove_landmark(bpy.data.objects["scan"], "chin")
-    assert set(facemorph.operators.landmarks.scan_landmarks(bpy.data.objects["scan"])) == {"nose_tip"}
+    assert set(facemorph.operators.landmark_objects.scan_landmarks(bpy.data.objects["scan"])) == {"nose_tip"}
 
 
 def test_reference_landmarks_are_nearest_vertex_indices(tools, facemorph, sphere):
@@ -42,7 +42,7 @@ def test_reference_landmarks_are_nearest_vertex_indices(tools, facemorph, sphere
     assert tools.missing_required(sphere) == list(tools.REQUIRED_LANDMARKS)
     vertices = facemorph.operators.mesh_data.mesh_vertices(sphere.data)
     tools.place_landmark(sphere, "nose_tip", vertices[17] + 0.01)
-    assert facemorph.operators.landmarks.reference_landmarks(sphere) == {"nose_tip": 17}
+    assert facemorph.operators.landmark_objects.reference_landmarks(sphere) == {"nose_tip": 17}
     assert "nose_tip" not in tools.missing_required(sphere)
     assert tools.landmark_order(bpy.context) == ["nose_tip"]
 
@@ -54,7 +54,7 @@ def test_landmark_json_import_export(tools, facemorph, sphere, tmp_path):
     assert bpy.ops.facemorph.import_landmarks(filepath=str(path)) == {"FINISHED"}
     out = tmp_path / "out.json"
     assert bpy.ops.facemorph.export_landmarks(filepath=str(out)) == {"FINISHED"}
-    from_file = facemorph.facemorph_addon.landmark_file.read_landmarks(out)
+    from_file = facemorph.facemorph_addon.registration.landmarks.read_landmarks(out)
     np.testing.assert_allclose(from_file["chin"], (0, -8, -5))
     path.write_text('{"nose_tip": [0, "x", 0]}')
     with pytest.raises(RuntimeError, match="three finite numbers"):

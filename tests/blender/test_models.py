@@ -107,7 +107,7 @@ def test_fit_to_selected_recovers_coefficients_and_remove_expression_gives_the_n
     rng = np.random.default_rng(7)
     a_id = rng.standard_normal(model.identity.n_components)
     a_xp = rng.standard_normal(model.expression.n_components)
-    face = core("coefficients").model_face(model, a_id, a_xp)
+    face = core("models.coefficients").model_face(model, a_id, a_xp)
     mesh_data = facemorph.operators.mesh_data
     target = mesh_data.new_object("target", mesh_data.new_mesh("target", face, model.faces))
     select(model_head, target)
@@ -117,7 +117,7 @@ def test_fit_to_selected_recovers_coefficients_and_remove_expression_gives_the_n
     assert np.linalg.norm(fitted - truth) < 1e-6 * np.linalg.norm(truth)
     np.testing.assert_allclose(evaluated_vertices(model_head), face, atol=1e-4)
     assert bpy.ops.facemorph.remove_expression() == {"FINISHED"}
-    np.testing.assert_allclose(evaluated_vertices(model_head), core("coefficients").model_face(model, a_id),
+    np.testing.assert_allclose(evaluated_vertices(model_head), core("models.coefficients").model_face(model, a_id),
                                atol=1e-4)
 
 
@@ -177,6 +177,6 @@ def test_build_model_and_fit_commands(facemorph, examples, cli, tmp_path):
 def test_import_model_from_ict(cli, core, shared_data, tmp_path):
     out = tmp_path / "ict.npz"
     assert cli("import-model", "--ict", shared_data / "ict-facekit", "--components", "20", "-o", out) == 0
-    model = core("model_file").load_model(out)
+    model = core("models.model_file").load_model(out)
     assert model.n_vertices == 9409 and model.identity.n_components == 20
     assert "mouthSmile_L" in model.named_expressions and model.units == "mm"

@@ -46,8 +46,8 @@ def test_register_scan_creates_the_registered_object_and_leaves_the_scan_alone(f
     measured = face & sample.visible()
     error = median_error_mm(values, sample, measured)
     reference_vertices = facemorph.operators.mesh_data.mesh_vertices(ref.data)
-    targets = {name: reference_vertices[i] for name, i in facemorph.operators.landmarks.reference_landmarks(ref).items()}
-    aligned = core("alignment").align_landmarks(targets, sample.landmarks()).transform.apply(reference_vertices)
+    targets = {name: reference_vertices[i] for name, i in facemorph.operators.landmark_objects.reference_landmarks(ref).items()}
+    aligned = core("geometry.alignment").align_landmarks(targets, sample.landmarks()).transform.apply(reference_vertices)
     baseline = median_error_mm(aligned, sample, measured)
     print(f"face-region median correspondence error {error:.2f} mm (landmark alignment alone: {baseline:.2f} mm)")
     assert error < 3.0 and error < 0.95 * baseline
@@ -55,7 +55,7 @@ def test_register_scan_creates_the_registered_object_and_leaves_the_scan_alone(f
 
 def test_register_scan_refuses_a_scan_without_landmarks(facemorph, sample_scene):
     _, scan, _ = sample_scene
-    facemorph.operators.landmarks.set_scan_landmarks(scan, {})
+    facemorph.operators.landmark_objects.set_scan_landmarks(scan, {})
     with pytest.raises(RuntimeError, match="has 0 landmarks, needs at least 3"):
         bpy.ops.facemorph.register_scan()
     assert "anna_smile_registered" not in bpy.data.objects

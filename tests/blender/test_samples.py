@@ -65,7 +65,7 @@ def test_sample_set_covers_identities_and_expressions(scans):
 
 def test_ground_truth_lies_on_the_scan_surface(facemorph, core, scans, empty_scene):
     
-    surface_distance = core("surface_distance")
+    surface_distance = core("geometry.surface_distance")
     listing = json.loads((SAMPLES / "scans" / "scans.json").read_text())
     noise = {entry["name"]: entry["noise_sigma"] for entry in listing["scans"]}
     mesh_data = facemorph.operators.mesh_data

@@ -38,7 +38,7 @@ def test_registered_object_carries_the_scan_colours_on_the_reference_uvs(facemor
     mesh_data = facemorph.operators.mesh_data
     uv, uv_faces = mesh_data.mesh_uv(result.data)
     faces = mesh_data.mesh_faces(result.data)
-    sampled = core("texture").vertex_colors_from_texture(texture, uv, uv_faces, faces, len(result.data.vertices))
+    sampled = core("texture.registration").vertex_colors_from_texture(texture, uv, uv_faces, faces, len(result.data.vertices))
     face = np.zeros(len(sampled), dtype=bool)
     face[info.regions["face"]] = True
     no_data = mesh_data.bool_attribute(result.data, "facemorph_no_data")
@@ -76,7 +76,7 @@ def textured_reference_scan(facemorph, empty_scene):
     scan.name = "eyescan"
     ops.texture_data.apply_texture(scan, uv_pattern(512))
     vertices = ops.mesh_data.mesh_vertices(scan.data)
-    ops.landmarks.set_scan_landmarks(scan, {name: vertices[index] for name, index in info.landmarks.items()})
+    ops.landmark_objects.set_scan_landmarks(scan, {name: vertices[index] for name, index in info.landmarks.items()})
     bpy.context.view_layer.objects.active = scan
     bpy.context.scene.facemorph.texture_size = 256
     return ref, scan, info
@@ -90,7 +90,7 @@ def registered_image(facemorph):
 def layout_of(core, ref, facemorph, size=256):
     mesh_data = facemorph.operators.mesh_data
     uv, uv_faces = mesh_data.mesh_uv(ref.data)
-    return core("texture_warp").uv_layout(uv, uv_faces, mesh_data.mesh_faces(ref.data), size)
+    return core("texture.warp").uv_layout(uv, uv_faces, mesh_data.mesh_faces(ref.data), size)
 
 
 def test_eye_texels_without_surface_data_get_the_scan_image_colour(facemorph, core, textured_reference_scan):
@@ -102,10 +102,10 @@ def test_eye_texels_without_surface_data_get_the_scan_image_colour(facemorph, co
     assert facemorph.operators.mesh_data.bool_attribute(obj.data, "facemorph_no_data")[eyes].all()
     texture = facemorph.operators.texture_data.image_pixels(image)
     layout = layout_of(core, ref, facemorph)
-    region = core("texture").vertex_mask_texels(layout, eyes)
+    region = core("texture.registration").vertex_mask_texels(layout, eyes)
     truth = uv_pattern(256)
     error = np.abs(texture - truth)[region].mean()
-    diffused = core("push_pull").push_pull(texture, layout.inside & ~region)
+    diffused = core("texture.push_pull").push_pull(texture, layout.inside & ~region)
     plain_error = np.abs(diffused - truth)[region].mean()
     print(f"{region.sum()} eye texels: mean error {error:.4f}, push-pull fill {plain_error:.4f}")
     assert region.sum() > 150
@@ -120,18 +120,18 @@ def test_texture_model_beside_the_model_fills_the_texels_without_data(facemorph,
     uv, uv_faces = mesh_data.mesh_uv(ref.data)
     bump = np.zeros((1, len(vertices), 3))
     bump[0, :, 2] = 0.001
-    model = core("shape_import").model_from_modes(vertices, bump, faces, units=info.units)
-    core("model_file").save_model(tmp_path / "model.npz", model)
+    model = core("models.shape_import").model_from_modes(vertices, bump, faces, units=info.units)
+    core("models.model_file").save_model(tmp_path / "model.npz", model)
     textures = np.stack([uv_pattern(128, phase) for phase in (0.0, 0.2, -0.2, 0.4)])
-    texture_model = core("texture_model").fit_texture_model(textures, uv=uv, uv_faces=uv_faces)
-    core("texture_model").save_texture_model(tmp_path / "model.texture.npz", texture_model)
+    texture_model = core("texture.model").fit_texture_model(textures, uv=uv, uv_faces=uv_faces)
+    core("texture.model").save_texture_model(tmp_path / "model.texture.npz", texture_model)
     bpy.context.scene.facemorph.model_path = str(tmp_path / "model.npz")
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     obj, image = registered_image(facemorph)
     no_data = mesh_data.bool_attribute(obj.data, "facemorph_no_data")
     layout = layout_of(core, ref, facemorph)
-    without = layout.inside & core("texture").vertex_mask_texels(layout, no_data) & \
-        ~core("texture").vertex_mask_texels(layout, ~no_data)
+    without = layout.inside & core("texture.registration").vertex_mask_texels(layout, no_data) & \
+        ~core("texture.registration").vertex_mask_texels(layout, ~no_data)
     texture = facemorph.operators.texture_data.image_pixels(image)
     error = np.abs(texture - uv_pattern(256))[without].mean()
     print(f"{without.sum()} texels without data: mean error {error:.4f}")
@@ -162,7 +162,7 @@ def register_command_error(facemorph, core, cli, folder, truth, uv, uv_faces, fa
     png = facemorph.operators.texture_data.image_pixels(bpy.data.images.load(str(out / "vscan_registered.png")))
     with np.load(out / "vscan_registered.npz") as data:
         no_data = data["no_data"]
-    colours = core("texture").vertex_colors_from_texture(png, uv, uv_faces, faces, len(truth))
+    colours = core("texture.registration").vertex_colors_from_texture(png, uv, uv_faces, faces, len(truth))
     return float(np.abs(colours - truth)[no_data].mean())
 
 
@@ -183,17 +183,17 @@ def test_register_command_fills_from_the_texture_model_beside_the_model(facemorp
     scan.select_set(True)
     bpy.ops.wm.ply_export(filepath=str(tmp_path / "vscan.ply"), export_selected_objects=True, export_colors="LINEAR",
                           export_uv=False, export_normals=False, forward_axis="Y", up_axis="Z")
-    core("landmark_file").write_landmarks(tmp_path / "vscan.landmarks.json",
+    core("registration.landmarks").write_landmarks(tmp_path / "vscan.landmarks.json",
                                           {name: vertices[index] for name, index in info.landmarks.items()})
     truth = ops.texture_data.texture_source(mesh_data.import_mesh_file(tmp_path / "vscan.ply")).colors
     assert truth.shape == vertices.shape
     bump = np.zeros((1, len(vertices), 3))
     bump[0, :, 2] = 0.001
-    core("model_file").save_model(tmp_path / "model.npz", core("shape_import").model_from_modes(
+    core("models.model_file").save_model(tmp_path / "model.npz", core("models.shape_import").model_from_modes(
         vertices, bump, faces, units=info.units))
     examples = np.stack([colour_field(vertices, wavelength * scale) for scale in (0.9, 1.0, 1.1, 1.2)])
-    core("texture_model").save_texture_model(tmp_path / "model.texture.npz",
-                                             core("texture_model").fit_texture_model(examples))
+    core("texture.model").save_texture_model(tmp_path / "model.texture.npz",
+                                             core("texture.model").fit_texture_model(examples))
     plain = register_command_error(facemorph, core, cli, tmp_path, truth, uv, uv_faces, faces)
     with_model = register_command_error(facemorph, core, cli, tmp_path, truth, uv, uv_faces, faces,
                                         "--model", tmp_path / "model.npz")

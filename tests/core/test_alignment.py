@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 from skimage.transform import SimilarityTransform
 
-from facemorph_addon.alignment import (LandmarkError, Similarity, align_landmarks, fit_rigid,
+from facemorph_addon.geometry.alignment import (LandmarkError, Similarity, align_landmarks, fit_rigid,
                                        fit_similarity, landmark_positions, match_landmarks)
 
 NAMES = ["eye_l", "eye_r", "nose", "mouth_l", "mouth_r", "chin"]

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from facemorph_addon.bilinear import (bilinear_displacement, bilinear_shape, fit_bilinear,
+from facemorph_addon.models.bilinear import (bilinear_displacement, bilinear_shape, fit_bilinear,
                                       infer_bilinear)
-from facemorph_addon.ict import CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT
-from facemorph_addon.model_quality import per_vertex_distance
-from facemorph_addon.ppca import fit_ppca, ppca_from_components, reconstruct
+from facemorph_addon.models.ict import CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT
+from facemorph_addon.models.quality import per_vertex_distance
+from facemorph_addon.models.ppca import fit_ppca, ppca_from_components, reconstruct
 
 D, K_ID, J, K_XP = 90, 5, 3, 4
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from facemorph_addon import bootstrapping
-from facemorph_addon.bootstrapping import (Scan, bootstrapped_model, extend_expressions,
+from facemorph_addon.registration import bootstrapping
+from facemorph_addon.registration.bootstrapping import (Scan, bootstrapped_model, extend_expressions,
                                            extend_model, other_persons_model, register_sequence)
-from facemorph_addon.registration import Reference, RegistrationOptions, register
+from facemorph_addon.registration.pipeline import Reference, RegistrationOptions, register
 from facemorph_addon.synthetic.reference_head import reference_head
 
 FAST = RegistrationOptions(fit=RegistrationOptions().fit.__class__(iterations=8))

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from facemorph_addon.correspondence import FlowSettings, estimate_correspondence
-from facemorph_addon.cylindrical import ProjectionError, cylinder_frame, project
-from facemorph_addon.mesh import triangulate
+from facemorph_addon.registration.correspondence import FlowOptions, estimate_correspondence
+from facemorph_addon.geometry.cylindrical import ProjectionError, cylinder_frame, project
+from facemorph_addon.geometry.mesh import triangulate
 from facemorph_addon.synthetic.reference_head import reference_head
 
 
@@ -81,7 +81,7 @@ def test_flow_recovers_a_shift_of_the_projection(head, frame):
     scan = project(frame, moved, head.faces)
     face = head.regions["face"]
     match = estimate_correspondence(head.vertices, head.faces, scan, visible=face,
-                                    settings=FlowSettings(min_confidence=0.0))
+                                    settings=FlowOptions(min_confidence=0.0))
     error = np.linalg.norm(match.points - moved, axis=1)[match.found]
     assert match.found.sum() > 0.5 * face.sum()
     assert np.median(error) < 0.25 * frame.pixel_size

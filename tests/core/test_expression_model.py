@@ -3,12 +3,12 @@
 import numpy as np
 import pytest
 
-from facemorph_addon.expression_model import (combined_infer, combined_shape, expression_deltas,
+from facemorph_addon.models.expression import (combined_infer, combined_shape, expression_deltas,
                                               expression_free, fit_expression_model,
                                               transfer_expression)
-from facemorph_addon.ict import CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT
-from facemorph_addon.model_quality import per_vertex_distance
-from facemorph_addon.ppca import fit_ppca, infer, ppca_from_components, reconstruct
+from facemorph_addon.models.ict import CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT
+from facemorph_addon.models.quality import per_vertex_distance
+from facemorph_addon.models.ppca import fit_ppca, infer, ppca_from_components, reconstruct
 
 
 def linear_faces(seed=0, n_vertices=40, k_id=6, k_xp=4):

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from facemorph_addon.hole_filling import (HoleFiller, HoleFillingError, hole_border_edges,
+from facemorph_addon.holes.reconstruction import (HoleFiller, HoleFillingError, hole_border_edges,
                                           laplace_reconstruction, poisson_reconstruction,
                                           statistical_guide, statistical_poisson_reconstruction,
                                           statistical_reconstruction, unreachable_vertices)
-from facemorph_addon.laplacian import mesh_laplacian
-from facemorph_addon.mesh import unique_edges
-from facemorph_addon.ppca import fit_ppca
+from facemorph_addon.geometry.laplacian import mesh_laplacian
+from facemorph_addon.geometry.mesh import unique_edges
+from facemorph_addon.models.ppca import fit_ppca
 
 
 def grid_mesh(size, kind="quad"):
@@ -289,7 +289,7 @@ def test_no_missing_vertex_returns_the_input():
 @pytest.fixture(scope="module")
 def ict_nose(ict):
     """ICT face region, a model of 30 faces spanned by 10 identity modes, and a nose hole (cm)."""
-    from facemorph_addon.ict import FACE_VERTEX_COUNT
+    from facemorph_addon.models.ict import FACE_VERTEX_COUNT
 
     rng = np.random.default_rng(11)
     modes = ict.identity_deltas[:10, :FACE_VERTEX_COUNT].astype(np.float64)

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from facemorph_addon.laplacian import (edge_lengths, edge_weights, mesh_laplacian,
+from facemorph_addon.geometry.laplacian import (edge_lengths, edge_weights, mesh_laplacian,
                                        weight_matrix)
-from facemorph_addon.mesh import MeshError
+from facemorph_addon.geometry.mesh import MeshError
 
 # A unit quad 0-1-2-3 and a triangle 1-4-2 sharing its side 1-2; vertex 5 is unused.
 QUAD_AND_TRIANGLE = np.array([[0, 1, 2, 3], [1, 4, 2, -1]])

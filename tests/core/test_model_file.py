@@ -6,11 +6,11 @@ import zipfile
 import numpy as np
 import pytest
 
-from facemorph_addon.ict import FACE_VERTEX_COUNT
-from facemorph_addon.model_file import (FORMAT_VERSION, ModelFileError,
+from facemorph_addon.models.ict import FACE_VERTEX_COUNT
+from facemorph_addon.models.model_file import (FORMAT_VERSION, ModelFileError,
                                         check_face_model, check_topology, load_model, save_model)
-from facemorph_addon.ppca import PPCAModel, fit_ppca, infer
-from facemorph_addon.shape_import import model_from_examples, model_from_ict
+from facemorph_addon.models.ppca import PPCAModel, fit_ppca, infer
+from facemorph_addon.models.shape_import import model_from_examples, model_from_ict
 
 FACES = np.array([[0, 1, 4, 3], [1, 2, 5, 4], [3, 4, 7, 6], [4, 5, 8, -1]])
 """Three quads and a triangle over a 3 x 3 grid of vertices."""

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from facemorph_addon.ict import CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT
-from facemorph_addon.model_quality import (compactness, generalization, per_vertex_distance,
+from facemorph_addon.models.ict import CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT
+from facemorph_addon.models.quality import (compactness, generalization, per_vertex_distance,
                                            specificity)
-from facemorph_addon.ppca import fit_ppca, infer, reconstruct
+from facemorph_addon.models.ppca import fit_ppca, infer, reconstruct
 
 
 def low_rank(m=40, d=60, rank=3, noise=0.0, seed=0):

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from facemorph_addon.optical_flow import FlowError, _symmetric_eigen, optical_flow, smooth_flow
+from facemorph_addon.registration.optical_flow import FlowError, _symmetric_eigen, optical_flow, smooth_flow
 
 SIZE = 128
 MARGIN = 16
@@ -196,8 +196,8 @@ def test_input_errors_are_named():
 def test_flow_on_face_normals_follows_the_vertex_correspondence(ict):
     """Reference head vs another ICT identity, both projected: the flow on the normals
     moves each reference vertex most of the way to where the same vertex is projected."""
-    from facemorph_addon.cylindrical import cylinder_frame, project
-    from facemorph_addon.ict import FACE_VERTEX_COUNT
+    from facemorph_addon.geometry.cylindrical import cylinder_frame, project
+    from facemorph_addon.models.ict import FACE_VERTEX_COUNT
 
     faces = ict.face_faces()
     reference_head = ict.head()[:FACE_VERTEX_COUNT]

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from facemorph_addon.ppca import (fit_ppca, infer, mahalanobis_norm, noise_variances,
+from facemorph_addon.models.ppca import (fit_ppca, infer, mahalanobis_norm, noise_variances,
                                   ppca_from_components, reconstruct, sample, select_components)
-from facemorph_addon.reduced_model import fit_reduced_ppca
+from facemorph_addon.models.reduced import fit_reduced_ppca
 
 
 def examples(m, d, seed=0, offset=100.0):

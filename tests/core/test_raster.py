@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from facemorph_addon.raster import interpolate, perspective_barycentric, rasterize
+from facemorph_addon.geometry.raster import interpolate, perspective_barycentric, rasterize
 
 
 def _square(x0, y0, size):

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from facemorph_addon.bilinear import fit_bilinear, infer_bilinear
-from facemorph_addon.ppca import fit_ppca, ppca_from_components, reconstruct, select_components
-from facemorph_addon.recognition import (NORMS, bilinear_identity_features, cmc_curve, evaluate,
+from facemorph_addon.models.bilinear import fit_bilinear, infer_bilinear
+from facemorph_addon.models.ppca import fit_ppca, ppca_from_components, reconstruct, select_components
+from facemorph_addon.recognition.identification import (NORMS, bilinear_identity_features, cmc_curve, evaluate,
                                          identification_from_distances, identify, leave_one_out,
                                          neutralize, pairwise_distances,
                                          sweep_identity_components, training_spectra)
@@ -182,8 +182,8 @@ def test_leave_one_out_runs_and_recognises(kind):
 
 
 def test_leave_one_out_in_the_reduced_span_matches_the_full_computation():
-    from facemorph_addon.expression_model import fit_expression_model
-    from facemorph_addon.recognition import combined_identity_features
+    from facemorph_addon.models.expression import fit_expression_model
+    from facemorph_addon.recognition.identification import combined_identity_features
 
     rng, identity, expression = world(6, expression_scale=4.0)
     d1, _ = faces(rng, identity, expression, 60, 1)

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from facemorph_addon.mesh import triangulate, vertex_normals
-from facemorph_addon.model_file import FaceModel
-from facemorph_addon.ppca import ppca_from_components
-from facemorph_addon.registration import (Reference, RegistrationError, RegistrationOptions,
+from facemorph_addon.geometry.mesh import triangulate, vertex_normals
+from facemorph_addon.models.model_file import FaceModel
+from facemorph_addon.models.ppca import ppca_from_components
+from facemorph_addon.registration.pipeline import (Reference, RegistrationError, RegistrationOptions,
                                           prepare, register)
-from facemorph_addon.registration_quality import caricature_bounds, displacement_smoothness
+from facemorph_addon.registration.quality import caricature_bounds, displacement_smoothness
 from facemorph_addon.synthetic.reference_head import reference_head
 
 FAST = RegistrationOptions(fit=RegistrationOptions().fit.__class__(iterations=8))
@@ -200,9 +200,9 @@ def test_caricature_bounds_of_a_scaled_shape():
 
 
 def test_ict_expression_scan_registers(ict):
-    from facemorph_addon.ict import FACE_VERTEX_COUNT
-    from facemorph_addon.shape_import import model_from_ict
-    from facemorph_addon.synthetic.scanner import ScannerSettings, virtual_scan
+    from facemorph_addon.models.ict import FACE_VERTEX_COUNT
+    from facemorph_addon.models.shape_import import model_from_ict
+    from facemorph_addon.synthetic.scanner import ScannerOptions, virtual_scan
 
     n = FACE_VERTEX_COUNT
     picks = {f"multipie_{i:02d}": int(ict.landmarks_multipie68[i]) for i in (36, 39, 42, 45, 30, 48, 54)}
@@ -212,7 +212,7 @@ def test_ict_expression_scan_registers(ict):
     weights = np.random.default_rng(4).standard_normal(100)
     source = ict.head(weights, {"mouthSmile_L": 0.7, "mouthSmile_R": 0.7, "browInnerUp_L": 0.5,
                                 "browInnerUp_R": 0.5})
-    scan = virtual_scan(source, ict.scanned_faces(), picks, ScannerSettings(units="mm"), seed=2,
+    scan = virtual_scan(source, ict.scanned_faces(), picks, ScannerOptions(units="mm"), seed=2,
                         source_units="cm")
     result = register(scan.vertices, scan.faces, scan.landmarks, reference, model)
     error = np.linalg.norm(result.vertices - scan.truth[:n], axis=1)

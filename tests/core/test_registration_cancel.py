@@ -2,7 +2,7 @@
 
 import pytest
 
-from facemorph_addon.registration import Reference, RegistrationCancelled, register
+from facemorph_addon.registration.pipeline import Reference, RegistrationCancelled, register
 from facemorph_addon.synthetic import reference_head, synthetic_head, virtual_scan
 
 

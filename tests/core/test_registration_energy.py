@@ -5,7 +5,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from facemorph_addon.registration_energy import (RegistrationEnergy, fill_reducing_order,
+from facemorph_addon.registration.energy import (RegistrationEnergy, fill_reducing_order,
                                                  solve_ordered, stiffness_matrix)
 from facemorph_addon.synthetic.reference_head import reference_head
 

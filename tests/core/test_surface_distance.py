@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from facemorph_addon.surface_distance import closest_point_on_triangles, point_surface_distance
+from facemorph_addon.geometry.surface_distance import closest_point_on_triangles, point_surface_distance
 
 
 def _dense_min_distance(points, a, b, c, samples=3000, seed=0):

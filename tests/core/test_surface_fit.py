@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from facemorph_addon.cylindrical import project
-from facemorph_addon.mesh import triangulate, vertex_normals
-from facemorph_addon.registration import Reference, prepare
-from facemorph_addon.surface_fit import ScanPoints, SurfaceFitOptions, closest_targets, fit_to_surface
+from facemorph_addon.geometry.cylindrical import project
+from facemorph_addon.geometry.mesh import triangulate, vertex_normals
+from facemorph_addon.registration.pipeline import Reference, prepare
+from facemorph_addon.registration.surface_fit import ScanPoints, SurfaceFitOptions, closest_targets, fit_to_surface
 from facemorph_addon.synthetic.reference_head import reference_head
 
 

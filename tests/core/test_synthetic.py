@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from facemorph_addon.ict import FACE_VERTEX_COUNT
-from facemorph_addon.mesh import (boundary_edges, edge_face_counts, face_normals, polygon_edges,
+from facemorph_addon.models.ict import FACE_VERTEX_COUNT
+from facemorph_addon.geometry.mesh import (boundary_edges, edge_face_counts, face_normals, polygon_edges,
                                   triangle_areas, triangulate)
-from facemorph_addon.surface_distance import point_surface_distance
+from facemorph_addon.geometry.surface_distance import point_surface_distance
 from facemorph_addon.synthetic.face_variation import (ACTION_UNITS, EXPRESSIONS, IDENTITY_MODES,
                                                       identity_vertices, random_identity,
                                                       synthetic_head)
 from facemorph_addon.synthetic.reference_head import reference_head, reference_jaw_weights
-from facemorph_addon.synthetic.scanner import MILLIMETRES_PER_UNIT, ScannerSettings, virtual_scan
+from facemorph_addon.synthetic.scanner import MILLIMETRES_PER_UNIT, ScannerOptions, virtual_scan
 
 PARTITION = ("face", "eyes", "mouth_interior", "scalp", "neck")
 THESIS_LANDMARKS = ("eye_outer_right", "eye_outer_left", "nose_tip", "mouth_corner_right",
@@ -283,7 +283,7 @@ def _surface_distance_mm(scan):
 
 
 def test_ground_truth_lies_on_the_scanned_surface(scan):
-    sigma = ScannerSettings().noise_sigma
+    sigma = ScannerOptions().noise_sigma
     distance = _surface_distance_mm(scan)
     assert np.median(distance) < sigma
     assert np.quantile(distance, 0.99) < 3 * sigma
@@ -310,7 +310,7 @@ def test_outliers_float_off_the_source_surface(scan, closed):
 
 def test_occlusion_holes_in_a_single_view(closed):
     v, regions = closed.vertices, closed.regions
-    one_view = lambda view: virtual_scan(v, closed.faces, seed=1, settings=ScannerSettings(
+    one_view = lambda view: virtual_scan(v, closed.faces, seed=1, settings=ScannerOptions(
         views=(view,), n_outliers=0)).visible
     behind_ears = regions["scalp"] & (np.abs(v[:, 0]) > 60.0) & (v[:, 2] < -20.0) \
         & (np.abs(v[:, 1] + 10.0) < 30.0)
@@ -322,14 +322,14 @@ def test_occlusion_holes_in_a_single_view(closed):
 
 
 def test_open_mouth_interior_is_partly_seen(opened):
-    settings = ScannerSettings(views=((0.0, -10.0),))
+    settings = ScannerOptions(views=((0.0, -10.0),))
     seen = virtual_scan(opened.vertices, opened.faces, settings=settings, seed=3).visible
     assert seen[opened.regions["mouth_interior"]].any()
 
 
 def test_cropping(scan, closed):
     back = (scan.vertices - scan.translation) @ scan.rotation / scan.scale
-    low, high = ScannerSettings().crop
+    low, high = ScannerOptions().crop
     bottom, top = closed.vertices[:, 1].min(), closed.vertices[:, 1].max()
     margin = 1.0  # noise along oblique rays
     assert back[:, 1].min() > bottom + low * (top - bottom) - margin
@@ -339,7 +339,7 @@ def test_cropping(scan, closed):
 
 @pytest.mark.parametrize("units, scale", [("mm", 1.0), ("cm", 0.1), ("m", 0.001)])
 def test_units_and_pose(closed, units, scale):
-    settings = ScannerSettings(units=units, max_rotation=90.0)
+    settings = ScannerOptions(units=units, max_rotation=90.0)
     scan = virtual_scan(closed.vertices, closed.faces, closed.landmarks, settings=settings, seed=2)
     assert scan.units == units and np.isclose(scan.scale, scale)
     assert np.allclose(scan.rotation @ scan.rotation.T, np.eye(3))
@@ -354,7 +354,7 @@ def test_units_and_pose(closed, units, scale):
 
 
 def test_source_units_are_converted(closed):
-    settings = ScannerSettings(units="mm")
+    settings = ScannerOptions(units="mm")
     in_mm = virtual_scan(closed.vertices, closed.faces, settings=settings, seed=5)
     in_cm = virtual_scan(closed.vertices / 10.0, closed.faces, settings=settings, seed=5,
                          source_units="cm")
@@ -363,7 +363,7 @@ def test_source_units_are_converted(closed):
 
 
 def test_pinhole_projection(closed):
-    settings = ScannerSettings(projection="pinhole", camera_distance=500.0)
+    settings = ScannerOptions(projection="pinhole", camera_distance=500.0)
     scan = virtual_scan(closed.vertices, closed.faces, settings=settings, seed=4)
     distance = _surface_distance_mm(scan)
     assert np.quantile(distance, 0.99) < 3 * settings.noise_sigma
@@ -394,7 +394,7 @@ def test_scanning_ict_facekit(ict):
     assert np.isclose(scan.scale, 10.0 / MILLIMETRES_PER_UNIT[scan.units])
     assert 0.5 < scan.visible.mean() < 0.9
     distance = _surface_distance_mm(scan)
-    assert np.quantile(distance, 0.99) < 3 * ScannerSettings().noise_sigma
+    assert np.quantile(distance, 0.99) < 3 * ScannerOptions().noise_sigma
 
 
 def test_scanning_ict_facekit_sees_the_eyelids_without_render_helpers(ict):

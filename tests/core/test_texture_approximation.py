@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 from skimage.metrics import peak_signal_noise_ratio
 
-from facemorph_addon.color_transform import apply_color_transform
-from facemorph_addon.registration import Reference, RegistrationOptions, register
+from facemorph_addon.texture.color_transform import apply_color_transform
+from facemorph_addon.registration.pipeline import Reference, RegistrationOptions, register
 from facemorph_addon.synthetic.reference_head import reference_head
-from facemorph_addon.texture import (complete_texture, sample_scan_texture,
+from facemorph_addon.texture.registration import (complete_texture, sample_scan_texture,
                                      vertex_colors_from_texture)
-from facemorph_addon.texture_approximation import complete_with_model, vertex_texture_model
-from facemorph_addon.texture_model import TextureModelError, fit_texture_model
-from facemorph_addon.texture_warp import texel_uv_grid, uv_layout
+from facemorph_addon.texture.approximation import complete_with_model, vertex_texture_model
+from facemorph_addon.texture.model import TextureModelError, fit_texture_model
+from facemorph_addon.texture.warp import texel_uv_grid, uv_layout
 
 from test_registration import FAST, landmarks_of
 from test_texture_model import KNOWN, assert_same_transform

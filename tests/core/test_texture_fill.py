@@ -3,12 +3,12 @@
 import numpy as np
 from skimage.metrics import peak_signal_noise_ratio
 
-from facemorph_addon import push_pull as push_pull_module
-from facemorph_addon.push_pull import push_pull
-from facemorph_addon.texture import (fill_texture_coordinates, register_texture,
+from facemorph_addon.texture import push_pull as push_pull_module
+from facemorph_addon.texture.push_pull import push_pull
+from facemorph_addon.texture.registration import (fill_texture_coordinates, register_texture,
                                      register_vertex_colors, texture_points,
                                      vertex_colors_from_texture, vertex_mask_texels)
-from facemorph_addon.texture_warp import uv_layout
+from facemorph_addon.texture.warp import uv_layout
 
 from test_texture_warp import grid_mesh, pattern, rendered_texture
 

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from facemorph_addon.color_transform import (ColorTransform, apply_color_transform,
+from facemorph_addon.texture.color_transform import (ColorTransform, apply_color_transform,
                                              contrast_matrix, fit_color_transform,
                                              invert_color_transform)
-from facemorph_addon.ppca import PPCAModel
-from facemorph_addon.texture_model import (FORMAT_VERSION, TextureModel, TextureModelError,
+from facemorph_addon.models.ppca import PPCAModel
+from facemorph_addon.texture.model import (FORMAT_VERSION, TextureModel, TextureModelError,
                                            fit_texture_and_color, fit_texture_model,
                                            load_texture_model, save_texture_model,
                                            texture_coefficients)

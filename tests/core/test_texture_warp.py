@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 from skimage.metrics import peak_signal_noise_ratio
 
-from facemorph_addon import texture_warp
-from facemorph_addon.push_pull import push_pull
-from facemorph_addon.surface_distance import point_surface_distance
+from facemorph_addon.texture import warp as texture_warp
+from facemorph_addon.texture.push_pull import push_pull
+from facemorph_addon.geometry.surface_distance import point_surface_distance
 from facemorph_addon.synthetic.reference_head import reference_head
-from facemorph_addon.texture import register_texture, texture_points
-from facemorph_addon.texture_warp import (closest_points, locate_on_surface, pixel_to_uv,
+from facemorph_addon.texture.registration import register_texture, texture_points
+from facemorph_addon.texture.warp import (closest_points, locate_on_surface, pixel_to_uv,
                                           sample_texture, scan_texture_coordinates, texel_uv_grid,
                                           uv_layout, uv_to_pixel, vertex_color_texture,
                                           vertex_colors_on_surface, warp_texture)

@@ -1,0 +1,275 @@
+"""Bootstrapping (thesis 4.2): registered scans join the model that registers the next ones.
+
+A registered neutral face extends the identity model; a registered expression
+of a person whose neutral face is registered too extends the expression model
+by its displacement from that neutral face (the examples of section 2.1.1).
+:func:`register_sequence` does this while it registers a list of scans.
+
+Shapes are in the reference frame and units (``RegistrationResult.model_vertices``).
+"""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..models.example_sets import NEUTRAL
+from ..models.model_file import FaceModel
+from ..models.ppca import ppca_from_components
+from .pipeline import RegistrationError, RegistrationOptions, prepare, register
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One input of :func:`register_sequence`; fields as the arguments of
+    :func:`~facemorph_addon.registration.pipeline.register`, plus the labels bootstrapping uses.
+
+    ``person`` names who was scanned (None: a person of its own);
+    ``expression`` is :data:`NEUTRAL` or None for a neutral face, else the
+    expression's name.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    landmarks: dict
+    colors: np.ndarray = None
+    exclude: np.ndarray = None
+    name: str = "scan"
+    person: str = None
+    expression: str = None
+
+    @property
+    def label(self):
+        """``(person, expression)`` for :func:`bootstrapped_model`."""
+        return self.person, self.expression
+
+
+def extend_model(model, reference, shapes):
+    """A model whose identity part also spans registered neutral shapes.
+
+    The identity covariance becomes ``C C^T + (1/m) sum_i d_i d_i^T`` with
+    ``d_i`` each shape minus the model mean: the new components are the old
+    ones followed by the deviations scaled by ``1 / sqrt(m)``. Without a
+    model the mean is the reference.
+
+    Parameters
+    ----------
+    model : FaceModel or None
+    reference : Reference
+    shapes : array_like, shape (m, n, 3)
+        Registered neutral shapes in the reference frame.
+
+    Returns
+    -------
+    FaceModel
+    """
+    if model is None:
+        mean, components = reference.vertices.reshape(-1), np.zeros((reference.vertices.size, 0))
+        topology = {"landmarks": dict(reference.landmarks)}
+        expression = None
+    else:
+        mean, components = model.identity.mean, model.identity.components
+        topology = {"landmarks": model.landmarks, "region_masks": model.region_masks,
+                    "units": model.units, "uv": model.uv, "uv_faces": model.uv_faces}
+        expression = model.expression
+    identity = _spanning(mean.astype(np.float64), components, shapes)
+    return FaceModel(identity=identity, faces=reference.faces, expression=expression, **topology)
+
+
+def extend_expressions(model, displacements):
+    """A model whose expression part also spans registered expression displacements.
+
+    The expression covariance becomes ``C_xp C_xp^T + (1/m) sum_i d_i d_i^T``
+    with ``d_i`` each displacement (an expression shape minus its person's
+    neutral shape) minus the expression mean. The mean is kept, zero without
+    an expression model: the neutral face stays the expression model's
+    origin, so a neutral scan needs no coefficients to cancel an average
+    expression.
+
+    Parameters
+    ----------
+    model : FaceModel
+    displacements : array_like, shape (m, n, 3)
+
+    Returns
+    -------
+    FaceModel
+    """
+    displacements = np.asarray(displacements, dtype=np.float64)
+    if not len(displacements):
+        return model
+    if model.expression is None:
+        mean = np.zeros(model.identity.mean.shape)
+        components = np.zeros((len(mean), 0))
+    else:
+        mean, components = model.expression.mean, model.expression.components
+    return replace(model, expression=_spanning(mean, components, displacements))
+
+
+def _spanning(mean, components, examples):
+    """The PPCA model of ``mean`` with ``components`` followed by the examples' deviations
+    from it, scaled by ``1 / sqrt(m)``."""
+    examples = np.asarray(examples, dtype=np.float64).reshape(len(examples), len(mean))
+    deviations = (examples - mean).T / np.sqrt(max(len(examples), 1))
+    return ppca_from_components(mean, np.hstack([components, deviations]))
+
+
+def is_neutral(expression):
+    """Whether an expression label (None or a name) means a neutral face."""
+    return expression in (None, NEUTRAL)
+
+
+def bootstrapped_model(initial, reference, labels, shapes, grow_identity=True):
+    """The initial model extended by registered shapes of labelled scans.
+
+    Parameters
+    ----------
+    initial : FaceModel or None
+    reference : Reference
+    labels : sequence of (str or None, str or None)
+        ``(person, expression)`` of each registered scan, as in :class:`Scan`.
+    shapes : sequence of ndarray, shape (n, 3), or None
+        Their registered shapes in the reference frame, in the same order;
+        None leaves a scan out. An expression whose person has no neutral
+        shape among them is left out.
+    grow_identity : bool
+        Add the neutral shapes to the identity model; otherwise they only
+        pair with their person's expressions.
+
+    Returns
+    -------
+    FaceModel
+    """
+    pairs = [(label, shape) for label, shape in zip(labels, shapes) if shape is not None]
+    labels, shapes = [label for label, _ in pairs], [shape for _, shape in pairs]
+    neutral_of = {person: shape for (person, expression), shape in zip(labels, shapes)
+                  if is_neutral(expression) and person is not None}
+    neutrals = [shape for (_, expression), shape in zip(labels, shapes)
+                if is_neutral(expression) and grow_identity]
+    displacements = [shape - neutral_of[person] for (person, expression), shape in zip(labels, shapes)
+                     if not is_neutral(expression) and person in neutral_of]
+    model = extend_model(initial, reference, neutrals) if neutrals or initial is None else initial
+    return extend_expressions(model, displacements)
+
+
+def other_persons_model(initial, reference, labels, shapes, index, grow_identity=True):
+    """The model a later bootstrap pass registers scan ``index`` with.
+
+    The initial model grown (:func:`bootstrapped_model`) by the other
+    persons' shapes and, for an expression, by its own person's neutral
+    shape; never by the person's own expressions (nor, for a neutral face,
+    by itself), which would hold their earlier errors in place.
+
+    Parameters
+    ----------
+    initial : FaceModel or None
+    reference : Reference
+    labels : sequence of (str or None, str or None)
+        ``(person, expression)`` of every scan; person None is a person of its own.
+    shapes : sequence of ndarray, shape (n, 3), or None
+        Their shapes registered so far (None: none).
+    index : int
+    grow_identity : bool
+
+    Returns
+    -------
+    FaceModel
+    """
+    person, expression = labels[index]
+
+    def usable(other):
+        if other == index:
+            return False
+        other_person, other_expression = labels[other]
+        if person is None or other_person != person:
+            return True
+        return not is_neutral(expression) and is_neutral(other_expression)
+
+    return bootstrapped_model(initial, reference, labels,
+                              [shape if usable(other) else None
+                               for other, shape in enumerate(shapes)], grow_identity)
+
+
+def register_sequence(scans, reference, model=None, *, options=RegistrationOptions(),
+                      bootstrap=True, grow_identity=True, accept=None, texture_model=None,
+                      passes=1):
+    """Register scans one after the other, optionally growing the model.
+
+    Parameters
+    ----------
+    scans : iterable of Scan
+        With ``bootstrap``, list a person's neutral scan before their
+        expressions: an expression joins the model only once its person's
+        neutral face has.
+    reference : Reference
+    model : FaceModel, optional
+        Initial model; None starts from the reference alone.
+    options : RegistrationOptions
+    bootstrap : bool
+        Add each accepted result to the model before the next scan
+        (:func:`bootstrapped_model`).
+    grow_identity : bool
+        Neutral results join the identity model too (else only the
+        expression model grows). Where a scan has no data its registration
+        is the model's own fill, so a strong initial identity model can lose
+        more than it gains from them.
+    accept : callable, optional
+        ``accept(result) -> bool``; by default every successful result is accepted.
+    texture_model : TextureModel, optional
+        As for :func:`~facemorph_addon.registration.pipeline.register` (it does not grow).
+    passes : int
+        With ``bootstrap``, how often the whole list is registered (the
+        iterated bootstrapping of [VJP97], thesis 4.2). Every pass after the
+        first registers each scan again with the initial model grown by the
+        other persons' accepted results of the pass before (and, for an
+        expression, by its person's neutral face), never by its own person's
+        expressions, which would hold their earlier errors in place. The
+        early scans of the first pass, registered with little or no grown
+        model, gain the most.
+
+    Returns
+    -------
+    results : list
+        A :class:`~facemorph_addon.registration.pipeline.RegistrationResult` per scan,
+        or the :class:`~facemorph_addon.registration.pipeline.RegistrationError` that refused it,
+        of the last pass.
+    model : FaceModel or None
+        The final model.
+    """
+    if int(passes) != passes or passes < 1:
+        raise ValueError(f"passes must be a positive integer, got {passes!r}")
+    scans = list(scans)
+    labels = [scan.label for scan in scans]
+    results, shapes, grown = [], [], model
+    setup = prepare(reference, model, options)
+    for scan in scans:
+        results.append(_register_scan(scan, reference, grown, setup, options, texture_model))
+        shapes.append(_accepted_shape(results[-1], accept))
+        if bootstrap and shapes[-1] is not None:
+            grown = bootstrapped_model(model, reference, labels, shapes, grow_identity)
+            setup = prepare(reference, grown, options)
+    for _ in range(passes - 1 if bootstrap else 0):
+        results = [_register_scan(scan, reference,
+                                  other_persons_model(model, reference, labels, shapes, index,
+                                                      grow_identity), None, options, texture_model)
+                   for index, scan in enumerate(scans)]
+        shapes = [_accepted_shape(result, accept) for result in results]
+        grown = bootstrapped_model(model, reference, labels, shapes, grow_identity)
+    return results, grown
+
+
+def _register_scan(scan, reference, model, setup, options, texture_model):
+    """The registration of one :class:`Scan` (``setup`` None: prepared here), or the
+    RegistrationError that refused it."""
+    try:
+        return register(scan.vertices, scan.faces, scan.landmarks, reference, model,
+                        scan_colors=scan.colors, exclude=scan.exclude, options=options,
+                        name=scan.name, setup=setup, texture_model=texture_model)
+    except RegistrationError as error:
+        return error
+
+
+def _accepted_shape(result, accept):
+    """The registered shape of an accepted result of :func:`register_sequence`, else None."""
+    if isinstance(result, RegistrationError) or (accept is not None and not accept(result)):
+        return None
+    return result.model_vertices

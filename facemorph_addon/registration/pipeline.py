@@ -1,0 +1,711 @@
+"""Registration of a novel face scan to a reference head (thesis chapter 4, fig. 4.1).
+
+:func:`register` deforms the reference so that it fits a scan of any
+identity and expression, with holes, in any pose and units, while every
+reference vertex keeps its meaning:
+
+1. checks the scan (degenerate triangles dropped, non-manifold edges and
+   excluded vertices handled) and its landmarks;
+2. aligns the scan to the reference with the landmark similarity (4.2.1,
+   A.1), which also converts its units;
+3. rasterizes it once on the reference's cylinder (4.2.1; later stages place the
+   current vertices in that image by the fitted pose) and fits the morphable
+   model to it (4.3), unless ``no_rec``; with a texture model and scan
+   colours also the texture coefficients and the colour transform;
+4. repeats ``iterations`` times (the thesis does it once): optical-flow
+   correspondence from the current result (first the approximation) to the
+   scan (4.4), robust removal of outlier corrections, residual rigid motion
+   (4.5.1), and the adaptive-smoothness energy (4.5.2) relative to the model
+   approximation, refit to the correspondences and to the result (known
+   correspondence, ``refit_model``); vertices without a correspondence are
+   filled from the model fit as in chapter 3, at the end of each round from
+   its identity part only (``fill_with_expression``); when the flow matches colours,
+   ``color_rounds`` more rounds refine the correspondence from the result;
+5. pulls the vertices with data onto the scan surface (:mod:`surface_fit`): along
+   their projection rays, and to the nearest scan vertex where the cylinder hides them;
+6. measures the result (4.7) and maps it back to the scan's coordinates.
+
+It refuses (:class:`RegistrationError`) inputs it cannot register and
+scans it fails on (landmarks that do not fit the reference, too little of
+the face covered, a result far from the scan) instead of returning garbage.
+
+Bootstrapping (4.2), where registered scans join the model before the next
+ones, is :mod:`facemorph_addon.registration.bootstrapping`.
+
+Results are in the scan's units and coordinates; internal tolerances are
+multiples of the reference's median edge length (its *spacing*).
+"""
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..geometry.alignment import LandmarkError, Similarity, align_landmarks, landmark_positions
+from .correspondence import FlowOptions, estimate_correspondence
+from ..geometry.cylindrical import DEFAULT_PIXELS_PER_EDGE, ProjectionError, cylinder_frame, project
+from ..geometry.laplacian import edge_lengths
+from ..geometry.mesh import (MeshError, check_faces, check_vertices, edge_face_counts, triangle_areas,
+                   triangulate, unique_edges)
+from ..models.model_file import FaceModel, ModelFileError, check_topology
+from .model_fit import FitOptions, fit_coefficients, fit_model, robust_sigma, shape_basis
+from .energy import (EnergyOptions, RegistrationEnergy, adaptive_weights,
+                                  model_examples, residual_rigid_motion, stiffness_matrix)
+from .quality import (caricature_bounds, displacement_smoothness,
+                                   surface_distances)
+from .surface_fit import ScanPoints, SurfaceFitOptions, fit_to_surface
+from ..texture.approximation import fit_scan_colors, vertex_texture_model
+
+
+class RegistrationError(ValueError):
+    """A scan cannot be registered, or its registration failed; the message says why."""
+
+
+class RegistrationCancelled(Exception):
+    """The caller's ``cancelled`` callback stopped a registration."""
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The reference head (template) whose topology every result shares.
+
+    Attributes
+    ----------
+    vertices : ndarray, shape (n, 3)
+    faces : ndarray, shape (f, 3) or (f, 4)
+        Oriented outwards.
+    landmarks : dict of str to int
+        Landmark name to vertex index.
+    face_mask : ndarray, shape (n,), bool
+        The region registered to the scan; other vertices are always filled.
+    uv : ndarray, shape (u, 2), optional
+    uv_faces : ndarray, shape like ``faces``, optional
+    up : ndarray, shape (3,)
+        The head's up direction (the cylinder axis).
+    name : str
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    landmarks: dict
+    face_mask: np.ndarray
+    uv: np.ndarray = None
+    uv_faces: np.ndarray = None
+    up: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0, 0.0]))
+    name: str = "reference"
+
+    @classmethod
+    def from_mesh(cls, vertices, faces, landmarks, face_mask=None, *, uv=None, uv_faces=None,
+                  up=(0.0, 1.0, 0.0), name="reference"):
+        """Build and check a reference from any mesh.
+
+        Parameters
+        ----------
+        vertices : array_like, shape (n, 3)
+        faces : array_like, shape (f, 3) or (f, 4)
+        landmarks : mapping or sequence of (name, int) pairs
+            Landmark vertex indices; at least 3.
+        face_mask : array_like, shape (n,), bool, optional
+            Region to register (all vertices by default).
+        uv, uv_faces : array_like, optional
+        up : array_like, shape (3,)
+        name : str
+
+        Raises
+        ------
+        RegistrationError
+        """
+        try:
+            vertices = check_vertices(vertices, name)
+            faces = check_faces(faces, len(vertices), name)
+            positions = landmark_positions(landmarks, vertices)
+        except (MeshError, LandmarkError) as error:
+            raise RegistrationError(f"{name}: {error}") from error
+        if len(positions) < 3:
+            raise RegistrationError(f"{name}: needs at least 3 landmarks, got {len(positions)}")
+        mask = np.ones(len(vertices), dtype=bool) if face_mask is None else np.asarray(face_mask)
+        if mask.shape != (len(vertices),) or mask.dtype != bool or not mask.any():
+            raise RegistrationError(f"{name}: face_mask must be a non-empty bool mask of shape "
+                                    f"({len(vertices)},)")
+        landmarks = {key: int(value) for key, value in dict(landmarks).items()}
+        return cls(vertices, faces, landmarks, mask, uv, uv_faces,
+                   np.asarray(up, dtype=np.float64), name)
+
+
+@dataclass(frozen=True)
+class RegistrationOptions:
+    """Options of :func:`register` (the thesis's tool options, appendix B.4.2, and more).
+
+    Attributes
+    ----------
+    fsm_low, fsm_high, wsmooth, lambda_high, lambda_min : float
+        Adaptive data weights, see :class:`~facemorph_addon.registration.energy.EnergyOptions`.
+    norm_cos : float
+        Exclude scan areas seen at a grazing angle (cosine below this); 0 disables.
+    no_rec : bool
+        Skip the model fit: the reference itself is the approximation.
+    use_expression : bool
+        Fit the model's expression components too.
+    iterations : int
+        Correspondence / energy rounds.
+    color_rounds : int
+        Further rounds when the flow matches colours (scan colours and a
+        texture model), each from the current result with ``refine_flow``:
+        colour still tells where a vertex belongs on the surface once the
+        result has the scan's shape (normals alone then match everywhere).
+        The second round takes the benchmark's 95th percentile from 2.90 to
+        2.82 mm (10 scans) for about 1.2 s; a third gains 0.01 mm.
+    refine_flow : FlowOptions
+        Flow of those rounds (small remaining displacements: few levels).
+    refit_model : bool
+        In each round, refit the model coefficients and anisotropic scale to
+        the flow's correspondences, then to the energy's result where the
+        scan has data (point-to-point), solving the energy again relative to
+        each better approximation, which fills the vertices without data
+        (outlook 4.7.1).
+    fill_with_expression : bool
+        After each round, the vertices without scan data are filled again,
+        guided by the identity part of the model refit to the result (the
+        person's neutral face, chapter 3), and the vertices with data are
+        kept with weight ``fill_weight``. True guides the fill with the
+        expression model too, which suits one learnt from complete shapes;
+        one bootstrapped from registrations knows its examples' unseen parts
+        only as their own fills (see the README's registration results).
+    fill_weight : float
+        Data weight of that last fill for the vertices with scan data.
+    resolution : float
+        Image pixels per reference edge length.
+    fit : FitOptions
+    flow : FlowOptions
+    surface : SurfaceFitOptions
+        ``surface.iterations = 0`` disables the final pull.
+    max_landmark_error : float
+        Largest RMS landmark residual of the alignment, as a fraction of the
+        landmarks' RMS spread, before the scan is refused as not matching.
+    landmark_surface_tolerance : float
+        Largest landmark distance from the scan surface, same unit.
+    min_coverage : float
+        Least fraction of the face region with data.
+    max_fit_residual : float
+        Largest 90th-percentile residual of the model fit, in spacings.
+    max_correction_mad : float
+        Correspondences moving a vertex farther from the approximation than
+        the median plus this many robust standard deviations of all such
+        corrections are dropped (flow outliers); 0 keeps them all.
+    max_median_distance : float
+        Largest median distance from the result to the scan, in spacings.
+    debug : bool
+        Keep intermediate images in the result.
+    """
+
+    fsm_low: float = EnergyOptions.fsm_low
+    fsm_high: float = EnergyOptions.fsm_high
+    wsmooth: float = EnergyOptions.wsmooth
+    lambda_high: float = EnergyOptions.lambda_high
+    lambda_min: float = EnergyOptions.lambda_min
+    norm_cos: float = 0.0
+    no_rec: bool = False
+    use_expression: bool = True
+    iterations: int = 1
+    color_rounds: int = 2
+    refine_flow: FlowOptions = FlowOptions(levels=2, iterations=1)
+    refit_model: bool = True
+    fill_with_expression: bool = False
+    fill_weight: float = 1.0
+    resolution: float = DEFAULT_PIXELS_PER_EDGE
+    fit: FitOptions = FitOptions()
+    flow: FlowOptions = FlowOptions()
+    surface: SurfaceFitOptions = SurfaceFitOptions()
+    max_landmark_error: float = 0.3
+    landmark_surface_tolerance: float = 0.15
+    min_coverage: float = 0.25
+    max_fit_residual: float = 4.0
+    max_correction_mad: float = 2.0
+    max_median_distance: float = 1.0
+    debug: bool = False
+
+    @property
+    def energy(self):
+        """The :class:`EnergyOptions` part."""
+        return EnergyOptions(self.fsm_low, self.fsm_high, self.lambda_high, self.wsmooth,
+                             self.lambda_min)
+
+
+@dataclass(frozen=True)
+class RegistrationResult:
+    """A registered scan.
+
+    Attributes
+    ----------
+    vertices : ndarray, shape (n, 3)
+        The deformed reference, in the scan's coordinates and units.
+    no_data : ndarray, shape (n,), bool
+        Vertices filled without scan data (holes, outside the scan, outside the face region).
+    distance : ndarray, shape (n,)
+        Exact distance to the scan surface, scan units (NaN where ``no_data``).
+    smoothness : ndarray, shape (n,)
+        Displacement smoothness from the reference (fig. 4.9).
+    caricature_lower, caricature_upper : ndarray, shape (t,)
+        Caricature bounds per triangle of ``triangulate(reference.faces)`` (fig. 4.11).
+    model_vertices : ndarray, shape (n, 3)
+        The result in the reference's frame and units without residual pose
+        (what a model is built from).
+    alignment : LandmarkFit
+        Landmark similarity from the scan to the reference.
+    pose : Similarity
+        Maps ``model_vertices`` to ``vertices``.
+    coefficients : ndarray, shape (k,)
+        Model coefficients of the approximation (empty without model fit).
+    approximation : ndarray, shape (n, 3)
+        The model fit, in the scan's coordinates.
+    timings : dict of str to float
+        Seconds per stage.
+    warnings : list of str
+        Repaired input problems (dropped triangles, non-manifold edges).
+    debug : dict or None
+        Intermediate images when ``options.debug``.
+    texture_fit : TextureFit or None
+        Texture coefficients ``beta`` and colour transform ``gamma`` of the
+        scan's colours (thesis 4.3), with the approximation's colour (n, 3) per
+        vertex in scan colour units; None without a texture model or scan colours.
+    """
+
+    vertices: np.ndarray
+    no_data: np.ndarray
+    distance: np.ndarray
+    smoothness: np.ndarray
+    caricature_lower: np.ndarray
+    caricature_upper: np.ndarray
+    model_vertices: np.ndarray
+    alignment: object
+    pose: Similarity
+    coefficients: np.ndarray
+    approximation: np.ndarray
+    timings: dict
+    warnings: list
+    debug: dict = None
+    texture_fit: object = None
+
+
+@dataclass(frozen=True)
+class RegistrationSetup:
+    """Everything :func:`register` derives from the reference and the model, reusable."""
+
+    reference: Reference
+    model: FaceModel
+    frame: object
+    spacing: float
+    energy: RegistrationEnergy
+    basis: object
+    fill_basis: object
+
+
+def prepare(reference, model=None, options=RegistrationOptions()):
+    """Cylinder frame, stiffness and model basis of a reference (shared by many scans).
+
+    Parameters
+    ----------
+    reference : Reference
+    model : FaceModel, optional
+        In correspondence with the reference (same vertex count and faces).
+    options : RegistrationOptions
+
+    Returns
+    -------
+    RegistrationSetup
+
+    Raises
+    ------
+    RegistrationError
+        If the model's topology is not the reference's or the frame cannot be built.
+    """
+    n = len(reference.vertices)
+    if model is not None:
+        try:
+            check_topology(model, n, reference.faces, name=reference.name)
+        except ModelFileError as error:
+            raise RegistrationError(str(error)) from error
+    try:
+        frame = cylinder_frame(reference.vertices, reference.faces, reference.face_mask,
+                               up=reference.up, pixels_per_edge=options.resolution)
+    except ProjectionError as error:
+        raise RegistrationError(f"{reference.name}: {error}") from error
+    edges = unique_edges(reference.faces)
+    spacing = float(np.median(edge_lengths(reference.vertices, edges)))
+    examples = None if model is None else model_examples(model.identity, model.expression)
+    energy = RegistrationEnergy(stiffness_matrix(reference.faces, n, examples))
+    use_model = model is not None and not options.no_rec
+    basis = shape_basis(model if use_model else None, reference.vertices, options.use_expression)
+    fill_basis = basis if options.fill_with_expression else shape_basis(
+        model if use_model else None, reference.vertices, include_expression=False)
+    return RegistrationSetup(reference, model, frame, spacing, energy, basis, fill_basis)
+
+
+@dataclass(frozen=True)
+class ScanMesh:
+    """A checked scan: finite vertices, non-degenerate triangles, per-vertex colours."""
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    colors: np.ndarray
+    warnings: list
+
+
+def check_scan(vertices, faces, colors=None, exclude=None, name="scan"):
+    """Validate and repair a scan mesh.
+
+    Degenerate triangles (repeated corners or zero area) are dropped and
+    reported; non-manifold edges are reported (every later stage handles
+    them); triangles touching an excluded vertex are removed.
+
+    Raises
+    ------
+    RegistrationError
+        No faces, bad shapes, NaN or infinite coordinates, a bad exclusion
+        mask or one that removes everything.
+    """
+    try:
+        vertices = check_vertices(vertices, name)
+        triangles = triangulate(check_faces(faces, len(vertices), name))
+    except MeshError as error:
+        raise RegistrationError(str(error)) from error
+    warnings = []
+    if exclude is not None:
+        exclude = np.asarray(exclude)
+        if exclude.shape != (len(vertices),) or exclude.dtype != bool:
+            raise RegistrationError(f"{name}: exclude must be a bool mask of shape "
+                                    f"({len(vertices)},), got {exclude.dtype} {exclude.shape}")
+        triangles = triangles[~exclude[triangles].any(axis=1)]
+        if len(triangles) == 0:
+            raise RegistrationError(f"{name}: the exclusion mask removes every face")
+    scale = np.ptp(vertices[np.unique(triangles)], axis=0).max()
+    area = triangle_areas(vertices, triangles)
+    repeated = ((triangles[:, 0] == triangles[:, 1]) | (triangles[:, 1] == triangles[:, 2])
+                | (triangles[:, 0] == triangles[:, 2]))
+    degenerate = repeated | (area <= 1e-12 * scale ** 2)
+    if degenerate.all():
+        raise RegistrationError(f"{name}: every triangle is degenerate (zero area)")
+    if degenerate.any():
+        warnings.append(f"{name}: dropped {int(degenerate.sum())} degenerate triangles")
+        triangles = triangles[~degenerate]
+    _, counts = edge_face_counts(triangles)
+    if (counts > 2).any():
+        warnings.append(f"{name}: {int((counts > 2).sum())} non-manifold edges")
+    if colors is not None:
+        colors = np.asarray(colors, dtype=np.float64)
+        if colors.ndim != 2 or len(colors) != len(vertices) or not np.isfinite(colors).all():
+            raise RegistrationError(f"{name}: scan_colors must be finite, shape "
+                                    f"({len(vertices)}, C), got {colors.shape}")
+    return ScanMesh(vertices, triangles, colors, warnings)
+
+
+def align_scan(scan, scan_landmarks, reference, options=RegistrationOptions(), name="scan"):
+    """Landmark similarity from the scan to the reference, after checking the landmarks.
+
+    Parameters
+    ----------
+    scan : ScanMesh
+    scan_landmarks : mapping or sequence of (name, xyz) pairs
+    reference : Reference
+    options : RegistrationOptions
+    name : str
+
+    Returns
+    -------
+    LandmarkFit
+
+    Raises
+    ------
+    RegistrationError
+        Fewer than 3 common landmarks, duplicated names, collinear
+        landmarks, landmarks far from the scan surface, or landmarks that no
+        similarity maps onto the reference's (not a face, or mislabelled).
+    """
+    reference_points = landmark_positions(reference.landmarks, reference.vertices)
+    try:
+        fit = align_landmarks(scan_landmarks, reference_points)
+    except LandmarkError as error:
+        raise RegistrationError(f"{name}: landmarks: {error}") from error
+    source = np.stack([np.asarray(dict(scan_landmarks)[key], dtype=np.float64)
+                       for key in fit.names])
+    spread = float(np.sqrt(np.mean(np.sum((source - source.mean(axis=0)) ** 2, axis=1))))
+    off = surface_distances(source, scan.vertices, scan.triangles)
+    far = off > options.landmark_surface_tolerance * spread
+    if far.any():
+        worst = int(np.argmax(off))
+        raise RegistrationError(
+            f"{name}: landmark {fit.names[worst]!r} is {off[worst]:.3g} scan units from the scan "
+            f"surface (tolerance {options.landmark_surface_tolerance * spread:.3g}); "
+            f"{int(far.sum())} landmarks are off the surface")
+    target_spread = spread * fit.transform.scale
+    if fit.rms > options.max_landmark_error * target_spread:
+        raise RegistrationError(
+            f"{name}: the landmarks do not match the reference's (RMS residual "
+            f"{fit.rms / target_spread:.0%} of their spread after the best similarity); "
+            f"the scan is not a face like the reference or the landmarks are mislabelled: "
+            f"{ {k: round(v, 3) for k, v in fit.residual_by_name.items()} }")
+    return fit
+
+
+def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *,
+             scan_colors=None, exclude=None, options=RegistrationOptions(), name="scan",
+             setup=None, cancelled=None, texture_model=None):
+    """Register a scan: deform the reference to fit it (thesis chapter 4).
+
+    Parameters
+    ----------
+    scan_vertices : array_like, shape (m, 3)
+        In any units and pose.
+    scan_faces : array_like, shape (g, 3) or (g, 4)
+    scan_landmarks : mapping or sequence of (name, xyz) pairs
+        Scan landmark positions; names matching ``reference.landmarks``
+        (at least 3 non-collinear).
+    reference : Reference
+    model : FaceModel, optional
+        Morphable model in correspondence with the reference; without it
+        only pose and anisotropic scale are fit and the smoothness uses the
+        umbrella operator.
+    scan_colors : array_like, shape (m, C), optional
+        Per-vertex colours (RGB for ``texture_model``); the flow uses them
+        when the approximation has colours too.
+    exclude : array_like, shape (m,), bool, optional
+        Scan vertices to ignore (hair, clothes, mouth interior...).
+    options : RegistrationOptions
+    name : str
+        Name of the scan in messages.
+    setup : RegistrationSetup, optional
+        From :func:`prepare` for this reference, model and options, to reuse.
+    cancelled : callable, optional
+        Checked after every stage; when it returns True the registration stops
+        with :class:`RegistrationCancelled` (e.g. the user pressed Esc).
+    texture_model : TextureModel, optional
+        In the reference's topology or UV layout: with ``scan_colors`` its
+        coefficients and the colour transform are fit at the model fit
+        (thesis 4.3), and the fitted colours join the flow's features.
+
+    Returns
+    -------
+    RegistrationResult
+
+    Raises
+    ------
+    RegistrationError
+    """
+    timings = {}
+    clock = time.perf_counter()
+
+    def lap(stage):
+        nonlocal clock
+        now = time.perf_counter()
+        timings[stage] = now - clock
+        clock = now
+        if cancelled is not None and cancelled():
+            raise RegistrationCancelled(f"{name}: registration cancelled after {stage}")
+
+    setup = setup or prepare(reference, model, options)
+    scan = check_scan(scan_vertices, scan_faces, scan_colors, exclude, name)
+    alignment = align_scan(scan, scan_landmarks, reference, options, name)
+    aligned = alignment.transform.apply(scan.vertices)
+    lap("alignment")
+    faces = reference.faces
+    fit, texture_fit, scan_image = _approximate(setup, aligned, scan, alignment, scan_landmarks,
+                                                options, name, texture_model)
+    pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
+    approximation = fit.approximation
+    lap("model_fit")
+    n = len(approximation)
+    current, base, debug = approximation, approximation, {}
+    found, covered = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    for flow_settings in _flow_rounds(options, texture_fit is not None):
+        placed = pose.apply(current)
+        correspondence = estimate_correspondence(placed, faces, scan_image,
+                                                 visible=reference.face_mask,
+                                                 norm_cos=options.norm_cos, settings=flow_settings,
+                                                 approximation_colors=_colors(texture_fit))
+        found, covered = correspondence.found, correspondence.covered
+        _check_coverage(covered, reference.face_mask, options, name)
+        pose = _compose(residual_rigid_motion(placed, correspondence.points, found), pose)
+        targets = pose.inverse().apply(correspondence.points)
+        found = _trim_corrections(base, targets, found, options.max_correction_mad)
+        targets[~found] = np.nan
+        if options.refit_model and setup.basis.n_components:
+            base, current = _refit_and_solve(setup, fit, targets, found, covered, options)
+        else:
+            current = _solve(setup, base, targets, found, options)
+        debug = {"scan": scan_image, "correspondence": correspondence}
+    lap("correspondence_energy")
+    current, no_data = _pull_to_surface(setup, current, scan_image, aligned, scan.triangles, pose,
+                                        covered, options)
+    lap("surface_fit")
+    result = _finish(setup, current, no_data, pose, alignment, scan, fit, approximation,
+                     timings, options, name, debug)
+    timings["measures"] = time.perf_counter() - clock
+    return replace(result, texture_fit=texture_fit)
+
+
+def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name="scan",
+                 texture_model=None):
+    """The model fit of :func:`register` (pose-only without a model, identity with no_rec).
+
+    Returns the :class:`~facemorph_addon.registration.model_fit.ModelFit`, the texture
+    model's fit to the scan colours there (None without either) and the
+    scan's projection in the aligned frame, which every later stage reuses.
+    """
+    reference = setup.reference
+    names = alignment.names
+    indices = [reference.landmarks[key] for key in names]
+    positions = alignment.transform.apply(np.stack([np.asarray(dict(scan_landmarks)[key],
+                                                               dtype=np.float64)
+                                                    for key in names]))
+    fit_options = options.fit if not options.no_rec else replace(options.fit, iterations=0)
+    scan_image = project(setup.frame, aligned, scan.triangles, colors=scan.colors)
+    fit = fit_model(scan_image, setup.basis, reference.faces, setup.frame, setup.spacing,
+                    mask=reference.face_mask, landmark_vertices=indices,
+                    landmark_positions=positions, options=fit_options)
+    if fit_options.iterations and fit.residual_p90 > options.max_fit_residual * setup.spacing:
+        raise RegistrationError(
+            f"{name}: the model fit failed: 10% of the face region is more than "
+            f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
+            f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
+    return fit, _fit_colors(setup, texture_model, scan_image, fit, name), scan_image
+
+
+def _fit_colors(setup, texture_model, scan_image, fit, name):
+    """The texture model's fit to the scan colours at the model fit's vertices, or None."""
+    if texture_model is None or scan_image.colors is None or not fit.used.any():
+        return None
+    reference = setup.reference
+    try:
+        per_vertex = vertex_texture_model(texture_model, reference.faces, len(reference.vertices),
+                                          reference.uv, reference.uv_faces)
+        return fit_scan_colors(per_vertex, scan_image, fit.vertices, fit.used)
+    except ValueError as error:
+        raise RegistrationError(f"{name}: {error}") from error
+
+
+def _colors(texture_fit):
+    """Per-vertex approximation colours (n, 3) of a texture fit, or None."""
+    return None if texture_fit is None else texture_fit.texture
+
+
+def _flow_rounds(options, with_colors):
+    """Flow settings of each correspondence round: ``iterations`` rounds, then the colour rounds."""
+    extra = options.color_rounds if with_colors else 0
+    return [options.flow] * options.iterations + [options.refine_flow] * extra
+
+
+def _refit_and_solve(setup, fit, targets, found, covered, options):
+    """Refit the model and solve the energy relative to it, twice, then fill; returns
+    (base, result).
+
+    The first refit matches the flow's trusted correspondences, the second
+    the energy's result on every vertex with scan data (the smoothed flow
+    also covers the low-confidence areas there); :func:`_fill` then fills
+    the vertices without data.
+    """
+    base = _refit(setup, fit, targets, found, options)
+    current = _solve(setup, base, targets, found, options)
+    base = _refit(setup, fit, current, covered, options)
+    current = _solve(setup, base, targets, found, options)
+    return base, _fill(setup, fit, current, covered, options)
+
+
+def _fill(setup, fit, current, covered, options):
+    """The result refilled where the scan has no data, guided by ``setup.fill_basis``.
+
+    That basis (the identity model unless ``fill_with_expression``) is fit
+    to the result on the ``covered`` vertices, which keep the result with
+    weight ``fill_weight``; the others are the fit plus the harmonically
+    diffused residual of their border (chapter 3).
+    """
+    guide = _refit(setup, fit, current, covered, options, setup.fill_basis)
+    weights = np.where(covered, options.fill_weight, options.lambda_min)
+    return setup.energy.solve(guide, np.where(covered[:, None], current, np.nan), weights)
+
+
+def _solve(setup, base, targets, found, options):
+    """The adaptive-smoothness energy's minimiser relative to ``base``."""
+    lambdas, _ = adaptive_weights(base, targets, found, setup.reference.faces, options.energy)
+    return setup.energy.solve(base, targets, lambdas)
+
+
+def _refit(setup, fit, targets, found, options, basis=None):
+    """The model refit to known correspondences (thesis 4.3) as the new approximation.
+
+    ``basis`` is ``setup.basis`` (default) or ``setup.fill_basis``.
+    """
+    basis = setup.basis if basis is None else basis
+    coefficients = fit.coefficients[:basis.n_components]
+    _, _, base = fit_coefficients(basis, setup.frame, coefficients, fit.scale, targets, found,
+                                  options.fit.data_sigma * setup.spacing, options.fit.scale_sigma)
+    return base
+
+
+def _trim_corrections(base, targets, found, mad_factor):
+    """Drop correspondences whose correction ``|w - a|`` is a robust outlier (0 disables)."""
+    if mad_factor <= 0 or not found.any():
+        return found
+    correction = np.linalg.norm(targets[found] - base[found], axis=1)
+    limit = np.median(correction) + mad_factor * robust_sigma(correction)
+    kept = found.copy()
+    kept[np.flatnonzero(found)[correction > limit]] = False
+    return kept
+
+
+def _compose(outer, inner):
+    """The similarity ``x -> outer(inner(x))``."""
+    rotation = outer.rotation @ inner.rotation
+    translation = outer.apply(inner.translation)
+    return Similarity(outer.scale * inner.scale, rotation, translation)
+
+
+def _check_coverage(covered, face_mask, options, name):
+    """Refuse a registration where too little of the face region has scan data."""
+    coverage = covered[face_mask].mean()
+    if coverage < options.min_coverage:
+        raise RegistrationError(
+            f"{name}: only {coverage:.0%} of the reference's face region found a corresponding "
+            f"point on the scan (need {options.min_coverage:.0%}); the scan does not look like "
+            f"the reference's face, or it covers too little of it")
+
+
+def _pull_to_surface(setup, current, scan_image, aligned, triangles, pose, covered, options):
+    """Surface fit; returns the vertices and the no-data flags.
+
+    ``scan_image`` is the projection of the scan mesh (``aligned`` vertices,
+    ``triangles``) in the aligned frame, which ``pose`` maps the current
+    vertices into.
+    """
+    if options.surface.iterations == 0:
+        return current, ~covered
+    scan_points = (ScanPoints.of_mesh(setup.frame, aligned, triangles)
+                   if options.surface.closest_distance > 0 else None)
+    pulled = fit_to_surface(pose.apply(current), setup.reference.faces, setup.energy,
+                            scan_image, setup.spacing, allowed=setup.reference.face_mask,
+                            scan_points=scan_points, options=options.surface)
+    return pose.inverse().apply(pulled.vertices), ~(pulled.on_surface | covered)
+
+
+def _finish(setup, current, no_data, pose, alignment, scan, fit, approximation, timings, options,
+            name, debug):
+    """Map back to scan coordinates, measure, and refuse results far from the scan."""
+    reference = setup.reference
+    to_scan = alignment.transform.inverse()
+    vertices = to_scan.apply(pose.apply(current))
+    distance = surface_distances(vertices, scan.vertices, scan.triangles, ~no_data)
+    scale = alignment.transform.scale
+    median = float(np.median(distance[~no_data])) * scale if (~no_data).any() else np.inf
+    if median > options.max_median_distance * setup.spacing:
+        raise RegistrationError(
+            f"{name}: the registration failed: the result is a median "
+            f"{median / setup.spacing:.2f} reference edge lengths from the scan (limit "
+            f"{options.max_median_distance}); the scan may not be a face like the reference")
+    smoothness = displacement_smoothness(current - reference.vertices, reference.vertices,
+                                         reference.faces)
+    lower, upper = caricature_bounds(current, reference.vertices, reference.faces)
+    return RegistrationResult(
+        vertices=vertices, no_data=no_data, distance=distance, smoothness=smoothness,
+        caricature_lower=lower, caricature_upper=upper, model_vertices=current,
+        alignment=alignment, pose=_compose(to_scan, pose), coefficients=fit.coefficients,
+        approximation=to_scan.apply(fit.vertices), timings=timings, warnings=scan.warnings,
+        debug=debug if options.debug else None)
