@@ -39,11 +39,12 @@ def test_reference_landmarks_are_nearest_vertex_indices(tools, facemorph, sphere
     bpy.context.view_layer.objects.active = sphere
     assert bpy.ops.facemorph.make_reference() == {"FINISHED"}
     assert bpy.context.scene.facemorph.reference == sphere
-    assert tools.missing_required(sphere) == list(tools.REQUIRED_LANDMARKS)
+    stored = facemorph.operators.landmark_objects.reference_landmarks
+    assert tools.missing_required(stored(sphere)) == list(tools.REQUIRED_LANDMARKS)
     vertices = facemorph.operators.mesh_data.mesh_vertices(sphere.data)
     tools.place_landmark(sphere, "nose_tip", vertices[17] + 0.01)
-    assert facemorph.operators.landmark_objects.reference_landmarks(sphere) == {"nose_tip": 17}
-    assert "nose_tip" not in tools.missing_required(sphere)
+    assert stored(sphere) == {"nose_tip": 17}
+    assert "nose_tip" not in tools.missing_required(stored(sphere))
     assert tools.landmark_order(bpy.context) == ["nose_tip"]
 
 
