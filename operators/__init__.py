@@ -10,9 +10,11 @@ command line are listed in ``cli.COMMANDS``.
 
 import bpy
 
-from . import build_model, cli, fill_holes, identify, landmark_tool, panels, properties, registration, sliders
+from . import (build_model, cli, fill_holes, identify, landmark_tool, panels, prior, prior_reference,
+               properties, registration, sliders)
 
-MODULES = (properties, panels, landmark_tool, registration, build_model, sliders, identify, fill_holes)
+MODULES = (properties, panels, landmark_tool, registration, build_model, sliders, identify, fill_holes,
+           prior_reference, prior)
 CLI_COMMAND = "facemorph"
 _cli_handle = None
 

@@ -44,7 +44,7 @@ from ..facemorph_addon.registration.landmarks import missing_required, read_land
 from ..facemorph_addon.registration.pipeline import Reference, RegistrationOptions, prepare, register
 from ..facemorph_addon.files.pictures import save_picture
 from ..facemorph_addon.registration.debug import save_debug_pictures
-from . import mesh_data, model_cache, model_texture, texture_data
+from . import mesh_data, model_cache, model_texture, prior_reference, texture_data
 from .progress import progress
 from .registration import BLENDER_UP, EYES_GROUP, FACE_GROUP, REGISTERED_SUFFIX, scan_colours
 
@@ -318,8 +318,11 @@ def run(args):
     out_dir = Path(args.output)
     out_dir.mkdir(parents=True, exist_ok=True)
     remove_partial_files(out_dir)
-    reference, units, eyes = read_reference_file(args.reference)
-    model = model_cache.load_cached(args.model) if args.model else None
+    if prior_reference.is_preset(args.reference):
+        reference, units, eyes, preset_model = prior_reference.preset_reference()
+    else:
+        (reference, units, eyes), preset_model = read_reference_file(args.reference), None
+    model = model_cache.load_cached(args.model) if args.model else preset_model
     colour = Colour(model_texture.texture_model_beside(args.model) if args.model else None, eyes)
     options = RegistrationOptions(fsm_low=args.fsm_low, wsmooth=args.wsmooth, norm_cos=args.norm_cos,
                                   no_rec=args.no_rec, fill_with_expression=args.fill_with_expression,
@@ -370,7 +373,8 @@ def add_command(subparsers):
                     "goes on; the exit code is 1 if any scan failed.")
     parser.add_argument("scans", nargs="+", type=Path, help="scan files or folders of them")
     parser.add_argument("--reference", type=Path, required=True,
-                        help="reference JSON (mesh, landmarks, regions), e.g. samples/reference/reference.json")
+                        help="reference JSON (mesh, landmarks, regions), e.g. samples/reference/reference.json, "
+                             "or 'ict' for the bundled ICT face (its prior is then the default --model)")
     parser.add_argument("--model", type=Path, help="face model (.npz) in the reference's topology; a texture model "
                                                    "beside it (<model>.texture.npz) fills the textures")
     parser.add_argument("--landmarks", type=Path, help="folder of <scan>.landmarks.json (default: beside each scan)")

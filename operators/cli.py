@@ -9,9 +9,9 @@ import argparse
 import sys
 import traceback
 
-from . import batch, build_model, demo, fill_holes, identify, samples
+from . import batch, build_model, demo, fill_holes, identify, prior, samples
 
-COMMANDS = (demo, batch, build_model, fill_holes, identify, samples)
+COMMANDS = (demo, batch, build_model, fill_holes, identify, samples, prior)
 """Modules that each add one subcommand with ``add_command(subparsers)``."""
 
 EXIT_OK = 0
