@@ -1,0 +1,183 @@
+"""Prior transfer benchmark: the bundled ICT prior carried onto other topologies, and what it buys.
+
+Run ``.venv/bin/python benchmarks/prior_transfer.py [--quick]``.
+
+1. Transfer error: the ICT face remeshed by :func:`~facemorph_addon.synthetic.remesh.sqrt3_remesh`
+   (a sqrt(3) split: 27k vertices whose exact barycentric coordinates on the ICT surface are
+   known) receives the prior by registration (the coincident-surface shortcut is off, so the
+   registration's drift is what is measured); RMS over vertices and all identity and
+   expression modes at +3 sigma against the exactly interpolated modes (``transfer_rms_mm``).
+2. The registration benchmark's ICT virtual scans (``benchmarks/registration.py``'s
+   ``make_scans``: random ICT identities and its six expressions, 5 landmarks) registered
+   with the remeshed reference and its transferred prior (``remeshed_mean_mm``, errors
+   against the ground truth interpolated exactly at the remeshed vertices) and with the ICT
+   reference and the original prior (``original_mean_mm``); mean over all face vertices.
+3. The samples' procedural head (:func:`~facemorph_addon.synthetic.reference_head`) as
+   reference and virtual scans of the samples' own parametric identities and expressions
+   (foreign to ICT), registered with no model (``sample_none_*``) and with the ICT prior
+   transferred onto the head (``sample_prior_*``); errors against the exact ground truth
+   over the head's ``face`` region; ``*_expr_*`` over the expression scans only, and a row
+   per expression.
+4. ``transfer_s``: seconds of the transfer onto the sample head; ``prior_mb``: the bundled file.
+
+What it cannot show: every scan here is virtual (no hair, no real skin); the sample head's
+expressions are procedural; the remeshed face lies exactly on ICT's surface, so the
+transfer onto a real artist's mesh (other proportions, a different face) is only measured
+through part 3. The last line printed is one JSON object.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from facemorph_addon.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
+from facemorph_addon.mesh import triangulate  # noqa: E402
+from facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior,  # noqa: E402
+                                   prior_reference, transfer_prior)
+from facemorph_addon.registration import Reference, RegistrationError, register  # noqa: E402
+from facemorph_addon.synthetic import (EXPRESSIONS, ScannerSettings, random_identity,  # noqa: E402
+                                       reference_head, synthetic_head, virtual_scan)
+from facemorph_addon.synthetic.remesh import sqrt3_remesh  # noqa: E402
+from registration import make_scans, scan_plan  # noqa: E402
+
+DATA = ROOT.parent / "shared" / "data"
+MM_PER_CM = 10.0
+THREE_SIGMA = 3.0
+
+
+def mode_fields(model):
+    """Identity and expression components as (m, n, 3) displacements."""
+    parts = [model.identity.components.T, model.expression.components.T]
+    return np.concatenate(parts).astype(np.float64).reshape(-1, model.n_vertices, 3)
+
+
+def remeshed_transfer(prior):
+    """The sqrt(3)-remeshed prior face, its transferred prior, the exact map and the RMS (mm)."""
+    vertices, faces, triangle, barycentric = sqrt3_remesh(prior.identity.mean.reshape(-1, 3),
+                                                          prior.faces)
+    corners = triangulate(prior.faces)[triangle]
+    reference = Reference.from_mesh(vertices, faces, dict(prior.landmarks),
+                                    name="remeshed ICT face")
+    transfer = transfer_prior(prior, reference, units="mm",
+                              options=TransferOptions(detect_coincident=False))
+    expected = np.einsum("vk,mvkc->mvc", barycentric, mode_fields(prior)[:, corners])
+    error = (mode_fields(transfer.model) - expected) * THREE_SIGMA
+    rms = float(np.sqrt(np.mean(np.sum(error ** 2, axis=2))))
+    print(f"transfer onto the remeshed ICT face ({len(vertices)} vertices): RMS {rms:.4f} mm at "
+          f"+3 sigma over {len(expected)} modes, {transfer.seconds:.1f} s", flush=True)
+    return reference, transfer.model, (corners, barycentric), rms
+
+
+def registration_error(result, truth, to_mm):
+    """Mean distance (mm) of registered vertices (scan coordinates) to the truth."""
+    return float(np.linalg.norm(result.vertices - truth, axis=1).mean() * to_mm)
+
+
+def ict_scans(prior, remeshed, remeshed_model, exact, count, seed):
+    """Mean errors (mm) of the ICT scans: original reference and prior vs the remeshed ones."""
+    ict = load_ict_facekit(DATA / "ict-facekit")
+    corners, barycentric = exact
+    original = prior_reference(prior)
+    rows = {"original": [], "remeshed": []}
+    print(f"{'ICT scan':<18} {'original':>9} {'remeshed':>9}", flush=True)
+    for label, _, scan, _ in make_scans(ict, scan_plan(count, max(1, count // 2)), seed):
+        to_mm = MM_PER_CM / scan.scale
+        truth = scan.truth[:FACE_VERTEX_COUNT]
+        remeshed_truth = np.einsum("vk,vkc->vc", barycentric, truth[corners])
+        try:
+            first = register(scan.vertices, scan.faces, scan.landmarks, original, prior)
+            second = register(scan.vertices, scan.faces, scan.landmarks, remeshed, remeshed_model)
+        except RegistrationError as error:
+            print(f"{label:<18} refused: {error}", flush=True)
+            continue
+        rows["original"].append(registration_error(first, truth, to_mm))
+        rows["remeshed"].append(registration_error(second, remeshed_truth, to_mm))
+        print(f"{label:<18} {rows['original'][-1]:9.3f} {rows['remeshed'][-1]:9.3f}", flush=True)
+    return {key: float(np.mean(values)) for key, values in rows.items()}
+
+
+def sample_scans(persons, expressions, seed):
+    """Virtual scans of the samples' head: a list of (expression, VirtualScan)."""
+    head = reference_head("closed")
+    rng = np.random.default_rng(seed)
+    scans = []
+    for person in range(persons):
+        identity = random_identity(rng)
+        for number, expression in enumerate(("neutral", *expressions)):
+            shape = synthetic_head(identity, None if expression == "neutral" else {expression: 1.0})
+            scans.append((expression, virtual_scan(shape, head.faces, landmarks=head.landmarks,
+                                                   settings=ScannerSettings(),
+                                                   seed=seed + 100 * person + number)))
+    return head, scans
+
+
+def sample_head_rows(prior, persons, expressions, seed):
+    """Errors (mm) on the samples' head with no model and with the transferred ICT prior."""
+    head, scans = sample_scans(persons, expressions, seed)
+    reference = Reference.from_mesh(head.vertices, head.faces, head.landmarks,
+                                    head.regions["face"], uv=head.uv, uv_faces=head.uv_faces,
+                                    name="samples' head")
+    transfer = transfer_prior(prior, reference, units="mm", regions=head.regions)
+    print(f"transfer onto the samples' head ({len(head.vertices)} vertices): "
+          f"{100 * transfer.matched.mean():.0f}% matched, {transfer.seconds:.1f} s", flush=True)
+    face = head.regions["face"]
+    rows = []
+    print(f"{'sample scan':<18} {'none':>7} {'prior':>7}", flush=True)
+    for expression, scan in scans:
+        errors = []
+        for model in (None, transfer.model):
+            try:
+                result = register(scan.vertices, scan.faces, scan.landmarks, reference, model)
+            except RegistrationError as error:
+                print(f"{expression:<18} refused: {error}", flush=True)
+                errors.append(float("nan"))
+                continue
+            distance = np.linalg.norm(result.vertices - scan.truth, axis=1) / scan.scale
+            errors.append(float(distance[face].mean()))
+        rows.append((expression, *errors))
+        print(f"{expression:<18} {errors[0]:7.3f} {errors[1]:7.3f}", flush=True)
+    return rows, transfer.seconds
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="2 ICT scans, one sample person with 2 expressions")
+    parser.add_argument("--seed", type=int, default=2006)
+    args = parser.parse_args()
+    ict_count, persons = (2, 1) if args.quick else (8, 3)
+    expressions = ("smile", "surprise") if args.quick else tuple(EXPRESSIONS)
+    prior = load_prior("ict")
+    remeshed, remeshed_model, exact, rms = remeshed_transfer(prior)
+    ict = ict_scans(prior, remeshed, remeshed_model, exact, ict_count, args.seed)
+    rows, transfer_seconds = sample_head_rows(prior, persons, expressions, args.seed)
+    expressive = [row for row in rows if row[0] != "neutral"]
+    print(f"{'expression':<12} {'none':>7} {'prior':>7} {'change':>7}")
+    for expression in dict.fromkeys(row[0] for row in rows):
+        none, with_prior = (np.nanmean([row[i] for row in rows if row[0] == expression])
+                            for i in (1, 2))
+        print(f"{expression:<12} {none:7.3f} {with_prior:7.3f} {with_prior / none - 1:+7.1%}")
+    result = {
+        "transfer_rms_mm": rms,
+        "remeshed_mean_mm": ict["remeshed"],
+        "original_mean_mm": ict["original"],
+        "sample_none_mean_mm": float(np.nanmean([row[1] for row in rows])),
+        "sample_prior_mean_mm": float(np.nanmean([row[2] for row in rows])),
+        "sample_none_expr_mean_mm": float(np.nanmean([row[1] for row in expressive])),
+        "sample_prior_expr_mean_mm": float(np.nanmean([row[2] for row in expressive])),
+        "transfer_s": transfer_seconds,
+        "prior_mb": BUNDLED_PRIORS["ict"].stat().st_size / 1e6,
+        "ict_scans": ict_count, "sample_scans": len(rows), "quick": args.quick,
+    }
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()
