@@ -11,10 +11,10 @@ command line are listed in ``cli.COMMANDS``.
 import bpy
 
 from . import (build_model, cli, fill_holes, identify, landmark_tool, panels, prior, prior_reference,
-               properties, registration, sliders)
+               properties, reference_file, registration, sliders)
 
 MODULES = (properties, panels, landmark_tool, registration, build_model, sliders, identify, fill_holes,
-           prior_reference, prior)
+           prior_reference, prior, reference_file)
 CLI_COMMAND = "facemorph"
 _cli_handle = None
 

@@ -92,6 +92,9 @@ class FACEMORPH_PT_reference_presets(FacemorphPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         layout.operator("facemorph.load_ict_reference")
+        row = layout.row(align=True)
+        row.operator("facemorph.load_reference")
+        row.operator("facemorph.save_reference")
         layout.operator("facemorph.transfer_prior")
 
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import bpy
 import numpy as np
+import pytest
 
 SAMPLES = Path(__file__).resolve().parents[2] / "samples"
 PRIOR_REGIONS = {"face", "eyes", "lips", "mouth_interior"}
@@ -82,3 +83,37 @@ def test_register_with_the_ict_preset_uses_the_bundled_prior(cli, tmp_path):
     summary = json.loads((tmp_path / "anna_neutral_registered.json").read_text())
     assert summary["model_components"] == {"identity": 40, "expression": 57}
     assert summary["median_distance_reference_units"] < 1.0
+
+
+def test_load_and_save_reference_round_trip_landmarks_regions_and_mesh(facemorph, empty_scene,
+                                                                       tmp_path):
+    source = SAMPLES / "reference" / "reference.json"
+    assert bpy.ops.facemorph.load_reference(filepath=str(source)) == {"FINISHED"}
+    ops = facemorph.operators
+    first = empty_scene.facemorph.reference
+    info = json.loads(source.read_text())
+    assert ops.landmarks.reference_landmarks(first) == info["landmarks"]
+    assert {group.name for group in first.vertex_groups} == set(info["regions"])
+    face = ops.mesh_data.vertex_group_mask(first, "face")
+    assert np.array_equal(np.flatnonzero(face), sorted(info["regions"]["face"]))
+    saved = tmp_path / "mine.json"
+    assert bpy.ops.facemorph.save_reference(filepath=str(saved)) == {"FINISHED"}
+    assert bpy.ops.facemorph.load_reference(filepath=str(saved)) == {"FINISHED"}
+    second = empty_scene.facemorph.reference
+    assert second != first
+    assert ops.landmarks.reference_landmarks(second) == info["landmarks"]
+    for name, indices in info["regions"].items():
+        assert np.array_equal(np.flatnonzero(ops.mesh_data.vertex_group_mask(second, name)),
+                              sorted(indices)), name
+    np.testing.assert_allclose(ops.mesh_data.mesh_vertices(second.data),
+                               ops.mesh_data.mesh_vertices(first.data), atol=1e-4)
+
+
+def test_load_reference_with_a_missing_mesh_fails_and_adds_nothing(facemorph, empty_scene,
+                                                                   tmp_path):
+    broken = tmp_path / "broken.json"
+    broken.write_text(json.dumps({"mesh": "absent.obj", "landmarks": {}, "units": "mm"}))
+    count = len(bpy.data.objects)
+    with pytest.raises(RuntimeError, match="absent.obj', which does not exist"):
+        bpy.ops.facemorph.load_reference(filepath=str(broken))
+    assert len(bpy.data.objects) == count and empty_scene.facemorph.reference is None
