@@ -319,10 +319,11 @@ def run(args):
     out_dir.mkdir(parents=True, exist_ok=True)
     remove_partial_files(out_dir)
     if prior_reference.is_preset(args.reference):
-        reference, units, eyes, preset_model = prior_reference.preset_reference()
+        reference, units, eyes, default_model = prior_reference.preset_reference()
     else:
-        (reference, units, eyes), preset_model = read_reference_file(args.reference), None
-    model = model_cache.load_cached(args.model) if args.model else preset_model
+        reference, units, eyes = read_reference_file(args.reference)
+        default_model = prior_reference.transferred_prior(args.reference)
+    model = model_cache.load_cached(args.model) if args.model else default_model
     colour = Colour(model_texture.texture_model_beside(args.model) if args.model else None, eyes)
     options = RegistrationOptions(fsm_low=args.fsm_low, wsmooth=args.wsmooth, norm_cos=args.norm_cos,
                                   no_rec=args.no_rec, fill_with_expression=args.fill_with_expression,
@@ -376,7 +377,9 @@ def add_command(subparsers):
                         help="reference JSON (mesh, landmarks, regions), e.g. samples/reference/reference.json, "
                              "or 'ict' for the bundled ICT face (its prior is then the default --model)")
     parser.add_argument("--model", type=Path, help="face model (.npz) in the reference's topology; a texture model "
-                                                   "beside it (<model>.texture.npz) fills the textures")
+                                                   "beside it (<model>.texture.npz) fills the textures (default: "
+                                                   "the prior transferred onto the reference, <reference>.prior.npz, "
+                                                   "if there is one)")
     parser.add_argument("--landmarks", type=Path, help="folder of <scan>.landmarks.json (default: beside each scan)")
     parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
     parser.add_argument("--fsm-low", type=float, default=defaults.fsm_low)

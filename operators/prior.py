@@ -20,7 +20,7 @@ from ..facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior
                                      transfer_prior)
 from . import build_model, mesh_data
 from .batch import read_reference_file, region_mask
-from .prior_reference import model_folder
+from .prior_reference import model_folder, transferred_prior_path
 from .progress import progress
 from .registration import core_reference
 
@@ -85,10 +85,11 @@ def run_transfer(args):
     regions = reference_regions(args.reference, len(reference.vertices))
     options = TransferOptions(landmark_map=landmark_mapping(args.landmark_map))
     transfer = transfer_prior(prior, reference, units=units, regions=regions, options=options)
-    save_model(args.output, transfer.model, compress=True)
-    report_path = Path(args.output).with_suffix(".transfer.json")
+    output = args.output or transferred_prior_path(args.reference)
+    save_model(output, transfer.model, compress=True)
+    report_path = Path(output).with_suffix(".transfer.json")
     write_text_atomic(report_path, json.dumps(transfer_report(transfer), indent=1) + "\n")
-    progress(f"wrote {args.output} and {report_path.name} in {transfer.seconds:.1f} s: "
+    progress(f"wrote {output} and {report_path.name} in {transfer.seconds:.1f} s: "
              f"{transfer_summary(transfer)}")
     return 0
 
@@ -113,7 +114,9 @@ def add_command(subparsers):
     transfer.add_argument("--reference", type=Path, required=True, help="reference JSON (mesh, landmarks, regions)")
     transfer.add_argument("--landmark-map", action="append", metavar="NAME=PRIOR_NAME",
                           help="use the reference landmark NAME as the prior's PRIOR_NAME (repeatable)")
-    transfer.add_argument("-o", "--output", type=Path, required=True, help="model file to write")
+    transfer.add_argument("-o", "--output", type=Path,
+                          help="model file to write (default <reference>.prior.npz beside the "
+                               "reference, which register then uses by default)")
     transfer.set_defaults(run=run_transfer)
 
 

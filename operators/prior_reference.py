@@ -11,10 +11,11 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..facemorph_addon.models.model_file import save_model
+from ..facemorph_addon.models.model_file import load_model, save_model
 from ..facemorph_addon.prior import load_prior, prior_reference, transfer_prior
 from . import mesh_data, reference
 from .panels import FacemorphPanel
+from .progress import progress
 from .registration import core_reference
 
 PRESET_NAME = "ict"
@@ -35,6 +36,20 @@ def preset_reference():
     prior = load_prior(PRESET_NAME)
     return (prior_reference(prior, name="reference 'ict'"), prior.units,
             prior.region_masks.get(EYES_REGION), prior)
+
+
+def transferred_prior_path(reference_path):
+    """Where ``transfer-model`` puts a reference file's prior by default: ``<reference>.prior.npz``."""
+    return Path(reference_path).with_suffix(".prior.npz")
+
+
+def transferred_prior(reference_path):
+    """The prior transferred onto a reference file (:func:`transferred_prior_path`), or None."""
+    path = transferred_prior_path(reference_path)
+    if not path.is_file():
+        return None
+    progress(f"model: the transferred prior {path}")
+    return load_model(path)
 
 
 def model_folder():

@@ -63,8 +63,7 @@ def test_transfer_model_command_writes_the_model_and_its_report(cli, tmp_path):
 
 
 def test_transfer_model_with_unknown_landmarks_fails_and_writes_nothing(cli, tmp_path):
-    for name in ("head_closed.obj",):
-        shutil.copy(SAMPLES / "reference" / name, tmp_path / name)
+    shutil.copy(SAMPLES / "reference" / "head_closed.obj", tmp_path / "head_closed.obj")
     info = json.loads((SAMPLES / "reference" / "reference.json").read_text())
     info["landmarks"] = {f"{name}_x": index for name, index in info["landmarks"].items()}
     info["landmarks"].update({name: info["landmarks"][f"{name}_x"] for name in (
@@ -117,3 +116,15 @@ def test_load_reference_with_a_missing_mesh_fails_and_adds_nothing(facemorph, em
     with pytest.raises(RuntimeError, match="absent.obj', which does not exist"):
         bpy.ops.facemorph.load_reference(filepath=str(broken))
     assert len(bpy.data.objects) == count and empty_scene.facemorph.reference is None
+
+
+def test_register_uses_the_prior_transferred_beside_the_reference_file(cli, tmp_path):
+    folder = tmp_path / "reference"
+    shutil.copytree(SAMPLES / "reference", folder)
+    assert cli("transfer-model", "--reference", folder / "reference.json") == 0
+    assert (folder / "reference.prior.npz").is_file()
+    out = tmp_path / "out"
+    assert cli("register", SAMPLES / "scans" / "ben_neutral.ply", "--reference",
+               folder / "reference.json", "-o", out, "--no-texture") == 0
+    summary = json.loads((out / "ben_neutral_registered.json").read_text())
+    assert summary["model_components"] == {"identity": 40, "expression": 57}
