@@ -37,12 +37,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from facemorph_addon.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
-from facemorph_addon.mesh import triangulate  # noqa: E402
+from facemorph_addon.models.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
+from facemorph_addon.geometry.mesh import triangulate  # noqa: E402
 from facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior,  # noqa: E402
                                    prior_reference, transfer_prior)
 from facemorph_addon.registration import Reference, RegistrationError, register  # noqa: E402
-from facemorph_addon.synthetic import (EXPRESSIONS, ScannerSettings, random_identity,  # noqa: E402
+from facemorph_addon.synthetic import (EXPRESSIONS, ScannerOptions, random_identity,  # noqa: E402
                                        reference_head, synthetic_head, virtual_scan)
 from facemorph_addon.synthetic.remesh import sqrt3_remesh  # noqa: E402
 from registration import make_scans, scan_plan  # noqa: E402
@@ -113,7 +113,7 @@ def sample_scans(persons, expressions, seed):
         for number, expression in enumerate(("neutral", *expressions)):
             shape = synthetic_head(identity, None if expression == "neutral" else {expression: 1.0})
             scans.append((expression, virtual_scan(shape, head.faces, landmarks=head.landmarks,
-                                                   settings=ScannerSettings(),
+                                                   settings=ScannerOptions(),
                                                    seed=seed + 100 * person + number)))
     return head, scans
 

@@ -150,6 +150,11 @@ class FACEMORPH_OT_make_reference(bpy.types.Operator):
         if lacking:
             self.report({"WARNING"}, f"reference '{obj.name}' still needs landmarks {lacking}: "
                                      "place them with Place Landmarks")
+        elif obj.vertex_groups.get("face") is None:
+            self.report({"WARNING"}, f"'{obj.name}' is the reference but has no 'face' vertex group, "
+                                     "so the whole head is registered (on the samples about 6 mm median "
+                                     "error instead of 1 mm): paint one, or click Transfer Prior, which "
+                                     "adds the prior's face region")
         else:
             self.report({"INFO"}, f"'{obj.name}' is the reference ({len(stored)} landmarks)")
         return {"FINISHED"}

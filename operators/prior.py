@@ -5,7 +5,8 @@ ICT-FaceKit (:func:`facemorph_addon.prior.make_ict_prior`). ``transfer-model --p
 ict|MODEL.npz --reference REF.json -o MODEL.npz`` transfers a prior onto a reference file's
 mesh (:func:`facemorph_addon.prior.transfer_prior`) and writes the model with a report
 ``<MODEL>.transfer.json``; the *Transfer Prior* operator does the same for the scene's
-reference and shows the result as a model head with sliders.
+reference, shows the result as a model head with sliders, and gives the reference the
+prior's regions it lacks (``face``, ``eyes`` ...) as vertex groups.
 """
 
 import json
@@ -13,12 +14,13 @@ import re
 from pathlib import Path
 
 import bpy
+import numpy as np
 
 from ..facemorph_addon.files import write_text_atomic
 from ..facemorph_addon.models.model_file import save_model
 from ..facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior, make_ict_prior,
                                      transfer_prior)
-from . import build_model, mesh_data
+from . import build_model, mesh_data, reference
 from .batch import read_reference_file, region_mask
 from .prior_reference import model_folder, transferred_prior_path
 from .progress import progress
@@ -156,9 +158,13 @@ class FACEMORPH_OT_transfer_prior(bpy.types.Operator):
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         settings.model_path = str(path)
+        added = {name: np.flatnonzero(mask) for name, mask in transfer.model.region_masks.items()
+                 if obj.vertex_groups.get(name) is None}
+        reference.mark_reference(obj, core.landmarks, added, settings.units)
         build_model.show_model_head(transfer.model, path)
         self.report({"INFO"}, f"prior transferred onto '{obj.name}' in {transfer.seconds:.1f} s "
-                              f"(model {path}): {transfer_summary(transfer)}")
+                              f"(model {path}): {transfer_summary(transfer)}"
+                    + (f"; the prior's regions {sorted(added)} became vertex groups" if added else ""))
         return {"FINISHED"}
 
 

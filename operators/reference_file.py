@@ -15,8 +15,8 @@ import numpy as np
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..facemorph_addon.files import write_text_atomic
-from . import landmarks, mesh_data, reference
-from .landmark_tool import REQUIRED_LANDMARKS
+from ..facemorph_addon.registration.landmarks import missing_required
+from . import landmark_objects, mesh_data, reference
 
 
 def read_reference_info(path):
@@ -71,7 +71,7 @@ def save_reference_file(obj, path, units):
     regions = {group.name: np.flatnonzero(mesh_data.vertex_group_mask(obj, group.name)).tolist()
                for group in obj.vertex_groups}
     info = {"mesh": mesh_path.name, "units": units,
-            "landmarks": landmarks.reference_landmarks(obj), "regions": regions}
+            "landmarks": landmark_objects.reference_landmarks(obj), "regions": regions}
     write_text_atomic(path, json.dumps(info) + "\n")
     return mesh_path
 
@@ -91,7 +91,7 @@ class FACEMORPH_OT_load_reference(bpy.types.Operator, ImportHelper):
         except (ValueError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        lacking = [name for name in REQUIRED_LANDMARKS if name not in landmarks.reference_landmarks(obj)]
+        lacking = missing_required(landmark_objects.reference_landmarks(obj))
         groups = sorted(group.name for group in obj.vertex_groups)
         level = {"WARNING"} if lacking or "face" not in groups else {"INFO"}
         self.report(level, f"'{obj.name}' is the reference: {len(obj.data.vertices)} vertices, "

@@ -195,7 +195,7 @@ def faded_extension(vertices, faces, matched, fade_distance):
     known_zero = np.zeros(len(vertices), dtype=bool)
     known_zero[np.flatnonzero(~matched)[distance > fade_distance]] = True
     laplacian = mesh_laplacian(faces, len(vertices), "inverse_length", vertices)
-    return HoleFiller(laplacian, ~matched & ~known_zero, unreachable="guide"), known_zero
+    return HoleFiller(laplacian, ~matched & ~known_zero, unreachable="guide")
 
 
 def loose_parts_without_match(faces, n_vertices, matched):
@@ -303,7 +303,7 @@ def transfer_prior(prior, reference, units="", regions=None, options=TransferOpt
         raise TransferError(f"the prior's surface does not meet {reference.name} anywhere")
     names, modes = _prior_modes(prior)
     turned = similarity.scale * modes @ similarity.rotation.T
-    filler, _ = faded_extension(reference.vertices, reference.faces, matched,
+    filler = faded_extension(reference.vertices, reference.faces, matched,
                                 options.fade_distance * similarity.scale
                                 * bounding_box_diagonal(prior_head.vertices))
     n = len(reference.vertices)

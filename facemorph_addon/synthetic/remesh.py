@@ -9,7 +9,7 @@ every new vertex: what a transfer between topologies must reproduce.
 
 import numpy as np
 
-from ..mesh import triangulate
+from ..geometry.mesh import triangulate
 
 
 def sqrt3_remesh(vertices, faces):
@@ -19,7 +19,7 @@ def sqrt3_remesh(vertices, faces):
     ----------
     vertices : array_like, shape (n, 3)
     faces : array_like, shape (f, 3) or (f, 4)
-        Oriented polygons (quads are split by :func:`~facemorph_addon.mesh.triangulate`).
+        Oriented polygons (quads are split by :func:`~facemorph_addon.geometry.mesh.triangulate`).
 
     Returns
     -------

@@ -18,7 +18,7 @@ def test_ict_preset_is_the_reference_with_landmarks_regions_uvs_and_its_model(fa
     settings = empty_scene.facemorph
     obj = settings.reference
     ops = facemorph.operators
-    landmarks = ops.landmarks.reference_landmarks(obj)
+    landmarks = ops.landmark_objects.reference_landmarks(obj)
     assert len(obj.data.vertices) == 9409 and len(landmarks) == 68
     assert PRIOR_REGIONS <= {group.name for group in obj.vertex_groups}
     assert len(obj.data.uv_layers) == 1
@@ -34,13 +34,17 @@ def test_transfer_prior_on_the_sample_head_gives_sliders_that_move_its_face(face
                                                                            empty_scene):
     ops = facemorph.operators
     info = ops.samples.read_reference()
-    ref = ops.reference.import_reference(info.closed_path, "reference", info)
+    ref = ops.mesh_data.import_mesh_file(info.closed_path)
+    ops.reference.mark_reference(ref, info.landmarks, {}, info.units)
     empty_scene.facemorph.reference = ref
     before = ops.mesh_data.mesh_vertices(ref.data).copy()
     assert bpy.ops.facemorph.transfer_prior() == {"FINISHED"}
     model = ops.model_cache.load_cached(empty_scene.facemorph.model_path)
     assert model.n_vertices == len(ref.data.vertices)
     np.testing.assert_array_equal(ops.mesh_data.mesh_vertices(ref.data), before)
+    face = ops.mesh_data.vertex_group_mask(ref, "face")
+    assert 0.2 < face.mean() < 0.8 and face[info.landmarks["nose_tip"]]
+    assert {"eyes", "lips", "mouth_interior"} <= {group.name for group in ref.vertex_groups}
     head = next(obj for obj in bpy.data.objects if ops.model_head.is_model_head(obj))
     keys = head.data.shape_keys.key_blocks
     assert {"jawOpen", "mouthSmile_L", "eyeBlink_R", "id_00", "id_39"} <= set(keys.keys())
@@ -91,7 +95,7 @@ def test_load_and_save_reference_round_trip_landmarks_regions_and_mesh(facemorph
     ops = facemorph.operators
     first = empty_scene.facemorph.reference
     info = json.loads(source.read_text())
-    assert ops.landmarks.reference_landmarks(first) == info["landmarks"]
+    assert ops.landmark_objects.reference_landmarks(first) == info["landmarks"]
     assert {group.name for group in first.vertex_groups} == set(info["regions"])
     face = ops.mesh_data.vertex_group_mask(first, "face")
     assert np.array_equal(np.flatnonzero(face), sorted(info["regions"]["face"]))
@@ -100,7 +104,7 @@ def test_load_and_save_reference_round_trip_landmarks_regions_and_mesh(facemorph
     assert bpy.ops.facemorph.load_reference(filepath=str(saved)) == {"FINISHED"}
     second = empty_scene.facemorph.reference
     assert second != first
-    assert ops.landmarks.reference_landmarks(second) == info["landmarks"]
+    assert ops.landmark_objects.reference_landmarks(second) == info["landmarks"]
     for name, indices in info["regions"].items():
         assert np.array_equal(np.flatnonzero(ops.mesh_data.vertex_group_mask(second, name)),
                               sorted(indices)), name

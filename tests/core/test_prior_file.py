@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from facemorph_addon.ict import FACE_VERTEX_COUNT
+from facemorph_addon.models.ict import FACE_VERTEX_COUNT
 from facemorph_addon.prior import BUNDLED_PRIORS, build_ict_prior, load_prior
 from facemorph_addon.prior.ict_prior import MULTIPIE_NAMES, region_pca
 

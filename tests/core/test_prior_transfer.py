@@ -5,9 +5,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from facemorph_addon.mesh import (boundary_edges, bounding_box_diagonal, triangulate,
-                                  unique_edges)
-from facemorph_addon.model_file import ModelFileError, load_model, save_model
+from facemorph_addon.geometry.mesh import (boundary_edges, bounding_box_diagonal, triangulate,
+                                           unique_edges)
+from facemorph_addon.models.model_file import ModelFileError, load_model, save_model
 from facemorph_addon.prior import (TransferError, TransferOptions, load_prior, prior_reference,
                                    transfer_prior)
 from facemorph_addon.registration import Reference
