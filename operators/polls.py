@@ -11,3 +11,12 @@ def active_mesh(cls, context, hint, object_mode=False):
         cls.poll_message_set("Switch to Object Mode first")
         return None
     return obj
+
+
+def scene_reference(cls, context):
+    """The scene's reference object, or None after asking for one."""
+    obj = context.scene.facemorph.reference
+    if obj is None:
+        cls.poll_message_set("Choose the reference (Load Reference, the ICT preset, or Make "
+                             "Reference on a mesh with landmarks)")
+    return obj

@@ -20,7 +20,7 @@ from ..facemorph_addon.files import write_text_atomic
 from ..facemorph_addon.models.model_file import save_model
 from ..facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior, make_ict_prior,
                                      transfer_prior)
-from . import build_model, mesh_data, reference
+from . import build_model, mesh_data, polls, reference
 from .batch import read_reference_file, region_mask
 from .prior_reference import model_folder, transferred_prior_path
 from .progress import progress
@@ -138,10 +138,7 @@ class FACEMORPH_OT_transfer_prior(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if context.scene.facemorph.reference is None:
-            cls.poll_message_set("Choose the reference (Make Reference on a mesh with landmarks)")
-            return False
-        return True
+        return polls.scene_reference(cls, context) is not None
 
     def execute(self, context):
         settings = context.scene.facemorph

@@ -16,7 +16,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from ..facemorph_addon.files import write_text_atomic
 from ..facemorph_addon.registration.landmarks import missing_required
-from . import landmark_objects, mesh_data, reference
+from . import landmark_objects, mesh_data, polls, reference
 
 
 def read_reference_info(path):
@@ -111,10 +111,7 @@ class FACEMORPH_OT_save_reference(bpy.types.Operator, ExportHelper):
 
     @classmethod
     def poll(cls, context):
-        if context.scene.facemorph.reference is None:
-            cls.poll_message_set("Choose the reference first")
-            return False
-        return True
+        return polls.scene_reference(cls, context) is not None
 
     def execute(self, context):
         settings = context.scene.facemorph
