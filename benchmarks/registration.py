@@ -62,13 +62,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from facemorph_addon.geometry.alignment import align_landmarks, fit_similarity  # noqa: E402
-from facemorph_addon.registration.bootstrapping import Scan, register_sequence  # noqa: E402
+from facemorph_addon.registration.batch import BatchScan, register_batch  # noqa: E402
 from facemorph_addon.models.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
 from facemorph_addon.geometry.mesh import triangulate, vertex_normals  # noqa: E402
 from facemorph_addon.registration.model_fit import fit_coefficients  # noqa: E402
 from facemorph_addon.geometry.raster import interpolate, rasterize  # noqa: E402
-from facemorph_addon.registration.pipeline import (Reference, RegistrationError,  # noqa: E402
-                                          prepare, register)
+from facemorph_addon.registration.pipeline import Reference, prepare, register  # noqa: E402
 from facemorph_addon.registration.quality import surface_distances  # noqa: E402
 from facemorph_addon.models.shape_import import model_from_ict  # noqa: E402
 from facemorph_addon.synthetic.scanner import ScannerOptions, virtual_scan  # noqa: E402
@@ -129,7 +128,7 @@ BOOTSTRAP_JITTER = 0.4
 scaled by a random factor in 1 +- this), not the test scans' exact recipes."""
 
 BOOTSTRAP_PASSES = 2
-"""How often the bootstrap scans are registered (``register_sequence(passes=...)``): the second
+"""How often the bootstrap scans are registered (``register_batch(passes=...)``): the second
 pass registers each of them with the expressions of the other persons (10 scans: mean 1.025 ->
 1.005 mm, p95 2.98 -> 2.90); a third gained less than 0.01 mm."""
 
@@ -227,7 +226,7 @@ def bootstrap_prior(ict, reference, model, texture, persons, seed):
 
     Every person's neutral face and six expressions (each its own variant,
     :data:`BOOTSTRAP_JITTER`) are registered in turn with
-    :func:`~facemorph_addon.registration.bootstrapping.register_sequence`, which adds each
+    :func:`~facemorph_addon.registration.batch.register_batch` (``bootstrap=True``), which adds each
     expression's displacement from its person's registered neutral face to
     the expression model before the next scan, and then registers them all
     again (:data:`BOOTSTRAP_PASSES`). The identity model stays the
@@ -236,15 +235,15 @@ def bootstrap_prior(ict, reference, model, texture, persons, seed):
     larger). Returns the model.
     """
     plan = [(person, expression) for person in range(persons) for expression in EXPRESSIONS]
-    sequence = [Scan(scan.vertices, scan.faces, scan.landmarks, colors=colours, name=label,
-                     person=label.split("-")[0], expression=expression)
+    sequence = [BatchScan.from_arrays(scan.vertices, scan.faces, scan.landmarks, colors=colours,
+                                      name=label, person=label.split("-")[0], expression=expression)
                 for label, expression, scan, colours in make_scans(ict, plan, seed,
                                                                    BOOTSTRAP_JITTER)]
     start = time.perf_counter()
-    results, prior = register_sequence(sequence, reference, model, grow_identity=False,
-                                       texture_model=texture, passes=BOOTSTRAP_PASSES)
-    refused = [str(result) for result in results if isinstance(result, Exception)]
-    print(f"bootstrap: {len(results) - len(refused)} of {len(results)} scans of {persons} other "
+    batch = register_batch(sequence, reference, model, bootstrap=True, grow_identity=False,
+                           texture_model=texture, passes=BOOTSTRAP_PASSES)
+    prior, refused = batch.model, [outcome.message for outcome in batch.failed]
+    print(f"bootstrap: {len(sequence) - len(refused)} of {len(sequence)} scans of {persons} other "
           f"persons registered ({BOOTSTRAP_PASSES} passes) in {time.perf_counter() - start:.0f} s; "
           f"identity components "
           f"{prior.identity.n_components}, expression components "
@@ -281,13 +280,9 @@ def model_floor(reference, setup, scan, iterations=3):
     return float(np.linalg.norm(fitted - truth, axis=1).mean() * MM_PER_CM)
 
 
-def run_ours(reference, setup, scan, ict, colours=None, texture=None):
-    """Register one virtual scan with facemorph (with its colours and a texture model when
-    given); returns a metrics dict."""
-    start, cpu = time.perf_counter(), time.process_time()
-    result = register(scan.vertices, scan.faces, scan.landmarks, reference, setup=setup,
-                      scan_colors=colours, texture_model=texture)
-    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
+def scan_metrics(reference, setup, scan, ict, outcome):
+    """The metrics dict of one virtual scan registered by :func:`register_all` (its outcome)."""
+    result, seconds, cpu = outcome.result, outcome.seconds, outcome.cpu_seconds
     error, landmark_error = scan_errors(result.vertices, scan, ict)
     to_mm = MM_PER_CM / scan.scale
     finite_lower = result.caricature_lower[np.isfinite(result.caricature_lower)]
@@ -424,12 +419,13 @@ def register_all(reference, setup, scans, ict, texture=None):
     print(f"{'scan':<18} {'verts':>6} {'mean':>6} {'med':>6} {'p95':>6} {'vis':>6} {'surf':>6} "
           f"{'lmk':>6} {'nodata':>6} {'smooth':>6} {'floor':>6} {'s':>5} {'cpu':>5}", flush=True)
     rows = []
-    for label, expression, scan, colours in scans:
-        try:
-            metrics = run_ours(reference, setup, scan, ict, colours if texture else None, texture)
-        except RegistrationError as error:
-            print(f"{label:<18} refused: {error}", flush=True)
-            continue
+
+    def row(outcome, index, count):
+        label, expression, scan, _ = scans[index]
+        if outcome.status != "ok":
+            print(f"{label:<18} refused: {outcome.message}", flush=True)
+            return
+        metrics = scan_metrics(reference, setup, scan, ict, outcome)
         rows.append((label, expression, metrics))
         e = metrics["error"]
         print(f"{label:<18} {metrics['scan_vertices']:>6} {e['mean']:6.2f} {e['median']:6.2f} "
@@ -437,6 +433,11 @@ def register_all(reference, setup, scans, ict, texture=None):
               f"{metrics['surface_mm']:6.3f} {metrics['landmark_mm']:6.2f} "
               f"{metrics['no_data']:6.2f} {metrics['smoothness']:6.3f} {metrics['floor_mm']:6.2f} "
               f"{metrics['seconds']:5.1f} {metrics['cpu_seconds']:5.1f}", flush=True)
+
+    batch = [BatchScan.from_arrays(scan.vertices, scan.faces, scan.landmarks,
+                                   colors=colours if texture else None, name=label)
+             for label, _, scan, colours in scans]
+    register_batch(batch, reference, setup.model, setup=setup, texture_model=texture, progress=row)
     return rows
 
 

@@ -36,6 +36,8 @@ def main(argv):
     parser = build_parser()
     try:
         args = parser.parse_args(list(argv))
+        if getattr(args, "check", None) is not None:
+            args.check(args)
     except SystemExit as exit_request:
         return EXIT_USAGE if exit_request.code else EXIT_OK
     if args.command is None:

@@ -23,7 +23,7 @@ from ..facemorph_addon.files.atomic import write_text_atomic
 from ..facemorph_addon.models.model_file import check_topology
 from ..facemorph_addon.recognition.identification import NORMS, identification_from_distances, model_features, pairwise_distances
 from . import mesh_data, model_cache
-from .batch import read_mesh_arrays, scan_paths
+from .mesh_files import read_mesh_arrays, scan_paths
 from .build_model import object_label
 from .panels import FacemorphPanel
 from .progress import progress

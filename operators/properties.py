@@ -2,9 +2,8 @@
 
 import bpy
 
-from ..facemorph_addon.registration.pipeline import RegistrationOptions
+from ..facemorph_addon.registration.options import KNOBS, TEXTURE_SIZE
 
-DEFAULT_OPTIONS = RegistrationOptions()
 BLEND_RELATIVE = {"PATH_SUPPORTS_BLEND_RELATIVE"} if bpy.app.version >= (5, 0, 0) else set()
 """Options of a path property that accepts ``//`` (relative to the .blend file); older Blenders
 accept it without the option."""
@@ -30,31 +29,12 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
     mask_group: bpy.props.StringProperty(
         name="Mask", default="facemorph_mask",
         description="Vertex group of each scan that marks regions to exclude (hair, clothes, mouth interior)")
-    fsm_low: bpy.props.FloatProperty(
-        name="Smoothness Low", min=0.0, default=DEFAULT_OPTIONS.fsm_low,
-        description="Displacement smoothness below which a vertex follows the scan fully (--fsm-low)")
-    wsmooth: bpy.props.FloatProperty(
-        name="Smooth Weight", min=0.0, default=DEFAULT_OPTIONS.wsmooth,
-        description="Data weight of vertices of medium smoothness (--wsmooth)")
-    norm_cos: bpy.props.FloatProperty(
-        name="Grazing Cosine", min=0.0, max=1.0, default=DEFAULT_OPTIONS.norm_cos,
-        description="Ignore scan areas seen at a cosine below this (0: keep all) (--norm-cos)")
-    no_rec: bpy.props.BoolProperty(
-        name="No Model Fit", default=DEFAULT_OPTIONS.no_rec,
-        description="Skip the model fit: start from the reference itself (--no-rec)")
-    fill_with_expression: bpy.props.BoolProperty(
-        name="Fill with Expression", default=DEFAULT_OPTIONS.fill_with_expression,
-        description="Fill the parts the scan lacks from the expression model too; right for a model "
-                    "built from complete shapes, not for one built from registrations, which knows only "
-                    "its own fills there (--fill-with-expression)")
     identify_gallery: bpy.props.PointerProperty(
         name="Gallery", type=bpy.types.Collection,
         description="One neutral mesh per person (in the model's topology) that Identify ranks probes against")
     register_texture: bpy.props.BoolProperty(
         name="Texture", default=True,
         description="Also register the scan's texture (image or vertex colours) onto the reference's UVs")
-    texture_size: bpy.props.IntProperty(
-        name="Texture Size", default=1024, min=64, max=8192, description="Side of the registered texture (--tsize)")
     texture_storage: bpy.props.EnumProperty(
         name="Texture Image", default="PACK",
         items=(("PACK", "Pack", "Pack the registered texture image into the .blend file"),
@@ -66,6 +46,20 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
     units: bpy.props.StringProperty(
         name="Units", default="mm", description="Length unit of the scans and models, e.g. mm")
 
+
+def knob_property(knob):
+    """The scene property of a registration knob (:data:`KNOBS`): its label, default, range
+    and help text with the command-line option."""
+    common = {"name": knob.label, "default": knob.default, "description": f"{knob.help} ({knob.flag})"}
+    if knob.kind is bool:
+        return bpy.props.BoolProperty(**common)
+    bounds = {key: value for key, value in (("min", knob.low), ("max", knob.high)) if value is not None}
+    kind = bpy.props.IntProperty if knob.kind is int else bpy.props.FloatProperty
+    return kind(**common, **bounds)
+
+
+for _knob in (*KNOBS, TEXTURE_SIZE):
+    FacemorphSceneSettings.__annotations__[_knob.name] = knob_property(_knob)
 
 CLASSES = (FacemorphSceneSettings,)
 

@@ -1,7 +1,9 @@
-"""Register Scan (operator) and ``blender -c facemorph register`` (batch command).
+"""Register Scan: the operator and the Registration panel.
 
-Both turn Blender meshes into arrays and call :func:`facemorph_addon.registration.pipeline.register`;
-the result is a new object ``<scan>_registered`` in the reference's topology, with its UVs
+It turns the Blender meshes into arrays and calls the core's batch driver
+(:func:`facemorph_addon.registration.batch.register_batch`, one scan) as the command
+line's ``register`` does; the reference's vertex groups ``face`` and ``eyes`` are the
+regions of a reference file. The result is a new object ``<scan>_registered`` in the reference's topology, with its UVs
 and materials, the quality measures as attributes and a heatmap. The scan is never modified.
 """
 
@@ -15,15 +17,14 @@ from mathutils import Matrix
 from ..facemorph_addon.geometry.heatmap import heatmap_colors
 from ..facemorph_addon.geometry.mesh import median_edge_length
 from ..facemorph_addon.registration.landmarks import missing_required
-from ..facemorph_addon.registration.pipeline import Reference, RegistrationCancelled, RegistrationOptions, register
+from ..facemorph_addon.registration.batch import BatchScan, register_batch
+from ..facemorph_addon.registration.options import KNOBS, RegistrationOptions, options_from_knobs
+from ..facemorph_addon.registration.pipeline import Reference, RegistrationCancelled
+from ..facemorph_addon.registration.reference_file import EYES_REGION, FACE_REGION
+from ..facemorph_addon.registration.results_folder import REGISTERED_SUFFIX
 from . import landmark_objects, mesh_data, model_cache, model_texture, polls, reference, texture_data
 from .panels import FacemorphPanel
 
-REGISTERED_SUFFIX = "_registered"
-FACE_GROUP = "face"
-EYES_GROUP = "eyes"
-"""Reference region whose texture coordinates are reconstructed (thesis 4.6: the scanner saw
-the eyes' colour but not their surface)."""
 BLENDER_UP = (0.0, 0.0, 1.0)
 DISTANCE_ATTRIBUTE = "facemorph_distance"
 SMOOTHNESS_ATTRIBUTE = "facemorph_smoothness"
@@ -47,7 +48,7 @@ def core_reference(obj):
                          "place them with Place Landmarks")
     vertices, faces = mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data)
     uv, uv_faces = mesh_data.mesh_uv(obj.data)
-    face_mask = mesh_data.optional_vertex_group_mask(obj, FACE_GROUP)
+    face_mask = mesh_data.optional_vertex_group_mask(obj, FACE_REGION)
     return Reference.from_mesh(vertices, faces, stored, face_mask, uv=uv, uv_faces=uv_faces,
                                up=BLENDER_UP, name=f"reference '{obj.name}'")
 
@@ -61,12 +62,6 @@ def scan_inputs(obj, mask_group):
     exclude = mesh_data.optional_vertex_group_mask(obj, mask_group)
     return mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data), placed, exclude
 
-
-def registration_options(settings):
-    """:class:`RegistrationOptions` from the scene settings."""
-    return RegistrationOptions(fsm_low=settings.fsm_low, wsmooth=settings.wsmooth,
-                               norm_cos=settings.norm_cos, no_rec=settings.no_rec,
-                               fill_with_expression=settings.fill_with_expression)
 
 
 def heatmap_limit(reference_core, result):
@@ -145,7 +140,7 @@ class RegistrationJob:
                  texture_size=None, texture_model=None, texture_folder=None):
         self.scan, self.reference_obj, self.model, self.options = scan, reference_obj, model, options
         self.reference = core_reference(reference_obj)
-        self.eyes = mesh_data.optional_vertex_group_mask(reference_obj, EYES_GROUP)
+        self.eyes = mesh_data.optional_vertex_group_mask(reference_obj, EYES_REGION)
         self.inputs = scan_inputs(scan, mask_group)
         self.texture_size, self.texture_model, self.texture_folder = texture_size, texture_model, texture_folder
         wants_colour = texture_size is not None or texture_model is not None
@@ -162,15 +157,21 @@ class RegistrationJob:
             if texture_size else None
         texture_model = model_texture.texture_model_beside(settings.model_path) if settings.model_path else None
         return cls(context.active_object, settings.reference, model_cache.scene_model(context, required=False),
-                   registration_options(settings), settings.mask_group, texture_size, texture_model, folder)
+                   options_from_knobs(settings), settings.mask_group, texture_size, texture_model, folder)
 
     def run(self):
+        """Register the scan through the core's batch driver (one scan) and its texture."""
         vertices, faces, placed, exclude = self.inputs
+        scan = BatchScan.from_arrays(vertices, faces, placed, colors=scan_colours(self.colour), exclude=exclude,
+                                     name=f"scan '{self.scan.name}'")
         try:
-            self.result = register(vertices, faces, placed, self.reference, self.model,
-                                   scan_colors=scan_colours(self.colour), exclude=exclude, options=self.options,
-                                   name=f"scan '{self.scan.name}'", cancelled=self.cancel.is_set,
-                                   texture_model=self.texture_model)
+            outcome = register_batch([scan], self.reference, self.model, options=self.options,
+                                     texture_model=self.texture_model, keep_results=True,
+                                     cancelled=self.cancel.is_set).outcomes[0]
+            if outcome.status == "failed":
+                self.error = outcome.message
+                return
+            self.result = outcome.result
             if self.colour is not None and self.texture_size:
                 self.texture = texture_data.registered_texture(self.colour, self.reference, self.result,
                                                                self.texture_size, self.texture_model, self.eyes)
@@ -275,8 +276,7 @@ class FACEMORPH_PT_register(FacemorphPanel, bpy.types.Panel):
         settings = context.scene.facemorph
         layout = self.layout
         column = layout.column(align=True)
-        for name in ("fsm_low", "wsmooth", "norm_cos", "no_rec", "fill_with_expression",
-                     "register_texture"):
+        for name in (*(knob.name for knob in KNOBS), "register_texture"):
             column.prop(settings, name)
         texture = layout.column(align=True)
         texture.enabled = settings.register_texture

@@ -14,10 +14,9 @@ from ..facemorph_addon.geometry.mesh import median_edge_length
 from ..facemorph_addon.texture.registration import (sample_scan_texture, sample_vertex_colors, vertex_colors_from_texture,
                                        vertex_mask_texels)
 from ..facemorph_addon.texture.approximation import complete_with_model
-from ..facemorph_addon.texture.warp import uv_layout
+from ..facemorph_addon.texture.warp import DEFAULT_TEXTURE_SIZE, uv_layout
 from . import mesh_data
 
-DEFAULT_TEXTURE_SIZE = 1024
 MATCH_EDGE_FRACTION = 0.25
 """Registered vertices farther from the scan than this fraction of the reference's median
 edge take no colour from it (they are filled)."""

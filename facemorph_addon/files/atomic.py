@@ -11,12 +11,14 @@ def atomic_path(path):
     """Yield a temporary path beside ``path``; move it onto ``path`` only on success.
 
     The temporary file keeps the suffix of ``path`` so that writers choosing a format
-    by suffix (numpy, Blender's exporters) still work. On an exception the temporary
-    file is removed and ``path`` is left as it was.
+    by suffix (numpy, Blender's exporters) still work, and the process id (``.pid<N>.``,
+    :data:`~facemorph_addon.files.folder_lock.TEMPORARY_PATTERN`), so that only a dead
+    process's leftovers are ever deleted. On an exception the temporary file is removed
+    and ``path`` is left as it was.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".partial{path.suffix}",
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.pid{os.getpid()}.", suffix=f".partial{path.suffix}",
                                          dir=path.parent)
     os.close(handle)
     try:

@@ -3,44 +3,20 @@
 A registered neutral face extends the identity model; a registered expression
 of a person whose neutral face is registered too extends the expression model
 by its displacement from that neutral face (the examples of section 2.1.1).
-:func:`register_sequence` does this while it registers a list of scans.
+This module holds the rule (which shapes grow which model, and in which order scans
+are registered); :func:`~.batch.register_batch` applies it while it registers a list
+of scans.
 
 Shapes are in the reference frame and units (``RegistrationResult.model_vertices``).
 """
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
 from ..models.example_sets import NEUTRAL
 from ..models.model_file import FaceModel
 from ..models.ppca import ppca_from_components
-from .pipeline import RegistrationError, RegistrationOptions, prepare, register
-
-
-@dataclass(frozen=True)
-class Scan:
-    """One input of :func:`register_sequence`; fields as the arguments of
-    :func:`~facemorph_addon.registration.pipeline.register`, plus the labels bootstrapping uses.
-
-    ``person`` names who was scanned (None: a person of its own);
-    ``expression`` is :data:`NEUTRAL` or None for a neutral face, else the
-    expression's name.
-    """
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    landmarks: dict
-    colors: np.ndarray = None
-    exclude: np.ndarray = None
-    name: str = "scan"
-    person: str = None
-    expression: str = None
-
-    @property
-    def label(self):
-        """``(person, expression)`` for :func:`bootstrapped_model`."""
-        return self.person, self.expression
 
 
 def extend_model(model, reference, shapes):
@@ -126,7 +102,7 @@ def bootstrapped_model(initial, reference, labels, shapes, grow_identity=True):
     initial : FaceModel or None
     reference : Reference
     labels : sequence of (str or None, str or None)
-        ``(person, expression)`` of each registered scan, as in :class:`Scan`.
+        ``(person, expression)`` of each registered scan, as in :class:`~.batch.BatchScan`.
     shapes : sequence of ndarray, shape (n, 3), or None
         Their registered shapes in the reference frame, in the same order;
         None leaves a scan out. An expression whose person has no neutral
@@ -189,87 +165,17 @@ def other_persons_model(initial, reference, labels, shapes, index, grow_identity
                                for other, shape in enumerate(shapes)], grow_identity)
 
 
-def register_sequence(scans, reference, model=None, *, options=RegistrationOptions(),
-                      bootstrap=True, grow_identity=True, accept=None, texture_model=None,
-                      passes=1):
-    """Register scans one after the other, optionally growing the model.
+def neutral_first(scans):
+    """``scans`` reordered so that every neutral face comes before the expressions, each
+    group in its given order (the order bootstrapping needs, thesis 4.2).
 
     Parameters
     ----------
-    scans : iterable of Scan
-        With ``bootstrap``, list a person's neutral scan before their
-        expressions: an expression joins the model only once its person's
-        neutral face has.
-    reference : Reference
-    model : FaceModel, optional
-        Initial model; None starts from the reference alone.
-    options : RegistrationOptions
-    bootstrap : bool
-        Add each accepted result to the model before the next scan
-        (:func:`bootstrapped_model`).
-    grow_identity : bool
-        Neutral results join the identity model too (else only the
-        expression model grows). Where a scan has no data its registration
-        is the model's own fill, so a strong initial identity model can lose
-        more than it gains from them.
-    accept : callable, optional
-        ``accept(result) -> bool``; by default every successful result is accepted.
-    texture_model : TextureModel, optional
-        As for :func:`~facemorph_addon.registration.pipeline.register` (it does not grow).
-    passes : int
-        With ``bootstrap``, how often the whole list is registered (the
-        iterated bootstrapping of [VJP97], thesis 4.2). Every pass after the
-        first registers each scan again with the initial model grown by the
-        other persons' accepted results of the pass before (and, for an
-        expression, by its person's neutral face), never by its own person's
-        expressions, which would hold their earlier errors in place. The
-        early scans of the first pass, registered with little or no grown
-        model, gain the most.
+    scans : sequence
+        Items with a ``label`` ``(person, expression)``, e.g. :class:`~.batch.BatchScan`.
 
     Returns
     -------
-    results : list
-        A :class:`~facemorph_addon.registration.pipeline.RegistrationResult` per scan,
-        or the :class:`~facemorph_addon.registration.pipeline.RegistrationError` that refused it,
-        of the last pass.
-    model : FaceModel or None
-        The final model.
+    list
     """
-    if int(passes) != passes or passes < 1:
-        raise ValueError(f"passes must be a positive integer, got {passes!r}")
-    scans = list(scans)
-    labels = [scan.label for scan in scans]
-    results, shapes, grown = [], [], model
-    setup = prepare(reference, model, options)
-    for scan in scans:
-        results.append(_register_scan(scan, reference, grown, setup, options, texture_model))
-        shapes.append(_accepted_shape(results[-1], accept))
-        if bootstrap and shapes[-1] is not None:
-            grown = bootstrapped_model(model, reference, labels, shapes, grow_identity)
-            setup = prepare(reference, grown, options)
-    for _ in range(passes - 1 if bootstrap else 0):
-        results = [_register_scan(scan, reference,
-                                  other_persons_model(model, reference, labels, shapes, index,
-                                                      grow_identity), None, options, texture_model)
-                   for index, scan in enumerate(scans)]
-        shapes = [_accepted_shape(result, accept) for result in results]
-        grown = bootstrapped_model(model, reference, labels, shapes, grow_identity)
-    return results, grown
-
-
-def _register_scan(scan, reference, model, setup, options, texture_model):
-    """The registration of one :class:`Scan` (``setup`` None: prepared here), or the
-    RegistrationError that refused it."""
-    try:
-        return register(scan.vertices, scan.faces, scan.landmarks, reference, model,
-                        scan_colors=scan.colors, exclude=scan.exclude, options=options,
-                        name=scan.name, setup=setup, texture_model=texture_model)
-    except RegistrationError as error:
-        return error
-
-
-def _accepted_shape(result, accept):
-    """The registered shape of an accepted result of :func:`register_sequence`, else None."""
-    if isinstance(result, RegistrationError) or (accept is not None and not accept(result)):
-        return None
-    return result.model_vertices
+    return sorted(scans, key=lambda scan: not is_neutral(scan.label[1]))

@@ -42,19 +42,18 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..geometry.alignment import LandmarkError, Similarity, align_landmarks, landmark_positions
-from .correspondence import FlowOptions, estimate_correspondence
-from ..geometry.cylindrical import DEFAULT_PIXELS_PER_EDGE, ProjectionError, cylinder_frame, project
+from ..geometry.cylindrical import ProjectionError, cylinder_frame, project
 from ..geometry.laplacian import edge_lengths
 from ..geometry.mesh import (MeshError, check_faces, check_vertices, edge_face_counts, triangle_areas,
-                   triangulate, unique_edges)
+                             triangulate, unique_edges)
 from ..models.model_file import FaceModel, ModelFileError, check_topology
-from .model_fit import FitOptions, fit_coefficients, fit_model, robust_sigma, shape_basis
-from .energy import (EnergyOptions, RegistrationEnergy, adaptive_weights,
-                                  model_examples, residual_rigid_motion, stiffness_matrix)
-from .quality import (caricature_bounds, displacement_smoothness,
-                                   surface_distances)
-from .surface_fit import ScanPoints, SurfaceFitOptions, fit_to_surface
 from ..texture.approximation import fit_scan_colors, vertex_texture_model
+from .correspondence import estimate_correspondence
+from .energy import RegistrationEnergy, adaptive_weights, model_examples, residual_rigid_motion, stiffness_matrix
+from .model_fit import fit_coefficients, fit_model, robust_sigma, shape_basis
+from .options import RegistrationOptions
+from .quality import caricature_bounds, displacement_smoothness, surface_distances
+from .surface_fit import ScanPoints, fit_to_surface
 
 
 class RegistrationError(ValueError):
@@ -130,105 +129,6 @@ class Reference:
         landmarks = {key: int(value) for key, value in dict(landmarks).items()}
         return cls(vertices, faces, landmarks, mask, uv, uv_faces,
                    np.asarray(up, dtype=np.float64), name)
-
-
-@dataclass(frozen=True)
-class RegistrationOptions:
-    """Options of :func:`register` (the thesis's tool options, appendix B.4.2, and more).
-
-    Attributes
-    ----------
-    fsm_low, fsm_high, wsmooth, lambda_high, lambda_min : float
-        Adaptive data weights, see :class:`~facemorph_addon.registration.energy.EnergyOptions`.
-    norm_cos : float
-        Exclude scan areas seen at a grazing angle (cosine below this); 0 disables.
-    no_rec : bool
-        Skip the model fit: the reference itself is the approximation.
-    use_expression : bool
-        Fit the model's expression components too.
-    iterations : int
-        Correspondence / energy rounds.
-    color_rounds : int
-        Further rounds when the flow matches colours (scan colours and a
-        texture model), each from the current result with ``refine_flow``:
-        colour still tells where a vertex belongs on the surface once the
-        result has the scan's shape (normals alone then match everywhere).
-        The second round takes the benchmark's 95th percentile from 2.90 to
-        2.82 mm (10 scans) for about 1.2 s; a third gains 0.01 mm.
-    refine_flow : FlowOptions
-        Flow of those rounds (small remaining displacements: few levels).
-    refit_model : bool
-        In each round, refit the model coefficients and anisotropic scale to
-        the flow's correspondences, then to the energy's result where the
-        scan has data (point-to-point), solving the energy again relative to
-        each better approximation, which fills the vertices without data
-        (outlook 4.7.1).
-    fill_with_expression : bool
-        After each round, the vertices without scan data are filled again,
-        guided by the identity part of the model refit to the result (the
-        person's neutral face, chapter 3), and the vertices with data are
-        kept with weight ``fill_weight``. True guides the fill with the
-        expression model too, which suits one learnt from complete shapes;
-        one bootstrapped from registrations knows its examples' unseen parts
-        only as their own fills (see the README's registration results).
-    fill_weight : float
-        Data weight of that last fill for the vertices with scan data.
-    resolution : float
-        Image pixels per reference edge length.
-    fit : FitOptions
-    flow : FlowOptions
-    surface : SurfaceFitOptions
-        ``surface.iterations = 0`` disables the final pull.
-    max_landmark_error : float
-        Largest RMS landmark residual of the alignment, as a fraction of the
-        landmarks' RMS spread, before the scan is refused as not matching.
-    landmark_surface_tolerance : float
-        Largest landmark distance from the scan surface, same unit.
-    min_coverage : float
-        Least fraction of the face region with data.
-    max_fit_residual : float
-        Largest 90th-percentile residual of the model fit, in spacings.
-    max_correction_mad : float
-        Correspondences moving a vertex farther from the approximation than
-        the median plus this many robust standard deviations of all such
-        corrections are dropped (flow outliers); 0 keeps them all.
-    max_median_distance : float
-        Largest median distance from the result to the scan, in spacings.
-    debug : bool
-        Keep intermediate images in the result.
-    """
-
-    fsm_low: float = EnergyOptions.fsm_low
-    fsm_high: float = EnergyOptions.fsm_high
-    wsmooth: float = EnergyOptions.wsmooth
-    lambda_high: float = EnergyOptions.lambda_high
-    lambda_min: float = EnergyOptions.lambda_min
-    norm_cos: float = 0.0
-    no_rec: bool = False
-    use_expression: bool = True
-    iterations: int = 1
-    color_rounds: int = 2
-    refine_flow: FlowOptions = FlowOptions(levels=2, iterations=1)
-    refit_model: bool = True
-    fill_with_expression: bool = False
-    fill_weight: float = 1.0
-    resolution: float = DEFAULT_PIXELS_PER_EDGE
-    fit: FitOptions = FitOptions()
-    flow: FlowOptions = FlowOptions()
-    surface: SurfaceFitOptions = SurfaceFitOptions()
-    max_landmark_error: float = 0.3
-    landmark_surface_tolerance: float = 0.15
-    min_coverage: float = 0.25
-    max_fit_residual: float = 4.0
-    max_correction_mad: float = 2.0
-    max_median_distance: float = 1.0
-    debug: bool = False
-
-    @property
-    def energy(self):
-        """The :class:`EnergyOptions` part."""
-        return EnergyOptions(self.fsm_low, self.fsm_high, self.lambda_high, self.wsmooth,
-                             self.lambda_min)
 
 
 @dataclass(frozen=True)

@@ -131,11 +131,73 @@ def test_resume_after_sigkill_redoes_no_finished_scan(tmp_path):
     assert len(list(out.glob("*_registered.json"))) == 3
 
 
-def test_output_names_cannot_leave_the_output_folder(facemorph):
-    batch = facemorph.operators.batch
-    assert batch.safe_name("../x") == "_x"
-    assert batch.safe_name("..") == "scan"
-    assert batch.unique_names([Path("a/s.ply"), Path("b/s.ply")]) == ["s", "s_2"]
+def test_output_names_cannot_leave_the_output_folder(core):
+    results_folder = core("registration.results_folder")
+    assert results_folder.safe_name("../x") == "_x"
+    assert results_folder.safe_name("..") == "scan"
+    names, _ = results_folder.output_names([Path("a/s.ply"), Path("b/s.ply")])
+    assert len(set(names)) == 2 and all(name.startswith("s-") and "/" not in name for name in names)
+
+
+def register_command(folder, out, *options):
+    return ["register", str(folder), "--reference", str(REFERENCE), "-o", str(out), "--no-texture", *options]
+
+
+def test_a_new_scan_whose_name_collides_is_registered_not_skipped(facemorph, tmp_path, capsys):
+    folder, out = tmp_path / "scans", tmp_path / "out"
+    folder.mkdir()
+    copy_scan("anna_neutral", folder, "a_b")
+    assert facemorph.operators.cli.main(register_command(folder, out)) == 0
+    copy_scan("ben_neutral", folder, "a b")
+    capsys.readouterr()
+    assert facemorph.operators.cli.main(register_command(folder, out)) == 0
+    text = capsys.readouterr().out
+    renamed = next(line.split(" is written as ")[1].strip() for line in text.splitlines() if "'" in line
+                   and "a b.ply' is written as" in line)
+    assert "a_b: skipped" in text and f"{renamed}: ok" in text
+    summary = json.loads((out / f"{renamed}_registered.json").read_text())
+    assert summary["source"]["scan"]["path"] == str((folder / "a b.ply").absolute())
+    assert summary["source"]["scan"]["size"] == (folder / "a b.ply").stat().st_size
+    assert json.loads((out / "a_b_registered.json").read_text())["source"]["scan"]["path"].endswith("a_b.ply")
+
+
+@pytest.mark.parametrize("option", [("--wsmooth", "-1"), ("--fsm-low", "nan"), ("--norm-cos", "5"),
+                                    ("--wsmooth", "inf"), ("--tsize", "0"), ("--tsize", "-1"),
+                                    ("--tsize", "100000")])
+def test_an_option_out_of_range_is_a_usage_error_before_any_work(facemorph, tmp_path, capsys, option):
+    out = tmp_path / "out"
+    assert facemorph.operators.cli.main(register_command(SAMPLES / "scans", out, *option)) == 2
+    assert option[0] in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_an_output_folder_that_cannot_be_written_is_a_usage_error(facemorph, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    assert facemorph.operators.cli.main(register_command(SAMPLES / "scans", blocker / "out")) == 2
+    assert "cannot be written" in capsys.readouterr().err
+
+
+def test_a_folder_another_batch_holds_is_refused_naming_it(facemorph, core, tmp_path, capsys):
+    out = tmp_path / "out"
+    with core("files.folder_lock").folder_lock(out):
+        assert facemorph.operators.cli.main(register_command(SAMPLES / "scans", out)) == 1
+    assert f"process {os.getpid()}" in capsys.readouterr().err
+    assert list(out.iterdir()) == []
+
+
+def test_a_folder_registered_with_other_options_is_resumed_only_with_redo(facemorph, tmp_path, capsys):
+    folder, out = tmp_path / "scans", tmp_path / "out"
+    folder.mkdir()
+    copy_scan("chen_neutral", folder)
+    assert facemorph.operators.cli.main(register_command(folder, out)) == 0
+    first = json.loads((out / "chen_neutral_registered.json").read_text())
+    assert first["options"]["registration"]["wsmooth"] == 0.5
+    assert facemorph.operators.cli.main(register_command(folder, out, "--wsmooth", "0.3")) == 1
+    assert "other options" in capsys.readouterr().err
+    assert facemorph.operators.cli.main(register_command(folder, out, "--wsmooth", "0.3", "--redo")) == 0
+    again = json.loads((out / "chen_neutral_registered.json").read_text())
+    assert again["options"]["registration"]["wsmooth"] == 0.3
 
 
 BOOTSTRAP_SCANS = ("anna_neutral", "ben_neutral", "anna_smile", "ben_anger")

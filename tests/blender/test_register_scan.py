@@ -73,7 +73,7 @@ def test_register_scan_refuses_nan_coordinates(facemorph, sample_scene):
 
 def test_the_panel_settings_reach_the_registration_options(facemorph, empty_scene):
     settings = empty_scene.facemorph
-    options = facemorph.operators.registration.registration_options
+    options = facemorph.facemorph_addon.registration.options.options_from_knobs
     assert options(settings).fill_with_expression is False
     settings.fill_with_expression, settings.norm_cos = True, 0.25
     assert options(settings).fill_with_expression is True

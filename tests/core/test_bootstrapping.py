@@ -1,11 +1,13 @@
-"""Tests of bootstrapping (thesis 4.2): registered scans grow the identity and expression models."""
+"""Tests of bootstrapping (thesis 4.2): registered scans grow the identity and expression models,
+as the batch driver registers them."""
 
 import numpy as np
 import pytest
 
-from facemorph_addon.registration import bootstrapping
-from facemorph_addon.registration.bootstrapping import (Scan, bootstrapped_model, extend_expressions,
-                                           extend_model, other_persons_model, register_sequence)
+from facemorph_addon.registration import batch
+from facemorph_addon.registration.batch import BatchScan, register_batch
+from facemorph_addon.registration.bootstrapping import (bootstrapped_model, extend_expressions, extend_model,
+                                                        neutral_first, other_persons_model)
 from facemorph_addon.registration.pipeline import Reference, RegistrationOptions, register
 from facemorph_addon.synthetic.reference_head import reference_head
 
@@ -27,8 +29,8 @@ def bump(reference, landmark, height, width=400.0):
 
 def scan_of(reference, vertices, name, person=None, expression=None):
     landmarks = {key: vertices[index] for key, index in reference.landmarks.items()}
-    return Scan(vertices, reference.faces, landmarks, name=name, person=person,
-                expression=expression)
+    return BatchScan.from_arrays(vertices, reference.faces, landmarks, name=name, person=person,
+                                 expression=expression)
 
 
 def two_persons_smiling(reference):
@@ -69,10 +71,11 @@ def test_bootstrapped_model_pairs_expressions_with_their_persons_neutral(referen
     assert expressions_only.expression.n_components == 2
 
 
-def test_register_sequence_grows_both_models(reference):
+def test_a_bootstrapped_batch_grows_both_models(reference):
     scans = two_persons_smiling(reference)
-    results, model = register_sequence(scans, reference, options=FAST)
-    assert all(not isinstance(result, Exception) for result in results)
+    done = register_batch(scans, reference, options=FAST, bootstrap=True)
+    model = done.model
+    assert [outcome.status for outcome in done.outcomes] == ["ok"] * 4
     assert model.identity.n_components == 2
     assert model.expression.n_components == 2
     learned = model.expression.components.T.reshape(2, -1, 3)[..., 2] * np.sqrt(2)
@@ -84,9 +87,9 @@ def test_register_sequence_grows_both_models(reference):
 def test_unlabelled_scans_all_join_the_identity_model(reference):
     scans = [scan_of(reference, reference.vertices + bump(reference, "chin", h), f"bump {h}")
              for h in (2.0, 3.5)]
-    results, model = register_sequence(scans, reference, options=FAST)
-    assert all(not isinstance(result, Exception) for result in results)
-    assert model.identity.n_components == 2 and model.expression is None
+    done = register_batch(scans, reference, options=FAST, bootstrap=True)
+    assert not done.failed
+    assert done.model.identity.n_components == 2 and done.model.expression is None
 
 
 def test_a_second_pass_registers_each_scan_with_the_model_of_the_others(reference, monkeypatch):
@@ -100,18 +103,21 @@ def test_a_second_pass_registers_each_scan_with_the_model_of_the_others(referenc
                      else model.expression.n_components))
         return register(*args, name=name, **kwargs)
 
-    monkeypatch.setattr(bootstrapping, "register", observed_register)
-    results, model = register_sequence(scans, reference, options=FAST, passes=2)
-    assert seen == [("p0 neutral", 0, 0), ("p0 smile", 1, 0), ("p1 neutral", 1, 1),
+    monkeypatch.setattr(batch, "register", observed_register)
+    done = register_batch(neutral_first(scans), reference, options=FAST, bootstrap=True, passes=2,
+                          keep_results=True)
+    results, model = done.outcomes, done.model
+    assert seen == [("p0 neutral", 0, 0), ("p1 neutral", 1, 0), ("p0 smile", 2, 0),
                     ("p1 smile", 2, 1),
-                    ("p0 neutral", 1, 1), ("p0 smile", 2, 1), ("p1 neutral", 1, 1),
+                    ("p0 neutral", 1, 1), ("p1 neutral", 1, 1), ("p0 smile", 2, 1),
                     ("p1 smile", 2, 1)]
-    shapes = [result.model_vertices for result in results]
-    displacements = np.stack([shapes[1] - shapes[0], shapes[3] - shapes[2]]).reshape(2, -1)
+    assert [outcome.bootstrap_pass for outcome in results] == [2] * 4
+    shapes = [outcome.result.model_vertices for outcome in results]
+    displacements = np.stack([shapes[2] - shapes[0], shapes[3] - shapes[1]]).reshape(2, -1)
     np.testing.assert_allclose(model.expression.components.T * np.sqrt(2), displacements,
                                atol=1e-9)
     with pytest.raises(ValueError, match="passes"):
-        register_sequence(scans, reference, options=FAST, passes=0)
+        register_batch(scans, reference, options=FAST, bootstrap=True, passes=0)
 
 
 def test_a_later_pass_leaves_out_the_persons_own_expressions(reference):

@@ -1,0 +1,359 @@
+"""The batch registration driver: every job that registers scans goes through
+:func:`register_batch` (the ``register`` command line, Register Scan, the benchmarks and
+the tests).
+
+Scans are :class:`BatchScan` records: a name, a loader callable that returns the scan's
+arrays (:class:`ScanData`), the labels bootstrapping uses and the fingerprint of their
+source. With ``bootstrap`` the model grows from each registered scan before the next
+one (thesis 4.2, the rule of :mod:`.bootstrapping`), and every pass after the first
+registers each scan again with the model of the other persons' results. A *store*
+(for example :class:`~.results_folder.ResultsFolder`) keeps each result and knows which
+scans are done already (resume state). Any exception of one scan becomes a failed
+:class:`ScanOutcome` with its message; the batch goes on.
+
+Scans whose registrations do not depend on each other (every scan without
+``bootstrap``, every scan of a later pass) go through ``map_scans``, a ``map``-like
+callable (default: the built-in, serial), so an executor can run them in parallel.
+"""
+
+import time
+from dataclasses import dataclass, field
+from functools import partial
+
+import numpy as np
+
+from .bootstrapping import bootstrapped_model, other_persons_model
+from .options import RegistrationOptions, check_options
+from .pipeline import RegistrationCancelled, prepare, register
+
+
+@dataclass(frozen=True)
+class ScanData:
+    """What a scan's loader returns: the arguments of
+    :func:`~facemorph_addon.registration.pipeline.register`, and anything the store needs
+    to write its outputs (``source``, e.g. the scan's texture)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    landmarks: dict
+    colors: np.ndarray = None
+    exclude: np.ndarray = None
+    source: object = None
+
+
+@dataclass(frozen=True)
+class BatchScan:
+    """One scan of a batch.
+
+    Attributes
+    ----------
+    name : str
+        Its name in messages and outputs.
+    load : callable
+        ``load() -> ScanData``, called when the scan is registered (so a batch holds
+        one scan in memory at a time). Its exceptions fail this scan only.
+    person : str or None
+        Who was scanned (None: a person of its own); bootstrapping pairs a person's
+        expressions with their neutral face.
+    expression : str or None
+        ``"neutral"`` or None for a neutral face, else the expression's name.
+    fingerprint : dict
+        What identifies the source (e.g. path, size and hash of each input file); a
+        store counts a scan as done only when its recorded fingerprint matches.
+    """
+
+    name: str
+    load: object
+    person: str = None
+    expression: str = None
+    fingerprint: dict = field(default_factory=dict)
+
+    @property
+    def label(self):
+        """``(person, expression)`` for :func:`~.bootstrapping.bootstrapped_model`."""
+        return self.person, self.expression
+
+    @classmethod
+    def from_arrays(cls, vertices, faces, landmarks, *, colors=None, exclude=None, name="scan",
+                    person=None, expression=None):
+        """A scan already in memory (its loader returns the arrays given)."""
+        return cls(name, partial(ScanData, vertices, faces, landmarks, colors, exclude),
+                   person, expression)
+
+
+@dataclass
+class ScanOutcome:
+    """What happened to one scan (in the last pass that reached it).
+
+    Attributes
+    ----------
+    name : str
+    status : str
+        ``"ok"``, ``"skipped"`` (done already) or ``"failed"``.
+    seconds, cpu_seconds : float
+        Wall-clock and processor time of loading and registering.
+    median_distance : float
+        Median distance to the scan of the vertices with data, in reference units.
+    no_data_percent : float
+    message : str
+        Why it failed or was skipped.
+    bootstrap_pass : int
+        The pass (1 without bootstrapping).
+    shape : ndarray, shape (n, 3), or None
+        The registered shape in the reference frame (``model_vertices``), also of a
+        skipped scan whose store restored it; what bootstrapping grows the model with.
+    result : RegistrationResult or None
+        Kept only with ``keep_results``.
+    model_components : tuple of int
+        ``(identity, expression)`` components of the model it was registered with.
+    cpu_seconds : float
+    """
+
+    name: str
+    status: str
+    seconds: float = 0.0
+    median_distance: float = float("nan")
+    no_data_percent: float = float("nan")
+    message: str = ""
+    bootstrap_pass: int = 1
+    shape: np.ndarray = None
+    result: object = None
+    model_components: tuple = (0, 0)
+    cpu_seconds: float = 0.0
+
+
+@dataclass(frozen=True)
+class Finished:
+    """A store's record of a scan done already: its pass and registered shape (or None)."""
+
+    bootstrap_pass: int
+    shape: np.ndarray = None
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """The outcome of every scan (in the given order) and the final model."""
+
+    outcomes: list
+    model: object
+
+    @property
+    def failed(self):
+        """The failed outcomes."""
+        return [outcome for outcome in self.outcomes if outcome.status == "failed"]
+
+
+@dataclass(frozen=True)
+class _Job:
+    """One registration to run: everything :func:`_run_job` needs (picklable)."""
+
+    scan: BatchScan
+    reference: object
+    model: object
+    setup: object
+    options: RegistrationOptions
+    texture_model: object
+    bootstrap_pass: int
+    cancelled: object = None
+
+
+def model_components(model):
+    """``(identity, expression)`` component counts of a model ((0, 0) without one)."""
+    if model is None:
+        return 0, 0
+    return (model.identity.n_components,
+            model.expression.n_components if model.expression is not None else 0)
+
+
+def _run_job(job):
+    """``(outcome, data)``: the registration of one scan, or its failed outcome (any
+    exception but a cancellation) and None."""
+    started, cpu = time.perf_counter(), time.process_time()
+    try:
+        data = job.scan.load()
+        result = register(data.vertices, data.faces, data.landmarks, job.reference, job.model,
+                          scan_colors=data.colors, exclude=data.exclude, options=job.options,
+                          name=job.scan.name, setup=job.setup, cancelled=job.cancelled,
+                          texture_model=job.texture_model)
+    except RegistrationCancelled:
+        raise
+    except Exception as error:  # any failure of one scan fails that scan only
+        return _failed(job, error, time.perf_counter() - started), None
+    with_data = ~result.no_data
+    median = (float(np.median(result.distance[with_data])) * result.alignment.transform.scale
+              if with_data.any() else float("nan"))
+    outcome = ScanOutcome(job.scan.name, "ok", time.perf_counter() - started, median,
+                          100.0 * float(result.no_data.mean()), bootstrap_pass=job.bootstrap_pass,
+                          shape=result.model_vertices, result=result,
+                          model_components=model_components(job.model),
+                          cpu_seconds=time.process_time() - cpu)
+    return outcome, data
+
+
+def _failed(job, error, seconds=0.0):
+    """The failed outcome of ``job`` with the error's message."""
+    message = str(error) if isinstance(error, (ValueError, OSError)) and str(error) \
+        else f"{type(error).__name__}: {error}"
+    prefix = f"bootstrap pass {job.bootstrap_pass}: " if job.bootstrap_pass > 1 else ""
+    return ScanOutcome(job.scan.name, "failed", seconds, message=prefix + message,
+                       bootstrap_pass=job.bootstrap_pass)
+
+
+class _Batch:
+    """The state of one :func:`register_batch` call."""
+
+    def __init__(self, scans, reference, model, options, grow_identity, texture_model, store,
+                 progress, keep_results, accept, cancelled):
+        self.scans, self.reference, self.initial = scans, reference, model
+        self.options, self.grow_identity, self.texture_model = options, grow_identity, texture_model
+        self.store, self.progress, self.keep_results = store, progress, keep_results
+        self.accept, self.cancelled = accept, cancelled
+        self.labels = [scan.label for scan in scans]
+        self.shapes = [None] * len(scans)
+        self.outcomes = [None] * len(scans)
+
+    def job(self, index, model, setup, bootstrap_pass):
+        return _Job(self.scans[index], self.reference, model, setup, self.options,
+                    self.texture_model, bootstrap_pass, self.cancelled)
+
+    def finished(self, index, bootstrap_pass):
+        """The store's record of scan ``index`` if it is done up to ``bootstrap_pass``."""
+        done = self.store.finished(self.scans[index]) if self.store is not None else None
+        return done if done is not None and done.bootstrap_pass >= bootstrap_pass else None
+
+    def skip(self, index, done, bootstrap_pass):
+        message = "already registered" if bootstrap_pass == 1 else f"bootstrap pass {bootstrap_pass} already done"
+        self.record(index, ScanOutcome(self.scans[index].name, "skipped", message=message,
+                                       bootstrap_pass=done.bootstrap_pass, shape=done.shape), None)
+
+    def record(self, index, outcome, data):
+        """Save an outcome (a store failure fails the scan), keep its shape, report it."""
+        if outcome.status == "ok" and self.store is not None:
+            try:
+                self.store.save(self.scans[index], data, outcome.result, outcome)
+            except Exception as error:  # a scan whose outputs cannot be written has failed
+                outcome = ScanOutcome(outcome.name, "failed", outcome.seconds,
+                                      message=f"writing its results: {error}",
+                                      bootstrap_pass=outcome.bootstrap_pass)
+        if outcome.shape is not None and (self.accept is None or outcome.result is None
+                                          or self.accept(outcome.result)):
+            self.shapes[index] = outcome.shape
+        self.outcomes[index] = outcome
+        if self.progress is not None:
+            self.progress(outcome, index, len(self.scans))
+        if not self.keep_results:
+            outcome.result = None
+
+    def grown(self, shapes=None):
+        return bootstrapped_model(self.initial, self.reference, self.labels,
+                                  self.shapes if shapes is None else shapes, self.grow_identity)
+
+
+def register_batch(scans, reference, model=None, *, options=RegistrationOptions(), bootstrap=False,
+                   grow_identity=True, passes=1, texture_model=None, setup=None, store=None,
+                   progress=None, keep_results=False, accept=None, cancelled=None, map_scans=map):
+    """Register a list of scans, optionally growing the model as they register.
+
+    Parameters
+    ----------
+    scans : sequence of BatchScan
+        With ``bootstrap``, list a person's neutral face before their expressions
+        (:func:`~.bootstrapping.neutral_first`): an expression joins the model only
+        once its person's neutral face has.
+    reference : Reference
+    model : FaceModel, optional
+        The initial model.
+    options : RegistrationOptions
+        Checked (:func:`~.options.check_options`) before the first scan.
+    bootstrap : bool
+        Grow the model by each registered scan before the next (thesis 4.2).
+    grow_identity : bool
+        Neutral faces join the identity model too (else only the expression model grows).
+    passes : int
+        With ``bootstrap``, how often the whole list is registered (the iterated
+        bootstrapping of [VJP97]): every pass after the first registers each scan
+        that has a registered shape again, with the initial model grown by the other
+        persons' shapes of the pass before (and, for an expression, by its person's
+        neutral face; :func:`~.bootstrapping.other_persons_model`). A scan that fails
+        in a later pass keeps its shape (and its store outputs) of the pass before.
+    texture_model : TextureModel, optional
+    setup : RegistrationSetup, optional
+        From :func:`~.pipeline.prepare` for ``reference``, ``model`` and ``options``, to
+        reuse (prepared here otherwise).
+    store : object, optional
+        ``store.finished(scan) -> Finished or None`` (resume state) and
+        ``store.save(scan, data, result, outcome)`` (write one result); without one
+        nothing is written and nothing is skipped.
+    progress : callable, optional
+        ``progress(outcome, index, count)`` after each scan of each pass; the outcome
+        holds its :class:`~.pipeline.RegistrationResult` during the call.
+    keep_results : bool
+        Keep each result in its outcome after that (memory!).
+    accept : callable, optional
+        ``accept(result) -> bool``: whether a result's shape may grow the model
+        (default: every successful one).
+    cancelled : callable, optional
+        As for :func:`~.pipeline.register`; a cancellation stops the batch
+        (:class:`~.pipeline.RegistrationCancelled` propagates).
+    map_scans : callable
+        ``map_scans(function, items)``: an iterable of ``function(item)`` in order.
+
+    Returns
+    -------
+    BatchResult
+        Outcomes of the last pass that reached each scan; the model grown by every
+        registered shape (the initial one without ``bootstrap``).
+
+    Raises
+    ------
+    ValueError
+        If an option is out of its range or ``passes`` is not a positive integer.
+    """
+    if int(passes) != passes or passes < 1:
+        raise ValueError(f"passes must be a positive integer, got {passes!r}")
+    check_options(options)
+    batch = _Batch(list(scans), reference, model, options, grow_identity, texture_model, store,
+                   progress, keep_results, accept, cancelled)
+    setup = setup or prepare(reference, model, options)
+    if bootstrap:
+        _first_pass_growing(batch, setup)
+    else:
+        _independent_pass(batch, range(len(batch.scans)), 1, lambda index: model, setup, map_scans)
+    for number in range(2, passes + 1 if bootstrap else 2):
+        shapes = list(batch.shapes)
+        _independent_pass(batch, [i for i, shape in enumerate(shapes) if shape is not None], number,
+                          lambda index: other_persons_model(model, reference, batch.labels, shapes,
+                                                            index, grow_identity), None, map_scans)
+    return BatchResult(batch.outcomes, batch.grown() if bootstrap else model)
+
+
+def _first_pass_growing(batch, setup):
+    """Pass 1 with bootstrapping: one scan after the other, each registered with the model
+    grown by the shapes before it (``setup``: prepared for the initial model)."""
+    grown = batch.initial
+    for index in range(len(batch.scans)):
+        done = batch.finished(index, 1)
+        if done is not None:
+            batch.skip(index, done, 1)
+        else:
+            batch.record(index, *_run_job(batch.job(index, grown, setup, 1)))
+        if batch.shapes[index] is not None:
+            grown = batch.grown()
+            setup = prepare(batch.reference, grown, batch.options)
+
+
+def _independent_pass(batch, indices, number, model_of, setup, map_scans):
+    """Pass ``number`` over scans that do not depend on each other's results: those done
+    already are skipped, the others go through ``map_scans``."""
+    waiting = []
+    for index in indices:
+        done = batch.finished(index, number)
+        if done is not None:
+            batch.skip(index, done, number)
+        else:
+            waiting.append(index)
+    jobs = (batch.job(index, model_of(index), setup, number) for index in waiting)
+    for index, (outcome, data) in zip(waiting, map_scans(_run_job, jobs)):
+        if outcome.status == "failed" and number > 1:
+            outcome.shape = batch.shapes[index]
+        batch.record(index, outcome, data)

@@ -1,0 +1,82 @@
+"""Reference files: a JSON file naming the reference mesh, its landmarks, units and regions.
+
+Example (``samples/reference/reference.json``)::
+
+    {"mesh": "head_closed.obj", "units": "mm",
+     "landmarks": {"nose_tip": 5120, ...},
+     "regions": {"face": [0, 1, ...], "eyes": [...], ...}}
+
+``mesh`` is relative to the file; landmarks are vertex indices and must include
+:data:`~.landmarks.REQUIRED_LANDMARKS`; the ``face`` region is registered (all vertices
+without it) and the ``eyes`` region's texture coordinates are reconstructed.
+"""
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .landmarks import missing_required
+from .pipeline import Reference
+
+FACE_REGION = "face"
+EYES_REGION = "eyes"
+
+
+@dataclass(frozen=True)
+class ReferenceFile:
+    """A read reference file: the :class:`~.pipeline.Reference`, its units (text) and its
+    ``eyes`` region (n,) bool mask or None."""
+
+    reference: Reference
+    units: str
+    eyes: np.ndarray = None
+
+
+def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0)):
+    """Read a reference file.
+
+    Parameters
+    ----------
+    path : path-like
+    read_mesh : callable
+        ``read_mesh(mesh_path) -> (vertices, faces, uv, uv_faces)`` reads the mesh file
+        (e.g. through Blender's importers).
+    up : array_like, shape (3,)
+        The head's up direction in the mesh's frame.
+
+    Returns
+    -------
+    ReferenceFile
+
+    Raises
+    ------
+    ValueError
+        Naming the file, if it is not JSON of that form or lacks a required landmark.
+    """
+    path = Path(path)
+    try:
+        info = json.loads(path.read_text(encoding="utf-8"))
+        mesh_path = path.parent / info["mesh"]
+        stored = {name: int(index) for name, index in info["landmarks"].items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
+        raise ValueError(f"reference file '{path}' is not usable: {error!r}") from error
+    lacking = missing_required(stored)
+    if lacking:
+        raise ValueError(f"reference file '{path}' lacks the landmarks {lacking}")
+    vertices, faces, uv, uv_faces = read_mesh(mesh_path)
+    regions = info.get("regions", {})
+    face_mask, eyes = (region_mask(regions.get(name), len(vertices)) for name in (FACE_REGION, EYES_REGION))
+    reference = Reference.from_mesh(vertices, faces, stored, face_mask, uv=uv, uv_faces=uv_faces,
+                                    up=up, name=f"reference '{path}'")
+    return ReferenceFile(reference, str(info.get("units", "reference units")), eyes)
+
+
+def region_mask(indices, count):
+    """An (count,) bool mask of a region's vertex indices, or None for a missing region."""
+    if indices is None:
+        return None
+    mask = np.zeros(count, dtype=bool)
+    mask[np.asarray(indices, dtype=np.int64)] = True
+    return mask

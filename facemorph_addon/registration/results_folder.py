@@ -1,0 +1,207 @@
+"""The output folder of a batch registration: one set of files per scan, resumable.
+
+For a scan named ``NAME`` the folder holds::
+
+    NAME_registered.obj    the reference topology at the registered positions (written by
+                           the caller's ``write_mesh``, e.g. Blender's OBJ exporter)
+    NAME_registered.npz    per-vertex no_data, distance, smoothness, the registered shape
+                           (model_vertices); per-triangle caricature bounds
+    NAME_registered.png    the registered texture, when ``write_texture`` gives one
+    NAME_registered.json   the summary: figures, ``reference_to_scan`` (4 x 4), the model
+                           components, the bootstrap pass, the scan's source fingerprint
+                           (path, size, SHA-256 of each input file) and the options; written
+                           last, it marks the scan as done
+
+A scan counts as done only when its summary records the same source fingerprint and the
+same options. The folder is locked while a batch writes into it
+(:func:`~facemorph_addon.files.folder_lock.folder_lock`), only dead processes' temporary
+files are deleted, and a folder registered with other options is refused unless
+``redo`` (then every scan is registered again).
+"""
+
+import hashlib
+import json
+import re
+import zipfile
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+
+from ..files.atomic import atomic_path, write_text_atomic
+from ..files.folder_lock import folder_lock, remove_stale_temporaries
+from ..files.pictures import save_picture
+from .batch import Finished
+from .debug import save_debug_pictures
+
+REGISTERED_SUFFIX = "_registered"
+SUMMARY_GLOB = f"*{REGISTERED_SUFFIX}.json"
+
+
+class ResultsFolderError(ValueError):
+    """The output folder cannot take this batch; the message says why and what to do."""
+
+
+def safe_name(stem):
+    """A file-name-safe version of a scan name (no path separators, no leading dots)."""
+    cleaned = re.sub(r"[^A-Za-z0-9._-]+", "_", stem).lstrip(".")
+    return cleaned or "scan"
+
+
+def output_names(paths):
+    """Stable output names of scan files, and a note per renamed one.
+
+    A name is the scan's file stem when that is safe and no other path of the list has
+    the same stem; otherwise the cleaned stem followed by ``-`` and 8 hex digits of a
+    hash of the absolute path. So a name never depends on the position in the list, a
+    cleaned name never takes the name of a scan whose stem it equals, and two scans
+    never share one.
+
+    Parameters
+    ----------
+    paths : sequence of pathlib.Path
+
+    Returns
+    -------
+    names : list of str
+    notes : list of str
+        ``"'<path>' is written as <name>"`` for every name that is not the plain stem.
+    """
+    stems = [path.stem for path in paths]
+    names, notes = [], []
+    for path in paths:
+        name = safe_name(path.stem)
+        if name != path.stem or stems.count(path.stem) > 1:
+            digest = hashlib.sha256(str(Path(path).absolute()).encode()).hexdigest()[:8]
+            name = f"{name}-{digest}"
+            notes.append(f"'{path}' is written as {name}")
+        names.append(name)
+    return names, notes
+
+
+class ResultsFolder:
+    """The store of :func:`~.batch.register_batch` that writes one folder.
+
+    Parameters
+    ----------
+    folder : path-like
+    reference : Reference
+        Its faces and UVs make the registered meshes.
+    options : dict
+        What the results depend on, JSON-ready (e.g.
+        :func:`~.options.options_record` plus the texture settings and the model's
+        fingerprint); recorded in every summary.
+    write_mesh : callable
+        ``write_mesh(path, vertices, faces, uv, uv_faces)`` writes a mesh file.
+    write_texture : callable, optional
+        ``write_texture(data, result) -> image or None``: the registered texture
+        (H, W, C) in [0, 1] of a scan (:class:`~.batch.ScanData`), None without one.
+    redo : bool
+        Register every scan again, whatever the folder holds.
+    report : callable, optional
+        ``report(text)`` for what :meth:`open` finds (a stale lock, removed temporaries).
+    """
+
+    def __init__(self, folder, reference, options, write_mesh, write_texture=None, redo=False,
+                 report=None):
+        self.folder, self.reference = Path(folder), reference
+        self.options = json.loads(json.dumps(options))
+        self.write_mesh, self.write_texture = write_mesh, write_texture
+        self.redo, self.report = redo, report or (lambda text: None)
+        self.names = {}
+
+    @contextmanager
+    def open(self):
+        """Lock the folder, clean what dead batches left and check its options, for the block.
+
+        Raises
+        ------
+        FolderLockedError
+            If another running batch writes into it.
+        ResultsFolderError
+            If it holds scans registered with other options and not ``redo``.
+        OSError
+            If it cannot be created or written.
+        """
+        with folder_lock(self.folder, self.report):
+            removed = remove_stale_temporaries(self.folder)
+            if removed:
+                self.report(f"removed {len(removed)} temporary files of a batch that ended unfinished")
+            if not self.redo:
+                self._check_options()
+            yield self
+
+    def _check_options(self):
+        for path in sorted(self.folder.glob(SUMMARY_GLOB)):
+            recorded = _read_summary(path).get("options")
+            if recorded is not None and recorded != self.options:
+                differing = sorted(key for key in set(recorded) | set(self.options)
+                                   if recorded.get(key) != self.options.get(key))
+                raise ResultsFolderError(
+                    f"output folder '{self.folder}' holds scans registered with other options "
+                    f"({path.name}: {', '.join(differing)} differ); pass --redo to register them "
+                    "again with these options, or choose another folder")
+
+    def paths(self, name):
+        """``{suffix: path}`` of a scan's outputs (``.obj``, ``.npz``, ``.png``, ``.json``)."""
+        stem = self.folder / f"{name}{REGISTERED_SUFFIX}"
+        return {suffix: stem.with_suffix(suffix) for suffix in (".obj", ".npz", ".png", ".json")}
+
+    def finished(self, scan):
+        """:class:`~.batch.Finished` when the folder holds this scan's results for the same
+        source and options, else None."""
+        if self.redo:
+            return None
+        paths = self.paths(scan.name)
+        summary = _read_summary(paths[".json"])
+        if not summary or summary.get("source") != scan.fingerprint or summary.get("options") != self.options:
+            return None
+        return Finished(int(summary.get("bootstrap_pass", 1)), _registered_shape(paths[".npz"]))
+
+    def save(self, scan, data, result, outcome):
+        """Write a registered scan's mesh, measures, texture and (last) its summary, atomically."""
+        paths, reference = self.paths(scan.name), self.reference
+        with atomic_path(paths[".obj"]) as temporary:
+            self.write_mesh(temporary, result.model_vertices, reference.faces, reference.uv,
+                            reference.uv_faces)
+        with atomic_path(paths[".npz"]) as temporary:
+            np.savez_compressed(temporary, no_data=result.no_data, distance=result.distance,
+                                smoothness=result.smoothness, caricature_lower=result.caricature_lower,
+                                caricature_upper=result.caricature_upper,
+                                model_vertices=result.model_vertices)
+        texture = self.write_texture(data, result) if self.write_texture is not None else None
+        if texture is not None:
+            save_picture(paths[".png"], texture)
+        if result.debug:
+            save_debug_pictures(result.debug, self.folder / "debug", scan.name)
+        write_text_atomic(paths[".json"], json.dumps(self._summary(scan, result, outcome), indent=1) + "\n")
+
+    def _summary(self, scan, result, outcome):
+        identity, expression = outcome.model_components
+        return {"scan": scan.name, "seconds": outcome.seconds,
+                "median_distance_reference_units": outcome.median_distance,
+                "no_data_percent": outcome.no_data_percent, "landmark_rms": float(result.alignment.rms),
+                "reference_to_scan": result.pose.matrix().tolist(),
+                "timings": result.timings, "warnings": list(result.warnings),
+                "model_components": {"identity": identity, "expression": expression},
+                "bootstrap_pass": outcome.bootstrap_pass, "source": scan.fingerprint,
+                "options": self.options}
+
+
+def _read_summary(path):
+    """A summary's content, or {} when it is missing or unreadable."""
+    try:
+        summary = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return summary if isinstance(summary, dict) else {}
+
+
+def _registered_shape(path):
+    """The registered shape (n, 3) a finished scan's ``.npz`` holds, or None (unreadable, or
+    written by a version without it)."""
+    try:
+        with np.load(path) as data:
+            return data["model_vertices"] if "model_vertices" in data else None
+    except (OSError, ValueError, zipfile.BadZipFile):
+        return None

@@ -1,0 +1,197 @@
+"""The batch driver and its results folder: failures collected, resume by source and options,
+the folder lock, only dead processes' temporaries deleted, stable output names, options
+checked before any work."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facemorph_addon.files.folder_lock import FolderLockedError, folder_lock, remove_stale_temporaries
+from facemorph_addon.registration import batch
+from facemorph_addon.registration.batch import BatchScan, register_batch
+from facemorph_addon.registration.options import RegistrationOptions, options_record
+from facemorph_addon.registration.pipeline import Reference, register
+from facemorph_addon.registration.results_folder import ResultsFolder, ResultsFolderError, output_names
+from facemorph_addon.synthetic.reference_head import reference_head
+
+FAST = RegistrationOptions(no_rec=True, color_rounds=0)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    head = reference_head()
+    return Reference.from_mesh(head.vertices, head.faces, head.landmarks, head.regions["face"])
+
+
+@pytest.fixture(scope="module")
+def registered(reference):
+    """One real registration (the reference onto itself, moved), reused by a stub ``register``."""
+    moved = reference.vertices + np.array([1.0, 2.0, 3.0])
+    landmarks = {key: moved[index] for key, index in reference.landmarks.items()}
+    return register(moved, reference.faces, landmarks, reference, options=FAST)
+
+
+@pytest.fixture
+def stub_register(monkeypatch, registered):
+    """``register`` replaced by one that returns the real result above and counts its calls."""
+    calls = []
+
+    def stub(*args, name, **kwargs):
+        calls.append(name)
+        return registered
+
+    monkeypatch.setattr(batch, "register", stub)
+    return calls
+
+
+def scan(reference, name, fingerprint=None, load=None):
+    landmarks = {key: reference.vertices[index] for key, index in reference.landmarks.items()}
+    made = BatchScan.from_arrays(reference.vertices, reference.faces, landmarks, name=name)
+    return BatchScan(name, load or made.load, fingerprint={"scan": fingerprint or name})
+
+
+def failing(error):
+    def load():
+        raise error
+    return load
+
+
+def folder_store(folder, reference, options=FAST, redo=False):
+    """A results folder writing meshes as plain text (the Blender layer writes OBJ)."""
+    def write_mesh(path, vertices, faces, uv, uv_faces):
+        np.savetxt(path, vertices)
+    return ResultsFolder(folder, reference, {"registration": options_record(options)}, write_mesh, redo=redo)
+
+
+def test_any_exception_of_one_scan_fails_that_scan_only(reference, stub_register):
+    scans = [scan(reference, "boom", load=failing(RuntimeError("boom"))),
+             scan(reference, "memory", load=failing(MemoryError())),
+             scan(reference, "good")]
+    seen = []
+    done = register_batch(scans, reference, options=FAST, progress=lambda o, i, n: seen.append((o.name, i, n)))
+    assert [o.status for o in done.outcomes] == ["failed", "failed", "ok"]
+    assert done.outcomes[0].message == "RuntimeError: boom"
+    assert done.outcomes[1].message.startswith("MemoryError")
+    assert seen == [("boom", 0, 3), ("memory", 1, 3), ("good", 2, 3)]
+    assert stub_register == ["good"]
+    assert done.outcomes[2].shape.shape == reference.vertices.shape
+
+
+def test_options_are_checked_before_any_scan_is_loaded(reference):
+    loaded = []
+    scans = [scan(reference, "never", load=lambda: loaded.append(1))]
+    for bad in (dict(wsmooth=-1.0), dict(fsm_low=float("nan")), dict(norm_cos=5.0), dict(wsmooth=float("inf"))):
+        with pytest.raises(ValueError, match="must be"):
+            register_batch(scans, reference, options=RegistrationOptions(**bad))
+    assert loaded == []
+
+
+def test_independent_scans_go_through_the_given_map(reference, stub_register):
+    calls = []
+
+    def recording_map(function, items):
+        items = list(items)
+        calls.append(len(items))
+        return map(function, items)
+
+    done = register_batch([scan(reference, "a"), scan(reference, "b")], reference, options=FAST,
+                          map_scans=recording_map)
+    assert calls == [2] and not done.failed
+
+
+def test_a_folder_resumes_only_the_same_source_with_the_same_options(reference, stub_register, tmp_path):
+    out = tmp_path / "out"
+    with folder_store(out, reference).open() as store:
+        first = register_batch([scan(reference, "s")], reference, options=FAST, store=store)
+    assert first.outcomes[0].status == "ok"
+    summary = json.loads((out / "s_registered.json").read_text())
+    assert summary["source"] == {"scan": "s"} and summary["options"]["registration"]["no_rec"] is True
+    assert np.loadtxt(out / "s_registered.obj").shape == reference.vertices.shape
+    with folder_store(out, reference).open() as store:
+        again = register_batch([scan(reference, "s")], reference, options=FAST, store=store)
+        changed = register_batch([scan(reference, "s", fingerprint="another file")], reference,
+                                 options=FAST, store=store)
+    assert again.outcomes[0].status == "skipped"
+    assert changed.outcomes[0].status == "ok"
+    assert stub_register == ["s", "s"]
+    other = RegistrationOptions(no_rec=True, color_rounds=0, wsmooth=0.3)
+    with pytest.raises(ResultsFolderError, match="other options.*--redo"):
+        with folder_store(out, reference, other).open():
+            pass
+    with folder_store(out, reference, other, redo=True).open() as store:
+        redone = register_batch([scan(reference, "s", fingerprint="another file")], reference,
+                                options=other, store=store)
+    assert redone.outcomes[0].status == "ok"
+    assert sorted(p.name for p in out.iterdir()) == [f"s_registered{suffix}" for suffix in (".json", ".npz", ".obj")]
+
+
+def test_a_store_that_cannot_write_fails_the_scan(reference, stub_register):
+    class FullDisk:
+        def finished(self, scan):
+            return None
+
+        def save(self, scan, data, result, outcome):
+            raise OSError("No space left on device")
+
+    done = register_batch([scan(reference, "s")], reference, options=FAST, store=FullDisk())
+    assert done.outcomes[0].status == "failed"
+    assert "No space left on device" in done.outcomes[0].message
+
+
+LOCK_IN_CHILD = """
+import sys
+from facemorph_addon.files.folder_lock import FolderLockedError, folder_lock
+try:
+    with folder_lock(sys.argv[1]):
+        print("locked")
+except FolderLockedError as error:
+    print(error)
+"""
+
+
+def test_a_locked_folder_names_the_process_that_holds_it(tmp_path):
+    with folder_lock(tmp_path):
+        child = subprocess.run([sys.executable, "-c", LOCK_IN_CHILD, str(tmp_path)], capture_output=True,
+                               text=True, cwd=Path(batch.__file__).parents[2])
+    assert f"in use by another facemorph batch (process {os.getpid()})" in child.stdout, child.stderr
+    assert not (tmp_path / ".facemorph.lock").exists()
+
+
+def dead_pid():
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    return child.pid
+
+
+def test_a_stale_lock_is_taken_over_and_reported(tmp_path):
+    (tmp_path / ".facemorph.lock").write_text(f"{dead_pid()}\n")
+    told = []
+    with folder_lock(tmp_path, told.append):
+        assert (tmp_path / ".facemorph.lock").read_text() == f"{os.getpid()}\n"
+    assert len(told) == 1 and "ended" in told[0]
+
+
+def test_only_dead_processes_temporaries_are_deleted(tmp_path):
+    dead, alive = dead_pid(), os.getppid()
+    for name in (f".a.pid{dead}.x1y2z3.partial.obj", f".b.pid{alive}.x1y2z3.partial.obj", ".c.x1y2z3.partial.obj"):
+        (tmp_path / name).write_text("")
+    assert remove_stale_temporaries(tmp_path) == [f".a.pid{dead}.x1y2z3.partial.obj"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".b.pid{}.x1y2z3.partial.obj".format(alive),
+                                                          ".c.x1y2z3.partial.obj"]
+
+
+def test_output_names_are_stable_and_never_shared(tmp_path):
+    first, _ = output_names([tmp_path / "a_b.ply"])
+    names, notes = output_names([tmp_path / "a b.ply", tmp_path / "a_b.ply"])
+    reordered, _ = output_names([tmp_path / "a_b.ply", tmp_path / "a b.ply"])
+    assert first == ["a_b"] and names[1] == "a_b" and reordered == names[::-1]
+    assert names[0].startswith("a_b-") and len(set(names)) == 2 and len(notes) == 1
+    same_stem, notes = output_names([tmp_path / "x" / "s.ply", tmp_path / "y" / "s.ply"])
+    assert len(set(same_stem)) == 2 and all(name.startswith("s-") for name in same_stem) and len(notes) == 2
+    assert output_names([tmp_path / "...ply"])[0][0].startswith("scan")
+    assert "/" not in output_names([tmp_path / "..%2f..%2fx.ply"])[0][0]
