@@ -73,6 +73,7 @@ from facemorph_addon.geometry.mesh import triangulate, unique_edges  # noqa: E40
 from facemorph_addon.texture.push_pull import push_pull  # noqa: E402
 from facemorph_addon.registration.pipeline import Reference, RegistrationError, register  # noqa: E402
 from facemorph_addon.synthetic import random_identity, reference_head, synthetic_head  # noqa: E402
+from facemorph_addon.texture.scan_texture import MATCH_EDGE_FRACTION  # noqa: E402
 from facemorph_addon.texture.registration import (complete_texture, sample_scan_texture,  # noqa: E402
                                      texture_points, vertex_colors_from_texture, vertex_mask_texels)
 from facemorph_addon.texture.approximation import approximation_texture  # noqa: E402
@@ -395,7 +396,7 @@ def run_case(source, case, scan, layout, reference, models, method, args):
                                   np.arange(scan.triangles.size).reshape(-1, 3), scan.image,
                                   valid=valid,
                                   coordinate_region=vertex_mask_texels(layout, source.eyes),
-                                  max_distance=0.25 * spacing, normal_cos=0.0)
+                                  max_distance=MATCH_EDGE_FRACTION * spacing, normal_cos=0.0)
     sample_seconds = time.perf_counter() - clock
     approximation, fit_seconds = model_approximation(model, sampled, layout)
     clock = time.perf_counter()

@@ -26,7 +26,8 @@ from ..facemorph_addon.registration.landmarks import read_landmarks
 from ..facemorph_addon.registration.options import KNOBS, TEXTURE_SIZE, options_from_knobs, options_record
 from ..facemorph_addon.registration.reference_file import read_reference_file
 from ..facemorph_addon.registration.results_folder import ResultsFolder, output_names
-from . import model_cache, model_texture, texture_data
+from ..facemorph_addon.texture.scan_texture import register_scan_texture
+from . import model_cache, model_texture
 from .mesh_files import read_mesh_arrays, read_scan_file, scan_paths, write_mesh_file
 from .progress import progress
 from .registration import BLENDER_UP, scan_colours
@@ -67,11 +68,9 @@ def texture_writer(reference, tsize, colour_model, eyes):
     """``write_texture(data, result)`` of the results folder: the registered texture of a
     scan with colour, else None."""
     def write(data, result):
-        source = data.source
-        if source.image is None and source.colors is None:
-            return None
-        return texture_data.registered_texture(source, reference, result, tsize, colour_model, eyes).texture
-    return write if reference.uv is not None else None
+        texture = register_scan_texture(data.source, reference, result, tsize, colour_model, eyes)
+        return None if texture is None else texture.texture
+    return write
 
 
 def report(outcome, index, count):

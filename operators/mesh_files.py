@@ -5,6 +5,7 @@ from pathlib import Path
 
 import bpy
 
+from ..facemorph_addon.texture.scan_texture import ScanColour
 from . import mesh_data, texture_data
 
 
@@ -21,14 +22,14 @@ def scan_paths(inputs):
 
 
 def read_scan_file(path):
-    """A mesh file as a :class:`~operators.texture_data.TextureSource` (arrays, colour if any)."""
+    """A mesh file as a :class:`~facemorph_addon.texture.scan_texture.ScanColour` (arrays, colour if any)."""
     obj = mesh_data.import_mesh_file(path)
     mesh = obj.data
     try:
         source = texture_data.texture_source(obj)
         if source is None:
             uv, uv_faces = mesh_data.mesh_uv(mesh)
-            source = texture_data.TextureSource(mesh_data.mesh_vertices(mesh), mesh_data.mesh_faces(mesh),
+            source = ScanColour(mesh_data.mesh_vertices(mesh), mesh_data.mesh_faces(mesh),
                                                 uv, uv_faces)
     finally:
         bpy.data.objects.remove(obj)

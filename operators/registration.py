@@ -22,6 +22,7 @@ from ..facemorph_addon.registration.options import KNOBS, RegistrationOptions, o
 from ..facemorph_addon.registration.pipeline import Reference, RegistrationCancelled
 from ..facemorph_addon.registration.reference_file import EYES_REGION, FACE_REGION
 from ..facemorph_addon.registration.results_folder import REGISTERED_SUFFIX
+from ..facemorph_addon.texture.scan_texture import register_scan_texture
 from . import landmark_objects, mesh_data, model_cache, model_texture, polls, reference, texture_data
 from .panels import FacemorphPanel
 
@@ -173,8 +174,8 @@ class RegistrationJob:
                 return
             self.result = outcome.result
             if self.colour is not None and self.texture_size:
-                self.texture = texture_data.registered_texture(self.colour, self.reference, self.result,
-                                                               self.texture_size, self.texture_model, self.eyes)
+                self.texture = register_scan_texture(self.colour, self.reference, self.result,
+                                                     self.texture_size, self.texture_model, self.eyes)
         except (ValueError, OSError, RegistrationCancelled) as error:
             self.error = error
 

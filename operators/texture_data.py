@@ -1,25 +1,17 @@
-"""Textures between Blender and numpy: scan images and colours in, registered textures out.
+"""Textures between Blender and numpy: scan images and colours in (as the core's
+:class:`~facemorph_addon.texture.scan_texture.ScanColour`), registered textures out.
 
 Images in the core are float (H, W, C) arrays with row 0 at the top; Blender stores
 pixels bottom row first, so rows are flipped on the way in and out.
 """
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import bpy
 import numpy as np
 
-from ..facemorph_addon.geometry.mesh import median_edge_length
-from ..facemorph_addon.texture.registration import (sample_scan_texture, sample_vertex_colors, vertex_colors_from_texture,
-                                       vertex_mask_texels)
-from ..facemorph_addon.texture.approximation import complete_with_model
-from ..facemorph_addon.texture.warp import DEFAULT_TEXTURE_SIZE, uv_layout
+from ..facemorph_addon.texture.scan_texture import ScanColour
 from . import mesh_data
-
-MATCH_EDGE_FRACTION = 0.25
-"""Registered vertices farther from the scan than this fraction of the reference's median
-edge take no colour from it (they are filled)."""
 
 
 def material_image(obj):
@@ -59,61 +51,15 @@ def vertex_colors(mesh):
     return sums / np.maximum(counts, 1)[:, None]
 
 
-@dataclass
-class TextureSource:
-    """A scan's colour, read on Blender's main thread: an image on UVs or vertex colours."""
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    uv: np.ndarray = None
-    uv_faces: np.ndarray = None
-    image: np.ndarray = None
-    colors: np.ndarray = None
-
-    def vertex_rgb(self):
-        """Per-vertex RGB (n, 3): the colours, or the image read at the vertices' UVs; None without colour.
-
-        Vertices used by no face get black (registration ignores them).
-        """
-        if self.colors is not None or self.image is None:
-            return self.colors
-        return np.nan_to_num(vertex_colors_from_texture(self.image, self.uv, self.uv_faces, self.faces,
-                                                        len(self.vertices)))
-
-
 def texture_source(scan):
     """The colour of a scan object (image texture on UVs, else colour attribute), or None."""
     vertices, faces = mesh_data.mesh_vertices(scan.data), mesh_data.mesh_faces(scan.data)
     image = material_image(scan)
     uv, uv_faces = mesh_data.mesh_uv(scan.data)
     if image is not None and uv is not None:
-        return TextureSource(vertices, faces, uv, uv_faces, image=image_pixels(image))
+        return ScanColour(vertices, faces, uv, uv_faces, image=image_pixels(image))
     colors = vertex_colors(scan.data)
-    return None if colors is None else TextureSource(vertices, faces, colors=colors)
-
-
-def registered_texture(source, reference, result, size=DEFAULT_TEXTURE_SIZE, texture_model=None, eyes=None):
-    """The scan's colour in the reference's UV map (arrays only: may run in a thread).
-
-    Texels without scan colour are filled by push-pull of the residual to the texture
-    model's approximation (thesis 4.3, 4.6), plain push-pull without ``texture_model``. On
-    an image-textured scan the texture coordinates of the reference's ``eyes`` vertices
-    (an (n,) mask) are reconstructed first, so their colour comes from the scan image too.
-    Returns None when the reference has no UVs.
-    """
-    if reference.uv is None:
-        return None
-    layout = uv_layout(reference.uv, reference.uv_faces, reference.faces, size)
-    reach = {"valid": ~result.no_data, "max_distance": MATCH_EDGE_FRACTION * median_edge_length(
-        reference.vertices, reference.faces) / result.alignment.transform.scale}
-    if source.image is not None:
-        region = None if eyes is None else vertex_mask_texels(layout, eyes)
-        sampled = sample_scan_texture(layout, result.vertices, source.vertices, source.faces, source.uv,
-                                      source.uv_faces, source.image, coordinate_region=region, **reach)
-    else:
-        sampled = sample_vertex_colors(layout, result.vertices, source.vertices, source.faces, source.colors,
-                                       **reach)
-    return complete_with_model(sampled, layout, texture_model)[0]
+    return None if colors is None else ScanColour(vertices, faces, colors=colors)
 
 
 def new_image(name, texture):

@@ -222,37 +222,30 @@ def fit_model(scan, basis, faces, frame, spacing, *, mask=None, landmark_vertice
     landmarks = (np.zeros((0, 3)) if landmark_positions is None
                  else np.asarray(landmark_positions, dtype=np.float64))
     area = _area_shares(basis.mean, faces) * mask
-    centre = basis.mean[mask].mean(axis=0)
-    state = _State(np.zeros(k), np.ones(2), np.eye(3), np.zeros(3))
+    problem = _Problem(basis, frame, basis.mean[mask].mean(axis=0), area, landmark_vertices, landmarks,
+                       spacing, options)
+    pose = _Pose.of(_State(np.zeros(k), np.ones(2), np.eye(3), np.zeros(3)), problem)
     visible = np.ones(n, dtype=bool)
     distance = options.start_distance * spacing
-    used, residual, seen = np.zeros(n, dtype=bool), np.zeros(0), np.zeros(0)
+    data, seen = _Data(np.zeros(n, dtype=bool), np.zeros((n, 3)), np.zeros(0)), np.zeros(0)
     for iteration in range(options.iterations):
-        shape = basis.shape(state.alpha)
-        scaled = _scale(frame, shape, state.scale)
-        posed = (scaled - centre) @ state.rotation.T + centre + state.translation
         if iteration % options.visibility_every == 0:
-            visible = _visible(frame, posed, faces, spacing)
-        target, normal, found = _correspondence(scan, frame, posed, faces, options.min_normal_cos)
-        residual_all = np.einsum("ij,ij->i", posed - target, normal)
+            visible = _visible(frame, pose.posed, faces, spacing)
+        target, normal, found = _correspondence(scan, frame, pose.posed, faces, options.min_normal_cos)
+        residual_all = np.einsum("ij,ij->i", pose.posed - target, normal)
         used = found & visible & (area > 0) & (np.abs(residual_all) <= distance)
-        residual = residual_all[used]
+        data = _Data(used, normal, residual_all[used])
         seen = residual_all[found & visible & (area > 0)]
-        distance = max(options.min_distance * spacing, 3.0 * robust_sigma(residual)) \
-            if len(residual) else distance
-        step = _gauss_newton_step(state, basis, frame, centre, shape, scaled, used, normal,
-                                  residual, area, landmark_vertices, landmarks, posed, spacing,
-                                  options)
-        state = state.updated(step)
-    shape = basis.shape(state.alpha)
-    scaled = _scale(frame, shape, state.scale)
-    posed = (scaled - centre) @ state.rotation.T + centre + state.translation
+        distance = max(options.min_distance * spacing, 3.0 * robust_sigma(data.residual)) \
+            if len(data.residual) else distance
+        pose = _Pose.of(pose.state.updated(_gauss_newton_step(problem, pose, data)), problem)
+    residual, state, posed = data.residual, pose.state, pose.posed
     rms = float(np.sqrt(np.mean(residual ** 2))) if len(residual) else np.nan
     landmark_rms = (float(np.sqrt(np.mean(np.sum((posed[landmark_vertices] - landmarks) ** 2, 1))))
                     if len(landmarks) else np.nan)
     p90 = float(np.percentile(np.abs(seen), 90)) if len(seen) else np.inf
-    return ModelFit(state.alpha, state.scale, state.rotation, state.translation, centre, scaled,
-                    posed, used, rms, landmark_rms, p90)
+    return ModelFit(state.alpha, state.scale, state.rotation, state.translation, problem.centre,
+                    pose.scaled, posed, data.used, rms, landmark_rms, p90)
 
 
 @dataclass(frozen=True)
@@ -268,6 +261,51 @@ class _State:
         turn = Rotation.from_rotvec(step[k + 2:k + 5]).as_matrix()
         return _State(self.alpha + step[:k], self.scale + step[k:k + 2], turn @ self.rotation,
                       self.translation + step[k + 5:])
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """What stays fixed over the iterations of :func:`fit_model`: the basis and frame, the
+    rotation centre (3,), the vertices' area shares (n,), the landmarks (their vertex
+    indices (L,) and scan positions (L, 3)), the spacing and the options."""
+
+    basis: ShapeBasis
+    frame: object
+    centre: np.ndarray
+    area: np.ndarray
+    landmark_vertices: np.ndarray
+    landmarks: np.ndarray
+    spacing: float
+    options: FitOptions
+
+
+@dataclass(frozen=True)
+class _Pose:
+    """One iterate: the parameters and the shape (n, 3) they give, unscaled, scaled by ``U``
+    and posed (rotated about the centre and translated; None where no pose applies)."""
+
+    state: _State
+    shape: np.ndarray
+    scaled: np.ndarray
+    posed: np.ndarray = None
+
+    @classmethod
+    def of(cls, state, problem):
+        """The iterate of ``state`` for ``problem``."""
+        shape = problem.basis.shape(state.alpha)
+        scaled = _scale(problem.frame, shape, state.scale)
+        posed = (scaled - problem.centre) @ state.rotation.T + problem.centre + state.translation
+        return cls(state, shape, scaled, posed)
+
+
+@dataclass(frozen=True)
+class _Data:
+    """One iteration's data term: the vertices used (n,) bool, the scan normals (n, 3) and
+    the signed point-to-plane residuals (m,) of the used vertices."""
+
+    used: np.ndarray
+    normal: np.ndarray
+    residual: np.ndarray
 
 
 def _area_shares(vertices, faces):
@@ -313,18 +351,19 @@ def robust_sigma(residual):
     return 1.4826 * float(np.median(np.abs(residual - np.median(residual))))
 
 
-def _point_jacobian(state, basis, frame, centre, shape, scaled, indices):
-    """Derivatives (m, 3, p) of posed vertices ``indices`` w.r.t. (alpha, rho, omega, t)."""
-    rotation = state.rotation
+def _point_jacobian(pose, basis, frame, centre, indices):
+    """Derivatives (m, 3, p) of posed vertices ``indices`` w.r.t. (alpha, rho, omega, t) at
+    ``pose`` (rotated about ``centre``)."""
+    rotation = pose.state.rotation
     axes = frame.rotation
-    scale = _scale_matrix(state.scale)
-    local = (shape[indices] - frame.origin) @ axes.T
+    scale = _scale_matrix(pose.state.scale)
+    local = (pose.shape[indices] - frame.origin) @ axes.T
     linear = rotation @ axes.T @ scale @ axes
     d_alpha = np.einsum("ab,mbk->mak", linear, basis.components[indices])
     d_rho = np.stack([local * np.array(weights) for weights in ((1, 0, 0.5), (0, 1, 0.5))],
                      axis=-1)
     d_rho = np.einsum("ab,mbk->mak", rotation @ axes.T, d_rho)
-    arm = (scaled[indices] - centre) @ rotation.T
+    arm = (pose.scaled[indices] - centre) @ rotation.T
     d_omega = -_cross_matrices(arm)
     d_t = np.broadcast_to(np.eye(3), (len(indices), 3, 3))
     return np.concatenate([d_alpha, d_rho, d_omega, d_t], axis=2)
@@ -338,20 +377,20 @@ def _cross_matrices(vectors):
                      np.stack([-y, x, zero], -1)], axis=1)
 
 
-def _gauss_newton_step(state, basis, frame, centre, shape, scaled, used, normal, residual, area,
-                       landmark_vertices, landmarks, posed, spacing, options):
-    """Damped Gauss-Newton step of the MAP energy, shape (k + 8,)."""
-    k = basis.n_components
-    indices = np.flatnonzero(used)
-    jacobian = np.einsum("ma,map->mp", normal[indices],
-                         _point_jacobian(state, basis, frame, centre, shape, scaled, indices))
-    weight = area[indices] / (options.data_sigma * spacing) ** 2
+def _gauss_newton_step(problem, pose, data):
+    """Damped Gauss-Newton step of the MAP energy at ``pose``, shape (k + 8,)."""
+    options, state, spacing = problem.options, pose.state, problem.spacing
+    k = problem.basis.n_components
+    indices = np.flatnonzero(data.used)
+    jacobian = np.einsum("ma,map->mp", data.normal[indices],
+                         _point_jacobian(pose, problem.basis, problem.frame, problem.centre, indices))
+    weight = problem.area[indices] / (options.data_sigma * spacing) ** 2
     hessian = jacobian.T @ (weight[:, None] * jacobian)
-    gradient = jacobian.T @ (weight * residual)
-    if len(landmarks):
-        lm_jacobian = _point_jacobian(state, basis, frame, centre, shape, scaled,
-                                      landmark_vertices).reshape(-1, k + 8)
-        lm_residual = (posed[landmark_vertices] - landmarks).reshape(-1)
+    gradient = jacobian.T @ (weight * data.residual)
+    if len(problem.landmarks):
+        lm_jacobian = _point_jacobian(pose, problem.basis, problem.frame, problem.centre,
+                                      problem.landmark_vertices).reshape(-1, k + 8)
+        lm_residual = (pose.posed[problem.landmark_vertices] - problem.landmarks).reshape(-1)
         lm_weight = 1.0 / (options.landmark_sigma * spacing) ** 2
         hessian += lm_weight * lm_jacobian.T @ lm_jacobian
         gradient += lm_weight * lm_jacobian.T @ lm_residual
@@ -409,7 +448,7 @@ def fit_coefficients(basis, frame, coefficients, scale, points, used, sigma, sca
     for _ in range(iterations):
         shape = basis.shape(state.alpha)
         scaled = _scale(frame, shape, state.scale)
-        jacobian = _point_jacobian(state, basis, frame, np.zeros(3), shape, scaled,
+        jacobian = _point_jacobian(_Pose(state, shape, scaled), basis, frame, np.zeros(3),
                                    indices)[:, :, :k + 2].reshape(-1, k + 2)
         residual = (scaled[indices] - points).reshape(-1)
         hessian = jacobian.T @ jacobian / sigma ** 2 + np.diag(prior)

@@ -9,7 +9,7 @@ add a knob, add its field to :class:`RegistrationOptions` and its row to :data:`
 """
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 from ..geometry.cylindrical import DEFAULT_PIXELS_PER_EDGE
 from ..texture.warp import DEFAULT_TEXTURE_SIZE
@@ -25,8 +25,8 @@ class RegistrationOptions:
 
     Attributes
     ----------
-    fsm_low, fsm_high, wsmooth, lambda_high, lambda_min : float
-        Adaptive data weights, see :class:`~facemorph_addon.registration.energy.EnergyOptions`.
+    energy : EnergyOptions
+        Adaptive data weights of the energy (thesis 4.5.2: ``fsm_low``, ``wsmooth``, ...).
     norm_cos : float
         Exclude scan areas seen at a grazing angle (cosine below this); 0 disables.
     no_rec : bool
@@ -85,11 +85,7 @@ class RegistrationOptions:
         Keep intermediate images in the result.
     """
 
-    fsm_low: float = EnergyOptions.fsm_low
-    fsm_high: float = EnergyOptions.fsm_high
-    wsmooth: float = EnergyOptions.wsmooth
-    lambda_high: float = EnergyOptions.lambda_high
-    lambda_min: float = EnergyOptions.lambda_min
+    energy: EnergyOptions = EnergyOptions()
     norm_cos: float = 0.0
     no_rec: bool = False
     use_expression: bool = True
@@ -111,12 +107,6 @@ class RegistrationOptions:
     max_median_distance: float = 1.0
     debug: bool = False
 
-    @property
-    def energy(self):
-        """The :class:`EnergyOptions` part."""
-        return EnergyOptions(self.fsm_low, self.fsm_high, self.lambda_high, self.wsmooth,
-                             self.lambda_min)
-
 
 @dataclass(frozen=True)
 class Knob:
@@ -125,9 +115,8 @@ class Knob:
     Attributes
     ----------
     name : str
-        The field of :class:`RegistrationOptions` (or of the batch, for
-        ``texture_size``) and the scene property's name; the command-line
-        option is ``flag``.
+        The scene property's name and the parsed argument's (the command-line
+        option is ``flag``).
     kind : type
         ``float``, ``int`` or ``bool``.
     default : float, int or bool
@@ -141,6 +130,9 @@ class Knob:
         The thesis section that defines it.
     flag : str
         The command-line option.
+    field : str
+        Its field of :class:`RegistrationOptions`, dotted for a nested one
+        (``"energy.wsmooth"``); empty for ``texture_size``, which is the batch's.
     """
 
     name: str
@@ -152,6 +144,14 @@ class Knob:
     help: str = ""
     section: str = ""
     flag: str = ""
+    field: str = ""
+
+    def value_in(self, options):
+        """The knob's value in ``options`` (a :class:`RegistrationOptions`)."""
+        value = options
+        for part in self.field.split("."):
+            value = getattr(value, part)
+        return value
 
     def check(self, value):
         """``value`` converted to :attr:`kind`; ValueError naming :attr:`flag` if out of range."""
@@ -188,18 +188,21 @@ def _number(value, kind, flag):
 _DEFAULTS = RegistrationOptions()
 
 KNOBS = (
-    Knob("fsm_low", float, _DEFAULTS.fsm_low, 0.0, None, "Smoothness Low",
-         "Displacement smoothness below which a vertex follows the scan fully", "4.5.2", "--fsm-low"),
-    Knob("wsmooth", float, _DEFAULTS.wsmooth, 0.0, None, "Smooth Weight",
-         "Data weight of vertices of medium smoothness", "4.5.2", "--wsmooth"),
+    Knob("fsm_low", float, _DEFAULTS.energy.fsm_low, 0.0, None, "Smoothness Low",
+         "Displacement smoothness below which a vertex follows the scan fully", "4.5.2", "--fsm-low",
+         "energy.fsm_low"),
+    Knob("wsmooth", float, _DEFAULTS.energy.wsmooth, 0.0, None, "Smooth Weight",
+         "Data weight of vertices of medium smoothness", "4.5.2", "--wsmooth", "energy.wsmooth"),
     Knob("norm_cos", float, _DEFAULTS.norm_cos, 0.0, 1.0, "Grazing Cosine",
-         "Ignore scan areas seen at a cosine below this (0: keep all)", "B.4.2", "--norm-cos"),
+         "Ignore scan areas seen at a cosine below this (0: keep all)", "B.4.2", "--norm-cos", "norm_cos"),
     Knob("no_rec", bool, _DEFAULTS.no_rec, label="No Model Fit",
-         help="Skip the model fit: start from the reference itself", section="4.3", flag="--no-rec"),
+         help="Skip the model fit: start from the reference itself", section="4.3", flag="--no-rec",
+         field="no_rec"),
     Knob("fill_with_expression", bool, _DEFAULTS.fill_with_expression, label="Fill with Expression",
          help="Fill the parts the scan lacks from the expression model too; right for a model built "
               "from complete shapes, not for one built from registrations, which knows only its own "
-              "fills there", section="3, 4.7.1", flag="--fill-with-expression"),
+              "fills there", section="3, 4.7.1", flag="--fill-with-expression",
+         field="fill_with_expression"),
 )
 """The registration knobs, in the panel's order."""
 
@@ -220,7 +223,16 @@ def options_from_knobs(values, **more):
         Naming the first knob out of its range.
     """
     get = values.get if hasattr(values, "get") else (lambda name: getattr(values, name))
-    return RegistrationOptions(**{knob.name: knob.check(get(knob.name)) for knob in KNOBS}, **more)
+    options = RegistrationOptions(**more)
+    for knob in KNOBS:
+        options = _with_field(options, knob.field.split("."), knob.check(get(knob.name)))
+    return options
+
+
+def _with_field(options, path, value):
+    """``options`` (a dataclass) with the nested field ``path`` set to ``value``."""
+    head, *rest = path
+    return replace(options, **{head: _with_field(getattr(options, head), rest, value) if rest else value})
 
 
 def check_options(options):
@@ -232,7 +244,7 @@ def check_options(options):
         Naming the first knob out of its range.
     """
     for knob in KNOBS:
-        knob.check(getattr(options, knob.name))
+        knob.check(knob.value_in(options))
     return options
 
 

@@ -408,8 +408,10 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     aligned = alignment.transform.apply(scan.vertices)
     lap("alignment")
     faces = reference.faces
-    fit, texture_fit, scan_image = _approximate(setup, aligned, scan, alignment, scan_landmarks,
-                                                options, name, texture_model)
+    state = _ScanState(setup, scan, alignment, aligned,
+                       project(setup.frame, aligned, scan.triangles, colors=scan.colors), options, name)
+    fit, texture_fit = _approximate(state, scan_landmarks, texture_model)
+    scan_image = state.image
     pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
     approximation = fit.approximation
     lap("model_fit")
@@ -434,23 +436,36 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
             current = _solve(setup, base, targets, found, options)
         debug = {"scan": scan_image, "correspondence": correspondence}
     lap("correspondence_energy")
-    current, no_data = _pull_to_surface(setup, current, scan_image, aligned, scan.triangles, pose,
-                                        covered, options)
+    current, no_data = _pull_to_surface(state, current, pose, covered)
     lap("surface_fit")
-    result = _finish(setup, current, no_data, pose, alignment, scan, fit, approximation,
-                     timings, options, name, debug)
+    result = _finish(state, current, no_data, pose, fit, timings, debug)
     timings["measures"] = time.perf_counter() - clock
     return replace(result, texture_fit=texture_fit)
 
 
-def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name="scan",
-                 texture_model=None):
+@dataclass(frozen=True)
+class _ScanState:
+    """What the stages of :func:`register` after the alignment read: the setup, the checked
+    :class:`ScanMesh`, its landmark alignment, its vertices in the reference frame (m, 3),
+    its projection on the reference's cylinder (computed once, reused by every stage),
+    the options and the scan's name in messages."""
+
+    setup: RegistrationSetup
+    scan: ScanMesh
+    alignment: object
+    aligned: np.ndarray
+    image: object
+    options: RegistrationOptions
+    name: str
+
+
+def _approximate(state, scan_landmarks, texture_model=None):
     """The model fit of :func:`register` (pose-only without a model, identity with no_rec).
 
-    Returns the :class:`~facemorph_addon.registration.model_fit.ModelFit`, the texture
-    model's fit to the scan colours there (None without either) and the
-    scan's projection in the aligned frame, which every later stage reuses.
+    Returns the :class:`~facemorph_addon.registration.model_fit.ModelFit` and the texture
+    model's fit to the scan colours there (None without either).
     """
+    setup, alignment, options, name = state.setup, state.alignment, state.options, state.name
     reference = setup.reference
     names = alignment.names
     indices = [reference.landmarks[key] for key in names]
@@ -458,8 +473,7 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name=
                                                                dtype=np.float64)
                                                     for key in names]))
     fit_options = options.fit if not options.no_rec else replace(options.fit, iterations=0)
-    scan_image = project(setup.frame, aligned, scan.triangles, colors=scan.colors)
-    fit = fit_model(scan_image, setup.basis, reference.faces, setup.frame, setup.spacing,
+    fit = fit_model(state.image, setup.basis, reference.faces, setup.frame, setup.spacing,
                     mask=reference.face_mask, landmark_vertices=indices,
                     landmark_positions=positions, options=fit_options)
     if fit_options.iterations and fit.residual_p90 > options.max_fit_residual * setup.spacing:
@@ -467,7 +481,7 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name=
             f"{name}: the model fit failed: 10% of the face region is more than "
             f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
             f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
-    return fit, _fit_colors(setup, texture_model, scan_image, fit, name), scan_image
+    return fit, _fit_colors(setup, texture_model, state.image, fit, name)
 
 
 def _fit_colors(setup, texture_model, scan_image, fit, name):
@@ -519,7 +533,7 @@ def _fill(setup, fit, current, covered, options):
     diffused residual of their border (chapter 3).
     """
     guide = _refit(setup, fit, current, covered, options, setup.fill_basis)
-    weights = np.where(covered, options.fill_weight, options.lambda_min)
+    weights = np.where(covered, options.fill_weight, options.energy.lambda_min)
     return setup.energy.solve(guide, np.where(covered[:, None], current, np.nan), weights)
 
 
@@ -569,26 +583,25 @@ def _check_coverage(covered, face_mask, options, name):
             f"the reference's face, or it covers too little of it")
 
 
-def _pull_to_surface(setup, current, scan_image, aligned, triangles, pose, covered, options):
+def _pull_to_surface(state, current, pose, covered):
     """Surface fit; returns the vertices and the no-data flags.
 
-    ``scan_image`` is the projection of the scan mesh (``aligned`` vertices,
-    ``triangles``) in the aligned frame, which ``pose`` maps the current
-    vertices into.
+    ``pose`` maps the current vertices into the aligned frame of the scan's projection.
     """
+    setup, options = state.setup, state.options
     if options.surface.iterations == 0:
         return current, ~covered
-    scan_points = (ScanPoints.of_mesh(setup.frame, aligned, triangles)
+    scan_points = (ScanPoints.of_mesh(setup.frame, state.aligned, state.scan.triangles)
                    if options.surface.closest_distance > 0 else None)
     pulled = fit_to_surface(pose.apply(current), setup.reference.faces, setup.energy,
-                            scan_image, setup.spacing, allowed=setup.reference.face_mask,
+                            state.image, setup.spacing, allowed=setup.reference.face_mask,
                             scan_points=scan_points, options=options.surface)
     return pose.inverse().apply(pulled.vertices), ~(pulled.on_surface | covered)
 
 
-def _finish(setup, current, no_data, pose, alignment, scan, fit, approximation, timings, options,
-            name, debug):
+def _finish(state, current, no_data, pose, fit, timings, debug):
     """Map back to scan coordinates, measure, and refuse results far from the scan."""
+    setup, scan, alignment, options, name = state.setup, state.scan, state.alignment, state.options, state.name
     reference = setup.reference
     to_scan = alignment.transform.inverse()
     vertices = to_scan.apply(pose.apply(current))

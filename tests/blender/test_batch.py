@@ -192,12 +192,12 @@ def test_a_folder_registered_with_other_options_is_resumed_only_with_redo(facemo
     copy_scan("chen_neutral", folder)
     assert facemorph.operators.cli.main(register_command(folder, out)) == 0
     first = json.loads((out / "chen_neutral_registered.json").read_text())
-    assert first["options"]["registration"]["wsmooth"] == 0.5
+    assert first["options"]["registration"]["energy"]["wsmooth"] == 0.5
     assert facemorph.operators.cli.main(register_command(folder, out, "--wsmooth", "0.3")) == 1
     assert "other options" in capsys.readouterr().err
     assert facemorph.operators.cli.main(register_command(folder, out, "--wsmooth", "0.3", "--redo")) == 0
     again = json.loads((out / "chen_neutral_registered.json").read_text())
-    assert again["options"]["registration"]["wsmooth"] == 0.3
+    assert again["options"]["registration"]["energy"]["wsmooth"] == 0.3
 
 
 BOOTSTRAP_SCANS = ("anna_neutral", "ben_neutral", "anna_smile", "ben_anger")

@@ -14,6 +14,7 @@ import pytest
 from facemorph_addon.files.folder_lock import FolderLockedError, folder_lock, remove_stale_temporaries
 from facemorph_addon.registration import batch
 from facemorph_addon.registration.batch import BatchScan, register_batch
+from facemorph_addon.registration.energy import EnergyOptions
 from facemorph_addon.registration.options import RegistrationOptions, options_record
 from facemorph_addon.registration.pipeline import Reference, register
 from facemorph_addon.registration.results_folder import ResultsFolder, ResultsFolderError, output_names
@@ -85,9 +86,12 @@ def test_any_exception_of_one_scan_fails_that_scan_only(reference, stub_register
 def test_options_are_checked_before_any_scan_is_loaded(reference):
     loaded = []
     scans = [scan(reference, "never", load=lambda: loaded.append(1))]
-    for bad in (dict(wsmooth=-1.0), dict(fsm_low=float("nan")), dict(norm_cos=5.0), dict(wsmooth=float("inf"))):
+    bad = [RegistrationOptions(energy=EnergyOptions(wsmooth=-1.0)), RegistrationOptions(norm_cos=5.0),
+           RegistrationOptions(energy=EnergyOptions(fsm_low=float("nan"))),
+           RegistrationOptions(energy=EnergyOptions(wsmooth=float("inf")))]
+    for options in bad:
         with pytest.raises(ValueError, match="must be"):
-            register_batch(scans, reference, options=RegistrationOptions(**bad))
+            register_batch(scans, reference, options=options)
     assert loaded == []
 
 
@@ -119,7 +123,7 @@ def test_a_folder_resumes_only_the_same_source_with_the_same_options(reference, 
     assert again.outcomes[0].status == "skipped"
     assert changed.outcomes[0].status == "ok"
     assert stub_register == ["s", "s"]
-    other = RegistrationOptions(no_rec=True, color_rounds=0, wsmooth=0.3)
+    other = RegistrationOptions(no_rec=True, color_rounds=0, energy=EnergyOptions(wsmooth=0.3))
     with pytest.raises(ResultsFolderError, match="other options.*--redo"):
         with folder_store(out, reference, other).open():
             pass
