@@ -9,6 +9,7 @@ add a knob, add its field to :class:`RegistrationOptions` and its row to :data:`
 """
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 
 from ..geometry.cylindrical import DEFAULT_PIXELS_PER_EDGE
@@ -222,7 +223,7 @@ def options_from_knobs(values, **more):
     ValueError
         Naming the first knob out of its range.
     """
-    get = values.get if hasattr(values, "get") else (lambda name: getattr(values, name))
+    get = values.get if isinstance(values, Mapping) else (lambda name: getattr(values, name))
     options = RegistrationOptions(**more)
     for knob in KNOBS:
         options = _with_field(options, knob.field.split("."), knob.check(get(knob.name)))
