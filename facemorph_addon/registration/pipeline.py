@@ -42,19 +42,18 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..geometry.alignment import LandmarkError, Similarity, align_landmarks, landmark_positions
-from .correspondence import FlowOptions, estimate_correspondence
-from ..geometry.cylindrical import DEFAULT_PIXELS_PER_EDGE, ProjectionError, cylinder_frame, project
+from ..geometry.cylindrical import ProjectionError, cylinder_frame, project
 from ..geometry.laplacian import edge_lengths
 from ..geometry.mesh import (MeshError, check_faces, check_vertices, edge_face_counts, triangle_areas,
-                   triangulate, unique_edges)
+                             triangulate, unique_edges)
 from ..models.model_file import FaceModel, ModelFileError, check_topology
-from .model_fit import FitOptions, fit_coefficients, fit_model, robust_sigma, shape_basis
-from .energy import (EnergyOptions, RegistrationEnergy, adaptive_weights,
-                                  model_examples, residual_rigid_motion, stiffness_matrix)
-from .quality import (caricature_bounds, displacement_smoothness,
-                                   surface_distances)
-from .surface_fit import ScanPoints, SurfaceFitOptions, fit_to_surface
 from ..texture.approximation import fit_scan_colors, vertex_texture_model
+from .correspondence import estimate_correspondence
+from .energy import RegistrationEnergy, adaptive_weights, model_examples, residual_rigid_motion, stiffness_matrix
+from .model_fit import fit_coefficients, fit_model, robust_sigma, shape_basis
+from .options import RegistrationOptions
+from .quality import caricature_bounds, displacement_smoothness, surface_distances
+from .surface_fit import ScanPoints, fit_to_surface
 
 
 class RegistrationError(ValueError):
@@ -130,105 +129,6 @@ class Reference:
         landmarks = {key: int(value) for key, value in dict(landmarks).items()}
         return cls(vertices, faces, landmarks, mask, uv, uv_faces,
                    np.asarray(up, dtype=np.float64), name)
-
-
-@dataclass(frozen=True)
-class RegistrationOptions:
-    """Options of :func:`register` (the thesis's tool options, appendix B.4.2, and more).
-
-    Attributes
-    ----------
-    fsm_low, fsm_high, wsmooth, lambda_high, lambda_min : float
-        Adaptive data weights, see :class:`~facemorph_addon.registration.energy.EnergyOptions`.
-    norm_cos : float
-        Exclude scan areas seen at a grazing angle (cosine below this); 0 disables.
-    no_rec : bool
-        Skip the model fit: the reference itself is the approximation.
-    use_expression : bool
-        Fit the model's expression components too.
-    iterations : int
-        Correspondence / energy rounds.
-    color_rounds : int
-        Further rounds when the flow matches colours (scan colours and a
-        texture model), each from the current result with ``refine_flow``:
-        colour still tells where a vertex belongs on the surface once the
-        result has the scan's shape (normals alone then match everywhere).
-        The second round takes the benchmark's 95th percentile from 2.90 to
-        2.82 mm (10 scans) for about 1.2 s; a third gains 0.01 mm.
-    refine_flow : FlowOptions
-        Flow of those rounds (small remaining displacements: few levels).
-    refit_model : bool
-        In each round, refit the model coefficients and anisotropic scale to
-        the flow's correspondences, then to the energy's result where the
-        scan has data (point-to-point), solving the energy again relative to
-        each better approximation, which fills the vertices without data
-        (outlook 4.7.1).
-    fill_with_expression : bool
-        After each round, the vertices without scan data are filled again,
-        guided by the identity part of the model refit to the result (the
-        person's neutral face, chapter 3), and the vertices with data are
-        kept with weight ``fill_weight``. True guides the fill with the
-        expression model too, which suits one learnt from complete shapes;
-        one bootstrapped from registrations knows its examples' unseen parts
-        only as their own fills (see the README's registration results).
-    fill_weight : float
-        Data weight of that last fill for the vertices with scan data.
-    resolution : float
-        Image pixels per reference edge length.
-    fit : FitOptions
-    flow : FlowOptions
-    surface : SurfaceFitOptions
-        ``surface.iterations = 0`` disables the final pull.
-    max_landmark_error : float
-        Largest RMS landmark residual of the alignment, as a fraction of the
-        landmarks' RMS spread, before the scan is refused as not matching.
-    landmark_surface_tolerance : float
-        Largest landmark distance from the scan surface, same unit.
-    min_coverage : float
-        Least fraction of the face region with data.
-    max_fit_residual : float
-        Largest 90th-percentile residual of the model fit, in spacings.
-    max_correction_mad : float
-        Correspondences moving a vertex farther from the approximation than
-        the median plus this many robust standard deviations of all such
-        corrections are dropped (flow outliers); 0 keeps them all.
-    max_median_distance : float
-        Largest median distance from the result to the scan, in spacings.
-    debug : bool
-        Keep intermediate images in the result.
-    """
-
-    fsm_low: float = EnergyOptions.fsm_low
-    fsm_high: float = EnergyOptions.fsm_high
-    wsmooth: float = EnergyOptions.wsmooth
-    lambda_high: float = EnergyOptions.lambda_high
-    lambda_min: float = EnergyOptions.lambda_min
-    norm_cos: float = 0.0
-    no_rec: bool = False
-    use_expression: bool = True
-    iterations: int = 1
-    color_rounds: int = 2
-    refine_flow: FlowOptions = FlowOptions(levels=2, iterations=1)
-    refit_model: bool = True
-    fill_with_expression: bool = False
-    fill_weight: float = 1.0
-    resolution: float = DEFAULT_PIXELS_PER_EDGE
-    fit: FitOptions = FitOptions()
-    flow: FlowOptions = FlowOptions()
-    surface: SurfaceFitOptions = SurfaceFitOptions()
-    max_landmark_error: float = 0.3
-    landmark_surface_tolerance: float = 0.15
-    min_coverage: float = 0.25
-    max_fit_residual: float = 4.0
-    max_correction_mad: float = 2.0
-    max_median_distance: float = 1.0
-    debug: bool = False
-
-    @property
-    def energy(self):
-        """The :class:`EnergyOptions` part."""
-        return EnergyOptions(self.fsm_low, self.fsm_high, self.lambda_high, self.wsmooth,
-                             self.lambda_min)
 
 
 @dataclass(frozen=True)
@@ -508,8 +408,10 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     aligned = alignment.transform.apply(scan.vertices)
     lap("alignment")
     faces = reference.faces
-    fit, texture_fit, scan_image = _approximate(setup, aligned, scan, alignment, scan_landmarks,
-                                                options, name, texture_model)
+    state = _ScanState(setup, scan, alignment, aligned,
+                       project(setup.frame, aligned, scan.triangles, colors=scan.colors), options, name)
+    fit, texture_fit = _approximate(state, scan_landmarks, texture_model)
+    scan_image = state.image
     pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
     approximation = fit.approximation
     lap("model_fit")
@@ -534,23 +436,36 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
             current = _solve(setup, base, targets, found, options)
         debug = {"scan": scan_image, "correspondence": correspondence}
     lap("correspondence_energy")
-    current, no_data = _pull_to_surface(setup, current, scan_image, aligned, scan.triangles, pose,
-                                        covered, options)
+    current, no_data = _pull_to_surface(state, current, pose, covered)
     lap("surface_fit")
-    result = _finish(setup, current, no_data, pose, alignment, scan, fit, approximation,
-                     timings, options, name, debug)
+    result = _finish(state, current, no_data, pose, fit, timings, debug)
     timings["measures"] = time.perf_counter() - clock
     return replace(result, texture_fit=texture_fit)
 
 
-def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name="scan",
-                 texture_model=None):
+@dataclass(frozen=True)
+class _ScanState:
+    """What the stages of :func:`register` after the alignment read: the setup, the checked
+    :class:`ScanMesh`, its landmark alignment, its vertices in the reference frame (m, 3),
+    its projection on the reference's cylinder (computed once, reused by every stage),
+    the options and the scan's name in messages."""
+
+    setup: RegistrationSetup
+    scan: ScanMesh
+    alignment: object
+    aligned: np.ndarray
+    image: object
+    options: RegistrationOptions
+    name: str
+
+
+def _approximate(state, scan_landmarks, texture_model=None):
     """The model fit of :func:`register` (pose-only without a model, identity with no_rec).
 
-    Returns the :class:`~facemorph_addon.registration.model_fit.ModelFit`, the texture
-    model's fit to the scan colours there (None without either) and the
-    scan's projection in the aligned frame, which every later stage reuses.
+    Returns the :class:`~facemorph_addon.registration.model_fit.ModelFit` and the texture
+    model's fit to the scan colours there (None without either).
     """
+    setup, alignment, options, name = state.setup, state.alignment, state.options, state.name
     reference = setup.reference
     names = alignment.names
     indices = [reference.landmarks[key] for key in names]
@@ -558,8 +473,7 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name=
                                                                dtype=np.float64)
                                                     for key in names]))
     fit_options = options.fit if not options.no_rec else replace(options.fit, iterations=0)
-    scan_image = project(setup.frame, aligned, scan.triangles, colors=scan.colors)
-    fit = fit_model(scan_image, setup.basis, reference.faces, setup.frame, setup.spacing,
+    fit = fit_model(state.image, setup.basis, reference.faces, setup.frame, setup.spacing,
                     mask=reference.face_mask, landmark_vertices=indices,
                     landmark_positions=positions, options=fit_options)
     if fit_options.iterations and fit.residual_p90 > options.max_fit_residual * setup.spacing:
@@ -567,7 +481,7 @@ def _approximate(setup, aligned, scan, alignment, scan_landmarks, options, name=
             f"{name}: the model fit failed: 10% of the face region is more than "
             f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
             f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
-    return fit, _fit_colors(setup, texture_model, scan_image, fit, name), scan_image
+    return fit, _fit_colors(setup, texture_model, state.image, fit, name)
 
 
 def _fit_colors(setup, texture_model, scan_image, fit, name):
@@ -619,7 +533,7 @@ def _fill(setup, fit, current, covered, options):
     diffused residual of their border (chapter 3).
     """
     guide = _refit(setup, fit, current, covered, options, setup.fill_basis)
-    weights = np.where(covered, options.fill_weight, options.lambda_min)
+    weights = np.where(covered, options.fill_weight, options.energy.lambda_min)
     return setup.energy.solve(guide, np.where(covered[:, None], current, np.nan), weights)
 
 
@@ -669,26 +583,25 @@ def _check_coverage(covered, face_mask, options, name):
             f"the reference's face, or it covers too little of it")
 
 
-def _pull_to_surface(setup, current, scan_image, aligned, triangles, pose, covered, options):
+def _pull_to_surface(state, current, pose, covered):
     """Surface fit; returns the vertices and the no-data flags.
 
-    ``scan_image`` is the projection of the scan mesh (``aligned`` vertices,
-    ``triangles``) in the aligned frame, which ``pose`` maps the current
-    vertices into.
+    ``pose`` maps the current vertices into the aligned frame of the scan's projection.
     """
+    setup, options = state.setup, state.options
     if options.surface.iterations == 0:
         return current, ~covered
-    scan_points = (ScanPoints.of_mesh(setup.frame, aligned, triangles)
+    scan_points = (ScanPoints.of_mesh(setup.frame, state.aligned, state.scan.triangles)
                    if options.surface.closest_distance > 0 else None)
     pulled = fit_to_surface(pose.apply(current), setup.reference.faces, setup.energy,
-                            scan_image, setup.spacing, allowed=setup.reference.face_mask,
+                            state.image, setup.spacing, allowed=setup.reference.face_mask,
                             scan_points=scan_points, options=options.surface)
     return pose.inverse().apply(pulled.vertices), ~(pulled.on_surface | covered)
 
 
-def _finish(setup, current, no_data, pose, alignment, scan, fit, approximation, timings, options,
-            name, debug):
+def _finish(state, current, no_data, pose, fit, timings, debug):
     """Map back to scan coordinates, measure, and refuse results far from the scan."""
+    setup, scan, alignment, options, name = state.setup, state.scan, state.alignment, state.options, state.name
     reference = setup.reference
     to_scan = alignment.transform.inverse()
     vertices = to_scan.apply(pose.apply(current))
