@@ -1,0 +1,192 @@
+"""The template a scan's landmarks are detected with: a face mesh, its landmarks, a shape model.
+
+A template is plain arrays: the vertices and faces of a face (or head) mesh
+in known units, the vertex index of every landmark to detect, optionally the
+face region to match against scans and optionally a linear shape model
+(:class:`~facemorph_addon.model_fit.ShapeBasis`, mean plus modes at one prior
+standard deviation) fitted to the scan after the pose. The user's reference
+with its model is one (:func:`template_from_reference`); any other mesh in
+the same form is another (e.g. ICT-FaceKit's neutral face with its 68
+Multi-PIE landmark vertices and its identity and expression modes).
+
+:class:`PreparedTemplate` is the template in millimetres with what detection
+needs precomputed: evenly spaced samples of the face region, its normals and
+the anchor (the most protruding landmark, the nose tip on a face).
+"""
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from ..mesh import MeshError, check_faces, check_vertices, vertex_normals
+from ..model_fit import ShapeBasis, shape_basis
+from ..synthetic.scanner import MILLIMETRES_PER_UNIT
+from .surface_features import local_frames, robust_extent, voxel_sample
+
+
+class TemplateError(ValueError):
+    """A template cannot be used for detection; the message names it and the problem."""
+
+
+SAMPLE_SPACING_MM = 4.0
+"""Spacing of the template samples matched against the scan."""
+
+COARSE_SPACING_MM = 9.0
+"""Spacing of the samples that score the pose hypotheses."""
+
+COARSE_RADIUS_MM = 75.0
+"""Only template samples this close to the anchor score the pose hypotheses."""
+
+
+@dataclass(frozen=True)
+class Template:
+    """A face mesh with landmarks (and optionally a shape model) to detect on scans.
+
+    Attributes
+    ----------
+    vertices : ndarray, shape (n, 3)
+        In ``units``; the model mean when ``basis`` is given.
+    faces : ndarray, shape (f, 3) or (f, 4)
+    landmarks : dict of str to int
+        Vertex index of each landmark name.
+    units : {"mm", "cm", "m"}
+    face_mask : ndarray, shape (n,), bool
+        Vertices matched against the scan (the face region).
+    basis : ShapeBasis or None
+        Linear shape model in ``units`` whose mean is ``vertices``.
+    name : str
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    landmarks: dict
+    units: str
+    face_mask: np.ndarray
+    basis: ShapeBasis = None
+    name: str = "template"
+
+    @classmethod
+    def from_arrays(cls, vertices, faces, landmarks, units="mm", face_mask=None, basis=None,
+                    name="template"):
+        """Check and build a template.
+
+        Parameters
+        ----------
+        vertices : array_like, shape (n, 3)
+        faces : array_like, shape (f, 3) or (f, 4)
+        landmarks : mapping of str to int
+            At least three landmark vertex indices.
+        units : {"mm", "cm", "m"}
+        face_mask : array_like, shape (n,), bool, optional
+            Face region (all vertices by default).
+        basis : ShapeBasis, optional
+            Shape model of the same vertices; its mean replaces ``vertices``.
+        name : str
+
+        Raises
+        ------
+        TemplateError
+        """
+        try:
+            vertices = check_vertices(vertices, name)
+            faces = check_faces(faces, len(vertices), name)
+        except MeshError as error:
+            raise TemplateError(str(error)) from error
+        if units not in MILLIMETRES_PER_UNIT:
+            raise TemplateError(f"{name}: units must be one of {sorted(MILLIMETRES_PER_UNIT)}, "
+                                f"got {units!r}")
+        landmarks = {str(key): int(value) for key, value in dict(landmarks).items()}
+        if len(landmarks) < 3 or not all(0 <= v < len(vertices) for v in landmarks.values()):
+            raise TemplateError(f"{name}: needs at least 3 landmark vertex indices below "
+                                f"{len(vertices)}")
+        mask = (np.ones(len(vertices), dtype=bool) if face_mask is None
+                else np.asarray(face_mask, dtype=bool))
+        if mask.shape != (len(vertices),) or mask.sum() < 100:
+            raise TemplateError(f"{name}: face_mask must be a bool mask of shape "
+                                f"({len(vertices)},) with at least 100 vertices")
+        if basis is not None:
+            if basis.mean.shape != vertices.shape:
+                raise TemplateError(f"{name}: the shape model has {len(basis.mean)} vertices, "
+                                    f"the mesh {len(vertices)}")
+            vertices = basis.mean
+        return cls(vertices, faces, landmarks, units, mask, basis, name)
+
+    @cached_property
+    def prepared(self):
+        """This template in millimetres with its samples and anchor (:class:`PreparedTemplate`)."""
+        return PreparedTemplate.of(self)
+
+
+def template_from_reference(reference, model=None, units="mm"):
+    """The template of a registration reference and, when given, its face model.
+
+    Parameters
+    ----------
+    reference : facemorph_addon.registration.Reference
+    model : FaceModel, optional
+        Identity (and expression) model of the reference topology.
+    units : {"mm", "cm", "m"}
+        Units of the reference.
+
+    Returns
+    -------
+    Template
+    """
+    basis = None
+    if model is not None and model.n_vertices == len(reference.vertices):
+        basis = shape_basis(model)
+    return Template.from_arrays(reference.vertices, reference.faces, reference.landmarks, units,
+                                reference.face_mask, basis, reference.name)
+
+
+@dataclass(frozen=True)
+class PreparedTemplate:
+    """A template in millimetres with the samples detection matches.
+
+    Attributes
+    ----------
+    vertices : ndarray, shape (n, 3)
+        Mean shape, mm.
+    modes : ndarray, shape (n, 3, k)
+        Shape modes, mm (k = 0 without a model).
+    samples : ndarray, shape (s,) int
+        Face-region vertices about :data:`SAMPLE_SPACING_MM` apart.
+    coarse : ndarray, shape (c,) int
+        Indices into ``samples`` that score pose hypotheses.
+    normals : ndarray, shape (n, 3)
+    anchor : int
+        Vertex of the most protruding landmark (the nose tip).
+    anchor_normal : ndarray, shape (3,)
+        Outward normal of the anchor's neighbourhood.
+    extent : float
+        :func:`robust_extent` of the face region, mm.
+    """
+
+    vertices: np.ndarray
+    modes: np.ndarray
+    samples: np.ndarray
+    coarse: np.ndarray
+    normals: np.ndarray
+    anchor: int
+    anchor_normal: np.ndarray
+    extent: float
+
+    @classmethod
+    def of(cls, template):
+        """Prepare ``template`` (see :class:`Template`)."""
+        to_mm = MILLIMETRES_PER_UNIT[template.units]
+        vertices = template.vertices * to_mm
+        modes = (np.zeros(vertices.shape + (0,)) if template.basis is None
+                 else template.basis.components * to_mm)
+        region = np.flatnonzero(template.face_mask)
+        samples = region[voxel_sample(vertices[region], SAMPLE_SPACING_MM)]
+        landmark_vertices = np.array(sorted(set(template.landmarks.values())))
+        frame_points = vertices[region[voxel_sample(vertices[region], 0.5 * COARSE_SPACING_MM)]]
+        normals_at, protrusion, _ = local_frames(vertices[landmark_vertices], frame_points)
+        best = int(np.argmax(protrusion))
+        anchor = int(landmark_vertices[best])
+        close = np.linalg.norm(vertices[samples] - vertices[anchor], axis=1) < COARSE_RADIUS_MM
+        coarse = np.flatnonzero(close)[voxel_sample(vertices[samples[close]], COARSE_SPACING_MM)]
+        return cls(vertices, modes, samples, coarse, vertex_normals(vertices, template.faces),
+                   anchor, normals_at[best], robust_extent(vertices[samples]))
