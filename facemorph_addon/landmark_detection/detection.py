@@ -55,8 +55,9 @@ MODEL_SIGMA_MM = 1.5
 MIN_FIT_FRACTION = 0.45
 """A scan on which fewer of the template's face samples fit is refused as not a face."""
 
-MIN_ANCHOR_FRACTION = 0.6
-"""... and likewise when fewer of the samples around the template's nose tip fit."""
+MIN_ANCHOR_FRACTION = 0.4
+"""... and likewise when fewer of the samples around the template's nose tip fit (a sphere,
+a cube and a smooth random blob fit at most 30% there; faces with nostril holes 45% and more)."""
 
 ANCHOR_RADIUS_MM = 30.0
 

@@ -33,10 +33,10 @@ FIELD_SPACING_MM = 4.0
 FIELD_MAX_VOXELS = 1_000_000
 """Voxel size and largest voxel count of the :class:`DistanceField` that scores hypotheses."""
 
-SHORTLIST = 24
+SHORTLIST = 96
 """Best-scored hypotheses refined by a short ICP of the inner-face samples."""
 
-SHORT_ITERATIONS = 6
+SHORT_ITERATIONS = 4
 
 FINALISTS = 3
 """Best shortlisted poses refined by the full ICP of all face samples."""

@@ -29,7 +29,7 @@ class TemplateError(ValueError):
     """A template cannot be used for detection; the message names it and the problem."""
 
 
-SAMPLE_SPACING_MM = 4.0
+SAMPLE_SPACING_MM = 5.0
 """Spacing of the template samples matched against the scan."""
 
 COARSE_SPACING_MM = 9.0

@@ -1,0 +1,240 @@
+"""Landmark detection benchmark: virtual ICT-FaceKit scans in any pose and units, real scans.
+
+Run ``.venv/bin/python benchmarks/landmarks.py [--quick]``.
+
+Template: the ICT-FaceKit neutral face region (vertices 0..9408, cm) with its
+68 Multi-PIE landmark vertices, its first :data:`IDENTITY_MODES` identity
+modes and its 57 expression blendshapes as the shape model
+(:func:`~facemorph_addon.shape_import.model_from_ict`), built here from
+``../shared/data/ict-facekit`` as the registration benchmark builds its
+reference.
+
+Virtual part: ICT heads of random identities (all 100 modes) with neutral
+and strong expressions (open mouth, one eye shut, puffed cheeks, the
+registration benchmark's basic expressions) scanned by the virtual range
+scanner (three views, occlusion holes, noise, hair-like outlier blobs,
+random units; every third scan keeps the whole neck), then turned by a
+random pose: any angle about the vertical axis and up to +-60 degrees about
+the other two. Ground truth: the scanner's exact positions of ICT's 68
+landmark vertices. Errors (mm) per landmark group and for the thesis's five;
+a scan succeeds when all five are within 10 mm (a refused scan fails).
+
+Real part: menpo3d ``james`` (68 annotated points; its 51 inner points
+18-68 and the 17 jaw-contour points apart; mm from the similarity of the
+template's landmarks onto the annotation, since the scan's units are
+unknown) and MeshMonk ``DemoFace_10K`` (5 points, mm).
+
+Registration: the registration benchmark's first scans (its reference,
+scanner and 20-mode identity model, no bootstrapping) registered with the
+detected five landmarks and with the scanner's exact ones; mean
+correspondence error over the face region (mm).
+
+The last line printed is one JSON object with the summary.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from scipy.spatial.transform import Rotation
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from facemorph_addon.alignment import fit_similarity  # noqa: E402
+from facemorph_addon.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
+from facemorph_addon.landmark_detection import (LandmarkDetectionError, Template,  # noqa: E402
+                                                detect_landmarks)
+from facemorph_addon.model_fit import shape_basis  # noqa: E402
+from facemorph_addon.registration import Reference, RegistrationError, prepare, register  # noqa: E402
+from facemorph_addon.shape_import import model_from_ict  # noqa: E402
+from facemorph_addon.synthetic.scanner import ScannerSettings, virtual_scan  # noqa: E402
+from registration import (DATA, EXPRESSIONS, JAMES_TO_IBUG, MM_PER_CM,  # noqa: E402
+                          THESIS_LANDMARKS, make_scans, scan_errors, scan_plan, summary)
+
+IDENTITY_MODES = 20
+"""Identity modes of the template's shape model (the scans use all 100)."""
+
+STRONG_EXPRESSIONS = {
+    "open_mouth": {"jawOpen": 0.8},
+    "eye_shut": {"eyeBlink_L": 1.0},
+    "cheeks_puffed": {"cheekPuff_L": 1.0, "cheekPuff_R": 1.0},
+}
+
+GROUPS = {"jaw": range(0, 17), "brows": range(17, 27), "nose": range(27, 36),
+          "eyes": range(36, 48), "mouth": range(48, 68)}
+"""Multi-PIE 68 landmark groups (0-based)."""
+
+FIVE = list(THESIS_LANDMARKS.values())
+SUCCESS_MM = 10.0
+
+
+def landmark_name(index):
+    """Template name of Multi-PIE landmark ``index`` (0-based), as model_from_ict names it."""
+    return f"multipie_{index:02d}"
+
+
+def ict_template(ict):
+    """The ICT face template with its 68 landmarks and identity + expression model (cm)."""
+    model = model_from_ict(ict, n_identity=IDENTITY_MODES, units="cm")
+    return Template.from_arrays(ict.neutral[:FACE_VERTEX_COUNT], ict.face_faces(),
+                                model.landmarks, "cm", basis=shape_basis(model),
+                                name="ICT-FaceKit face")
+
+
+def random_pose(rng):
+    """A rotation: any angle about the vertical (Y), up to +-60 degrees about X and Z."""
+    yaw, pitch, roll = rng.uniform(-180, 180), rng.uniform(-60, 60), rng.uniform(-60, 60)
+    return Rotation.from_euler("YXZ", [yaw, pitch, roll], degrees=True).as_matrix()
+
+
+def virtual_scans(ict, count, seed):
+    """(label, vertices, faces, truth 68 (68, 3), mm per scan unit) of posed virtual scans."""
+    rng = np.random.default_rng(seed)
+    recipes = {**{"neutral": {}}, **STRONG_EXPRESSIONS,
+               **{name: recipe for name, recipe in EXPRESSIONS.items() if name != "neutral"}}
+    names = list(recipes)
+    scans = []
+    for number in range(count):
+        expression = names[number % len(names)]
+        head = ict.head(rng.standard_normal(100), recipes[expression])
+        crop = (0.0, 0.85) if number % 3 == 2 else (0.15, 0.85)
+        settings = ScannerSettings(max_rotation=0.0, crop=crop,
+                                   n_outliers=int(rng.integers(2, 8)),
+                                   noise_sigma=float(rng.uniform(0.1, 0.3)))
+        scan = virtual_scan(head, ict.scanned_faces(), None, settings, seed=seed + number,
+                            source_units="cm")
+        turn = random_pose(rng)
+        truth = scan.truth[ict.landmarks_multipie68] @ turn.T
+        scans.append((f"{number:02d}-{expression}-{scan.units}", scan.vertices @ turn.T,
+                      scan.faces, truth, MM_PER_CM / scan.scale))
+    return scans
+
+
+def detected_68(result):
+    """(68, 3) detected Multi-PIE landmarks in scan coordinates."""
+    return np.stack([result.positions[landmark_name(i)] for i in range(68)])
+
+
+def run_virtual(template, scans):
+    """Per-scan errors (68,) in mm (NaN when refused), seconds, vertex counts; prints a row each."""
+    print(f"{'scan':<28} {'verts':>6} {'five':>6} {'all':>6} {'max5':>6} {'fit':>5} {'s':>5}")
+    errors, seconds, sizes = [], [], []
+    for label, vertices, faces, truth, mm in scans:
+        start = time.perf_counter()
+        try:
+            result = detect_landmarks(vertices, faces, template, name=label)
+        except LandmarkDetectionError as error:
+            seconds.append(time.perf_counter() - start)
+            errors.append(np.full(68, np.nan))
+            print(f"{label:<28} refused: {error}", flush=True)
+            continue
+        seconds.append(time.perf_counter() - start)
+        sizes.append(len(vertices))
+        error = np.linalg.norm(detected_68(result) - truth, axis=1) * mm
+        errors.append(error)
+        print(f"{label:<28} {len(vertices):>6} {error[FIVE].mean():6.2f} {error.mean():6.2f} "
+              f"{error[FIVE].max():6.2f} {result.fit_fraction:5.2f} {seconds[-1]:5.2f}",
+              flush=True)
+    return np.array(errors), np.array(seconds), np.array(sizes)
+
+
+def james(template):
+    """menpo3d james: errors (mm) of the 51 inner and 17 jaw landmarks."""
+    mesh = trimesh.load(DATA / "menpo3d-james" / "james.obj", process=False, force="mesh")
+    ljson = json.loads((DATA / "menpo3d-james" / "james.ljson").read_text())
+    truth = np.asarray(ljson["groups"]["LJSON"]["landmarks"]["points"],
+                       dtype=np.float64)[JAMES_TO_IBUG]
+    result = detect_landmarks(mesh.vertices, mesh.faces, template, name="james")
+    reference = template.prepared.vertices[[template.landmarks[landmark_name(i)]
+                                            for i in range(68)]]
+    mm = 1.0 / fit_similarity(reference, truth).transform.scale
+    error = np.linalg.norm(detected_68(result) - truth, axis=1) * mm
+    return error[17:], error[:17]
+
+
+def demoface(template):
+    """MeshMonk DemoFace_10K: errors (mm) of its five annotated landmarks."""
+    mesh = trimesh.load(DATA / "meshmonk" / "DemoFace_10K.obj", process=False, force="mesh")
+    truth = np.loadtxt(DATA / "meshmonk" / "DemoFaceLandmarks.csv", delimiter=",")
+    result = detect_landmarks(mesh.vertices, mesh.faces, template, name="DemoFace_10K")
+    detected = np.stack([result.positions[landmark_name(i)] for i in FIVE])
+    return np.linalg.norm(detected - truth, axis=1)
+
+
+def registrations(ict, template, count, seed):
+    """Mean correspondence errors (mm) registering with detected vs exact five landmarks."""
+    landmarks = {name: int(ict.landmarks_multipie68[i]) for name, i in THESIS_LANDMARKS.items()}
+    reference = Reference.from_mesh(ict.neutral[:FACE_VERTEX_COUNT], ict.face_faces(), landmarks,
+                                    name="ICT neutral face")
+    model = model_from_ict(ict, n_identity=20, units="cm")
+    model.expression = None
+    setup = prepare(reference, model)
+    detected_errors, exact_errors = [], []
+    for label, _, scan, _ in make_scans(ict, scan_plan(count, count), seed):
+        try:
+            found = detect_landmarks(scan.vertices, scan.faces, template, name=label).positions
+        except LandmarkDetectionError as error:
+            print(f"{label}: detection refused: {error}", flush=True)
+            found = None
+        row = []
+        for marks, store in ((found, detected_errors), (scan.landmarks, exact_errors)):
+            try:
+                if marks is None:
+                    raise RegistrationError("no landmarks")
+                if marks is found:
+                    marks = {name: found[landmark_name(i)] for name, i in THESIS_LANDMARKS.items()}
+                result = register(scan.vertices, scan.faces, marks, reference, setup=setup)
+                store.append(scan_errors(result.vertices, scan, ict)[0])
+            except RegistrationError as error:
+                print(f"{label}: registration refused: {error}", flush=True)
+                store.append(np.full(FACE_VERTEX_COUNT, np.nan))
+            row.append(summary(store[-1]))
+        print(f"register {label:<18} detected mean {row[0]['mean']:.3f} p95 {row[0]['p95']:.3f} "
+              f"| exact mean {row[1]['mean']:.3f} p95 {row[1]['p95']:.3f}", flush=True)
+    return np.array(detected_errors), np.array(exact_errors)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="8 virtual scans, 1 registration")
+    parser.add_argument("--scans", type=int, default=60)
+    parser.add_argument("--registrations", type=int, default=4)
+    parser.add_argument("--seed", type=int, default=2022)
+    args = parser.parse_args()
+    count, registered = (8, 1) if args.quick else (args.scans, args.registrations)
+    ict = load_ict_facekit(DATA / "ict-facekit")
+    template = ict_template(ict)
+    errors, seconds, sizes = run_virtual(template, virtual_scans(ict, count, args.seed))
+    refused = np.isnan(errors).all(axis=1)
+    found = errors[~refused]
+    for group, indices in GROUPS.items():
+        values = summary(found[:, list(indices)].ravel())
+        print(f"{group:<6} mean {values['mean']:6.2f} median {values['median']:6.2f} "
+              f"p95 {values['p95']:6.2f} mm")
+    five = summary(found[:, FIVE].ravel())
+    print(f"five   mean {five['mean']:6.2f} median {five['median']:6.2f} p95 {five['p95']:6.2f} mm")
+    success = (~refused) & np.all(np.nan_to_num(errors[:, FIVE], nan=np.inf) <= SUCCESS_MM, axis=1)
+    print(f"success {success.sum()} of {len(errors)} ({refused.sum()} refused); "
+          f"{seconds.mean():.2f} s per scan of {sizes.mean():.0f} vertices on average")
+    inner, jaw = james(template)
+    demo = demoface(template)
+    print(f"james: 51 inner mean {inner.mean():.2f} mm, 17 jaw mean {jaw.mean():.2f} mm; "
+          f"DemoFace 5 mean {demo.mean():.2f} mm ({np.round(demo, 1).tolist()})")
+    with_detected, with_exact = registrations(ict, template, registered, args.seed)
+    print(json.dumps({
+        "five_mean_mm": five["mean"], "five_p95_mm": five["p95"],
+        "all68_mean_mm": float(found.mean()), "success_rate": float(success.mean()),
+        "seconds_per_scan": float(seconds.mean()), "james51_mean_mm": float(inner.mean()),
+        "james_jaw_mean_mm": float(jaw.mean()), "demoface5_mean_mm": float(demo.mean()),
+        "register_detected_mean_mm": float(np.nanmean(with_detected)),
+        "register_exact_mean_mm": float(np.nanmean(with_exact)),
+    }))
+
+
+if __name__ == "__main__":
+    main()
