@@ -121,26 +121,30 @@ def detected_68(result):
 
 
 def run_virtual(template, scans):
-    """Per-scan errors (68,) in mm (NaN when refused), seconds, vertex counts; prints a row each."""
-    print(f"{'scan':<28} {'verts':>6} {'five':>6} {'all':>6} {'max5':>6} {'fit':>5} {'s':>5}")
-    errors, seconds, sizes = [], [], []
+    """Per-scan errors (68,) in mm (NaN when refused), wall and CPU seconds, vertex counts of the
+    detected scans; prints a row each."""
+    print(f"{'scan':<28} {'verts':>6} {'five':>6} {'all':>6} {'max5':>6} {'fit':>5} {'s':>5} "
+          f"{'cpu':>5}")
+    errors, seconds, cpu, sizes = [], [], [], []
     for label, vertices, faces, truth, mm in scans:
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         try:
             result = detect_landmarks(vertices, faces, template, name=label)
         except LandmarkDetectionError as error:
-            seconds.append(time.perf_counter() - start)
-            errors.append(np.full(68, np.nan))
-            print(f"{label:<28} refused: {error}", flush=True)
-            continue
+            result = error
         seconds.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - cpu_start)
+        if isinstance(result, LandmarkDetectionError):
+            errors.append(np.full(68, np.nan))
+            print(f"{label:<28} refused: {result}", flush=True)
+            continue
         sizes.append(len(vertices))
         error = np.linalg.norm(detected_68(result) - truth, axis=1) * mm
         errors.append(error)
         print(f"{label:<28} {len(vertices):>6} {error[FIVE].mean():6.2f} {error.mean():6.2f} "
-              f"{error[FIVE].max():6.2f} {result.fit_fraction:5.2f} {seconds[-1]:5.2f}",
-              flush=True)
-    return np.array(errors), np.array(seconds), np.array(sizes)
+              f"{error[FIVE].max():6.2f} {result.fit_fraction:5.2f} {seconds[-1]:5.2f} "
+              f"{cpu[-1]:5.2f}", flush=True)
+    return np.array(errors), np.array(seconds), np.array(cpu), np.array(sizes)
 
 
 def james(template):
@@ -209,7 +213,7 @@ def main():
     count, registered = (8, 1) if args.quick else (args.scans, args.registrations)
     ict = load_ict_facekit(DATA / "ict-facekit")
     template = ict_template(ict)
-    errors, seconds, sizes = run_virtual(template, virtual_scans(ict, count, args.seed))
+    errors, seconds, cpu, sizes = run_virtual(template, virtual_scans(ict, count, args.seed))
     refused = np.isnan(errors).all(axis=1)
     found = errors[~refused]
     for group, indices in GROUPS.items():
@@ -220,7 +224,8 @@ def main():
     print(f"five   mean {five['mean']:6.2f} median {five['median']:6.2f} p95 {five['p95']:6.2f} mm")
     success = (~refused) & np.all(np.nan_to_num(errors[:, FIVE], nan=np.inf) <= SUCCESS_MM, axis=1)
     print(f"success {success.sum()} of {len(errors)} ({refused.sum()} refused); "
-          f"{seconds.mean():.2f} s per scan of {sizes.mean():.0f} vertices on average")
+          f"{seconds.mean():.2f} s ({cpu.mean():.2f} s CPU) per scan of {sizes.mean():.0f} "
+          f"vertices on average")
     inner, jaw = james(template)
     demo = demoface(template)
     print(f"james: 51 inner mean {inner.mean():.2f} mm, 17 jaw mean {jaw.mean():.2f} mm; "

@@ -108,45 +108,59 @@ def hypotheses(anchor, anchor_normals, candidates, candidate_normals):
 
 @dataclass(frozen=True)
 class DistanceField:
-    """Distance (mm) to the nearest scan sample on a voxel grid, truncated at
-    :data:`COARSE_TRUNCATION_MM`: thousands of hypotheses are scored by lookups."""
+    """Distance (mm) to the nearest scan sample and that sample's normal on a voxel grid.
+
+    Distances are truncated at :data:`COARSE_TRUNCATION_MM`; thousands of
+    hypotheses are scored by lookups instead of nearest-neighbour queries.
+    """
 
     origin: np.ndarray
     spacing: float
     distance: np.ndarray
+    normal: np.ndarray
 
     @classmethod
-    def of(cls, points, spacing=FIELD_SPACING_MM, max_voxels=FIELD_MAX_VOXELS):
-        """The field of scan samples ``points`` (m, 3) (the voxel grows for large scans)."""
+    def of(cls, points, normals, spacing=FIELD_SPACING_MM, max_voxels=FIELD_MAX_VOXELS):
+        """The field of scan samples ``points`` (m, 3) with unit ``normals`` (m, 3) (the voxel
+        grows for large scans)."""
         margin = COARSE_TRUNCATION_MM
         origin = points.min(axis=0) - margin
         size = points.max(axis=0) + margin - origin
         spacing = max(spacing, float(np.cbrt(np.prod(size) / max_voxels)))
-        shape = np.ceil(size / spacing).astype(np.int64) + 1
-        occupied = np.ones(shape, dtype=bool)
-        cells = np.floor((points - origin) / spacing).astype(np.int64)
-        occupied[tuple(cells.T)] = False
-        distance = distance_transform_edt(occupied, sampling=spacing)
-        return cls(origin, spacing, np.minimum(distance, COARSE_TRUNCATION_MM))
+        shape = tuple(np.ceil(size / spacing).astype(np.int64) + 1)
+        cells = tuple(np.floor((points - origin) / spacing).astype(np.int64).T)
+        sample = np.zeros(shape, dtype=np.int64)
+        sample[cells] = np.arange(len(points))
+        empty = np.ones(shape, dtype=bool)
+        empty[cells] = False
+        distance, nearest = distance_transform_edt(empty, sampling=spacing, return_indices=True)
+        normal = normals[sample[tuple(nearest)]].astype(np.float32)
+        return cls(origin, spacing, np.minimum(distance, COARSE_TRUNCATION_MM), normal)
 
-    def __call__(self, points):
-        """Truncated distances (p,) of ``points`` (p, 3), mm."""
+    def __call__(self, points, normals):
+        """Truncated distances (p,) of ``points`` (p, 3), mm; where the nearest sample's normal
+        disagrees with ``normals`` (p, 3) the distance counts as the truncation."""
         cells = np.floor((points - self.origin) / self.spacing + 0.5).astype(np.int64)
         inside = ((cells >= 0) & (cells < np.array(self.distance.shape))).all(axis=1)
         result = np.full(len(points), COARSE_TRUNCATION_MM)
-        result[inside] = self.distance[tuple(cells[inside].T)]
+        index = tuple(cells[inside].T)
+        agree = np.abs(np.einsum("ij,ij->i", self.normal[index], normals[inside])) \
+            >= MIN_NORMAL_COS
+        result[inside] = np.where(agree, self.distance[index], COARSE_TRUNCATION_MM)
         return result
 
 
-def coarse_scores(points, transforms, field):
-    """Mean truncated squared distance (mm^2) of ``points`` (p, 3) under each transform."""
+def coarse_scores(points, normals, transforms, field):
+    """Mean truncated squared distance (mm^2) of template ``points`` (p, 3) with unit
+    ``normals`` (p, 3) under each transform (see :class:`DistanceField`)."""
     scales = np.array([transform.scale for transform in transforms])
     rotations = np.stack([transform.rotation for transform in transforms])
     translations = np.stack([transform.translation for transform in transforms])
     moved = scales[:, None, None] * np.einsum("hij,pj->hpi", rotations, points) \
         + translations[:, None]
-    distance = field(moved.reshape(-1, 3)).reshape(len(transforms), len(points))
-    return (distance ** 2).mean(axis=1)
+    turned = np.einsum("hij,pj->hpi", rotations, normals)
+    distance = field(moved.reshape(-1, 3), turned.reshape(-1, 3))
+    return (distance.reshape(len(transforms), len(points)) ** 2).mean(axis=1)
 
 
 def search(template_points, template_normals, inner, transforms, tree, scan_points,
@@ -175,7 +189,8 @@ def search(template_points, template_normals, inner, transforms, tree, scan_poin
     list of PoseFit
         The finalists, best first.
     """
-    scores = coarse_scores(template_points[inner], transforms, DistanceField.of(scan_points))
+    scores = coarse_scores(template_points[inner], template_normals[inner], transforms,
+                           DistanceField.of(scan_points, scan_normals))
     shortlist = [icp(template_points[inner], template_normals[inner], transforms[i], tree,
                      scan_points, scan_normals, SHORT_ITERATIONS)
                  for i in np.argsort(scores)[:SHORTLIST]]
