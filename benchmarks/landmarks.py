@@ -5,7 +5,7 @@ Run ``.venv/bin/python benchmarks/landmarks.py [--quick]``.
 Template: the ICT-FaceKit neutral face region (vertices 0..9408, cm) with its
 68 Multi-PIE landmark vertices, its first :data:`IDENTITY_MODES` identity
 modes and its 57 expression blendshapes as the shape model
-(:func:`~facemorph_addon.shape_import.model_from_ict`), built here from
+(:func:`~facemorph_addon.models.shape_import.model_from_ict`), built here from
 ``../shared/data/ict-facekit`` as the registration benchmark builds its
 reference.
 
@@ -45,19 +45,24 @@ from scipy.spatial.transform import Rotation
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from facemorph_addon.alignment import fit_similarity  # noqa: E402
-from facemorph_addon.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
+from facemorph_addon.geometry.alignment import fit_similarity  # noqa: E402
+from facemorph_addon.models.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
 from facemorph_addon.landmark_detection import (LandmarkDetectionError, Template,  # noqa: E402
                                                 detect_landmarks)
-from facemorph_addon.model_fit import shape_basis  # noqa: E402
-from facemorph_addon.registration import Reference, RegistrationError, prepare, register  # noqa: E402
-from facemorph_addon.shape_import import model_from_ict  # noqa: E402
-from facemorph_addon.synthetic.scanner import ScannerSettings, virtual_scan  # noqa: E402
+from facemorph_addon.geometry.mesh import vertex_normals  # noqa: E402
+from facemorph_addon.registration.model_fit import shape_basis  # noqa: E402
+from facemorph_addon.registration.pipeline import (Reference, RegistrationError,  # noqa: E402
+                                                   prepare, register)
+from facemorph_addon.models.shape_import import model_from_ict  # noqa: E402
+from facemorph_addon.synthetic.scanner import ScannerOptions, virtual_scan  # noqa: E402
 from registration import (DATA, EXPRESSIONS, JAMES_TO_IBUG, MM_PER_CM,  # noqa: E402
                           THESIS_LANDMARKS, make_scans, scan_errors, scan_plan, summary)
 
 IDENTITY_MODES = 20
 """Identity modes of the template's shape model (the scans use all 100)."""
+
+FRONT_RADIUS_CM = 11.0
+"""Radius of the template's matched front face about the nose tip."""
 
 STRONG_EXPRESSIONS = {
     "open_mouth": {"jawOpen": 0.8},
@@ -79,11 +84,20 @@ def landmark_name(index):
 
 
 def ict_template(ict):
-    """The ICT face template with its 68 landmarks and identity + expression model (cm)."""
+    """The ICT face template with its 68 landmarks and identity + expression model (cm).
+
+    Its face mask (the part matched against scans) is the front of the face:
+    vertices within :data:`FRONT_RADIUS_CM` of the nose tip whose normal faces
+    forwards (ICT's face sub-mesh also holds the neck and the ears, which most
+    scans lack).
+    """
     model = model_from_ict(ict, n_identity=IDENTITY_MODES, units="cm")
-    return Template.from_arrays(ict.neutral[:FACE_VERTEX_COUNT], ict.face_faces(),
-                                model.landmarks, "cm", basis=shape_basis(model),
-                                name="ICT-FaceKit face")
+    vertices, faces = ict.neutral[:FACE_VERTEX_COUNT], ict.face_faces()
+    nose_tip = vertices[ict.landmarks_multipie68[THESIS_LANDMARKS["nose_tip"]]]
+    front = ((np.linalg.norm(vertices - nose_tip, axis=1) < FRONT_RADIUS_CM)
+             & (vertex_normals(vertices, faces)[:, 2] > 0.0))
+    return Template.from_arrays(vertices, faces, model.landmarks, "cm", front,
+                                shape_basis(model), name="ICT-FaceKit face")
 
 
 def random_pose(rng):
@@ -103,7 +117,7 @@ def virtual_scans(ict, count, seed):
         expression = names[number % len(names)]
         head = ict.head(rng.standard_normal(100), recipes[expression])
         crop = (0.0, 0.85) if number % 3 == 2 else (0.15, 0.85)
-        settings = ScannerSettings(max_rotation=0.0, crop=crop,
+        settings = ScannerOptions(max_rotation=0.0, crop=crop,
                                    n_outliers=int(rng.integers(2, 8)),
                                    noise_sigma=float(rng.uniform(0.1, 0.3)))
         scan = virtual_scan(head, ict.scanned_faces(), None, settings, seed=seed + number,
@@ -197,9 +211,9 @@ def registrations(ict, template, count, seed):
             except RegistrationError as error:
                 print(f"{label}: registration refused: {error}", flush=True)
                 store.append(np.full(FACE_VERTEX_COUNT, np.nan))
-            row.append(summary(store[-1]))
-        print(f"register {label:<18} detected mean {row[0]['mean']:.3f} p95 {row[0]['p95']:.3f} "
-              f"| exact mean {row[1]['mean']:.3f} p95 {row[1]['p95']:.3f}", flush=True)
+            row.append(f"mean {np.nanmean(store[-1]):.3f} p95 {np.nanpercentile(store[-1], 95):.3f}"
+                       if np.isfinite(store[-1]).any() else "refused")
+        print(f"register {label:<18} detected {row[0]} | exact {row[1]}", flush=True)
     return np.array(detected_errors), np.array(exact_errors)
 
 

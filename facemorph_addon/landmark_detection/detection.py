@@ -14,10 +14,11 @@ holes, noise, outlier blobs, hair, shoulders and any expression:
    the one that fits most of the template's face region wins.
 3. With a shape model, its coefficients are fitted to the scan in turn with
    the pose (point-to-plane, Gaussian prior on the coefficients).
-4. The landmarks are read off the fitted template and moved onto the scan
-   surface along its normal. Each gets a confidence in 0..1: the share of the
-   template's samples within :data:`CONFIDENCE_RADIUS_MM` of it that fit the
-   scan, times the share of the whole face that fits (relative to
+4. The landmarks are read off the fitted template and moved onto the tangent
+   plane of the closest scan sample (so that they lie on the scan). Each gets
+   a confidence in 0..1: the share of the template's samples within
+   :data:`CONFIDENCE_RADIUS_MM` of it that fit the scan, times the share of
+   the whole face that fits (relative to
    :data:`GOOD_FIT_FRACTION`).
 
 A mesh on which too little of the template fits (a sphere, a cube, a plane,
@@ -29,11 +30,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..alignment import LandmarkError, Similarity, fit_similarity
-from ..mesh import MeshError, check_faces, check_vertices, vertex_normals
+from ..geometry.alignment import Similarity
+from ..geometry.mesh import MeshError, check_faces, check_vertices, vertex_normals
 from ..synthetic.scanner import MILLIMETRES_PER_UNIT
-from .pose import INLIER_DISTANCE_MM, SCALE_RANGE, SCALES, hypotheses, icp, match, search
-from .surface_features import FRAME_RADIUS_MM, local_frames, protruding_points, robust_extent, voxel_sample
+from .pose import SCALES, hypotheses, icp, match, search
+from .surface_features import (FRAME_RADIUS_MM, local_frames, protruding_points, robust_extent,
+                               voxel_sample)
 
 SCAN_SPACING_MM = 2.0
 """Spacing of the scan samples the template is matched to."""
@@ -46,8 +48,12 @@ CANDIDATES = 10
 
 CANDIDATE_SEPARATION_MM = 20.0
 
-MODEL_ROUNDS = 5
+MODEL_ROUNDS = 8
 """Alternations of shape-coefficient fit and pose."""
+
+MODEL_REACH_MM = (10.0, 3.0)
+"""Match distance of the model fit's first and last rounds (geometric in between): far
+enough at first for an open jaw, close at the end."""
 
 MODEL_SIGMA_MM = 1.5
 """Expected point-to-plane residual of the model fit (weighs the data against the prior)."""
@@ -65,9 +71,6 @@ GOOD_FIT_FRACTION = 0.8
 """A face fitting this share of the template's face region gets full global confidence."""
 
 CONFIDENCE_RADIUS_MM = 15.0
-
-SNAP_DISTANCE_MM = 5.0
-"""Read-off landmarks move onto the scan when it is this close."""
 
 MIN_SCAN_VERTICES = 100
 
@@ -186,7 +189,6 @@ def _search_pose(prepared, scan, name):
     transforms = hypotheses(anchor, _anchor_normals(prepared), coarse[chosen], normals[chosen])
     fits = search(prepared.vertices[prepared.samples], prepared.normals[prepared.samples],
                   prepared.coarse, transforms, scan.tree, scan.points, scan.normals)
-    fits = [fit for fit in fits if SCALE_RANGE[0] <= fit.transform.scale <= SCALE_RANGE[1]]
     if not fits:
         raise LandmarkDetectionError(f"{name}: no pose of the template fits it at a face's size")
     return fits[0]
@@ -213,7 +215,8 @@ def _fit_shape(prepared, scan, pose):
     solves the coefficients ``alpha`` of
     ``sum_i w_i (n_i . (mean_i + B_i alpha - q_i))^2 / sigma^2 + |alpha|^2``
     (``q_i`` the matched scan point and ``n_i`` its normal in the template's
-    frame, Cauchy weights ``w_i``), then refits the pose by ICP.
+    frame, Cauchy weights ``w_i``), then refits the pose by ICP. The rigid
+    template is kept when the fitted model fits a smaller share of the scan.
     """
     k = prepared.modes.shape[2]
     if k == 0:
@@ -221,11 +224,10 @@ def _fit_shape(prepared, scan, pose):
     samples = prepared.samples
     mean, modes = prepared.vertices[samples], prepared.modes[samples]
     normals = prepared.normals[samples]
-    alpha = np.zeros(k)
-    for _ in range(MODEL_ROUNDS):
+    alpha, rigid = np.zeros(k), pose
+    for reach in np.geomspace(*MODEL_REACH_MM, MODEL_ROUNDS):
         shape = mean + modes @ alpha
-        distance, index, _ = match(shape, normals, pose.transform, scan.tree, scan.normals,
-                                   2 * INLIER_DISTANCE_MM)
+        distance, index, _ = match(shape, normals, pose.transform, scan.tree, scan.normals, reach)
         found = np.isfinite(distance)
         if found.sum() < k:
             break
@@ -241,6 +243,8 @@ def _fit_shape(prepared, scan, pose):
         alpha = np.linalg.solve(hessian, jacobian.T @ (weight * offset))
         pose = icp(mean + modes @ alpha, normals, pose.transform, scan.tree, scan.points,
                    scan.normals, iterations=5)
+    if pose.fraction < rigid.fraction:
+        return prepared.vertices, rigid
     return prepared.vertices + prepared.modes @ alpha, pose
 
 
@@ -257,11 +261,10 @@ def _read_off(template, prepared, shape, pose, scan):
     names = list(template.landmarks)
     indices = np.array([template.landmarks[n] for n in names])
     points = posed[indices]
-    distance, index = scan.tree.query(points, distance_upper_bound=SNAP_DISTANCE_MM)
-    found = np.isfinite(distance)
-    normal = scan.normals[index[found]]
-    along = np.einsum("ij,ij->i", scan.points[index[found]] - points[found], normal)
-    points[found] += along[:, None] * normal
+    _, index = scan.tree.query(points)
+    normal = scan.normals[index]
+    along = np.einsum("ij,ij->i", scan.points[index] - points, normal)
+    points += along[:, None] * normal
     sample_points = shape[prepared.samples]
     overall = min(1.0, pose.fraction / GOOD_FIT_FRACTION)
     confidence = {}

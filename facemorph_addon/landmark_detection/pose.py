@@ -17,14 +17,14 @@ import numpy as np
 from scipy.ndimage import distance_transform_edt
 from scipy.spatial.transform import Rotation
 
-from ..alignment import Similarity
+from ..geometry.alignment import Similarity
 
 ROLLS = 24
 """Turns about the anchor normal per candidate (15 degrees apart)."""
 
-SCALES = tuple(1.3 ** np.arange(-2, 3))
-"""Scale hypotheses relative to the extent-based estimate (0.59 .. 1.69: a whole head or a
-scan with shoulders is larger than a face region); the ICP refines the scale."""
+SCALES = tuple(1.3 ** np.arange(-3, 3))
+"""Scale hypotheses relative to the extent-based estimate (0.46 .. 1.69: a whole head or a
+scan with neck and shoulders is larger than a face region); the ICP refines the scale."""
 
 COARSE_TRUNCATION_MM = 12.0
 """Distances above this count as this in the hypothesis score."""
@@ -52,7 +52,7 @@ MIN_NORMAL_COS = 0.5
 """Least |cosine| between template and scan normals of a match (scans may be oriented
 either way)."""
 
-SCALE_RANGE = (0.5, 2.0)
+SCALE_RANGE = (0.35, 2.0)
 """Poses whose scale leaves this range (relative to the estimate) are discarded: the ICP
 could otherwise shrink the template until every sample fits anything."""
 
@@ -151,16 +151,18 @@ class DistanceField:
 
 
 def coarse_scores(points, normals, transforms, field):
-    """Mean truncated squared distance (mm^2) of template ``points`` (p, 3) with unit
-    ``normals`` (p, 3) under each transform (see :class:`DistanceField`)."""
+    """Mean truncated squared distance of template ``points`` (p, 3) with unit ``normals``
+    (p, 3) under each transform (see :class:`DistanceField`), in template mm^2 (distances
+    divided by the transform's scale, so that a smaller template does not score better)."""
     scales = np.array([transform.scale for transform in transforms])
     rotations = np.stack([transform.rotation for transform in transforms])
     translations = np.stack([transform.translation for transform in transforms])
     moved = scales[:, None, None] * np.einsum("hij,pj->hpi", rotations, points) \
         + translations[:, None]
     turned = np.einsum("hij,pj->hpi", rotations, normals)
-    distance = field(moved.reshape(-1, 3), turned.reshape(-1, 3))
-    return (distance.reshape(len(transforms), len(points)) ** 2).mean(axis=1)
+    distance = field(moved.reshape(-1, 3), turned.reshape(-1, 3)).reshape(len(transforms), -1)
+    relative = np.minimum(distance / scales[:, None], COARSE_TRUNCATION_MM)
+    return (relative ** 2).mean(axis=1)
 
 
 def search(template_points, template_normals, inner, transforms, tree, scan_points,
@@ -187,17 +189,22 @@ def search(template_points, template_normals, inner, transforms, tree, scan_poin
     Returns
     -------
     list of PoseFit
-        The finalists, best first.
+        The finalists within :data:`SCALE_RANGE`, best first.
     """
     scores = coarse_scores(template_points[inner], template_normals[inner], transforms,
                            DistanceField.of(scan_points, scan_normals))
     shortlist = [icp(template_points[inner], template_normals[inner], transforms[i], tree,
                      scan_points, scan_normals, SHORT_ITERATIONS)
                  for i in np.argsort(scores)[:SHORTLIST]]
-    shortlist.sort(key=lambda fit: -fit.fraction)
     finalists = [icp(template_points, template_normals, fit.transform, tree, scan_points,
-                     scan_normals) for fit in shortlist[:FINALISTS]]
-    return sorted(finalists, key=lambda fit: -fit.fraction)
+                     scan_normals) for fit in _best(shortlist, FINALISTS)]
+    return _best(finalists, len(finalists))
+
+
+def _best(fits, count):
+    """The ``count`` fits within :data:`SCALE_RANGE` that fit the largest share, best first."""
+    usable = [fit for fit in fits if SCALE_RANGE[0] <= fit.transform.scale <= SCALE_RANGE[1]]
+    return sorted(usable, key=lambda fit: -fit.fraction)[:count]
 
 
 def match(points, normals, transform, tree, scan_normals, reach):

@@ -19,8 +19,8 @@ from functools import cached_property
 
 import numpy as np
 
-from ..mesh import MeshError, check_faces, check_vertices, vertex_normals
-from ..model_fit import ShapeBasis, shape_basis
+from ..geometry.mesh import MeshError, check_faces, check_vertices, vertex_normals
+from ..registration.model_fit import ShapeBasis, shape_basis
 from ..synthetic.scanner import MILLIMETRES_PER_UNIT
 from .surface_features import local_frames, robust_extent, voxel_sample
 
@@ -123,7 +123,7 @@ def template_from_reference(reference, model=None, units="mm"):
 
     Parameters
     ----------
-    reference : facemorph_addon.registration.Reference
+    reference : facemorph_addon.registration.pipeline.Reference
     model : FaceModel, optional
         Identity (and expression) model of the reference topology.
     units : {"mm", "cm", "m"}
