@@ -22,12 +22,12 @@ from ..facemorph_addon.files.fingerprint import file_fingerprint, fingerprints
 from ..facemorph_addon.models.example_sets import label_from_name
 from ..facemorph_addon.registration.batch import BatchScan, ScanData, register_batch
 from ..facemorph_addon.registration.bootstrapping import neutral_first
-from ..facemorph_addon.registration.landmarks import read_landmarks
 from ..facemorph_addon.registration.options import KNOBS, TEXTURE_SIZE, options_from_knobs, options_record
 from ..facemorph_addon.registration.reference_file import read_reference_file
 from ..facemorph_addon.registration.results_folder import ResultsFolder, output_names
 from ..facemorph_addon.texture.scan_texture import register_scan_texture
 from . import model_cache, model_texture
+from .detect_landmarks import file_template, scan_landmarks
 from .mesh_files import read_mesh_arrays, read_scan_file, scan_paths, write_mesh_file
 from .progress import progress
 from .registration import BLENDER_UP, scan_colours
@@ -38,21 +38,23 @@ def landmark_path(scan_path, landmark_dir):
     return folder / f"{scan_path.stem}.landmarks.json"
 
 
-def load_scan(path, landmarks):
-    """The :class:`ScanData` of a scan file and its landmark file (read through Blender)."""
+def load_scan(path, landmarks, template=None):
+    """The :class:`ScanData` of a scan file and its landmark file (read through Blender); with a
+    detection ``template``, a scan without a landmark file gets detected landmarks."""
     source = read_scan_file(path)
-    return ScanData(source.vertices, source.faces, read_landmarks(landmarks), colors=scan_colours(source),
-                    source=source)
+    placed, detected = scan_landmarks(landmarks, source, template, f"scan '{path}'")
+    return ScanData(source.vertices, source.faces, placed, colors=scan_colours(source),
+                    source=source, detected_landmarks=detected)
 
 
-def batch_scans(paths, names, landmark_dir):
+def batch_scans(paths, names, landmark_dir, template=None):
     """A :class:`BatchScan` per scan file: its loader, labels and source fingerprint."""
     scans = []
     for path, name in zip(paths, names):
         landmarks = landmark_path(path, landmark_dir)
         person, expression = label_from_name(name)
-        scans.append(BatchScan(name, partial(load_scan, path, landmarks), person, expression,
-                               fingerprints({"scan": path, "landmarks": landmarks})))
+        scans.append(BatchScan(name, partial(load_scan, path, landmarks, template), person,
+                               expression, fingerprints({"scan": path, "landmarks": landmarks})))
     return scans
 
 
@@ -102,7 +104,8 @@ def run(args):
     names, notes = output_names(paths)
     for note in notes:
         progress(note)
-    scans = batch_scans(paths, names, args.landmarks)
+    template = file_template(reference_file, model) if args.auto_landmarks else None
+    scans = batch_scans(paths, names, args.landmarks, template)
     if args.bootstrap:
         scans = neutral_first(scans)
     texture = texture_writer(reference, args.tsize, colour_model, reference_file.eyes) if args.texture else None
@@ -173,6 +176,8 @@ def add_command(subparsers):
     parser.add_argument("--model", type=Path, help="face model (.npz) in the reference's topology; a texture model "
                                                    "beside it (<model>.texture.npz) fills the textures")
     parser.add_argument("--landmarks", type=Path, help="folder of <scan>.landmarks.json (default: beside each scan)")
+    parser.add_argument("--auto-landmarks", action="store_true",
+                        help="detect the landmarks of scans that have no landmark file")
     parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
     add_knob_arguments(parser)
     parser.add_argument("--debug", action="store_true", help="save the intermediate images into OUTDIR/debug")

@@ -9,9 +9,9 @@ import argparse
 import sys
 import traceback
 
-from . import batch, build_model, demo, fill_holes, identify, samples
+from . import batch, build_model, demo, detect_landmarks, fill_holes, identify, samples
 
-COMMANDS = (demo, batch, build_model, fill_holes, identify, samples)
+COMMANDS = (demo, batch, detect_landmarks, build_model, fill_holes, identify, samples)
 """Modules that each add one subcommand with ``add_command(subparsers)``."""
 
 EXIT_OK = 0

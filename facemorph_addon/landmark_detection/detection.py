@@ -154,7 +154,7 @@ def detect_landmarks(vertices, faces, template, name="scan"):
     anchor_fraction = _anchor_fraction(prepared, shape, pose)
     if pose.fraction < MIN_FIT_FRACTION or anchor_fraction < MIN_ANCHOR_FRACTION:
         raise LandmarkDetectionError(
-            f"{name}: does not look like a face: at best {100 * pose.fraction:.0f}% of the "
+            f"{name}: is not a face: at best {100 * pose.fraction:.0f}% of the "
             f"template '{template.name}' fits it ({100 * anchor_fraction:.0f}% around the nose "
             f"tip; a face needs {100 * MIN_FIT_FRACTION:.0f}% and "
             f"{100 * MIN_ANCHOR_FRACTION:.0f}%)")
@@ -169,7 +169,7 @@ def _normalised(vertices, faces, template_extent, name):
     even = vertices[voxel_sample(vertices, size / 100.0)]
     extent = robust_extent(even)
     if extent <= 1e-9 * size:
-        raise LandmarkDetectionError(f"{name}: is flat along a line, not a face")
+        raise LandmarkDetectionError(f"{name}: is not a face: it is flat along a line")
     scale = template_extent / extent
     centre = np.median(even, axis=0)
     points = (vertices - centre) * scale
@@ -184,13 +184,15 @@ def _search_pose(prepared, scan, name):
     normals, protrusion, count = local_frames(coarse, coarse)
     chosen = protruding_points(coarse, protrusion, count, CANDIDATES, CANDIDATE_SEPARATION_MM)
     if len(chosen) == 0:
-        raise LandmarkDetectionError(f"{name}: has no protruding point like a nose tip")
+        raise LandmarkDetectionError(f"{name}: is not a face: it has no protruding point like a "
+                                     f"nose tip")
     anchor = prepared.vertices[prepared.anchor]
     transforms = hypotheses(anchor, _anchor_normals(prepared), coarse[chosen], normals[chosen])
     fits = search(prepared.vertices[prepared.samples], prepared.normals[prepared.samples],
                   prepared.coarse, transforms, scan.tree, scan.points, scan.normals)
     if not fits:
-        raise LandmarkDetectionError(f"{name}: no pose of the template fits it at a face's size")
+        raise LandmarkDetectionError(f"{name}: is not a face: no pose of the template fits it at "
+                                     f"a face's size")
     return fits[0]
 
 

@@ -39,6 +39,8 @@ class ScanData:
     colors: np.ndarray = None
     exclude: np.ndarray = None
     source: object = None
+    detected_landmarks: tuple = ()
+    """Names of the landmarks detected rather than read from a file (in the summary)."""
 
 
 @dataclass(frozen=True)

@@ -174,9 +174,9 @@ class ResultsFolder:
             save_picture(paths[".png"], texture)
         if result.debug:
             save_debug_pictures(result.debug, self.folder / "debug", scan.name)
-        write_text_atomic(paths[".json"], json.dumps(self._summary(scan, result, outcome), indent=1) + "\n")
+        write_text_atomic(paths[".json"], json.dumps(self._summary(scan, data, result, outcome), indent=1) + "\n")
 
-    def _summary(self, scan, result, outcome):
+    def _summary(self, scan, data, result, outcome):
         identity, expression = outcome.model_components
         return {"scan": scan.name, "seconds": outcome.seconds,
                 "median_distance_reference_units": outcome.median_distance,
@@ -185,7 +185,7 @@ class ResultsFolder:
                 "timings": result.timings, "warnings": list(result.warnings),
                 "model_components": {"identity": identity, "expression": expression},
                 "bootstrap_pass": outcome.bootstrap_pass, "source": scan.fingerprint,
-                "options": self.options}
+                "options": self.options, "detected_landmarks": list(data.detected_landmarks)}
 
 
 def _read_summary(path):

@@ -81,5 +81,5 @@ def _not_faces():
 @pytest.mark.parametrize("name", ["sphere", "cube", "plane", "blob"])
 def test_a_mesh_that_is_not_a_face_is_refused_by_name(template, name):
     vertices, faces = _not_faces()[name]
-    with pytest.raises(LandmarkDetectionError, match=name):
+    with pytest.raises(LandmarkDetectionError, match=f"{name}: is not a face"):
         detect_landmarks(vertices, faces, template, name=name)

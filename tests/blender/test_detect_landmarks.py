@@ -1,0 +1,61 @@
+"""`detect-landmarks` and `register --auto-landmarks` on the installed extension."""
+
+import json
+import shutil
+
+import bpy
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+import facemorph_cli
+
+SAMPLES = facemorph_cli.ROOT / "samples"
+REFERENCE = SAMPLES / "reference" / "reference.json"
+TURN = Rotation.from_rotvec(np.radians(120.0) * np.array([0.6, 0.0, 0.8])).as_matrix()
+CM_PER_MM = 0.1
+
+
+def turned_scan_in_cm(facemorph, name, folder):
+    """Sample scan ``name`` turned by 120 degrees and written in cm; returns its true landmarks."""
+    mesh_data = facemorph.operators.mesh_data
+    obj = mesh_data.import_mesh_file(SAMPLES / "scans" / f"{name}.ply")
+    vertices = mesh_data.mesh_vertices(obj.data)
+    mesh_data.set_vertex_coordinates(obj.data, vertices @ TURN.T * CM_PER_MM)
+    mesh_data.export_mesh_file(obj, folder / f"{name}.ply")
+    bpy.data.objects.remove(obj)
+    truth = json.loads((SAMPLES / "scans" / f"{name}.landmarks.json").read_text())
+    return {key: np.array(xyz) @ TURN.T * CM_PER_MM for key, xyz in truth.items()}
+
+
+def test_detected_landmarks_of_a_turned_scan_in_cm_register_it(facemorph, cli, tmp_path):
+    scans, marks, out = tmp_path / "scans", tmp_path / "marks", tmp_path / "out"
+    scans.mkdir()
+    truth = turned_scan_in_cm(facemorph, "anna_neutral", scans)
+    assert cli("detect-landmarks", scans, "--reference", REFERENCE, "-o", marks) == 0
+    detected = json.loads((marks / "anna_neutral.landmarks.json").read_text())
+    confidence = json.loads((marks / "anna_neutral.landmark_confidence.json").read_text())
+    errors_mm = [np.linalg.norm(np.array(detected[key]) - truth[key]) / CM_PER_MM for key in truth]
+    assert np.mean(errors_mm) < 4.0
+    assert sorted(confidence) == sorted(detected) and all(0 <= c <= 1 for c in confidence.values())
+    assert cli("register", scans, "--reference", REFERENCE, "--landmarks", marks, "-o", out) == 0
+    summary = json.loads((out / "anna_neutral_registered.json").read_text())
+    assert summary["median_distance_reference_units"] < 0.5
+    assert summary["detected_landmarks"] == []
+
+
+def test_auto_landmarks_batch_reports_a_non_face_and_finishes(facemorph, cli, tmp_path, capsys):
+    scans, out = tmp_path / "scans", tmp_path / "out"
+    scans.mkdir()
+    shutil.copy(SAMPLES / "scans" / "anna_smile.ply", scans / "anna_smile.ply")
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=90.0, segments=96, ring_count=64)
+    facemorph.operators.mesh_data.export_mesh_file(bpy.context.active_object, scans / "ball.ply")
+    code = cli("register", scans, "--reference", REFERENCE, "--auto-landmarks", "-o", out)
+    text = capsys.readouterr().out
+    assert code == 1
+    ball = next(line for line in text.splitlines() if line.split() and line.split()[0] == "ball")
+    assert "failed" in ball and "is not a face" in ball
+    summary = json.loads((out / "anna_smile_registered.json").read_text())
+    reference_names = json.loads(REFERENCE.read_text())["landmarks"]
+    assert sorted(summary["detected_landmarks"]) == sorted(reference_names)
+    assert summary["median_distance_reference_units"] < 0.5
+    assert not (scans / "anna_smile.landmarks.json").exists()
