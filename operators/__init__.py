@@ -10,9 +10,11 @@ command line are listed in ``cli.COMMANDS``.
 
 import bpy
 
-from . import build_model, cli, fill_holes, identify, landmark_tool, panels, properties, registration, sliders
+from . import (build_model, cli, detect_landmarks_tool, fill_holes, identify, landmark_tool, panels,
+               properties, registration, sliders)
 
-MODULES = (properties, panels, landmark_tool, registration, build_model, sliders, identify, fill_holes)
+MODULES = (properties, panels, detect_landmarks_tool, landmark_tool, registration, build_model, sliders,
+           identify, fill_holes)
 CLI_COMMAND = "facemorph"
 _cli_handle = None
 

@@ -14,7 +14,7 @@ from mathutils import Vector
 
 from ..facemorph_addon.registration.landmarks import (OPTIONAL_LANDMARKS, REQUIRED_LANDMARKS, missing_required,
                                                       read_landmarks, write_landmarks)
-from . import landmark_objects, mesh_data, polls, reference
+from . import detect_landmarks_tool, landmark_objects, mesh_data, polls, reference
 from .panels import FacemorphPanel
 
 
@@ -220,13 +220,16 @@ class FACEMORPH_PT_landmarks(FacemorphPanel, bpy.types.Panel):
             return
         row = layout.row(align=True)
         row.operator("facemorph.place_landmarks").only = ""
+        row.operator("facemorph.detect_landmarks", text="", icon="SHADERFX")
         row.operator("facemorph.import_landmarks", text="", icon="IMPORT")
         row.operator("facemorph.export_landmarks", text="", icon="EXPORT")
         placed = landmark_positions(obj)
+        doubtful = detect_landmarks_tool.low_confidence(obj)
         column = layout.column(align=True)
         for name in landmark_order(context):
             row = column.row(align=True)
-            row.label(text=name, icon="CHECKMARK" if name in placed else "BLANK1")
+            row.label(text=name, icon="ERROR" if name in doubtful
+                      else "CHECKMARK" if name in placed else "BLANK1")
             row.operator("facemorph.place_landmarks", text="", icon="RESTRICT_SELECT_OFF").only = name
         lacking = missing_required(landmark_objects.reference_landmarks(obj)) if reference.is_reference(obj) else []
         if lacking:

@@ -59,3 +59,21 @@ def test_auto_landmarks_batch_reports_a_non_face_and_finishes(facemorph, cli, tm
     assert sorted(summary["detected_landmarks"]) == sorted(reference_names)
     assert summary["median_distance_reference_units"] < 0.5
     assert not (scans / "anna_smile.landmarks.json").exists()
+
+
+def test_detect_landmarks_on_a_turned_scan_in_cm_then_register_scan(facemorph, load_sample):
+    ops = facemorph.operators
+    reference, scan, sample = load_sample("anna_neutral")
+    ops.landmark_objects.set_scan_landmarks(scan, {})
+    vertices = ops.mesh_data.mesh_vertices(scan.data)
+    ops.mesh_data.set_vertex_coordinates(scan.data, vertices @ TURN.T * CM_PER_MM)
+    assert bpy.ops.facemorph.detect_landmarks() == {"FINISHED"}
+    placed = ops.landmark_objects.scan_landmarks(scan)
+    truth = {name: xyz @ TURN.T * CM_PER_MM for name, xyz in sample.landmarks().items()}
+    assert sorted(placed) == sorted(truth)
+    errors_mm = [np.linalg.norm(placed[name] - truth[name]) / CM_PER_MM for name in truth]
+    assert np.mean(errors_mm) < 4.0
+    assert sorted(scan["facemorph_landmark_confidence"].keys()) == sorted(placed)
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    result = bpy.data.objects[f"{scan.name}_registered"]
+    assert len(result.data.vertices) == len(reference.data.vertices)
