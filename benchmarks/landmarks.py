@@ -161,8 +161,23 @@ def run_virtual(template, scans):
     return np.array(errors), np.array(seconds), np.array(cpu), np.array(sizes)
 
 
+def refused_as_nan(count):
+    """Decorate a real-scan measurement: a refused detection is reported and gives ``count``
+    NaN errors instead of stopping the benchmark."""
+    def decorate(measure):
+        def measured(template):
+            try:
+                return measure(template)
+            except LandmarkDetectionError as error:
+                print(f"refused: {error}", flush=True)
+                return np.full(count, np.nan)
+        return measured
+    return decorate
+
+
+@refused_as_nan(68)
 def james(template):
-    """menpo3d james: errors (mm) of the 51 inner and 17 jaw landmarks."""
+    """menpo3d james: errors (mm) of the 68 landmarks (refused: NaN)."""
     mesh = trimesh.load(DATA / "menpo3d-james" / "james.obj", process=False, force="mesh")
     ljson = json.loads((DATA / "menpo3d-james" / "james.ljson").read_text())
     truth = np.asarray(ljson["groups"]["LJSON"]["landmarks"]["points"],
@@ -171,12 +186,12 @@ def james(template):
     reference = template.prepared.vertices[[template.landmarks[landmark_name(i)]
                                             for i in range(68)]]
     mm = 1.0 / fit_similarity(reference, truth).transform.scale
-    error = np.linalg.norm(detected_68(result) - truth, axis=1) * mm
-    return error[17:], error[:17]
+    return np.linalg.norm(detected_68(result) - truth, axis=1) * mm
 
 
+@refused_as_nan(5)
 def demoface(template):
-    """MeshMonk DemoFace_10K: errors (mm) of its five annotated landmarks."""
+    """MeshMonk DemoFace_10K: errors (mm) of its five annotated landmarks (refused: NaN)."""
     mesh = trimesh.load(DATA / "meshmonk" / "DemoFace_10K.obj", process=False, force="mesh")
     truth = np.loadtxt(DATA / "meshmonk" / "DemoFaceLandmarks.csv", delimiter=",")
     result = detect_landmarks(mesh.vertices, mesh.faces, template, name="DemoFace_10K")
@@ -240,7 +255,8 @@ def main():
     print(f"success {success.sum()} of {len(errors)} ({refused.sum()} refused); "
           f"{seconds.mean():.2f} s ({cpu.mean():.2f} s CPU) per scan of {sizes.mean():.0f} "
           f"vertices on average")
-    inner, jaw = james(template)
+    james_errors = james(template)
+    inner, jaw = james_errors[17:], james_errors[:17]
     demo = demoface(template)
     print(f"james: 51 inner mean {inner.mean():.2f} mm, 17 jaw mean {jaw.mean():.2f} mm; "
           f"DemoFace 5 mean {demo.mean():.2f} mm ({np.round(demo, 1).tolist()})")
