@@ -157,8 +157,6 @@ class PreparedTemplate:
     normals : ndarray, shape (n, 3)
     anchor : int
         Vertex of the most protruding landmark (the nose tip).
-    anchor_normal : ndarray, shape (3,)
-        Outward normal of the anchor's neighbourhood.
     extent : float
         :func:`robust_extent` of the face region, mm.
     """
@@ -169,7 +167,6 @@ class PreparedTemplate:
     coarse: np.ndarray
     normals: np.ndarray
     anchor: int
-    anchor_normal: np.ndarray
     extent: float
 
     @classmethod
@@ -183,10 +180,9 @@ class PreparedTemplate:
         samples = region[voxel_sample(vertices[region], SAMPLE_SPACING_MM)]
         landmark_vertices = np.array(sorted(set(template.landmarks.values())))
         frame_points = vertices[region[voxel_sample(vertices[region], 0.5 * COARSE_SPACING_MM)]]
-        normals_at, protrusion, _ = local_frames(vertices[landmark_vertices], frame_points)
-        best = int(np.argmax(protrusion))
-        anchor = int(landmark_vertices[best])
+        _, protrusion, _ = local_frames(vertices[landmark_vertices], frame_points)
+        anchor = int(landmark_vertices[np.argmax(protrusion)])
         close = np.linalg.norm(vertices[samples] - vertices[anchor], axis=1) < COARSE_RADIUS_MM
         coarse = np.flatnonzero(close)[voxel_sample(vertices[samples[close]], COARSE_SPACING_MM)]
         return cls(vertices, modes, samples, coarse, vertex_normals(vertices, template.faces),
-                   anchor, normals_at[best], robust_extent(vertices[samples]))
+                   anchor, robust_extent(vertices[samples]))
