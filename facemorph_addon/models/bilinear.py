@@ -17,7 +17,10 @@ persons, with their neutrals. The identity coefficients of each person are
 inferred from its neutral with the given identity model and kept fixed; then
 ``T`` and the training expression coefficients minimise the squared error of
 the displacements exactly (QR of the person factor, then a truncated SVD of
-the expression-mode unfolding). Inference of a new face is alternating least
+the expression-mode unfolding). With ``j = p - 1`` the person factor is square
+and ``T`` reproduces every training person's displacements, whatever they owe
+to identity: by default ``j`` is the count whose leave-one-person-out
+prediction of the displacements is best (:func:`select_identity_modes`). Inference of a new face is alternating least
 squares on ``a_id`` and ``a_xp`` with the Gaussian priors of the linear model
 (ridge weight ``sigma2``). Lengths are in the data's units.
 """
@@ -90,7 +93,7 @@ def _person_basis(identity, neutrals, n_identity_modes):
     coefficients = infer(identity, neutrals)
     n_persons = len(neutrals)
     limit = min(n_persons - 1, identity.n_components)
-    modes = limit if n_identity_modes is None else int(n_identity_modes)
+    modes = int(n_identity_modes)
     if not 0 <= modes <= limit:
         raise ValueError(f"n_identity_modes={modes} is outside 0 .. {limit} "
                          f"({n_persons} persons, {identity.n_components} identity components)")
@@ -127,8 +130,9 @@ def fit_bilinear(identity, neutrals, expressions, n_identity_modes=None, n_compo
     expressions : array_like, shape (p, e, d)
         ``expressions[i, j]``: person ``i`` making expression ``j``.
     n_identity_modes : int, optional
-        ``j``, the identity coefficients that modulate expressions;
-        default ``min(p - 1, k_id)``.
+        ``j``, the identity coefficients that modulate expressions, at most
+        ``min(p - 1, k_id)``; by default chosen by leave-one-person-out
+        validation (:func:`select_identity_modes`).
     n_components : int, optional
         ``k_xp``; default every expression direction with non-zero variance
         (at most ``e``).
@@ -138,6 +142,8 @@ def fit_bilinear(identity, neutrals, expressions, n_identity_modes=None, n_compo
     BilinearModel
     """
     neutrals, expressions = _check_grid(neutrals, expressions)
+    if n_identity_modes is None:
+        n_identity_modes = select_identity_modes(identity, neutrals, expressions)
     basis, triangular = _person_basis(identity, neutrals, n_identity_modes)
     displacements = expressions - neutrals[:, None, :]
     projected = np.tensordot(basis.T, displacements, axes=1)      # (j+1, e, d)
@@ -154,6 +160,57 @@ def fit_bilinear(identity, neutrals, expressions, n_identity_modes=None, n_compo
     tensor = np.tensordot(np.linalg.inv(triangular), core, axes=([1], [1]))  # (j+1, k, d)
     return BilinearModel(identity=identity, tensor=np.ascontiguousarray(tensor.transpose(2, 0, 1)),
                          training_expression_coefficients=coefficients)
+
+
+def select_identity_modes(identity, neutrals, expressions):
+    """The ``j`` whose tensor best predicts a person left out of the grid.
+
+    For each ``j`` in ``0 .. min(p - 2, k_id)`` the displacements of every
+    person are predicted by the tensor fitted to the other persons (the
+    person's identity coefficients times ``T``, every expression direction
+    kept); the sum of squared prediction errors (PRESS, from the hat matrix
+    of the person factor) is least at the returned ``j``, ties going to the
+    smaller one (errors within ``1e-9`` of the displacements' total square
+    count as ties). ``j = 0`` (identity-independent expressions) when the grid
+    has fewer than 3 persons.
+
+    Parameters
+    ----------
+    identity : PPCAModel
+    neutrals : array_like, shape (p, d)
+    expressions : array_like, shape (p, e, d)
+
+    Returns
+    -------
+    int
+    """
+    neutrals, expressions = _check_grid(neutrals, expressions)
+    n_persons = len(neutrals)
+    limit = min(n_persons - 2, identity.n_components)
+    if limit <= 0:
+        return 0
+    displacements = (expressions - neutrals[:, None, :]).reshape(n_persons, -1)
+    gram = displacements @ displacements.T
+    factor = _augmented(infer(identity, neutrals), limit)
+    errors = np.array([_prediction_error(factor[:, :modes + 1], gram)
+                       for modes in range(limit + 1)])
+    tolerance = 1e-9 * np.trace(gram)
+    return int(np.flatnonzero(errors <= errors.min() + tolerance)[0])
+
+
+def _prediction_error(factor, gram):
+    """Leave-one-out squared error of regressing the rows of ``D`` on ``factor`` (p, c).
+
+    ``gram`` is ``D D^T`` (p, p); row ``i``'s left-out residual is its fitted
+    residual divided by ``1 - h_ii``. Infinite when a row is interpolated.
+    """
+    basis, _ = np.linalg.qr(factor)
+    leverage = np.sum(basis ** 2, axis=1)
+    remainder = np.eye(len(gram)) - basis @ basis.T
+    squared = np.einsum("ij,jk,ki->i", remainder, gram, remainder)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return float(np.sum(np.where(leverage < 1 - 1e-9,
+                                     squared / (1 - leverage) ** 2, np.inf)))
 
 
 def bilinear_displacement(model, identity_coefficients, expression_coefficients):

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from facemorph_addon.models.bilinear import (bilinear_displacement, bilinear_shape, fit_bilinear,
-                                      infer_bilinear)
+from facemorph_addon.models.bilinear import (bilinear_displacement, bilinear_shape,
+                                             fit_bilinear, infer_bilinear,
+                                             select_identity_modes)
 from facemorph_addon.models.ict import CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT
 from facemorph_addon.models.quality import per_vertex_distance
 from facemorph_addon.models.ppca import fit_ppca, ppca_from_components, reconstruct
@@ -78,6 +79,38 @@ def test_als_is_at_a_stationary_point_of_the_regularised_objective():
         step_id, step_xp = 1e-3 * rng.standard_normal(K_ID), 1e-3 * rng.standard_normal(K_XP)
         assert objective(fit.identity_coefficients + step_id,
                          fit.expression_coefficients + step_xp) >= best - 1e-9
+
+
+def test_validation_finds_the_identity_modes_of_a_bilinear_grid():
+    rng, identity, tensor = bilinear_world(4)
+    neutrals, grid = grid_faces(identity, tensor, rng.standard_normal((10, K_ID)),
+                                rng.standard_normal((6, K_XP)))
+    assert select_identity_modes(identity, neutrals, grid) == J
+    assert fit_bilinear(identity, neutrals, grid).n_identity_modes == J
+
+
+def test_default_model_predicts_a_new_person_no_worse_than_identity_independent_expressions():
+    """Displacements that do not depend on identity, plus each person's own variation.
+
+    A tensor with one identity mode per training person but one reproduces every
+    training person's variation as a function of identity and mispredicts the
+    next person; the validated default must not.
+    """
+    rng, identity, _ = bilinear_world(5)
+    blendshapes = 3.0 * rng.standard_normal((K_XP, D))
+    persons = rng.standard_normal((9, K_ID))
+    neutrals = reconstruct(identity, persons)
+    weights = rng.standard_normal((6, K_XP))
+    own = 0.5 * rng.standard_normal((9, 6, D))
+    grid = neutrals[:, None, :] + weights @ blendshapes + own
+    train, new = np.arange(8), 8
+    errors = {}
+    for label, modes in (("default", None), ("identity-independent", 0)):
+        model = fit_bilinear(identity, neutrals[train], grid[train], n_identity_modes=modes)
+        prediction = np.stack([bilinear_displacement(model, persons[new], c)
+                               for c in model.training_expression_coefficients])
+        errors[label] = np.linalg.norm(prediction - (grid[new] - neutrals[new]))
+    assert errors["default"] <= 1.05 * errors["identity-independent"]
 
 
 def test_grid_errors_are_reported():

@@ -181,6 +181,19 @@ def test_leave_one_out_runs_and_recognises(kind):
         leave_one_out(model, neutrals, grid[:5], names(8), kind=kind)
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+def test_bilinear_leave_one_out_does_not_mistake_own_variation_for_identity(seed):
+    """Expressions independent of identity, each person's own variation on top."""
+    rng, identity, expression = world(seed, expression_scale=3.0)
+    d1, _ = faces(rng, identity, expression, 60, 1)
+    model = fit_ppca(d1, K_ID)
+    neutrals, grid = faces(rng, identity, expression, 12, 4, noise=0.3)
+    rates = {kind: leave_one_out(model, neutrals, grid, names(12), kind=kind,
+                                 max_iterations=20).rank1 for kind in ("linear", "bilinear")}
+    assert rates["linear"] == 1.0
+    assert rates["bilinear"] >= 0.95
+
+
 def test_leave_one_out_in_the_reduced_span_matches_the_full_computation():
     from facemorph_addon.models.expression import fit_expression_model
     from facemorph_addon.recognition.identification import combined_identity_features
