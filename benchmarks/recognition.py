@@ -10,7 +10,10 @@ ICT-FaceKit (identity modes, ARKit blendshapes, millimetres):
 - D3-like: ``--test`` (31) other persons, a neutral (gallery) and six basic
   expressions (probes): joy, surprise (open mouth), anger, sadness, disgust,
   fear composed from blendshapes;
-- a larger gallery: D3 plus more persons up to ``--large`` (100) neutrals.
+- a larger gallery: D3 plus more persons up to ``--large`` (100) neutrals;
+- validation persons: as many as D3, other persons of the same population,
+  ground truth only. ``k_id`` of the identity-only and the combined rows
+  and of the leave-one-out is the one best on them, never on the test.
 
 Persons are made alike on purpose (coefficients drawn closer to the mean,
 families sharing part of their coefficients) and carry smooth per-person
@@ -29,8 +32,10 @@ expressions hardly move. D1 and D2 come from ground truth unless
 meshes. Registrations are cached under ``out/benchmarks/cache/``.
 
 Printed: registration error, the table 5.1 / 5.2 rows per condition, the
-``k_id`` sweep, the leave-one-out linear vs bilinear comparison, expression
-removal errors; CMC curves go to ``out/benchmarks/recognition_cmc_*.png``.
+``k_id`` sweep, the leave-one-out linear vs bilinear comparison (at the
+validated ``k_id`` and at the thesis's 150), expression removal errors, and
+the thesis's table 5.1 beside ours with a line on each row where they differ;
+CMC curves go to ``out/benchmarks/recognition_cmc_*.png``.
 Run ``python benchmarks/recognition.py [--quick]`` from the repository root.
 The last line is one JSON object (rates as fractions).
 """
@@ -50,6 +55,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from facemorph_addon.geometry.alignment import fit_rigid  # noqa: E402
+from facemorph_addon.models.bilinear import select_identity_modes  # noqa: E402
 from facemorph_addon.models.expression import fit_expression_model  # noqa: E402
 from facemorph_addon.models.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
                                  load_ict_facekit)
@@ -91,6 +97,20 @@ INNER_LIPS = range(60, 68)
 """Multi-PIE inner-lip landmarks: often hidden inside the mouth, so not placed on scans."""
 STABLE_DISPLACEMENT_MM = 0.5
 """Vertices moved less than this by every blendshape anchor the rigid alignment."""
+THESIS_K_LOO = 150
+"""The thesis's k_id of its leave-one-out linear / bilinear comparison."""
+THESIS_TABLE = (("shape", None, "l2", 0.855),
+                ("identity", 199, "l2", 0.903), ("identity", 199, "angle", 0.914),
+                ("identity", 175, "l2", 0.941), ("identity", 175, "angle", 0.941),
+                ("identity+expression", 199, "l2", 0.978),
+                ("identity+expression", 199, "angle", 0.989),
+                ("identity+expression", 150, "l2", 0.989),
+                ("identity+expression", 150, "angle", 0.995),
+                ("linear leave-one-out", 150, "angle", 0.995),
+                ("bilinear leave-one-out", 150, "angle", 0.979))
+"""Thesis table 5.1 and the leave-one-out rates of section 5.1: (features, k_id, norm, rate)."""
+INTERFERENCE_BLOCKS = ((0, 10), (10, 50), (50, 100), (100, 199))
+"""Identity components (0-based ranges) whose interference ratio is printed."""
 
 
 @dataclass(frozen=True)
@@ -459,24 +479,37 @@ def face(head):
 # ---------------------------------------------------------------- experiments
 
 
-def table_rows(spectra, test, ks):
-    """Rows of table 5.1 / 5.2 and the k_id sweeps (fig. 5.1 / 5.2) for one test set."""
-    ks = list(dict.fromkeys(ks))
-    shape_rows = evaluate(test.gallery, test.gallery_names, test.probes, test.probe_names)
-    sweeps = {combined: sweep_identity_components(spectra, ks, test.gallery, test.gallery_names,
-                                                  test.probes, test.probe_names, combined)
-              for combined in (False, True)}
-    rows = list(shape_rows)
-    best = {}
+def sweeps_of(spectra, test, ks):
+    """Identity-only and combined k_id sweeps ``{combined: rows}`` (fig. 5.2 / 5.1)."""
+    ks = sorted(set(ks))
+    return {combined: sweep_identity_components(spectra, ks, test.gallery, test.gallery_names,
+                                                test.probes, test.probe_names, combined)
+            for combined in (False, True)}
+
+
+def best_k(sweeps):
+    """``{combined: k_id}`` with the highest rank-1 (either norm) of each sweep; ties: smaller."""
+    chosen = {}
     for combined, sweep in sweeps.items():
         by_k = {}
         for row in sweep:
-            by_k.setdefault(row.n_identity, []).append(row)
-        best_k = max(by_k, key=lambda k: (max(r.rank1 for r in by_k[k]), -k))
-        best[combined] = best_k
-        for k in dict.fromkeys([max(ks), best_k]):
-            rows += by_k[k]
-    return rows, sweeps, best
+            by_k.setdefault(row.n_identity, []).append(row.rank1)
+        chosen[combined] = max(by_k, key=lambda k: (max(by_k[k]), -k))
+    return chosen
+
+
+def table_rows(spectra, test, ks, chosen):
+    """Rows of table 5.1 / 5.2 (shape vectors, the largest and the chosen k_id) and the sweeps.
+
+    ``chosen`` is ``{combined: k_id}``, picked on the validation persons.
+    """
+    shape_rows = evaluate(test.gallery, test.gallery_names, test.probes, test.probe_names)
+    sweeps = sweeps_of(spectra, test, list(ks) + list(chosen.values()))
+    rows = list(shape_rows)
+    for combined, sweep in sweeps.items():
+        rows += [row for k in dict.fromkeys([max(ks), chosen[combined]])
+                 for row in sweep if row.n_identity == k]
+    return rows, sweeps
 
 
 def print_table(title, rows):
@@ -500,6 +533,80 @@ def print_sweep(title, sweeps):
         print(f"  {only[i].n_identity:>5} {only[i].sigma:>9.3g} {combined[i].n_expression:>5} "
               f"{only[i].rank1:>7.1%} {only[i + 1].rank1:>7.1%} {combined[i].rank1:>8.1%} "
               f"{combined[i + 1].rank1:>9.1%}")
+
+
+def interference_ratios(spectra, test):
+    """Expression energy over identity variance per block of identity components.
+
+    For each component ``i`` of the full identity model: the mean square of
+    the probes' expression displacement (probe minus its person's gallery
+    face) along the component's direction, over the component's variance.
+    Above 1, that identity coefficient carries more expression than identity.
+
+    Returns
+    -------
+    dict
+        ``(first, last)`` 1-based component range to the block's mean ratio.
+    """
+    identity, _ = spectra.models(spectra.max_identity_components, with_expression=False)
+    own = np.stack([test.gallery[test.gallery_names.index(n)] for n in test.probe_names])
+    variances = np.sum(identity.components ** 2, axis=0)
+    along = (test.probes - own) @ (identity.components / np.sqrt(variances))
+    ratios = np.mean(along ** 2, axis=0) / variances
+    return {(low + 1, min(high, len(ratios))): float(ratios[low:high].mean())
+            for low, high in INTERFERENCE_BLOCKS if low < len(ratios)}
+
+
+def thesis_row_rate(features, k, norm, shape_row, sweeps, loo):
+    """Our rate for a thesis row, or None when this run has no such k_id."""
+    if features == "shape":
+        return shape_row.rank1
+    if features.endswith("leave-one-out"):
+        result = loo.get((features.split()[0], k))
+        return None if result is None else result.rank1
+    return next((row.rank1 for row in sweeps[features == "identity+expression"]
+                 if row.n_identity == k and row.norm == norm), None)
+
+
+def thesis_difference(features, ours, thesis, settings, ratios, n_persons):
+    """One line on why our rate differs from the thesis's, or '' within 2 points."""
+    if ours is None:
+        return "k_id beyond this run's identity model"
+    if abs(ours - thesis) < 0.02:
+        return ""
+    if features == "shape":
+        return (f"our population is calibrated to this rate on ground truth (identity scale "
+                f"{settings.identity_scale}, family share {settings.family_share}, expression "
+                f"strength {settings.expression_strength}); registration moves it")
+    if features == "identity":
+        blocks = " / ".join(f"{ratio:.3g}" for ratio in ratios.values())
+        ranges = " / ".join(f"{a}-{b}" for a, b in ratios)
+        return (f"ID coefficients weigh every identity component alike; ours vary only in ICT's "
+                f"100 modes and {settings.detail_mm} mm of detail, so the probes' expression "
+                f"displacement is {blocks} times the identity variance in components {ranges}; "
+                f"the thesis's rate is flat from k_id 50 to 199: its identities vary in all")
+    if features == "bilinear leave-one-out" and ours < thesis:
+        return (f"the tensor has one expression direction per D3 expression and learns "
+                f"identity dependence from {n_persons - 1} persons; each person's own "
+                f"variation of the expressions (intensity, asymmetry, extra blendshapes) is "
+                f"left to the identity coefficients")
+    return ("our probes are mixes of the ICT blendshapes that D2's expressions are mixes of, "
+            "so the expression model spans them almost exactly; the thesis's are real faces")
+
+
+def print_thesis_comparison(label, settings, spectra, test, shape_row, sweeps, loo):
+    """Thesis table 5.1 and its leave-one-out rates beside ours, a reason where they differ."""
+    ratios = interference_ratios(spectra, test)
+    print(f"\n[{label}] thesis table 5.1 beside ours (same k_id and norm; our k_xp is coupled "
+          f"to sigma as in the thesis)")
+    print(f"  {'vectors':<24} {'k_id':>5} {'norm':>6} {'thesis':>7} {'ours':>7}  why they differ")
+    for features, k, norm, thesis in THESIS_TABLE:
+        ours = thesis_row_rate(features, k, norm, shape_row, sweeps, loo)
+        reason = thesis_difference(features, ours, thesis, settings, ratios,
+                                   len(test.gallery_names))
+        shown = "-" if ours is None else f"{ours:.1%}"
+        print(f"  {features:<24} {'-' if k is None else k:>5} {norm:>6} {thesis:>7.1%} "
+              f"{shown:>7}  {reason}")
 
 
 def removal_errors(spectra, k_id, test):
@@ -597,6 +704,7 @@ class Data:
     d2: list
     d3: list
     extra: list
+    validation: list
     aligner: Aligner
 
     def ground_truth(self, samples):
@@ -616,10 +724,12 @@ def generate(ict, settings):
     d1 = population.persons("train", settings.n_training, rng)
     d2_persons = population.persons("expr", settings.n_expression_persons, rng)
     large = population.persons("test", settings.n_large, rng)
-    return Data(population, [Sample(p.name, "neutral", population.head(p)) for p in d1],
-                expression_training(population, d2_persons, settings.n_expression_examples, rng),
+    d2 = expression_training(population, d2_persons, settings.n_expression_examples, rng)
+    validation = population.persons("valid", settings.n_test, rng)
+    return Data(population, [Sample(p.name, "neutral", population.head(p)) for p in d1], d2,
                 evaluation_samples(population, large[:settings.n_test]),
                 evaluation_samples(population, large[settings.n_test:], neutral_only=True),
+                evaluation_samples(population, validation),
                 Aligner(ict, population.neutral_mm[:FACE_VERTEX_COUNT]))
 
 
@@ -663,6 +773,23 @@ def registered_conditions(ict, data, settings, training):
                        f"k_xp={settings.registration_expression})")
 
 
+def validated_choice(settings, spectra, data):
+    """``{combined: (k_id, norm)}`` best on the validation persons (ground truth), printed."""
+    ks = [k for k in settings.k_sweep if k <= spectra.max_identity_components]
+    neutrals = [s for s in data.validation if s.label == "neutral"]
+    truth = dict(zip([s.person for s in neutrals], data.ground_truth(neutrals)))
+    validation = build_test_set(data.validation, data.ground_truth(data.validation), truth)
+    sweeps = sweeps_of(spectra, validation, ks)
+    chosen = {}
+    for combined, sweep in sweeps.items():
+        best = max(sweep, key=lambda row: (row.rank1, -row.n_identity))
+        chosen[combined] = (best.n_identity, best.norm)
+        print(f"validation ({len(validation.gallery_names)} other persons, ground truth): "
+              f"{'combined' if combined else 'identity-only'} model best at k_id="
+              f"{best.n_identity} {best.norm} ({best.rank1:.1%}); used for the test")
+    return chosen
+
+
 def main(argv=None):
     args = parse_args(argv)
     settings = settings_from(args)
@@ -685,7 +812,8 @@ def main(argv=None):
     spectra = training_spectra(np.stack(d1_shapes), expressions, neutrals, persons)
     print(f"training sets (D1 {len(d1_shapes)} neutrals, D2 {len(expressions)} expressions of "
           f"{len(neutrals)} persons): {train_label}")
-    summary = run_experiments(settings, spectra, conditions, data.true_neutrals())
+    chosen = validated_choice(settings, spectra, data)
+    summary = run_experiments(settings, spectra, conditions, data.true_neutrals(), chosen)
     print(f"\ntotal time {time.perf_counter() - started:.0f} s")
     print(json.dumps(summary))
 
@@ -732,82 +860,108 @@ def _expression_sets(samples, shapes):
             np.array([names.index(s.person) for s, _ in kept]))
 
 
-def run_experiments(settings, spectra, conditions, truth):
+def run_experiments(settings, spectra, conditions, truth, chosen):
     """Every table for every condition; returns the JSON summary.
 
     ``conditions`` maps a label to (D3 samples, their shapes, extra gallery
-    samples, their shapes); the bilinear leave-one-out runs on the main
+    samples, their shapes); ``chosen`` is ``{combined: (k_id, norm)}`` from
+    the validation persons. The bilinear leave-one-out runs on the main
     condition only (registered when available).
     """
     main_label = "registered" if "registered" in conditions else "ground truth"
-    results = {label: run_condition(settings, spectra, label, *data, truth,
+    results = {label: run_condition(settings, spectra, label, *data, truth, chosen,
                                     with_bilinear=label == main_label)
                for label, data in conditions.items()}
     main, gt = results[main_label], results["ground truth"]
     return {"condition": main_label, "rank1_shape": main["shape"], "rank1_id": main["id"],
             "rank1_idxp": main["idxp"], "rank1_idxp_gt": gt["idxp"],
+            "k_id_identity": chosen[False][0], "k_id_combined": chosen[True][0],
             "rank1_bilinear": main["bilinear"], "rank1_linear_loo": main["linear"],
+            "rank1_bilinear_k150": main["bilinear_k150"],
+            "rank1_linear_loo_k150": main["linear_k150"],
             "rank1_idxp_large_gt": gt["idxp_large"], "neutralize_mm": main["neutralize_mm"]}
 
 
 def run_condition(settings, spectra, label, d3_samples, d3_shapes, extra_samples, extra_shapes,
-                  truth, with_bilinear):
+                  truth, chosen, with_bilinear):
     """Tables 5.1 / 5.2, sweep, leave-one-out, removal and CMC plots for one condition."""
     ks = [k for k in settings.k_sweep if k <= spectra.max_identity_components]
+    k_chosen = {combined: k for combined, (k, _) in chosen.items()}
     test = build_test_set(d3_samples, d3_shapes, truth)
-    rows, sweeps, best = table_rows(spectra, test, ks)
+    thesis_ks = [k for _, k, _, _ in THESIS_TABLE
+                 if k is not None and k <= spectra.max_identity_components]
+    rows, sweeps = table_rows(spectra, test, ks + thesis_ks, k_chosen)
     print_table(f"[{label}] D3-like: {len(test.gallery_names)} persons in the gallery, "
                 f"{len(test.probe_names)} probes (tables 5.1 and 5.2)", rows)
     print_sweep(f"[{label}] D3-like", sweeps)
     large_rank1 = None
     if extra_samples:
         large = build_test_set(d3_samples + extra_samples, d3_shapes + extra_shapes, truth)
-        large_rows, _, _ = table_rows(spectra, large, [ks[-1], best[False], best[True]])
+        large_rows, large_sweeps = table_rows(spectra, large, [ks[-1]], k_chosen)
         print_table(f"[{label}] larger gallery: {len(large.gallery_names)} persons (D3 plus "
                     f"{len(extra_samples)} neutrals), the {len(large.probe_names)} D3 probes",
                     large_rows)
-        large_rank1 = _best_rows(large_rows)["identity+expression"].rank1
-    k_loo = best[True] if settings.k_bilinear is None else settings.k_bilinear
-    identity, _ = spectra.models(min(k_loo, spectra.max_identity_components),
-                                 with_expression=False)
-    neutrals, expressions, names = grid(test)
-    kinds = ("linear", "bilinear") if with_bilinear else ("linear",)
-    loo = {kind: leave_one_out(identity, neutrals, expressions, names, kind=kind,
-                               n_identity_modes=settings.bilinear_modes,
-                               max_iterations=settings.bilinear_iterations) for kind in kinds}
-    print(f"\n[{label}] leave-one-out on D3 ({len(names)} persons x {expressions.shape[1]} "
-          f"expressions, expression model from the other {len(names) - 1} persons, "
-          f"k_id={identity.n_components}, angle, bilinear ALS <= "
-          f"{settings.bilinear_iterations} sweeps): "
-          + ", ".join(f"{kind} {result.rank1:.1%}" for kind, result in loo.items()))
+        large_rank1 = chosen_rate(large_sweeps, chosen, True)
+    loo = leave_one_out_rates(settings, spectra, test, k_chosen[True], with_bilinear, label)
     print(f"\n[{label}] expression removal: mean vertex distance to the true neutral, mm")
-    removals = {k: removal_errors(spectra, k, test) for k in dict.fromkeys([best[True], max(ks)])}
+    removals = {k: removal_errors(spectra, k, test)
+                for k in dict.fromkeys([k_chosen[True], max(ks)])}
     for k, removal in removals.items():
         print(f"  k_id={k}: " + ", ".join(f"{name} {value:.2f}" for name, value in removal.items()))
-    removal = removals[best[True]]
-    best_of = _best_rows(rows)
-    curves = {f"shape vectors L2": rows[0].cmc}
+    removal = removals[k_chosen[True]]
+    print_thesis_comparison(label, settings, spectra, test, rows[0], sweeps, loo)
+    curves = {"shape vectors L2": rows[0].cmc}
     curves.update({f"{row.features} k_id={row.n_identity} {row.norm}": row.cmc
-                   for row in best_of.values()})
-    curves.update({f"{kind} LOO angle": result.cmc() for kind, result in loo.items()})
+                   for row in (chosen_row(sweeps, chosen, c) for c in (False, True))})
+    curves.update({f"{kind} LOO angle": result.cmc()
+                   for (kind, k), result in loo.items() if k == k_chosen[True]})
     path = OUT / f"recognition_cmc_{label.replace(' ', '_')}.png"
     save_cmc(path, curves, f"CMC, D3-like, {label}")
     print(f"\nCMC curves: {path.relative_to(REPO)}")
-    return {"shape": rows[0].rank1, "id": best_of["identity"].rank1,
-            "idxp": best_of["identity+expression"].rank1,
-            "bilinear": loo["bilinear"].rank1 if "bilinear" in loo else None,
-            "linear": loo["linear"].rank1, "idxp_large": large_rank1,
+
+    def loo_rate(kind, k):
+        return loo[(kind, k)].rank1 if (kind, k) in loo else None
+
+    return {"shape": rows[0].rank1, "id": chosen_rate(sweeps, chosen, False),
+            "idxp": chosen_rate(sweeps, chosen, True),
+            "bilinear": loo_rate("bilinear", k_chosen[True]),
+            "linear": loo_rate("linear", k_chosen[True]),
+            "bilinear_k150": loo_rate("bilinear", THESIS_K_LOO),
+            "linear_k150": loo_rate("linear", THESIS_K_LOO), "idxp_large": large_rank1,
             "neutralize_mm": removal["expression removed (combined)"]}
 
 
-def _best_rows(rows):
-    """Highest rank-1 row per model kind (ties: the first)."""
-    best = {}
-    for row in rows:
-        if row.features != "shape" and (row.features not in best
-                                        or row.rank1 > best[row.features].rank1):
-            best[row.features] = row
-    return best
+def chosen_row(sweeps, chosen, combined):
+    """The sweep row at the validated ``(k_id, norm)`` of the combined or identity-only model."""
+    k, norm = chosen[combined]
+    return next(row for row in sweeps[combined] if row.n_identity == k and row.norm == norm)
+
+
+def chosen_rate(sweeps, chosen, combined):
+    return chosen_row(sweeps, chosen, combined).rank1
+
+
+def leave_one_out_rates(settings, spectra, test, k_validated, with_bilinear, label):
+    """Leave-one-out ``{(kind, k_id): Identification}`` at the validated and the thesis's k_id."""
+    neutrals, expressions, names = grid(test)
+    kinds = ("linear", "bilinear") if with_bilinear else ("linear",)
+    ks = [k for k in dict.fromkeys([k_validated, THESIS_K_LOO])
+          if k <= spectra.max_identity_components]
+    loo = {}
+    for k in ks:
+        identity, _ = spectra.models(k, with_expression=False)
+        for kind in kinds:
+            loo[(kind, k)] = leave_one_out(identity, neutrals, expressions, names, kind=kind,
+                                           n_identity_modes=settings.bilinear_modes,
+                                           max_iterations=settings.bilinear_iterations)
+        modes = select_identity_modes(identity, neutrals, expressions) if with_bilinear else None
+        print(f"\n[{label}] leave-one-out on D3 ({len(names)} persons x {expressions.shape[1]} "
+              f"expressions, expression model from the other {len(names) - 1} persons, "
+              f"k_id={k}, angle, bilinear ALS <= {settings.bilinear_iterations} sweeps"
+              + ("" if modes is None else f", bilinear identity modes by leave-one-person-out "
+                 f"prediction within each fold, {modes} on all {len(names)} persons")
+              + "): " + ", ".join(f"{kind} {loo[(kind, k)].rank1:.1%}" for kind in kinds))
+    return loo
 
 
 if __name__ == "__main__":
