@@ -4,7 +4,7 @@ models, fitting coefficients to shapes, the versioned model file, models built f
 examples or imported from ICT-FaceKit, and the model quality measures.
 """
 
-from .bilinear import BilinearModel, fit_bilinear, infer_bilinear
+from .bilinear import BilinearModel, fit_bilinear, infer_bilinear, select_identity_modes
 from .coefficients import ModelFit, fit_coefficients, model_face
 from .example_sets import NEUTRAL, label_from_name, model_from_labelled
 from .expression import combined_infer, expression_free, fit_expression_model, transfer_expression
@@ -21,4 +21,5 @@ __all__ = ["BilinearModel", "FaceModel", "ModelFileError", "ModelFit", "NEUTRAL"
            "fit_reduced_ppca", "generalization", "infer", "infer_bilinear", "label_from_name",
            "load_ict_facekit", "load_model", "model_face", "model_from_examples",
            "model_from_ict", "model_from_labelled", "model_from_modes", "ppca_from_components",
-           "reconstruct", "sample", "save_model", "specificity", "transfer_expression"]
+           "reconstruct", "sample", "save_model", "select_identity_modes", "specificity",
+           "transfer_expression"]
