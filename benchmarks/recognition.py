@@ -88,11 +88,8 @@ BASIC_EXPRESSIONS = {
 """Blendshape recipes (ARKit names without the _L/_R side) of the six basic expressions."""
 
 EXCLUDED_BLENDSHAPES = ("PupilDilate_L", "PupilDilate_R")
-REGISTRATION_MODULES = tuple(f"{name}.py" for name in (
-    "alignment", "correspondence", "cylindrical", "laplacian", "mesh", "model_file", "model_fit",
-    "optical_flow", "ppca", "raster", "registration", "registration_energy",
-    "registration_quality", "surface_distance", "surface_fit", "synthetic/scanner"))
-"""Sources of the scanner and the registration: the cache key includes them."""
+REGISTRATION_PACKAGES = ("geometry", "models", "registration", "synthetic")
+"""Core subpackages of the scanner and the registration: the cache key includes their sources."""
 INNER_LIPS = range(60, 68)
 """Multi-PIE inner-lip landmarks: often hidden inside the mouth, so not placed on scans."""
 STABLE_DISPLACEMENT_MM = 0.5
@@ -352,8 +349,10 @@ class Registrar:
         digest = hashlib.sha1(model_key.encode())
         digest.update(repr((self.options, ScannerOptions(), sorted(self.landmarks.items()),
                             self.reference.vertices.sum())).encode())
-        for module in REGISTRATION_MODULES:
-            digest.update((REPO / "facemorph_addon" / module).read_bytes())
+        core = REPO / "facemorph_addon"
+        for source in sorted(path for package in REGISTRATION_PACKAGES
+                             for path in (core / package).rglob("*.py")):
+            digest.update(source.read_bytes())
         self.fingerprint = digest.hexdigest()
 
     def key(self, sample):
