@@ -23,13 +23,42 @@ the ground truth itself (known correspondence, :func:`model_floor`): the
 part of the face the model cannot express, which only the scan data can
 recover and which bounds the error of the vertices the scan does not see.
 
-The scans carry skin colour that moves with the skin (:func:`skin_colours`:
-a pattern all persons share plus each person's own, tone and lighting), as
-a textured scanner delivers it. Every scan is registered twice: with
-geometry only (normals flow; ``geometry_mean_mm``, ``geometry_p95_mm``) and
-as Register Scan does with a texture model built from the skin colours of
-:data:`TEXTURE_MODEL_PERSONS` other persons (normals and colour flow; the
-main keys of the JSON).
+Rows, each a prior and a colour condition on a set of scans:
+
+- **expressions outside the six** (``unseen_*``): :data:`UNSEEN_EXPRESSIONS`
+  (jaw drop, asymmetric smirk and wink, puffed cheeks, pucker, jaw to one
+  side; composed here from ICT blendshapes, never used by any bootstrap) on
+  :func:`unseen_plan` scans of persons of their own, registered with the
+  bootstrapped prior of the six (identity modes plus the six's expressions,
+  what a user's model is), geometry only and with realistic colour, and with
+  the identity-only prior (the 20 ICT identity modes, no expressions);
+- **leave-one-expression-out** (``loeo_*``): every expression scan of the
+  plan registered with the prior whose expression model was bootstrapped
+  without any example of its expression (the other five only,
+  :func:`leave_one_expression_out`). Approximation: the model is rebuilt from
+  the bootstrap's registrations of the other five expressions, not by
+  bootstrapping again; those registrations were themselves made with a
+  model that knew the left-out expression from other persons (from the
+  second person on, and throughout a second pass), so they can be slightly
+  better than a bootstrap without it would make them;
+- **identity-only prior** on the plan's scans;
+- **expression in the model**: the plan's scans with the bootstrapped prior,
+  whose expression model contains other persons' variants of the very
+  expressions shown (the only rows before issue 24): geometry only
+  (``geometry_*``) and with realistic colour (``realistic_colour_mean_mm``,
+  also ``mean_mm`` / ``p95_mm``).
+
+Colour is realistic (:mod:`skin_colour`): persons share colour only where
+facial features are (brows, lash lines and eyelids, lips, nostrils, each
+with the person's own shape, contrast and hue); everything else (tone,
+flush, freckles, moles, pores, lighting) is the person's own. The texture
+model is built from :data:`TEXTURE_MODEL_PERSONS` other persons' colours;
+the bootstrap scans carry such colours too. Geometry-only rows use the
+normals flow; colour rows normals and colour flow, as Register Scan does.
+
+Fig. 4.9 of the thesis (``fig49_*``, :func:`mean_displacement_smoothness`):
+the mean displacement smoothness of the registered neutral faces from their
+average shape, beside the same measure of their ground truth.
 
 The peer, ``trimesh.registration.nricp_amberg``, gets the same template,
 scans and landmarks, after the same landmark similarity (it cannot undo a
@@ -56,24 +85,25 @@ from pathlib import Path
 import numpy as np
 import skimage.io
 import trimesh
-from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from facemorph_addon.geometry.alignment import align_landmarks, fit_similarity  # noqa: E402
 from facemorph_addon.registration.batch import BatchScan, register_batch  # noqa: E402
+from facemorph_addon.registration.bootstrapping import bootstrapped_model  # noqa: E402
 from facemorph_addon.models.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
-from facemorph_addon.geometry.mesh import triangulate, vertex_normals  # noqa: E402
+from facemorph_addon.geometry.mesh import triangulate, unique_edges, vertex_normals  # noqa: E402
 from facemorph_addon.registration.model_fit import fit_coefficients  # noqa: E402
 from facemorph_addon.geometry.raster import interpolate, rasterize  # noqa: E402
 from facemorph_addon.registration.pipeline import Reference, prepare, register  # noqa: E402
-from facemorph_addon.registration.quality import surface_distances  # noqa: E402
+from facemorph_addon.registration.quality import (displacement_smoothness,  # noqa: E402
+                                                  surface_distances)
 from facemorph_addon.models.shape_import import model_from_ict  # noqa: E402
 from facemorph_addon.synthetic.scanner import ScannerOptions, virtual_scan  # noqa: E402
 from facemorph_addon.texture.model import fit_texture_model  # noqa: E402
 from facemorph_addon.texture.warp import closest_points  # noqa: E402
-from texture import colour_field, person_field  # noqa: E402
+from skin_colour import FaceFeatures, realistic_skin_colours  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"
 OUT = ROOT / "out" / "benchmarks"
@@ -100,6 +130,26 @@ EXPRESSIONS = {
     "fear": {"browInnerUp_L": 0.8, "browInnerUp_R": 0.8, "eyeWide_L": 0.7, "eyeWide_R": 0.7,
              "mouthStretch_L": 0.6, "mouthStretch_R": 0.6, "jawOpen": 0.2},
 }
+
+UNSEEN_EXPRESSIONS = {
+    "jaw_drop": {"jawOpen": 1.0, "mouthLowerDown_L": 0.5, "mouthLowerDown_R": 0.5,
+                 "mouthStretch_L": 0.3, "mouthStretch_R": 0.3},
+    "smirk_wink": {"mouthSmile_L": 0.9, "mouthLeft": 0.5, "mouthDimple_L": 0.5,
+                   "eyeBlink_R": 1.0, "cheekSquint_R": 0.6, "browOuterUp_L": 0.7},
+    "puffed_cheeks": {"cheekPuff_L": 1.0, "cheekPuff_R": 1.0, "mouthClose": 0.3,
+                      "mouthRollLower": 0.3, "mouthRollUpper": 0.3},
+    "pucker": {"mouthPucker": 1.0, "mouthFunnel": 0.5, "browInnerUp_L": 0.3,
+               "browInnerUp_R": 0.3},
+    "jaw_sideways": {"jawLeft": 0.9, "jawOpen": 0.25, "mouthRight": 0.5, "eyeSquint_L": 0.4},
+}
+"""Expressions outside the six, composed from ICT blendshapes, never used by any bootstrap:
+the wide-open mouth (jawOpen 1.0; surprise opens it 0.6), an asymmetric smirk with a wink,
+puffed cheeks, a pucker and the jaw to one side; all but the first mostly of blendshapes none
+of the six uses (cheekPuff, mouthPucker, mouthFunnel, jawLeft, mouthLeft, mouthRight,
+eyeBlink, mouthDimple, mouthRoll, mouthClose). What a user's scans show and no model here
+has seen."""
+
+RECIPES = {**EXPRESSIONS, **UNSEEN_EXPRESSIONS}
 
 JAMES_TO_IBUG = (list(range(17)) + list(range(29, 34)) + list(range(43, 48)) + list(range(34, 43))
                  + list(range(17, 23)) + list(range(23, 29)) + list(range(48, 68)))
@@ -135,8 +185,11 @@ pass registers each of them with the expressions of the other persons (10 scans:
 BOOTSTRAP_SEED_OFFSET = 7000
 """Added to ``--seed`` for the bootstrap persons' identities and scans."""
 
-INDIVIDUAL_PATTERN = 1.0
-"""Amplitude of each person's own colour pattern relative to the pattern all persons share."""
+UNSEEN_SEED_OFFSET = 9000
+"""Added to ``--seed`` for the persons of the expressions outside the six."""
+
+UNSEEN_SCANS = 15
+"""Scans of expressions outside the six (``--unseen-scans``; 1 with ``--quick``)."""
 
 
 def scan_plan(count, identities):
@@ -152,29 +205,19 @@ def scan_plan(count, identities):
     return plan[:count]
 
 
+def unseen_plan(count):
+    """(identity, expression) pairs of the expressions outside the six: one person each,
+    the expressions cycled."""
+    names = list(UNSEEN_EXPRESSIONS)
+    return [(number, names[number % len(names)]) for number in range(count)]
+
+
 def summary(values):
     """Mean, median and 95th percentile of finite values."""
     values = np.asarray(values, dtype=np.float64)
     values = values[np.isfinite(values)]
     return {"mean": float(values.mean()), "median": float(np.median(values)),
             "p95": float(np.percentile(values, 95))}
-
-
-def skin_colours(ict, rng):
-    """Per-vertex skin colour (n, 3) in [0, 1] of one virtual person's face region.
-
-    The colour moves with the skin (a function of each vertex's position on
-    the neutral ICT head, mm): the procedural pattern every person shares
-    (``texture.colour_field``: 4 - 30 mm detail, like brows, lips and skin
-    structure) plus the person's own pattern of the same kind
-    (:data:`INDIVIDUAL_PATTERN`, a randomly turned and shifted field) under
-    the person's skin tone and lighting (``texture.person_field``).
-    """
-    material = ict.neutral[:FACE_VERTEX_COUNT] * MM_PER_CM
-    turn = Rotation.random(random_state=rng).as_matrix()
-    own = colour_field(material @ turn.T + rng.uniform(0.0, 50.0, 3)) - 0.5
-    shared_and_lighting = person_field(rng)
-    return np.clip(shared_and_lighting(material) + INDIVIDUAL_PATTERN * own, 0.0, 1.0)
 
 
 def scan_colours(scan, colours, faces):
@@ -191,13 +234,16 @@ def scan_colours(scan, colours, faces):
 
 def texture_model(ict, seed):
     """Per-vertex texture model of :data:`TEXTURE_MODEL_PERSONS` persons who are not scanned."""
-    rng = np.random.default_rng(seed + 1)
-    return fit_texture_model(np.stack([skin_colours(ict, rng)
+    rng, features = np.random.default_rng(seed + 1), FaceFeatures(ict)
+    return fit_texture_model(np.stack([realistic_skin_colours(features, rng)
                                        for _ in range(TEXTURE_MODEL_PERSONS)]))
 
 
 def make_scans(ict, plan, seed, expression_jitter=0.0):
     """Coloured virtual scans of ICT heads; a list of (label, expression, VirtualScan, colours).
+
+    ``plan`` lists (identity, expression) pairs, the expressions named in
+    :data:`RECIPES`; colours are :func:`~skin_colour.realistic_skin_colours`.
 
     With ``expression_jitter`` every blendshape weight of an expression is
     scaled by its own random factor in ``1 +- expression_jitter`` (capped at
@@ -206,13 +252,14 @@ def make_scans(ict, plan, seed, expression_jitter=0.0):
     rng = np.random.default_rng(seed)
     identities = max(identity for identity, _ in plan) + 1
     weights = rng.standard_normal((identities, 100))
-    skins = [skin_colours(ict, rng) for _ in range(identities)]
+    features = FaceFeatures(ict)
+    skins = [realistic_skin_colours(features, rng) for _ in range(identities)]
     landmarks = {name: int(ict.landmarks_multipie68[i]) for name, i in THESIS_LANDMARKS.items()}
     face_faces = ict.face_faces()
     scans = []
     for number, (identity, expression) in enumerate(plan):
         recipe = {name: min(1.0, weight * rng.uniform(1 - expression_jitter, 1 + expression_jitter))
-                  for name, weight in EXPRESSIONS[expression].items()}
+                  for name, weight in RECIPES[expression].items()}
         head = ict.head(weights[identity], recipe)
         scan = virtual_scan(head, ict.scanned_faces(), landmarks, ScannerOptions(),
                             seed=seed + number, source_units="cm")
@@ -221,7 +268,7 @@ def make_scans(ict, plan, seed, expression_jitter=0.0):
     return scans
 
 
-def bootstrap_prior(ict, reference, model, texture, persons, seed):
+def bootstrap_prior(ict, reference, model, texture, persons, seed, passes=BOOTSTRAP_PASSES):
     """The prior with an expression model bootstrapped from other persons' coloured scans (4.2).
 
     Every person's neutral face and six expressions (each its own variant,
@@ -229,10 +276,12 @@ def bootstrap_prior(ict, reference, model, texture, persons, seed):
     :func:`~facemorph_addon.registration.batch.register_batch` (``bootstrap=True``), which adds each
     expression's displacement from its person's registered neutral face to
     the expression model before the next scan, and then registers them all
-    again (:data:`BOOTSTRAP_PASSES`). The identity model stays the
+    again (``passes``, :data:`BOOTSTRAP_PASSES` by default). The identity model stays the
     given one (``grow_identity=False``: the registered neutrals' unseen parts
     are the model's own fill, and adding them made the benchmark's errors
-    larger). Returns the model.
+    larger). Returns the model and the bootstrap's registrations: the
+    ``(person, expression)`` labels and registered shapes (None: refused) of
+    the last pass, from which :func:`leave_one_expression_out` rebuilds models.
     """
     plan = [(person, expression) for person in range(persons) for expression in EXPRESSIONS]
     sequence = [BatchScan.from_arrays(scan.vertices, scan.faces, scan.landmarks, colors=colours,
@@ -241,15 +290,76 @@ def bootstrap_prior(ict, reference, model, texture, persons, seed):
                                                                    BOOTSTRAP_JITTER)]
     start = time.perf_counter()
     batch = register_batch(sequence, reference, model, bootstrap=True, grow_identity=False,
-                           texture_model=texture, passes=BOOTSTRAP_PASSES)
+                           texture_model=texture, passes=passes)
     prior, refused = batch.model, [outcome.message for outcome in batch.failed]
     print(f"bootstrap: {len(sequence) - len(refused)} of {len(sequence)} scans of {persons} other "
-          f"persons registered ({BOOTSTRAP_PASSES} passes) in {time.perf_counter() - start:.0f} s; "
+          f"persons registered ({passes} passes) in {time.perf_counter() - start:.0f} s; "
           f"identity components "
           f"{prior.identity.n_components}, expression components "
           f"{prior.expression.n_components if prior.expression else 0}"
           + "".join(f"\n  refused: {reason}" for reason in refused), flush=True)
-    return prior
+    return prior, ([scan.label for scan in sequence], [outcome.shape for outcome in batch.outcomes])
+
+
+def leave_one_expression_out(model, reference, registrations, expression):
+    """The prior whose expression model is bootstrapped without any example of ``expression``.
+
+    The initial ``model`` grown (as the bootstrap grows it, expressions only)
+    by the bootstrap's registered shapes of every other expression; the
+    registrations themselves are re-used (see the module docstring for what
+    that approximates).
+
+    Parameters
+    ----------
+    model : FaceModel
+        The initial prior (identity modes, no expressions).
+    reference : Reference
+    registrations : (list of (str, str), list of ndarray or None)
+        Labels and shapes as returned by :func:`bootstrap_prior`.
+    expression : str
+
+    Returns
+    -------
+    FaceModel
+    """
+    labels, shapes = registrations
+    kept = [None if label[1] == expression else shape for label, shape in zip(labels, shapes)]
+    return bootstrapped_model(model, reference, labels, kept, grow_identity=False)
+
+
+def mean_displacement_smoothness(shapes, reference):
+    """Fig. 4.9 of the thesis: mean per-vertex smoothness of shapes' displacements from their
+    average.
+
+    Each shape is mapped onto the reference by its best similarity; ``a`` is
+    their average; for each shape ``d = shape - a`` and (thesis 4.5.2, the
+    measure fig. 4.9 applies to "the displacement field between the
+    registered results and their average shape")
+    ``s_i = sum_{j in N_i} |d_j - d_i|^2 / |a_j - a_i|^2`` over the mesh
+    neighbours (edges of the polygons). ``s_i`` is averaged over the shapes,
+    then its mean and standard deviation over the vertices are returned, as
+    fig. 4.9 reports them; ``mean_per_neighbour`` divides ``s_i`` by the
+    vertex valence first (what ``RegistrationResult.smoothness`` computes).
+
+    Parameters
+    ----------
+    shapes : sequence of ndarray, shape (n, 3)
+    reference : Reference
+
+    Returns
+    -------
+    dict
+        ``mean``, ``std``, ``mean_per_neighbour``, ``shapes``; dimensionless.
+    """
+    aligned = np.stack([fit_similarity(shape, reference.vertices).transform.apply(shape)
+                        for shape in shapes])
+    average = aligned.mean(axis=0)
+    valence = np.bincount(unique_edges(reference.faces).ravel(), minlength=len(average))
+    per_neighbour = np.nanmean([displacement_smoothness(shape - average, average, reference.faces)
+                                for shape in aligned], axis=0)
+    summed = per_neighbour * valence
+    return {"mean": float(np.nanmean(summed)), "std": float(np.nanstd(summed)),
+            "mean_per_neighbour": float(np.nanmean(per_neighbour)), "shapes": len(shapes)}
 
 
 def scan_errors(vertices, scan, ict):
@@ -281,7 +391,9 @@ def model_floor(reference, setup, scan, iterations=3):
 
 
 def scan_metrics(reference, setup, scan, ict, outcome):
-    """The metrics dict of one virtual scan registered by :func:`register_all` (its outcome)."""
+    """The metrics dict of one virtual scan registered by :func:`register_all` (its outcome),
+    with the registered ``shape`` (n, 3) in the reference frame and the ground-truth
+    ``truth`` (n, 3) in the scan's."""
     result, seconds, cpu = outcome.result, outcome.seconds, outcome.cpu_seconds
     error, landmark_error = scan_errors(result.vertices, scan, ict)
     to_mm = MM_PER_CM / scan.scale
@@ -294,7 +406,8 @@ def scan_metrics(reference, setup, scan, ict, outcome):
             "caricature_lower_median": float(np.median(finite_lower)) if len(finite_lower) else None,
             "caricature_upper_median": float(np.median(finite_upper)) if len(finite_upper) else None,
             "seconds": seconds, "cpu_seconds": cpu, "scan_vertices": int(len(scan.vertices)),
-            "floor_mm": model_floor(reference, setup, scan)}
+            "floor_mm": model_floor(reference, setup, scan), "shape": result.model_vertices,
+            "truth": scan.truth[:FACE_VERTEX_COUNT]}
 
 
 def run_peer(reference, scan, ict, threshold):
@@ -413,11 +526,14 @@ def tune_peer(reference, scans, ict):
     return min(scores, key=scores.get), scores
 
 
-def register_all(reference, setup, scans, ict, texture=None):
-    """Register every scan (with its colours and ``texture`` when given), printing a row each;
-    returns (label, expression, metrics) of those registered."""
-    print(f"{'scan':<18} {'verts':>6} {'mean':>6} {'med':>6} {'p95':>6} {'vis':>6} {'surf':>6} "
-          f"{'lmk':>6} {'nodata':>6} {'smooth':>6} {'floor':>6} {'s':>5} {'cpu':>5}", flush=True)
+def register_all(reference, setup, scans, ict, texture=None, header=True):
+    """Register every scan (with its colours and ``texture`` when given), printing a row each
+    (after a header line if ``header``); returns (label, expression, metrics) of those
+    registered."""
+    if header:
+        print(f"{'scan':<18} {'verts':>6} {'mean':>6} {'med':>6} {'p95':>6} {'vis':>6} "
+              f"{'surf':>6} {'lmk':>6} {'nodata':>6} {'smooth':>6} {'floor':>6} {'s':>5} "
+              f"{'cpu':>5}", flush=True)
     rows = []
 
     def row(outcome, index, count):
@@ -441,42 +557,122 @@ def register_all(reference, setup, scans, ict, texture=None):
     return rows
 
 
+def register_leaving_out(reference, initial, registrations, scans, ict):
+    """Register each expression scan with the prior that has no example of its expression
+    (:func:`leave_one_expression_out`); rows as :func:`register_all`."""
+    rows = []
+    for expression in EXPRESSIONS:
+        selected = [entry for entry in scans if entry[1] == expression]
+        if expression == "neutral" or not selected:
+            continue
+        model = leave_one_expression_out(initial, reference, registrations, expression)
+        print(f"  without {expression}: {model.expression.n_components} expression components",
+              flush=True)
+        rows += register_all(reference, prepare(reference, model), selected, ict, header=not rows)
+    return rows
+
+
+def overall(rows, key):
+    """Mean over the rows' scans of one error statistic (``mean``, ``median``, ``p95``)."""
+    return float(np.mean([metrics["error"][key] for _, _, metrics in rows])) if rows else None
+
+
+def table(named_rows):
+    """Print the summary table: one line per named list of rows."""
+    print(f"{'rows':<58} {'scans':>5} {'mean':>6} {'p95':>6} {'neutral':>7} {'expr':>6} "
+          f"{'s/scan':>6}")
+    for name, rows in named_rows:
+        neutral = [row for row in rows if row[1] == "neutral"]
+        expressive = [row for row in rows if row[1] != "neutral"]
+
+        def cell(selected, key="mean", width=6):
+            value = overall(selected, key)
+            return f"{value:{width}.2f}" if value is not None else " " * width
+
+        seconds = np.mean([metrics["seconds"] for _, _, metrics in rows])
+        print(f"{name:<58} {len(rows):>5} {cell(rows)} {cell(rows, 'p95')} "
+              f"{cell(neutral, width=7)} {cell(expressive)} {seconds:6.2f}", flush=True)
+
+
+def fig49(rows, reference):
+    """Fig. 4.9 measure of the neutral rows' registrations and of their ground truth."""
+    neutral = [metrics for _, expression, metrics in rows if expression == "neutral"]
+    if len(neutral) < 2:
+        return None, None
+    return (mean_displacement_smoothness([m["shape"] for m in neutral], reference),
+            mean_displacement_smoothness([m["truth"] for m in neutral], reference))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
-                        help="3 scans, no peer (unless --peer-scans), james only")
+                        help="3 scans and 1 unseen-expression scan, no bootstrap, no peer "
+                             "(unless --peer-scans), james only")
     parser.add_argument("--scans", type=int, default=35)
     parser.add_argument("--identities", type=int, default=12)
+    parser.add_argument("--unseen-scans", type=int, default=None,
+                        help=f"scans of expressions outside the six (default {UNSEEN_SCANS}; "
+                             f"1 with --quick)")
     parser.add_argument("--peer-scans", type=int, default=None,
                         help="scans the peer runs on (default 10; 0 with --quick)")
+    parser.add_argument("--peer-threshold", type=float, default=None,
+                        help=f"the peer's distance_threshold without tuning (--quick: "
+                             f"{TUNED_THRESHOLD})")
     parser.add_argument("--seed", type=int, default=2006)
     parser.add_argument("--bootstrap-persons", type=int, default=None,
                         help=f"other persons bootstrapping the prior (default {BOOTSTRAP_PERSONS}; "
                              f"0 with --quick)")
+    parser.add_argument("--bootstrap-passes", type=int, default=BOOTSTRAP_PASSES)
     args = parser.parse_args()
     count, identities = (3, 2) if args.quick else (args.scans, args.identities)
+    unseen_count = (args.unseen_scans if args.unseen_scans is not None
+                    else 1 if args.quick else UNSEEN_SCANS)
     peer_count = args.peer_scans if args.peer_scans is not None else (0 if args.quick else 10)
     ict = load_ict_facekit(DATA / "ict-facekit")
     landmarks = {name: int(ict.landmarks_multipie68[i]) for name, i in THESIS_LANDMARKS.items()}
     reference = Reference.from_mesh(ict.neutral[:FACE_VERTEX_COUNT], ict.face_faces(), landmarks,
                                     name="ICT neutral face")
-    model = model_from_ict(ict, n_identity=20, units="cm")
-    model.expression = None
+    identity_only = model_from_ict(ict, n_identity=20, units="cm")
+    identity_only.expression = None
     texture = texture_model(ict, args.seed)
     persons = (args.bootstrap_persons if args.bootstrap_persons is not None
                else 0 if args.quick else BOOTSTRAP_PERSONS)
-    if persons:
-        model = bootstrap_prior(ict, reference, model, texture, persons,
-                                args.seed + BOOTSTRAP_SEED_OFFSET)
+    model, registrations = (bootstrap_prior(ict, reference, identity_only, texture, persons,
+                                            args.seed + BOOTSTRAP_SEED_OFFSET,
+                                            args.bootstrap_passes)
+                            if persons else (identity_only, None))
     setup = prepare(reference, model)
+    identity_setup = prepare(reference, identity_only) if persons else setup
     scans = make_scans(ict, scan_plan(count, identities), args.seed)
-    print("geometry only (normals flow, no colour):", flush=True)
+    unseen = make_scans(ict, unseen_plan(unseen_count), args.seed + UNSEEN_SEED_OFFSET)
+    print("expressions outside the six, bootstrapped prior, geometry only:", flush=True)
+    unseen_rows = register_all(reference, setup, unseen, ict)
+    print("expressions outside the six, bootstrapped prior, realistic colour:", flush=True)
+    unseen_colour_rows = register_all(reference, setup, unseen, ict, texture)
+    if persons:
+        print("expressions outside the six, identity-only prior, geometry only:", flush=True)
+        unseen_identity_rows = register_all(reference, identity_setup, unseen, ict)
+        print("leave-one-expression-out, geometry only:", flush=True)
+        loeo_rows = register_leaving_out(reference, identity_only, registrations, scans, ict)
+    else:
+        print("no bootstrap: the prior is identity-only, so the identity-only and "
+              "leave-one-expression-out rows are the geometry rows below", flush=True)
+    print("expression in the model, geometry only (normals flow, no colour):", flush=True)
     geometry_rows = register_all(reference, setup, scans, ict)
-    print("with colour (normals and colour flow, texture model of other persons):", flush=True)
+    if persons:
+        print("identity-only prior, geometry only:", flush=True)
+        identity_rows = register_all(reference, identity_setup, scans, ict)
+    else:
+        unseen_identity_rows, identity_rows = unseen_rows, geometry_rows
+        loeo_rows = [row for row in geometry_rows if row[1] != "neutral"]
+    print("expression in the model, realistic colour (normals and colour flow, texture model "
+          "of other persons):", flush=True)
     rows = register_all(reference, setup, scans, ict, texture)
     peer_scans = scans[::max(1, len(scans) // peer_count)][:peer_count] if peer_count else []
-    threshold, tuning = ((TUNED_THRESHOLD, {}) if args.quick or not peer_count
-                         else tune_peer(reference, scans[:2], ict))
+    if args.peer_threshold is not None or args.quick or not peer_count:
+        threshold, tuning = (args.peer_threshold or TUNED_THRESHOLD), {}
+    else:
+        threshold, tuning = tune_peer(reference, scans[:2], ict)
     peer = []
     for label, _, scan, _ in peer_scans:
         run = run_peer(reference, scan, ict, threshold)
@@ -489,20 +685,22 @@ def main():
     real = real_scans(reference, setup, ict, demoface=not args.quick)
     for name, values in real.items():
         print(name, json.dumps(values), flush=True)
-
-    def overall(selected, key):
-        return float(np.mean([metrics["error"][key] for _, _, metrics in selected]))
-
-    def report(name, selected):
-        expressive = [row for row in selected if row[1] != "neutral"]
-        print(f"overall ours, {name}: mean {overall(selected, 'mean'):.3f} mm, median "
-              f"{overall(selected, 'median'):.3f}, p95 {overall(selected, 'p95'):.3f}; "
-              f"expressions mean {overall(expressive, 'mean'):.3f}; neutral mean "
-              f"{overall([r for r in selected if r[1] == 'neutral'], 'mean'):.3f}", flush=True)
-        return expressive
-
-    report("geometry only", geometry_rows)
-    expressive = report("with colour", rows)
+    table([("outside the six, bootstrapped prior, geometry only", unseen_rows),
+           ("outside the six, bootstrapped prior, realistic colour", unseen_colour_rows),
+           ("outside the six, identity-only prior, geometry only", unseen_identity_rows),
+           ("leave-one-expression-out, geometry only", loeo_rows),
+           ("identity-only prior, geometry only", identity_rows),
+           ("expression in the model, realistic colour", rows),
+           ("expression in the model, geometry only", geometry_rows)])
+    smoothness, truth_smoothness = fig49(rows, reference)
+    geometry_smoothness, _ = fig49(geometry_rows, reference)
+    if smoothness:
+        print(f"fig. 4.9 mean displacement smoothness of the {smoothness['shapes']} registered "
+              f"neutral faces from their average (sum over neighbours, thesis 4.5.2): colour "
+              f"{smoothness['mean']:.3f} (std {smoothness['std']:.3f}), geometry only "
+              f"{geometry_smoothness['mean']:.3f}; their ground truth "
+              f"{truth_smoothness['mean']:.3f} (std {truth_smoothness['std']:.3f}); thesis "
+              f"0.138 (std 0.086), BV99 0.204 (std 0.182)", flush=True)
     if peer:
         print(f"ours on the peer's scans: mean "
               f"{np.mean([m['error']['mean'] for m in ours_on_peer]):.3f} mm, "
@@ -514,7 +712,18 @@ def main():
     def peer_mean(key):
         return float(np.mean([p[key] for p in peer])) if peer else None
 
+    expressive = [row for row in rows if row[1] != "neutral"]
     result = {
+        "unseen_mean_mm": overall(unseen_rows, "mean"),
+        "unseen_p95_mm": overall(unseen_rows, "p95"),
+        "unseen_colour_mean_mm": overall(unseen_colour_rows, "mean"),
+        "unseen_colour_p95_mm": overall(unseen_colour_rows, "p95"),
+        "unseen_identity_only_mean_mm": overall(unseen_identity_rows, "mean"),
+        "loeo_mean_mm": overall(loeo_rows, "mean"),
+        "loeo_p95_mm": overall(loeo_rows, "p95"),
+        "identity_only_mean_mm": overall(identity_rows, "mean"),
+        "identity_only_p95_mm": overall(identity_rows, "p95"),
+        "realistic_colour_mean_mm": overall(rows, "mean"),
         "mean_mm": overall(rows, "mean"),
         "p95_mm": overall(rows, "p95"),
         "expr_mean_mm": overall(expressive, "mean"),
@@ -523,6 +732,10 @@ def main():
         "model_floor_mm": float(np.mean([m["floor_mm"] for _, _, m in rows])),
         "geometry_mean_mm": overall(geometry_rows, "mean"),
         "geometry_p95_mm": overall(geometry_rows, "p95"),
+        "fig49_smoothness": smoothness["mean"] if smoothness else None,
+        "fig49_smoothness_truth": truth_smoothness["mean"] if smoothness else None,
+        "bootstrap_persons": persons,
+        "bootstrap_passes": args.bootstrap_passes if persons else 0,
         "seconds_per_scan": float(np.mean([m["seconds"] for _, _, m in rows])),
         "cpu_seconds_per_scan": float(np.mean([m["cpu_seconds"] for _, _, m in rows])),
         "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
