@@ -101,6 +101,8 @@ def run(args):
     model = model_cache.load_cached(args.model) if args.model else None
     colour_model = model_texture.texture_model_beside(args.model) if args.model else None
     paths = scan_paths(args.scans)
+    if not paths:
+        raise ValueError(f"no .ply or .obj scan files in {', '.join(repr(str(i)) for i in args.scans)}")
     names, notes = output_names(paths)
     for note in notes:
         progress(note)

@@ -7,6 +7,7 @@ config listing per person a neutral and that person's expression meshes), ``fit`
 plus folders of identity and expression shapes in correspondence).
 """
 
+import argparse
 import configparser
 import json
 from pathlib import Path
@@ -17,14 +18,19 @@ import numpy as np
 from ..facemorph_addon.models.coefficients import fit_coefficients
 from ..facemorph_addon.models.example_sets import NEUTRAL, label_from_name, model_from_labelled
 from ..facemorph_addon.files.atomic import write_text_atomic
+from ..facemorph_addon.files.reads import read_limited
 from ..facemorph_addon.models.ict import load_ict_facekit
 from ..facemorph_addon.models.model_file import save_model
 from ..facemorph_addon.models.shape_import import model_from_ict, model_from_modes
 from . import mesh_data, model_cache, model_head, model_texture, scene
+from .batch import positive_count
 from .panels import FacemorphPanel
 from .progress import progress
 
 MODEL_COLLECTION = "Model"
+
+MAX_CONFIG_BYTES = 1 << 20
+"""An expression config larger than this is refused."""
 
 
 def object_label(obj):
@@ -175,9 +181,12 @@ def read_expression_config(path):
     ``(file, person, expression)``; an expression is named by its file's stem, less a
     leading ``<person>_``.
     """
-    parser = configparser.ConfigParser()
-    if not parser.read(path, encoding="utf-8"):
-        raise ValueError(f"expression config '{path}' cannot be read")
+    parser = configparser.ConfigParser(interpolation=None)
+    try:
+        text = read_limited(path, MAX_CONFIG_BYTES, "expression config", ValueError).decode("utf-8-sig")
+        parser.read_string(text, source=str(path))
+    except (configparser.Error, UnicodeDecodeError) as error:
+        raise ValueError(f"expression config '{path}' is not a valid INI file: {error}") from None
     base = Path(path).parent
     entries = []
     for person in parser.sections():
@@ -197,10 +206,15 @@ def run_build_model(args):
     entries = [(Path(p), label_from_name(Path(p).stem)[0], NEUTRAL) for p in args.identity]
     if args.xp:
         entries += read_expression_config(args.xp)
+    if not entries:
+        raise ValueError("no example meshes: give identity meshes or --xp CONFIG")
     progress(f"reading {len(entries)} meshes")
     shapes, faces, uv, uv_faces = read_shapes([file for file, _, _ in entries])
     if args.topology:
-        _, faces, uv, uv_faces = read_shapes([args.topology])
+        topology_shape, faces, uv, uv_faces = read_shapes([args.topology])
+        if topology_shape.shape[1] != shapes.shape[1]:
+            raise ValueError(f"topology mesh '{args.topology}' has {topology_shape.shape[1]} vertices, "
+                             f"the example meshes {shapes.shape[1]}: it is not their topology")
     topology = {} if uv is None else {"uv": uv, "uv_faces": uv_faces}
     n_identity = args.components if args.components else args.variance
     model = model_from_labelled(shapes, [(person, expression) for _, person, expression in entries], faces,
@@ -275,8 +289,9 @@ def add_command(subparsers):
     build.add_argument("--xp", type=Path, help="expression config (INI: [person] neutral = FILE, xps = DIR)")
     build.add_argument("--topology", type=Path, help="reference mesh whose faces and UVs the model gets")
     choice = build.add_mutually_exclusive_group()
-    choice.add_argument("--components", type=int, help="identity components to keep")
-    choice.add_argument("--variance", type=float, help="fraction of identity variance to keep, e.g. 0.98")
+    choice.add_argument("--components", type=positive_count, help="identity components to keep")
+    choice.add_argument("--variance", type=variance_fraction,
+                        help="fraction of identity variance to keep, e.g. 0.98")
     add_output_arguments(build)
     build.set_defaults(run=run_build_model)
 
@@ -294,12 +309,23 @@ def add_command(subparsers):
                     "of identity shapes and expression shapes in its topology.")
     imported.add_argument("--ict", type=Path, help="ICT-FaceKit npz file or its folder")
     imported.add_argument("--whole-head", action="store_true", help="ICT: keep the whole head, not the face")
-    imported.add_argument("--components", type=int, help="ICT: identity modes to keep (default all)")
+    imported.add_argument("--components", type=positive_count, help="ICT: identity modes to keep (default 100)")
     imported.add_argument("--neutral", type=Path)
     imported.add_argument("--identity-dir", type=Path, help="one identity shape (+1 sigma) per file")
     imported.add_argument("--expression-dir", type=Path, help="one expression shape per file")
     add_output_arguments(imported)
     imported.set_defaults(run=run_import_model)
+
+
+def variance_fraction(text):
+    """An argparse type: a fraction of the variance, above 0 and at most 1."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a fraction above 0 and at most 1, got {text!r}")
+    return value
 
 
 def add_output_arguments(parser):

@@ -11,7 +11,9 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..facemorph_addon.files.atomic import atomic_path
+from ..facemorph_addon.files.meshes import check_mesh_suffix
+from ..facemorph_addon.files.reads import read_limited, regular_file_size
+from ..facemorph_addon.files.vertex_indices import vertex_index_array
 from ..facemorph_addon.holes.fill import FILL_METHODS, fill_holes
 from ..facemorph_addon.models.model_file import check_topology
 from . import mesh_data, model_cache, polls
@@ -111,31 +113,36 @@ class FACEMORPH_PT_fill_holes(FacemorphPanel, bpy.types.Panel):
 CLASSES = (FACEMORPH_OT_fill_holes, FACEMORPH_PT_fill_holes)
 
 
+MAX_INDEX_FILE_BYTES = 1 << 26
+"""A JSON list of missing vertices larger than this is refused (a million indices take 8 MB)."""
+
+
 def read_missing(path, n_vertices):
     """Missing vertices from a ``.npy`` bool mask or a JSON list of vertex indices."""
     path = Path(path)
     if path.suffix == ".npy":
+        regular_file_size(path, "missing-vertex mask", ValueError)
         mask = np.load(path, allow_pickle=False)
         if mask.dtype != bool or mask.shape != (n_vertices,):
             raise ValueError(f"'{path}': expected a bool mask of shape ({n_vertices},), got {mask.dtype} {mask.shape}")
         return mask
-    indices = np.asarray(json.loads(path.read_text(encoding="utf-8")), dtype=np.int64)
-    if indices.ndim != 1 or (len(indices) and (indices.min() < 0 or indices.max() >= n_vertices)):
-        raise ValueError(f"'{path}': expected a list of vertex indices below {n_vertices}")
     mask = np.zeros(n_vertices, dtype=bool)
-    mask[indices] = True
+    text = read_limited(path, MAX_INDEX_FILE_BYTES, "missing-vertex list", ValueError).decode("utf-8-sig")
+    mask[vertex_index_array(json.loads(text), n_vertices, f"missing-vertex list '{path}'")] = True
     return mask
 
 
 def run(args):
+    check_mesh_suffix(args.output, "output mesh")
+    if Path(args.output).resolve() == Path(args.mesh).resolve():
+        raise ValueError(f"the output '{args.output}' is the input mesh: choose another file")
     model = model_cache.load_cached(args.model) if args.model else None
     obj = mesh_data.import_mesh_file(args.mesh)
     missing = read_missing(args.missing, len(obj.data.vertices))
     progress(f"filling {int(missing.sum())} of {len(missing)} vertices of '{args.mesh}' with {args.method}")
     result = filled_vertices(obj, missing, args.method, model)
     mesh_data.set_vertex_coordinates(obj.data, result)
-    with atomic_path(args.output) as temporary:
-        mesh_data.export_mesh_file(obj, temporary)
+    mesh_data.export_mesh_file(obj, args.output)
     progress(f"wrote {args.output}")
     return 0
 

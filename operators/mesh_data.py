@@ -7,14 +7,13 @@ conversion, so a file's coordinates are the mesh's coordinates.
 
 from pathlib import Path
 
+import bmesh
 import bpy
 import numpy as np
 
-MESH_SUFFIXES = (".ply", ".obj")
-
-
-class MeshFileError(ValueError):
-    """A mesh file cannot be read; the message names the file and the reason."""
+from ..facemorph_addon.files.atomic import atomic_path, incomplete_write
+from ..facemorph_addon.files.meshes import (MESH_SUFFIXES, MeshFileError, check_mesh_file,  # noqa: F401 (callers use
+                                          check_mesh_suffix)                             # mesh_data.MESH_SUFFIXES)
 
 
 def mesh_vertices(mesh):
@@ -106,20 +105,23 @@ def set_vertex_coordinates(mesh, vertices):
     mesh.update()
 
 
-def import_mesh_file(path):
+def import_mesh_file(path, what="mesh file"):
     """Import a PLY or OBJ file as one new object with no axis conversion; return it.
+
+    The file is checked first (:func:`~facemorph_addon.files.meshes.check_mesh_file`): a
+    header Blender's importer would crash on is refused. Vertices the file gives as NaN or
+    infinite are NaN in the mesh too (:func:`restore_nonfinite`); n-gons are triangulated.
+    ``what`` names the file in messages (``"scan file"``, ``"reference mesh"``).
 
     Raises
     ------
     MeshFileError
-        If the file is missing, has an unsupported suffix, or holds no mesh.
+        If the file is missing, not a regular file, has an unsupported suffix, fails the
+        check, or holds no mesh.
     """
     path = Path(path)
-    if not path.is_file():
-        raise MeshFileError(f"scan file '{path}' does not exist")
+    nonfinite = check_mesh_file(path, what)
     suffix = path.suffix.lower()
-    if suffix not in MESH_SUFFIXES:
-        raise MeshFileError(f"'{path}': unsupported mesh format {suffix!r} (use .ply or .obj)")
     before = set(bpy.data.objects)
     axes = {"forward_axis": "Y", "up_axis": "Z"}
     try:
@@ -129,33 +131,104 @@ def import_mesh_file(path):
             bpy.ops.wm.obj_import(filepath=str(path), use_split_objects=False,
                                   use_split_groups=False, **axes)
     except RuntimeError as error:
-        raise MeshFileError(f"'{path}' could not be read: {error}") from error
+        raise MeshFileError(f"{what} '{path}' could not be read: {error}") from error
     added = [obj for obj in bpy.data.objects if obj not in before]
     meshes = [obj for obj in added if obj.type == "MESH"]
     if len(meshes) != 1:
         for obj in added:
             bpy.data.objects.remove(obj)
-        raise MeshFileError(f"'{path}' holds {len(meshes)} meshes, expected one")
+        raise MeshFileError(f"{what} '{path}' holds {len(meshes)} meshes, expected one")
+    triangulate_ngons(meshes[0].data)
+    restore_nonfinite(meshes[0].data, nonfinite)
     return meshes[0]
 
 
+def restore_nonfinite(mesh, rows):
+    """Set the vertices ``rows`` of ``mesh`` to NaN: the file gave them NaN or infinite
+    coordinates, which Blender's importers read as the origin (a plausible position that
+    would spoil a registration unnoticed)."""
+    if len(rows) == 0 or rows.max() >= len(mesh.vertices):
+        return
+    vertices = mesh_vertices(mesh)
+    vertices[rows] = np.nan
+    set_vertex_coordinates(mesh, vertices)
+
+
+def triangulate_ngons(mesh):
+    """Split the polygons of more than four corners of ``mesh`` into triangles (Blender's
+    own triangulation); triangles and quads are kept."""
+    sizes = np.empty(len(mesh.polygons), dtype=np.int32)
+    mesh.polygons.foreach_get("loop_total", sizes)
+    if not len(sizes) or sizes.max() <= 4:
+        return
+    editable = bmesh.new()
+    editable.from_mesh(mesh)
+    bmesh.ops.triangulate(editable, faces=[face for face in editable.faces if len(face.verts) > 4])
+    editable.to_mesh(mesh)
+    editable.free()
+    mesh.update()
+
+
 def export_mesh_file(obj, path):
-    """Write ``obj`` alone to a PLY (binary) or OBJ file with no axis conversion."""
+    """Write ``obj`` alone to a PLY (binary) or OBJ file with no axis conversion, atomically.
+
+    The written file is read back before it is moved into place: Blender's exporters
+    report success on a full disk, so a short file fails here instead of replacing
+    ``path`` (:func:`check_written_mesh`).
+
+    Raises
+    ------
+    MeshFileError
+        If ``path`` does not end in ``.ply`` or ``.obj``.
+    IncompleteWriteError
+        ``disk full writing 'PATH'`` when the file read back is not the mesh written.
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    check_mesh_suffix(path, "output mesh")
     for other in bpy.context.view_layer.objects.selected:
         if other is not None:
             other.select_set(False)
     obj.select_set(True)
     bpy.context.view_layer.objects.active = obj
     axes = {"forward_axis": "Y", "up_axis": "Z"}
-    if path.suffix.lower() == ".ply":
-        bpy.ops.wm.ply_export(filepath=str(path), export_selected_objects=True, ascii_format=False,
-                              export_normals=False, export_colors="NONE", export_uv=False,
-                              export_attributes=False, **axes)
-    else:
-        bpy.ops.wm.obj_export(filepath=str(path), export_selected_objects=True, export_uv=True,
-                              export_normals=False, export_materials=False, **axes)
+    with atomic_path(path) as temporary:
+        if path.suffix.lower() == ".ply":
+            bpy.ops.wm.ply_export(filepath=str(temporary), export_selected_objects=True, ascii_format=False,
+                                  export_normals=False, export_colors="NONE", export_uv=False,
+                                  export_attributes=False, **axes)
+        else:
+            bpy.ops.wm.obj_export(filepath=str(temporary), export_selected_objects=True, export_uv=True,
+                                  export_normals=False, export_materials=False, **axes)
+        check_written_mesh(temporary, obj.data, path)
+
+
+def check_written_mesh(written, mesh, path):
+    """Read the file ``written`` back and compare it with ``mesh`` (vertex and face counts,
+    finite vertex positions within the format's precision); ``path`` names it in messages.
+
+    Raises
+    ------
+    IncompleteWriteError
+        If the file cannot be read back or holds another mesh.
+    """
+    try:
+        reread = import_mesh_file(written, "written mesh")
+    except MeshFileError as error:
+        raise incomplete_write(path, f"the file cannot be read back: {error}") from error
+    try:
+        found, expected = mesh_vertices(reread.data), mesh_vertices(mesh)
+        counts = (len(reread.data.vertices), len(reread.data.polygons))
+    finally:
+        reread_mesh = reread.data
+        bpy.data.objects.remove(reread)
+        bpy.data.meshes.remove(reread_mesh)
+    if counts != (len(mesh.vertices), len(mesh.polygons)):
+        raise incomplete_write(path, f"read back {counts[0]} vertices and {counts[1]} faces of "
+                                     f"{len(mesh.vertices)} and {len(mesh.polygons)}")
+    finite = np.isfinite(expected)
+    scale = float(np.abs(expected[finite]).max(initial=1.0))
+    if not np.allclose(found[finite], expected[finite], rtol=0.0, atol=1e-5 * scale):
+        raise incomplete_write(path, "the vertex positions read back differ from those written")
 
 
 NO_DATA_ATTRIBUTE = "facemorph_no_data"

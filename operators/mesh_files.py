@@ -5,25 +5,29 @@ from pathlib import Path
 
 import bpy
 
+from ..facemorph_addon.registration.results_folder import REGISTERED_SUFFIX
 from ..facemorph_addon.texture.scan_texture import ScanColour
 from . import mesh_data, texture_data
 
 
 def scan_paths(inputs):
-    """Scan files from files and folders (every .ply / .obj in a folder), in order."""
+    """Scan files from files and folders (every .ply / .obj in a folder, less the registered
+    meshes a batch writes, ``*_registered.*``), in order."""
     paths = []
     for item in inputs:
         item = Path(item)
         if item.is_dir():
-            paths += sorted(p for p in item.iterdir() if p.suffix.lower() in mesh_data.MESH_SUFFIXES)
+            paths += sorted(p for p in item.iterdir() if p.suffix.lower() in mesh_data.MESH_SUFFIXES
+                            and not p.stem.endswith(REGISTERED_SUFFIX))
         else:
             paths.append(item)
     return paths
 
 
-def read_scan_file(path):
-    """A mesh file as a :class:`~facemorph_addon.texture.scan_texture.ScanColour` (arrays, colour if any)."""
-    obj = mesh_data.import_mesh_file(path)
+def read_scan_file(path, what="scan file"):
+    """A mesh file as a :class:`~facemorph_addon.texture.scan_texture.ScanColour` (arrays, colour if
+    any); ``what`` names the file in messages."""
+    obj = mesh_data.import_mesh_file(path, what)
     mesh = obj.data
     try:
         source = texture_data.texture_source(obj)
@@ -37,9 +41,9 @@ def read_scan_file(path):
     return source
 
 
-def read_mesh_arrays(path):
-    """``(vertices, faces, uv, uv_faces)`` of a mesh file."""
-    source = read_scan_file(path)
+def read_mesh_arrays(path, what="mesh file"):
+    """``(vertices, faces, uv, uv_faces)`` of a mesh file; ``what`` names it in messages."""
+    source = read_scan_file(path, what)
     return source.vertices, source.faces, source.uv, source.uv_faces
 
 

@@ -170,8 +170,7 @@ def write_object(mesh, path):
     """Export ``mesh`` through a temporary object, atomically, then remove both."""
     obj = mesh_data.new_object(mesh.name, mesh)
     try:
-        with atomic_path(path) as temporary:
-            mesh_data.export_mesh_file(obj, temporary)
+        mesh_data.export_mesh_file(obj, path)
     finally:
         bpy.data.objects.remove(obj)
         bpy.data.meshes.remove(mesh)

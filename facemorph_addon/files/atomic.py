@@ -1,9 +1,22 @@
-"""Atomic file writes: a reader never sees a half-written file."""
+"""Atomic file writes: a reader never sees a half-written file.
+
+A writer that reports success on a full disk (Blender's OBJ exporter does) is caught by
+checking what was written before the rename: :class:`IncompleteWriteError`.
+"""
 
 import os
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
+
+
+class IncompleteWriteError(OSError):
+    """A written file is shorter or other than what was written (usually a full disk)."""
+
+
+def incomplete_write(path, reason):
+    """The :class:`IncompleteWriteError` for ``path``: ``disk full writing 'PATH' (reason)``."""
+    return IncompleteWriteError(f"disk full writing '{path}' ({reason})")
 
 
 @contextmanager

@@ -1,13 +1,23 @@
-"""Reading versioned ``.npz`` files safely (no pickles) with clear errors.
+"""Reading versioned ``.npz`` files safely (no pickles, bounded sizes) with clear errors.
 
-Shared by the face-model and texture-model files: every failure raises the caller's
-error class with a message naming the file.
+Shared by the face-model, texture-model and ICT-FaceKit files: every failure raises the
+caller's error class with a message naming the file. The arrays' sizes are read from
+the ``.npy`` headers inside the zip before anything is loaded, so a zip bomb (a few MB
+that decompress to gigabytes) is refused without being decompressed.
 """
+
+import zipfile
 
 import numpy as np
 
+from .reads import regular_file_size
 
-def read_arrays(path, error, what):
+MAX_ARRAY_BYTES = 1 << 30
+"""Total bytes the arrays of one npz file may take once loaded (a 30k-vertex model with
+a hundred components and expressions takes under 100 MB)."""
+
+
+def read_arrays(path, error, what, limit=MAX_ARRAY_BYTES):
     """Every array of the npz at ``path``; any failure to read becomes ``error``.
 
     Parameters
@@ -17,7 +27,14 @@ def read_arrays(path, error, what):
         Exception class to raise (a ``ValueError`` subclass).
     what : str
         What the file should be, e.g. ``"facemorph model file"``, for the message.
+    limit : int
+        Most bytes the arrays may take together once loaded.
     """
+    regular_file_size(path, what, error)
+    total = loaded_bytes(path, error, what)
+    if total > limit:
+        raise error(f"{path}: its arrays would take {total} bytes once loaded, more than the "
+                    f"{limit} a {what} may have (damaged or hostile file)")
     try:
         with np.load(path, allow_pickle=False) as data:
             if not hasattr(data, "files"):
@@ -25,6 +42,25 @@ def read_arrays(path, error, what):
             return {key: data[key] for key in data.files}
     except Exception as failure:  # a damaged zip fails in many ways: report them all alike
         raise error(f"{path}: not a readable {what} ({type(failure).__name__}: {failure})") from failure
+
+
+def loaded_bytes(path, error, what):
+    """The bytes the arrays of the npz at ``path`` take once loaded, from their headers."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return sum(_member_bytes(archive, info) for info in archive.infolist())
+    except Exception as failure:  # a damaged zip fails in many ways: report them all alike
+        raise error(f"{path}: not a readable {what} ({type(failure).__name__}: {failure})") from failure
+
+
+def _member_bytes(archive, info):
+    """Bytes of one ``.npy`` member of a zip once loaded (its header's shape and dtype)."""
+    with archive.open(info) as member:
+        version = np.lib.format.read_magic(member)
+        read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                       else np.lib.format.read_array_header_2_0)
+        shape, _, dtype = read_header(member)
+    return int(np.prod(shape, dtype=object)) * dtype.itemsize
 
 
 def check_keys(arrays, name, error, what, version, required, optional_groups=()):

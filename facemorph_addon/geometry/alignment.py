@@ -223,9 +223,15 @@ def match_landmarks(source, target):
         target_only = sorted(set(target) - set(source))
         raise LandmarkError(
             f"need at least {MIN_POINTS} landmarks common to source and target, found "
-            f"{len(names)} ({', '.join(names) or 'none'}); source only: {source_only}, "
-            f"target only: {target_only}")
+            f"{len(names)} ({', '.join(names) or 'none'}); source only: {_few(source_only)}, "
+            f"target only: {_few(target_only)}")
     return names, _positions(source, names, "source"), _positions(target, names, "target")
+
+
+def _few(names, shown=10):
+    """``names`` for a message: the first ``shown`` (each cut to 40 characters) and a count of the rest."""
+    listed = ", ".join(repr(name if len(name) <= 40 else name[:40] + "...") for name in names[:shown])
+    return f"[{listed}{f', and {len(names) - shown} more' if len(names) > shown else ''}]"
 
 
 def landmark_positions(landmark_vertices, vertices):

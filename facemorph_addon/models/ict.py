@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files import npz as npz_file
+
 FACE_VERTEX_COUNT = 9409
 """The face sub-mesh of ICT-FaceKit is vertices 0 .. 9408."""
 
@@ -21,6 +23,16 @@ SCANNED_MATERIALS = ("M_Face", "M_BackHead", "M_GumsTongue", "M_Teeth", "M_Scler
 """Materials of the surfaces a range scanner measures: skin, mouth interior and eyeballs. The
 others are render helpers a scanner cannot see: transparent shells over the eyes (lacrimal
 fluid, eye blend, eye occlusion) and alpha-mapped eyelash cards (real lashes give holes)."""
+
+
+ICT_ARRAYS = ("neutral", "identity_deltas", "expression_deltas", "identity_names", "expression_names",
+              "faces_quad_padded", "uv", "faces_uv_quad_padded", "face_material", "material_names",
+              "landmarks_multipie68")
+"""The arrays of ICT-FaceKit's npz that :func:`load_ict_facekit` reads."""
+
+
+class IctFileError(ValueError):
+    """A file is not a readable ICT-FaceKit npz; the message names it."""
 
 
 @dataclass(frozen=True)
@@ -114,7 +126,11 @@ def load_ict_facekit(path):
         path = path / "ict_facekit_light_float32.npz"
     if not path.is_file():
         raise FileNotFoundError(f"ICT-FaceKit file not found: {path}")
-    with np.load(path, allow_pickle=False) as data:
+    data = npz_file.read_arrays(path, IctFileError, "ICT-FaceKit npz")
+    missing = sorted(set(ICT_ARRAYS) - set(data))
+    if missing:
+        raise IctFileError(f"{path}: not an ICT-FaceKit npz (missing arrays {missing})")
+    try:
         return IctFaceKit(
             neutral=data["neutral"].astype(np.float64),
             identity_deltas=data["identity_deltas"],
@@ -128,4 +144,6 @@ def load_ict_facekit(path):
             material_names=[str(s) for s in data["material_names"]],
             landmarks_multipie68=data["landmarks_multipie68"].astype(np.int64),
         )
+    except (TypeError, ValueError) as error:
+        raise IctFileError(f"{path}: not an ICT-FaceKit npz ({error})") from error
 

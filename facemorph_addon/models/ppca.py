@@ -104,6 +104,8 @@ def check_ppca_model(model, name="PPCA model"):
             raise ValueError(f"{name}: {label} must be floating point, got {array.dtype}")
         if not np.isfinite(array).all():
             raise ValueError(f"{name}: {label} has NaN or infinite values")
+    if (model.variances < 0).any():
+        raise ValueError(f"{name}: variances must be >= 0, got {model.variances.min():.6g}")
     if not (np.isfinite(model.sigma2) and model.sigma2 >= 0):
         raise ValueError(f"{name}: sigma2 must be finite and >= 0, got {model.sigma2}")
 

@@ -9,7 +9,10 @@ import math
 import numpy as np
 
 from ..files.atomic import write_text_atomic
+from ..files.reads import read_limited
 
+MAX_LANDMARK_FILE_BYTES = 1 << 20
+"""A landmark file larger than this (a few hundred bytes per landmark) is refused."""
 
 REQUIRED_LANDMARKS = ("eye_outer_right", "eye_outer_left", "nose_tip",
                       "mouth_corner_right", "mouth_corner_left")
@@ -32,16 +35,21 @@ class LandmarkFileError(ValueError):
 def read_landmarks(path):
     """Read a landmark file; return ``{name: ndarray (3,)}`` in file order.
 
+    The text is UTF-8, with or without a byte-order mark.
+
     Raises
     ------
     LandmarkFileError
-        If the file is missing, is not JSON, is not an object of names to three
+        If the file is missing, not a regular file (a FIFO, a device), larger than
+        :data:`MAX_LANDMARK_FILE_BYTES`, not UTF-8 JSON, not an object of names to three
         finite numbers, or repeats a name.
     """
+    data = read_limited(path, MAX_LANDMARK_FILE_BYTES, "landmark file", LandmarkFileError)
     try:
-        text = open(path, encoding="utf-8").read()
-    except OSError as error:
-        raise LandmarkFileError(f"landmark file '{path}' cannot be read: {error.strerror}") from error
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as error:
+        raise LandmarkFileError(f"landmark file '{path}' is not UTF-8 text (byte {error.start}; "
+                                "save it as UTF-8)") from None
     try:
         pairs = json.loads(text, object_pairs_hook=list)
     except json.JSONDecodeError as error:

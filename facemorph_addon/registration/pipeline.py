@@ -46,6 +46,7 @@ from ..geometry.cylindrical import ProjectionError, cylinder_frame, project
 from ..geometry.laplacian import edge_lengths
 from ..geometry.mesh import (MeshError, check_faces, check_vertices, edge_face_counts, triangle_areas,
                              triangulate, unique_edges)
+from ..geometry.stray_vertices import MAX_STRAY_FRACTION, stray_vertex_mask, without_vertices
 from ..models.model_file import FaceModel, ModelFileError, check_topology
 from ..texture.approximation import fit_scan_colors, vertex_texture_model
 from .correspondence import estimate_correspondence
@@ -256,16 +257,20 @@ def check_scan(vertices, faces, colors=None, exclude=None, name="scan"):
 
     Degenerate triangles (repeated corners or zero area) are dropped and
     reported; non-manifold edges are reported (every later stage handles
-    them); triangles touching an excluded vertex are removed.
+    them); triangles touching an excluded vertex are removed. Vertices with
+    NaN or infinite coordinates and stray importer-made origin points
+    (:mod:`~facemorph_addon.geometry.stray_vertices`) are dropped with their triangles
+    and reported, up to :data:`~facemorph_addon.geometry.stray_vertices.MAX_STRAY_FRACTION`
+    of the vertices; the returned scan is renumbered without them.
 
     Raises
     ------
     RegistrationError
-        No faces, bad shapes, NaN or infinite coordinates, a bad exclusion
-        mask or one that removes everything.
+        No faces, bad shapes, more stray vertices than the threshold, a bad
+        exclusion mask or one that removes everything.
     """
     try:
-        vertices = check_vertices(vertices, name)
+        vertices = np.asarray(vertices, dtype=np.float64)
         triangles = triangulate(check_faces(faces, len(vertices), name))
     except MeshError as error:
         raise RegistrationError(str(error)) from error
@@ -278,6 +283,20 @@ def check_scan(vertices, faces, colors=None, exclude=None, name="scan"):
         triangles = triangles[~exclude[triangles].any(axis=1)]
         if len(triangles) == 0:
             raise RegistrationError(f"{name}: the exclusion mask removes every face")
+    stray = stray_vertex_mask(vertices, triangles)
+    if stray.mean() > MAX_STRAY_FRACTION:
+        raise RegistrationError(f"{name}: {int(stray.sum())} of {len(vertices)} vertices have NaN or "
+                                f"infinite coordinates or are stray points at the origin (more than "
+                                f"{100 * MAX_STRAY_FRACTION:g} %): the scan is damaged")
+    if stray.any():
+        warnings.append(f"{name}: dropped {int(stray.sum())} vertices with NaN or infinite coordinates "
+                        f"or stray at the origin (first at index {int(np.flatnonzero(stray)[0])}), "
+                        f"with their triangles")
+        vertices, triangles, colors = without_vertices(vertices, triangles, stray, colors)
+    try:
+        vertices = check_vertices(vertices, name)
+    except MeshError as error:
+        raise RegistrationError(str(error)) from error
     scale = np.ptp(vertices[np.unique(triangles)], axis=0).max()
     area = triangle_areas(vertices, triangles)
     repeated = ((triangles[:, 0] == triangles[:, 1]) | (triangles[:, 1] == triangles[:, 2])

@@ -17,11 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ..files.reads import read_limited
+from ..files.vertex_indices import vertex_index_array
 from .landmarks import missing_required
 from .pipeline import Reference
 
 FACE_REGION = "face"
 EYES_REGION = "eyes"
+
+MAX_REFERENCE_FILE_BYTES = 1 << 26
+"""A reference file larger than this is refused (its regions list at most a few 100k indices)."""
 
 
 @dataclass(frozen=True)
@@ -41,8 +46,8 @@ def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0)):
     ----------
     path : path-like
     read_mesh : callable
-        ``read_mesh(mesh_path) -> (vertices, faces, uv, uv_faces)`` reads the mesh file
-        (e.g. through Blender's importers).
+        ``read_mesh(mesh_path, what) -> (vertices, faces, uv, uv_faces)`` reads the mesh
+        file (e.g. through Blender's importers); ``what`` names it in messages.
     up : array_like, shape (3,)
         The head's up direction in the mesh's frame.
 
@@ -53,30 +58,37 @@ def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0)):
     Raises
     ------
     ValueError
-        Naming the file, if it is not JSON of that form or lacks a required landmark.
+        Naming the file, if it is not a regular UTF-8 JSON file of that form (landmark
+        indices whole numbers, regions lists of vertex indices in range) or lacks a
+        required landmark.
     """
     path = Path(path)
     try:
-        info = json.loads(path.read_text(encoding="utf-8"))
+        info = json.loads(read_limited(path, MAX_REFERENCE_FILE_BYTES, "reference file",
+                                       ValueError).decode("utf-8-sig"))
         mesh_path = path.parent / info["mesh"]
-        stored = {name: int(index) for name, index in info["landmarks"].items()}
+        stored = dict(info["landmarks"].items())
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
         raise ValueError(f"reference file '{path}' is not usable: {error!r}") from error
     lacking = missing_required(stored)
     if lacking:
         raise ValueError(f"reference file '{path}' lacks the landmarks {lacking}")
-    vertices, faces, uv, uv_faces = read_mesh(mesh_path)
+    vertices, faces, uv, uv_faces = read_mesh(mesh_path, "reference mesh")
     regions = info.get("regions", {})
-    face_mask, eyes = (region_mask(regions.get(name), len(vertices)) for name in (FACE_REGION, EYES_REGION))
+    if not isinstance(regions, dict):
+        raise ValueError(f"reference file '{path}': 'regions' must be an object of name -> vertex indices")
+    face_mask, eyes = (region_mask(regions.get(name), len(vertices), f"reference file '{path}': region '{name}'")
+                       for name in (FACE_REGION, EYES_REGION))
     reference = Reference.from_mesh(vertices, faces, stored, face_mask, uv=uv, uv_faces=uv_faces,
                                     up=up, name=f"reference '{path}'")
     return ReferenceFile(reference, str(info.get("units", "reference units")), eyes)
 
 
-def region_mask(indices, count):
-    """An (count,) bool mask of a region's vertex indices, or None for a missing region."""
+def region_mask(indices, count, what):
+    """An (count,) bool mask of a region's vertex indices (a JSON list), or None for a missing
+    region; ``what`` names the region in messages."""
     if indices is None:
         return None
     mask = np.zeros(count, dtype=bool)
-    mask[np.asarray(indices, dtype=np.int64)] = True
+    mask[vertex_index_array(indices, count, what)] = True
     return mask

@@ -149,7 +149,7 @@ def test_degenerate_and_non_manifold_faces_are_handled(reference, setup):
 
 @pytest.mark.parametrize("case, message", [
     ("no_faces", "no faces"),
-    ("nan", "NaN"),
+    ("nan", "the scan is damaged"),
     ("two_landmarks", "at least 3"),
     ("collinear", "collinear"),
     ("duplicated", "duplicated"),
@@ -165,7 +165,7 @@ def test_bad_input_is_refused_clearly(reference, setup, case, message):
     if case == "no_faces":
         faces = np.zeros((0, 3), dtype=int)
     elif case == "nan":
-        vertices[5] = np.nan
+        vertices[::50] = np.nan
     elif case == "two_landmarks":
         landmarks = {name: landmarks[name] for name in names[:2]}
     elif case == "collinear":
