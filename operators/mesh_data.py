@@ -204,7 +204,8 @@ def export_mesh_file(obj, path):
 
 def check_written_mesh(written, mesh, path):
     """Read the file ``written`` back and compare it with ``mesh`` (vertex and face counts,
-    finite vertex positions within the format's precision); ``path`` names it in messages.
+    the positions of finite vertices within the format's precision); ``path`` names it in
+    messages.
 
     Raises
     ------
@@ -225,7 +226,7 @@ def check_written_mesh(written, mesh, path):
     if counts != (len(mesh.vertices), len(mesh.polygons)):
         raise incomplete_write(path, f"read back {counts[0]} vertices and {counts[1]} faces of "
                                      f"{len(mesh.vertices)} and {len(mesh.polygons)}")
-    finite = np.isfinite(expected)
+    finite = np.isfinite(expected).all(axis=1)
     scale = float(np.abs(expected[finite]).max(initial=1.0))
     if not np.allclose(found[finite], expected[finite], rtol=0.0, atol=1e-5 * scale):
         raise incomplete_write(path, "the vertex positions read back differ from those written")
