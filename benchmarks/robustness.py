@@ -19,8 +19,10 @@ and classifies what happened:
 ``inputs_modified`` an input file changed
 ``data_loss``       an output that existed before a failing run changed or disappeared
 
-Prints a table (one row per case that is not a clear error or a success, then counts per
-group) and, last, one JSON line. What it cannot show: only the listed inputs are tried
+The option cases give a scan without landmarks: a batch that checks its options before
+the first scan exits 2; one that does not fails the scan and exits 1 (counted wrong)
+without spending a registration on it. Prints a table (one row per case that is not a
+clear error or a success, then counts per group) and, last, one JSON line. What it cannot show: only the listed inputs are tried
 (no fuzzing), one at a time (concurrent batches only as the two cases listed), and the
 disk-full cases only where loop mounts work (root).
 """
@@ -288,7 +290,7 @@ class Battery:
                        quick=index == 2)
 
     def option_cases(self):
-        scan = self.good_scan("for_options")
+        scan = self.good_scan("for_options", landmarks=False)
         empty = self.folder("empty")
         as_file = self.work / "a_file"
         as_file.write_text("x")
