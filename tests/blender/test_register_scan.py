@@ -61,13 +61,13 @@ def test_register_scan_refuses_a_scan_without_landmarks(facemorph, sample_scene)
     assert "anna_smile_registered" not in bpy.data.objects
 
 
-def test_register_scan_refuses_nan_coordinates(facemorph, sample_scene):
+def test_register_scan_refuses_a_scan_with_many_nan_coordinates(facemorph, sample_scene):
     _, scan, _ = sample_scene
     mesh_data = facemorph.operators.mesh_data
     vertices = mesh_data.mesh_vertices(scan.data)
-    vertices[7] = np.nan
+    vertices[::50] = np.nan
     mesh_data.set_vertex_coordinates(scan.data, vertices)
-    with pytest.raises(RuntimeError, match="NaN or infinite coordinates"):
+    with pytest.raises(RuntimeError, match="NaN or infinite coordinates .* the scan is damaged"):
         bpy.ops.facemorph.register_scan()
 
 

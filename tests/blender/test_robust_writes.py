@@ -75,6 +75,10 @@ def test_a_saved_blend_leaves_no_partial_backup(cli, tmp_path):
 def test_an_exported_mesh_is_read_back_equal(facemorph, tmp_path):
     mesh_data = facemorph.operators.mesh_data
     obj = mesh_data.import_mesh_file(REFERENCE_MESH)
-    mesh_data.export_mesh_file(obj, tmp_path / "copy.ply")
-    copy = mesh_data.import_mesh_file(tmp_path / "copy.ply")
-    np.testing.assert_allclose(mesh_data.mesh_vertices(copy.data), mesh_data.mesh_vertices(obj.data), atol=1e-4)
+    try:
+        mesh_data.export_mesh_file(obj, tmp_path / "copy.ply")
+        copy = mesh_data.import_mesh_file(tmp_path / "copy.ply")
+        np.testing.assert_allclose(mesh_data.mesh_vertices(copy.data), mesh_data.mesh_vertices(obj.data),
+                                   atol=1e-4)
+    finally:
+        facemorph.operators.scene.empty_scene()
