@@ -15,6 +15,14 @@ REFERENCE_MESH = facemorph_cli.ROOT / "samples" / "reference" / "head_closed.obj
 OPEN_MESH = facemorph_cli.ROOT / "samples" / "reference" / "head_open.obj"
 
 
+@pytest.fixture(autouse=True)
+def empty_scene_afterwards(facemorph):
+    """Commands run in this process leave their imported objects behind: start the next
+    test from an empty scene (a leftover 'head_closed' would rename later exports)."""
+    yield
+    facemorph.operators.scene.empty_scene()
+
+
 @pytest.fixture
 def full_disk(tmp_path):
     """A 2 MB ext4 file system mounted on ``tmp_path / 'disk'`` with about 40 kB left;
@@ -75,10 +83,6 @@ def test_a_saved_blend_leaves_no_partial_backup(cli, tmp_path):
 def test_an_exported_mesh_is_read_back_equal(facemorph, tmp_path):
     mesh_data = facemorph.operators.mesh_data
     obj = mesh_data.import_mesh_file(REFERENCE_MESH)
-    try:
-        mesh_data.export_mesh_file(obj, tmp_path / "copy.ply")
-        copy = mesh_data.import_mesh_file(tmp_path / "copy.ply")
-        np.testing.assert_allclose(mesh_data.mesh_vertices(copy.data), mesh_data.mesh_vertices(obj.data),
-                                   atol=1e-4)
-    finally:
-        facemorph.operators.scene.empty_scene()
+    mesh_data.export_mesh_file(obj, tmp_path / "copy.ply")
+    copy = mesh_data.import_mesh_file(tmp_path / "copy.ply")
+    np.testing.assert_allclose(mesh_data.mesh_vertices(copy.data), mesh_data.mesh_vertices(obj.data), atol=1e-4)
