@@ -8,7 +8,8 @@ loop-mounted file system when this machine allows one), runs
 and classifies what happened:
 
 ``clear_errors``    an expected failure: exit 1 (2 for a usage error) and a message naming
-                    what was wrong (the file, the option), no traceback
+                    what was wrong (the file, the option; for a scan its name in the
+                    batch's table), no traceback
 ``tracebacks``      a Python traceback reached the user
 ``crashes``         the process died of a signal
 ``hangs``           it ran longer than the case's time limit
@@ -234,7 +235,7 @@ class Battery:
             path = self.scans / f"crafted_{name}"
             path.write_bytes(data)
             shutil.copy(SCANS / "anna_smile.landmarks.json", path.with_suffix(".landmarks.json"))
-            yield Case("scan file", name, self.register([path], f"scan_{name}"), mention=str(path),
+            yield Case("scan file", name, self.register([path], f"scan_{name}"), mention=path.stem,
                        quick=index % 4 == 0)
 
     def landmark_file_cases(self):
