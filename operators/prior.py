@@ -20,11 +20,12 @@ from ..facemorph_addon.files import write_text_atomic
 from ..facemorph_addon.models.model_file import save_model
 from ..facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior, make_ict_prior,
                                      transfer_prior)
+from ..facemorph_addon.registration.reference_file import read_reference_file, region_mask
 from . import build_model, mesh_data, polls, reference
-from .batch import read_reference_file, region_mask
+from .mesh_files import read_mesh_arrays
 from .prior_reference import model_folder, transferred_prior_path
 from .progress import progress
-from .registration import core_reference
+from .registration import BLENDER_UP, core_reference
 
 REPORTED_MODES = 5
 """Modes listed by name in the transfer's summary line (those extrapolated most)."""
@@ -83,7 +84,8 @@ def run_make_prior(args):
 
 def run_transfer(args):
     prior = load_prior(args.prior)
-    reference, units, _ = read_reference_file(args.reference)
+    reference_file = read_reference_file(args.reference, read_mesh_arrays, up=BLENDER_UP)
+    reference, units = reference_file.reference, reference_file.units
     regions = reference_regions(args.reference, len(reference.vertices))
     options = TransferOptions(landmark_map=landmark_mapping(args.landmark_map))
     transfer = transfer_prior(prior, reference, units=units, regions=regions, options=options)

@@ -11,8 +11,9 @@ from pathlib import Path
 import bpy
 import numpy as np
 
-from ..facemorph_addon.models.model_file import load_model, save_model
-from ..facemorph_addon.prior import load_prior, prior_reference, transfer_prior
+from ..facemorph_addon.models.model_file import save_model
+from ..facemorph_addon.prior import load_prior, prior_path, prior_reference, transfer_prior
+from ..facemorph_addon.registration.reference_file import ReferenceFile
 from . import mesh_data, reference
 from .panels import FacemorphPanel
 from .progress import progress
@@ -31,11 +32,17 @@ def is_preset(value):
     return str(value) == PRESET_NAME
 
 
+def preset_path():
+    """The bundled prior file that the preset is read from."""
+    return prior_path(PRESET_NAME)
+
+
 def preset_reference():
-    """``(Reference, units, eyes mask, prior)`` of the preset in the prior's own frame."""
+    """The preset as a :class:`~facemorph_addon.registration.reference_file.ReferenceFile`
+    in the prior's own frame (mm, Y up)."""
     prior = load_prior(PRESET_NAME)
-    return (prior_reference(prior, name="reference 'ict'"), prior.units,
-            prior.region_masks.get(EYES_REGION), prior)
+    return ReferenceFile(prior_reference(prior, name="reference 'ict'"), prior.units,
+                         prior.region_masks.get(EYES_REGION))
 
 
 def transferred_prior_path(reference_path):
@@ -43,13 +50,18 @@ def transferred_prior_path(reference_path):
     return Path(reference_path).with_suffix(".prior.npz")
 
 
-def transferred_prior(reference_path):
-    """The prior transferred onto a reference file (:func:`transferred_prior_path`), or None."""
-    path = transferred_prior_path(reference_path)
-    if not path.is_file():
-        return None
-    progress(f"model: the transferred prior {path}")
-    return load_model(path)
+def default_model_path(reference_argument):
+    """The model ``register`` uses without ``--model``: the bundled prior for the preset, the
+    prior transferred beside a reference file (:func:`transferred_prior_path`) if there is one,
+    else None."""
+    if is_preset(reference_argument):
+        path = preset_path()
+    else:
+        path = transferred_prior_path(reference_argument)
+        if not path.is_file():
+            return None
+    progress(f"model: {path}")
+    return path
 
 
 def model_folder():
