@@ -59,7 +59,8 @@ def transfer_summary(transfer):
 def reference_regions(path, n_vertices):
     """The regions (name -> (n,) mask) of a reference JSON file."""
     regions = json.loads(Path(path).read_text(encoding="utf-8")).get("regions", {})
-    return {name: region_mask(indices, n_vertices) for name, indices in regions.items()}
+    return {name: region_mask(indices, n_vertices, f"reference file '{path}': region '{name}'")
+            for name, indices in regions.items()}
 
 
 def landmark_mapping(pairs):
