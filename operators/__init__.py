@@ -4,15 +4,19 @@ Thin by design: convert Blender data to arrays, call ``facemorph_addon``, write 
 results back. No algorithm lives here.
 
 Each module in ``MODULES`` may define ``CLASSES`` (registered in order, unregistered in
-reverse) and ``register_properties()`` / ``unregister_properties()``. Subcommands of the
-command line are listed in ``cli.COMMANDS``.
+reverse), ``register_properties()`` / ``unregister_properties()`` and ``append_menus()`` /
+``remove_menus()``. Subcommands of the command line are listed in ``cli.COMMANDS``.
 """
 
 import bpy
 
-from . import build_model, cli, fill_holes, identify, landmark_tool, panels, properties, registration, sliders
+from . import (build_model, cli, fill_holes, identify, landmark_tool, menus, panels, preferences, properties,
+               registration, sliders)
 
-MODULES = (properties, panels, landmark_tool, registration, build_model, sliders, identify, fill_holes)
+MODULES = (properties, preferences, panels, landmark_tool, registration, build_model, sliders, identify, fill_holes,
+           menus)
+HOOKS = (("register_properties", "unregister_properties"), ("append_menus", "remove_menus"))
+"""Optional module functions called after registering the classes, and before unregistering them."""
 CLI_COMMAND = "facemorph"
 _cli_handle = None
 
@@ -26,8 +30,9 @@ def register():
     for cls in _classes():
         bpy.utils.register_class(cls)
     for module in MODULES:
-        if hasattr(module, "register_properties"):
-            module.register_properties()
+        for hook, _ in HOOKS:
+            if hasattr(module, hook):
+                getattr(module, hook)()
     _cli_handle = bpy.utils.register_cli_command(CLI_COMMAND, cli.main)
 
 
@@ -37,7 +42,8 @@ def unregister():
         bpy.utils.unregister_cli_command(_cli_handle)
         _cli_handle = None
     for module in reversed(MODULES):
-        if hasattr(module, "unregister_properties"):
-            module.unregister_properties()
+        for _, hook in reversed(HOOKS):
+            if hasattr(module, hook):
+                getattr(module, hook)()
     for cls in reversed(_classes()):
         bpy.utils.unregister_class(cls)

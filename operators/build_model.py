@@ -20,7 +20,7 @@ from ..facemorph_addon.files import write_text_atomic
 from ..facemorph_addon.ict import load_ict_facekit
 from ..facemorph_addon.model_file import save_model
 from ..facemorph_addon.shape_import import model_from_ict, model_from_modes
-from . import mesh_data, model_cache, model_head, model_texture, scene
+from . import mesh_data, model_cache, model_head, model_texture, preferences, scene
 from .panels import FacemorphPanel
 from .progress import progress
 
@@ -65,21 +65,25 @@ def build_from_objects(objects, n_identity, units):
 
 
 def show_model_head(model, path):
-    """Replace the scene's model head (if any) by a new one for the model file ``path``."""
+    """A new model head for the model file ``path`` in the Model collection; earlier heads stay."""
     collection = scene.ensure_collection(MODEL_COLLECTION)
-    for obj in list(collection.objects):
-        if model_head.is_model_head(obj):
-            bpy.data.objects.remove(obj)
-    head = model_head.create_model_head(model, path, collection=collection)
+    head = model_head.create_model_head(model, model_cache.stored_path(path), collection=collection)
     texture = model_texture.head_texture_model(head, model_head.MODEL_PATH_PROPERTY)
     if texture is not None:
         model_texture.show_texture(head, texture)
     return head
 
 
+def model_output_path(context):
+    """Where Build Model writes: the scene's Model, else the preferences' Model Folder; None without either."""
+    settings = context.scene.facemorph
+    if settings.model_path:
+        return Path(bpy.path.abspath(settings.model_path))
+    return preferences.default_model_path(context, settings.examples)
+
+
 class FACEMORPH_OT_build_model(bpy.types.Operator):
-    """Build identity and expression models from the meshes of a collection, write the model
-    file and create a model head with sliders"""
+    """Build identity and expression models from a collection's meshes, write the model file, add a model head"""
 
     bl_idname = "facemorph.build_model"
     bl_label = "Build Model"
@@ -91,15 +95,15 @@ class FACEMORPH_OT_build_model(bpy.types.Operator):
         if settings.examples is None:
             cls.poll_message_set("Choose the collection of example meshes (Examples)")
             return False
-        if not settings.model_path:
-            cls.poll_message_set("Choose where to write the model file (Model)")
+        if model_output_path(context) is None:
+            cls.poll_message_set("Choose where to write the model file (Model, or Model Folder in the preferences)")
             return False
         return True
 
     def execute(self, context):
         settings = context.scene.facemorph
         objects = [obj for obj in settings.examples.all_objects if obj.type == "MESH"]
-        path = Path(bpy.path.abspath(settings.model_path))
+        path = model_output_path(context)
         try:
             model = build_from_objects(objects, n_identity_setting(settings), settings.units)
             save_model(path, model)
@@ -112,7 +116,7 @@ class FACEMORPH_OT_build_model(bpy.types.Operator):
         expression = model.expression.n_components if model.expression is not None else 0
         textured = "" if texture is None else f" and a texture model of {texture.n_components} components"
         self.report({"INFO"}, f"model of {len(model.person_names)} persons: {model.identity.n_components} identity "
-                              f"and {expression} expression components{textured}, written to {path}")
+                              f"and {expression} expression components{textured}, written to {path}; new model head '{head.name}'")
         return {"FINISHED"}
 
 

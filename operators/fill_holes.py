@@ -27,6 +27,10 @@ METHOD_ITEMS = [
 ]
 
 NO_DATA_SOURCE = "NO_DATA"
+OUTPUT_ITEMS = [("SHAPE_KEY", "Shape Key", "Add the result as a new shape key of the mesh"),
+                ("OBJECT", "New Object", "Add the result as a new object")]
+PANEL_SETTINGS = ("method", "output")
+"""Options of Fill Holes that the panel shows, kept as ``Scene.facemorph_fill_<name>``."""
 
 
 def missing_vertices(obj, source):
@@ -64,12 +68,12 @@ class FACEMORPH_OT_fill_holes(bpy.types.Operator):
     bl_label = "Fill Holes"
     bl_options = {"REGISTER", "UNDO"}
 
-    method: bpy.props.EnumProperty(name="Method", items=METHOD_ITEMS, default="poisson")
+    method: bpy.props.EnumProperty(name="Method", items=METHOD_ITEMS, default="poisson",
+                                   description="How the missing vertices are rebuilt")
     missing: bpy.props.EnumProperty(name="Missing", items=missing_source_items,
                                     description="Which vertices to rebuild")
-    output: bpy.props.EnumProperty(name="Output", default="SHAPE_KEY", items=[
-        ("SHAPE_KEY", "Shape Key", "Add the result as a new shape key of the mesh"),
-        ("OBJECT", "New Object", "Add the result as a new object")])
+    output: bpy.props.EnumProperty(name="Output", default="SHAPE_KEY", items=OUTPUT_ITEMS,
+                                   description="Where the rebuilt shape goes (the mesh itself is never changed)")
 
     @classmethod
     def poll(cls, context):
@@ -105,10 +109,26 @@ class FACEMORPH_PT_fill_holes(FacemorphPanel, bpy.types.Panel):
     bl_parent_id = "FACEMORPH_PT_main"
 
     def draw(self, context):
-        self.layout.operator("facemorph.fill_holes")
+        layout = self.layout
+        for name in PANEL_SETTINGS:
+            layout.prop(context.scene, f"facemorph_fill_{name}")
+        operator = layout.operator("facemorph.fill_holes")
+        for name in PANEL_SETTINGS:
+            setattr(operator, name, getattr(context.scene, f"facemorph_fill_{name}"))
 
 
 CLASSES = (FACEMORPH_OT_fill_holes, FACEMORPH_PT_fill_holes)
+
+
+def register_properties():
+    for name in PANEL_SETTINGS:
+        setting = FACEMORPH_OT_fill_holes.__annotations__[name]
+        setattr(bpy.types.Scene, f"facemorph_fill_{name}", bpy.props.EnumProperty(**setting.keywords))
+
+
+def unregister_properties():
+    for name in PANEL_SETTINGS:
+        delattr(bpy.types.Scene, f"facemorph_fill_{name}")
 
 
 def read_missing(path, n_vertices):

@@ -181,8 +181,7 @@ def identify_objects(model, gallery, probes, norm):
 
 
 class FACEMORPH_OT_identify(bpy.types.Operator):
-    """Rank the persons of the gallery collection for each selected mesh (not in the gallery)
-    by the distance of their identity coefficients"""
+    """Rank the gallery's persons for each selected mesh outside it, by their identity coefficients' distance"""
 
     bl_idname = "facemorph.identify"
     bl_label = "Identify"

@@ -42,10 +42,8 @@ def place_landmark(obj, name, local_point):
     A reference stores the index of the nearest vertex; a scan an empty at the point.
     """
     if reference.is_reference(obj):
-        vertices = mesh_data.mesh_vertices(obj.data)
-        index = int(np.argmin(np.linalg.norm(vertices - np.asarray(local_point), axis=1)))
         stored = landmarks.reference_landmarks(obj)
-        stored[name] = index
+        stored.update(nearest_vertices(obj, {name: local_point}))
         landmarks.set_reference_landmarks(obj, stored)
         return
     placed = landmarks.scan_landmarks(obj)
@@ -140,6 +138,13 @@ class FACEMORPH_OT_place_landmarks(bpy.types.Operator):
         return {"RUNNING_MODAL"}
 
 
+def nearest_vertices(obj, points):
+    """``{name: index}``: the vertex of ``obj`` nearest to each of ``{name: xyz}`` (local coordinates)."""
+    vertices = mesh_data.mesh_vertices(obj.data)
+    return {name: int(np.argmin(np.linalg.norm(vertices - np.asarray(point), axis=1)))
+            for name, point in points.items()}
+
+
 class FACEMORPH_OT_make_reference(bpy.types.Operator):
     """Make the active mesh the reference that scans are registered onto"""
 
@@ -153,7 +158,8 @@ class FACEMORPH_OT_make_reference(bpy.types.Operator):
 
     def execute(self, context):
         obj = context.active_object
-        stored = landmarks.reference_landmarks(obj)
+        stored = {**landmarks.reference_landmarks(obj), **nearest_vertices(obj, landmarks.scan_landmarks(obj))}
+        landmarks.set_scan_landmarks(obj, {})
         reference.mark_reference(obj, stored, {}, context.scene.facemorph.units)
         context.scene.facemorph.reference = obj
         lacking = missing_required(obj)
@@ -205,7 +211,13 @@ class FACEMORPH_OT_export_landmarks(bpy.types.Operator, ExportHelper):
 
     def execute(self, context):
         obj = context.active_object
-        write_landmarks(self.filepath, landmark_positions(obj))
+        positions = landmark_positions(obj)
+        try:
+            write_landmarks(self.filepath, positions)
+        except OSError as error:
+            self.report({"ERROR"}, f"cannot write '{self.filepath}': {error}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"wrote {len(positions)} landmarks of '{obj.name}' to {self.filepath}")
         return {"FINISHED"}
 
 

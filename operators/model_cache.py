@@ -29,3 +29,15 @@ def scene_model(context, required=True):
             raise ValueError("no face model is set: choose one in the facemorph panel (Model)")
         return None
     return load_cached(path)
+
+
+def stored_path(path):
+    """How a model head keeps the model file ``path``: relative to the .blend file (``//...``)
+    when that is saved and on the same drive, so moving the project folder keeps it; else as given."""
+    path = str(path)
+    if path.startswith("//") or not bpy.data.filepath:
+        return path
+    try:
+        return bpy.path.relpath(path)
+    except ValueError:
+        return path

@@ -16,7 +16,7 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
         description="The reference head that scans are registered onto",
         poll=lambda self, obj: obj.type == "MESH")
     model_path: bpy.props.StringProperty(
-        name="Model", subtype="FILE_PATH",
+        name="Model", subtype="FILE_PATH", options=BLEND_RELATIVE,
         description="The facemorph model file (.npz): written by Build Model, used for fitting and hole filling")
     examples: bpy.props.PointerProperty(
         name="Examples", type=bpy.types.Collection,
@@ -65,6 +65,12 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
         description="Folder for the registered texture PNG files ('//' is the .blend file's folder)")
     units: bpy.props.StringProperty(
         name="Units", default="mm", description="Length unit of the scans and models, e.g. mm")
+    use_modifiers: bpy.props.BoolProperty(
+        name="Use Modifiers", default=True,
+        description="Register what the viewport shows (the scan's modifiers applied); off: the scan's base mesh")
+    morph_target: bpy.props.BoolProperty(
+        name="Morph Target", default=False,
+        description="Register Scan also adds the registered shape as a shape key on the reference")
 
 
 CLASSES = (FacemorphSceneSettings,)

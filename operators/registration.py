@@ -15,9 +15,12 @@ from mathutils import Matrix
 from ..facemorph_addon.heatmap import heatmap_colors
 from ..facemorph_addon.mesh import median_edge_length
 from ..facemorph_addon.registration import Reference, RegistrationCancelled, RegistrationOptions, register
-from . import landmarks, mesh_data, model_cache, model_texture, polls, reference, texture_data
+from . import (landmarks, mesh_data, model_cache, model_texture, polls, reference, result_info, scan_queue,
+               scan_source, texture_data)
+from .build_model import object_label
 from .landmark_tool import REQUIRED_LANDMARKS
 from .panels import FacemorphPanel
+from .scan_queue import RESULT_SCAN_PROPERTY
 
 REGISTERED_SUFFIX = "_registered"
 FACE_GROUP = "face"
@@ -52,14 +55,19 @@ def core_reference(obj):
                                up=BLENDER_UP, name=f"reference '{obj.name}'")
 
 
-def scan_inputs(obj, mask_group):
-    """``(vertices, faces, landmarks, exclude)`` of a scan object, in its local coordinates."""
+def scan_inputs(obj, mask_group, source=None):
+    """``(vertices, faces, landmarks, exclude)`` of a scan object, in its local coordinates.
+
+    The landmarks are those of ``obj``; the mesh and the mask are read from ``source``
+    (default ``obj``; e.g. its evaluated mesh, see :mod:`.scan_source`).
+    """
+    source = source or obj
     placed = landmarks.scan_landmarks(obj)
     if len(placed) < 3:
         raise ValueError(f"scan '{obj.name}' has {len(placed)} landmarks, needs at least 3: "
                          "place them with Place Landmarks")
-    exclude = mesh_data.optional_vertex_group_mask(obj, mask_group)
-    return mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data), placed, exclude
+    exclude = mesh_data.optional_vertex_group_mask(source, mask_group)
+    return mesh_data.mesh_vertices(source.data), mesh_data.mesh_faces(source.data), placed, exclude
 
 
 def registration_options(settings):
@@ -101,7 +109,8 @@ def result_object(scan, reference_obj, reference_core, result):
     """Create ``<scan>_registered``: the reference topology at the registered positions.
 
     Its mesh is in the reference's frame and units (so registered scans can build a model
-    directly); its object transform places it onto the scan.
+    directly); its object transform places it onto the scan. It carries the scan's person
+    and expression, so a second result (``.001``) keeps the scan's label.
     """
     name = f"{scan.name}{REGISTERED_SUFFIX}"
     mesh = mesh_data.new_mesh(name, result.model_vertices, reference_core.faces, reference_core.uv,
@@ -111,21 +120,14 @@ def result_object(scan, reference_obj, reference_core, result):
     collection = scan.users_collection[0] if scan.users_collection else bpy.context.scene.collection
     obj = mesh_data.new_object(name, mesh, collection)
     obj.matrix_world = scan.matrix_world @ Matrix(result.pose.matrix().tolist())
-    obj["facemorph_scan"] = scan.name
+    obj[RESULT_SCAN_PROPERTY] = scan.name
+    obj.facemorph_person, obj.facemorph_expression = object_label(scan)
     return obj
 
 
 def add_morph_target(reference_obj, scan, result):
     """A shape key on the reference holding the registered shape in the reference's frame."""
     return mesh_data.add_shape_key(reference_obj, scan.name, result.model_vertices, value=0.0)
-
-
-def summary(result, seconds):
-    """One line of summary figures of a registration."""
-    with_data = ~result.no_data
-    median = float(np.median(result.distance[with_data])) if with_data.any() else float("nan")
-    return (f"{seconds:.1f} s, median distance to the scan {median:.3g} (scan units), "
-            f"{100 * result.no_data.mean():.0f}% of vertices without data")
 
 
 def scan_colours(source):
@@ -138,38 +140,53 @@ class RegistrationJob:
 
     ``texture_size`` None skips the registered texture; ``texture_folder`` None packs it,
     else it is saved there as ``<object>_texture.png``. A ``texture_model`` (thesis 4.3)
-    joins the approximation step and fills the texture.
+    joins the approximation step and fills the texture. ``source`` is the object whose mesh
+    is registered (default the scan), ``source_name`` says which mesh it is. The scan and
+    the reference are held by name: either may be removed (or undone) while the job runs.
     """
 
     def __init__(self, scan, reference_obj, model=None, options=RegistrationOptions(), mask_group="",
-                 texture_size=None, texture_model=None, texture_folder=None):
-        self.scan, self.reference_obj, self.model, self.options = scan, reference_obj, model, options
+                 texture_size=None, texture_model=None, texture_folder=None, source=None,
+                 source_name="base mesh"):
+        source = source or scan
+        self.scan_name, self.reference_name, self.source_name = scan.name, reference_obj.name, source_name
+        self.model, self.options = model, options
         self.reference = core_reference(reference_obj)
+        self.reference_units = str(reference_obj.get(reference.UNITS_PROPERTY, "mm"))
         self.eyes = mesh_data.optional_vertex_group_mask(reference_obj, EYES_GROUP)
-        self.inputs = scan_inputs(scan, mask_group)
+        self.inputs = scan_inputs(scan, mask_group, source)
         self.texture_size, self.texture_model, self.texture_folder = texture_size, texture_model, texture_folder
         wants_colour = texture_size is not None or texture_model is not None
-        self.colour = texture_data.texture_source(scan) if wants_colour else None
+        self.colour = texture_data.texture_source(source) if wants_colour else None
         self.result, self.texture, self.error, self.started = None, None, None, time.perf_counter()
         self.cancel = threading.Event()
+        self.stages_done = 0
 
     @classmethod
-    def from_context(cls, context):
-        """The job for the active scan and the scene's reference, model and settings."""
+    def from_context(cls, context, scan=None):
+        """The job for ``scan`` (default the active object) and the scene's reference, model and settings."""
         settings = context.scene.facemorph
+        scan = scan or context.active_object
         texture_size = settings.texture_size if settings.register_texture else None
         folder = texture_data.texture_folder(settings.texture_storage, settings.texture_folder) \
             if texture_size else None
         texture_model = model_texture.texture_model_beside(settings.model_path) if settings.model_path else None
-        return cls(context.active_object, settings.reference, model_cache.scene_model(context, required=False),
-                   registration_options(settings), settings.mask_group, texture_size, texture_model, folder)
+        with scan_source.scan_geometry(context, scan, settings.use_modifiers) as (source, source_name):
+            return cls(scan, settings.reference, model_cache.scene_model(context, required=False),
+                       registration_options(settings), settings.mask_group, texture_size, texture_model, folder,
+                       source, source_name)
+
+    def stage_finished(self):
+        """Called by the core after each stage: count it; True asks the core to stop."""
+        self.stages_done += 1
+        return self.cancel.is_set()
 
     def run(self):
         vertices, faces, placed, exclude = self.inputs
         try:
             self.result = register(vertices, faces, placed, self.reference, self.model,
                                    scan_colors=scan_colours(self.colour), exclude=exclude, options=self.options,
-                                   name=f"scan '{self.scan.name}'", cancelled=self.cancel.is_set,
+                                   name=f"scan '{self.scan_name}'", cancelled=self.stage_finished,
                                    texture_model=self.texture_model)
             if self.colour is not None and self.texture_size:
                 self.texture = texture_data.registered_texture(self.colour, self.reference, self.result,
@@ -177,20 +194,41 @@ class RegistrationJob:
         except (ValueError, OSError, RegistrationCancelled) as error:
             self.error = error
 
+    def removed(self):
+        """A message when the scan or the reference left the scene since the job started, else None."""
+        objects = bpy.context.scene.objects
+        for role, name in (("scan", self.scan_name), ("reference", self.reference_name)):
+            if objects.get(name) is None:
+                return f"the {role} '{name}' was removed (or undone) during its registration; nothing was changed"
+        return None
+
     def finish(self, add_morph_target_key=False):
-        """Create the result object (main thread); return it and the report line."""
-        obj = result_object(self.scan, self.reference_obj, self.reference, self.result)
+        """Create the result object (main thread); return it and the report line.
+
+        Raises
+        ------
+        ValueError
+            If the scan or the reference was removed while the job ran.
+        """
+        removed = self.removed()
+        if removed is not None:
+            raise ValueError(removed)
+        scan, reference_obj = bpy.data.objects[self.scan_name], bpy.data.objects[self.reference_name]
+        obj = result_object(scan, reference_obj, self.reference, self.result)
+        info = result_info.registration_info(self.result, heatmap_limit(self.reference, self.result),
+                                             self.reference_units, self.source_name)
+        result_info.store_info(obj, info)
         if self.texture is not None:
             save_path = None if self.texture_folder is None else self.texture_folder / f"{obj.name}_texture.png"
             texture_data.apply_texture(obj, self.texture.texture, save_path)
         if add_morph_target_key:
-            add_morph_target(self.reference_obj, self.scan, self.result)
-        return obj, f"registered '{self.scan.name}' as '{obj.name}': " + summary(
-            self.result, time.perf_counter() - self.started)
+            add_morph_target(reference_obj, scan, self.result)
+        return obj, f"registered '{scan.name}' as '{obj.name}': " + result_info.summary_line(
+            info, time.perf_counter() - self.started)
 
 
 class FACEMORPH_OT_register_scan(bpy.types.Operator):
-    """Deform the reference onto the active scan; the scan is left untouched"""
+    """Deform the reference onto each selected scan in turn; the scans are left untouched"""
 
     bl_idname = "facemorph.register_scan"
     bl_label = "Register Scan"
@@ -202,68 +240,98 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        obj, ref = context.active_object, context.scene.facemorph.reference
-        if ref is None:
-            cls.poll_message_set("Choose the reference (Make Reference on a mesh with landmarks)")
+        if polls.scene_reference(cls, context) is None:
             return False
         hint = "Select the scan to register (not the reference)"
         if polls.active_mesh(cls, context, hint, object_mode=True) is None:
             return False
-        if obj == ref or reference.is_reference(obj):
+        if not scan_queue.is_scan(context.active_object, context):
             cls.poll_message_set(hint)
             return False
         return True
 
-    def prepare(self, context):
+    def prepare(self, context, name):
         try:
-            return RegistrationJob.from_context(context)
+            return RegistrationJob.from_context(context, bpy.data.objects[name])
         except (ValueError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return None
 
     def execute(self, context):
-        job = self.prepare(context)
-        if job is None:
-            return {"CANCELLED"}
-        job.run()
-        return self.complete(job)
+        finished = 0
+        for name in scan_queue.selected_scans(context):
+            job = self.prepare(context, name)
+            if job is not None:
+                job.run()
+                finished += self.complete(job)
+        return {"FINISHED"} if finished else {"CANCELLED"}
 
     def complete(self, job):
+        """Report the job's outcome and create its result; 1 when a result was made, else 0."""
+        if job.error is None:
+            try:
+                _, line = job.finish(self.morph_target)
+            except ValueError as error:
+                job.error = error
         if job.error is not None:
             self.report({"ERROR"}, str(job.error))
-            return {"CANCELLED"}
-        obj, line = job.finish(self.morph_target)
+            return 0
         self.report({"INFO"}, line)
-        return {"FINISHED"}
+        return 1
 
     def invoke(self, context, event):
-        self.job = self.prepare(context)
-        if self.job is None:
+        self.queue, self.finished = scan_queue.selected_scans(context), 0
+        self.count = len(self.queue)
+        if not self.start_next(context):
             return {"CANCELLED"}
-        self.thread = threading.Thread(target=self.job.run, daemon=True)
-        self.thread.start()
         self.timer = context.window_manager.event_timer_add(0.2, window=context.window)
+        context.window_manager.progress_begin(0, 100)
         context.window_manager.modal_handler_add(self)
         return {"RUNNING_MODAL"}
 
+    def start_next(self, context):
+        """Start the next queued scan that can be prepared; False when none is left."""
+        while self.queue:
+            self.index = self.count - len(self.queue)
+            self.job = self.prepare(context, self.queue.pop(0))
+            if self.job is not None:
+                self.thread = threading.Thread(target=self.job.run, daemon=True)
+                self.thread.start()
+                return True
+        return False
+
     def modal(self, context, event):
         if event.type == "ESC":
-            self.job.cancel.set()
-            self.stop(context)
-            self.report({"WARNING"}, f"registration of '{self.job.scan.name}' cancelled; nothing was changed")
-            return {"CANCELLED"}
+            return self.abort(context, f"registration of '{self.job.scan_name}' cancelled; it changed nothing")
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
+        removed = self.job.removed()
+        if removed is not None:
+            return self.abort(context, removed)
         if self.thread.is_alive():
-            elapsed = time.perf_counter() - self.job.started
-            context.workspace.status_text_set(f"facemorph: registering '{self.job.scan.name}' "
-                                              f"({elapsed:.0f} s) - Esc to cancel")
+            context.workspace.status_text_set(scan_queue.status_text(
+                self.job.scan_name, self.index, self.count, self.job.stages_done,
+                time.perf_counter() - self.job.started))
+            context.window_manager.progress_update(scan_queue.queue_percent(self.index, self.count,
+                                                                            self.job.stages_done))
+            return {"RUNNING_MODAL"}
+        self.finished += self.complete(self.job)
+        if self.start_next(context):
             return {"RUNNING_MODAL"}
         self.stop(context)
-        return self.complete(self.job)
+        return {"FINISHED"} if self.finished else {"CANCELLED"}
+
+    def abort(self, context, message):
+        """Stop the running job and the queue; earlier results stay."""
+        self.job.cancel.set()
+        self.stop(context)
+        skipped = f", {len(self.queue)} queued scans not registered" if self.queue else ""
+        self.report({"WARNING"}, f"{message}{skipped}")
+        return {"FINISHED"} if self.finished else {"CANCELLED"}
 
     def stop(self, context):
         context.window_manager.event_timer_remove(self.timer)
+        context.window_manager.progress_end()
         context.workspace.status_text_set(None)
 
 
@@ -276,7 +344,7 @@ class FACEMORPH_PT_register(FacemorphPanel, bpy.types.Panel):
         layout = self.layout
         column = layout.column(align=True)
         for name in ("fsm_low", "wsmooth", "norm_cos", "no_rec", "fill_with_expression",
-                     "register_texture"):
+                     "use_modifiers", "morph_target", "register_texture"):
             column.prop(settings, name)
         texture = layout.column(align=True)
         texture.enabled = settings.register_texture
@@ -284,7 +352,8 @@ class FACEMORPH_PT_register(FacemorphPanel, bpy.types.Panel):
         texture.prop(settings, "texture_storage", expand=True)
         if settings.texture_storage == "SAVE":
             texture.prop(settings, "texture_folder")
-        layout.operator("facemorph.register_scan")
+        layout.operator("facemorph.register_scan").morph_target = settings.morph_target
+        result_info.draw_info(layout, context.active_object)
 
 
 CLASSES = (FACEMORPH_OT_register_scan, FACEMORPH_PT_register)

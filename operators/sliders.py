@@ -45,21 +45,26 @@ def other_selected_mesh(context):
 
 
 class FACEMORPH_OT_random_face(ModelHeadOperator, bpy.types.Operator):
-    """Draw random identity coefficients from the model's prior"""
+    """Draw random identity coefficients from the model's prior (a new face per click)"""
 
     bl_idname = "facemorph.random_face"
     bl_label = "Random Face"
 
-    seed: bpy.props.IntProperty(name="Seed", default=0, min=0)
+    seed: bpy.props.IntProperty(
+        name="Seed", default=0, min=0, options={"SKIP_SAVE"},
+        description="Seed of the random draw: the same seed gives the same face (unset: a new seed per click)")
 
     def execute(self, context):
         obj = context.active_object
+        if not self.properties.is_property_set("seed"):
+            self.seed = int(np.random.default_rng().integers(0, 2**31 - 1))
         count = len(model_head.prefixed_keys(obj, model_head.IDENTITY_PREFIX))
         model_head.set_coefficients(obj, model_head.IDENTITY_PREFIX,
                                     np.random.default_rng(self.seed).standard_normal(count))
         texture = model_texture.head_texture_model(obj, model_head.MODEL_PATH_PROPERTY)
         if texture is not None:
             model_texture.random_texture(obj, texture, self.seed)
+        self.report({"INFO"}, f"random face on '{obj.name}' (seed {self.seed}: F9 to change or reuse it)")
         return {"FINISHED"}
 
 
@@ -73,12 +78,12 @@ class FACEMORPH_OT_reset_identity(ModelHeadOperator, bpy.types.Operator):
         obj = context.active_object
         count = len(model_head.prefixed_keys(obj, model_head.IDENTITY_PREFIX))
         model_head.set_coefficients(obj, model_head.IDENTITY_PREFIX, np.zeros(count))
+        self.report({"INFO"}, f"'{obj.name}': {count} identity sliders back to zero (the mean face)")
         return {"FINISHED"}
 
 
 class FACEMORPH_OT_remove_expression(ModelHeadOperator, bpy.types.Operator):
-    """Set every expression slider to zero, keeping the identity: the expression-free face
-    (thesis fig. 5.3)"""
+    """Set every expression slider to zero, keeping the identity: the expression-free face (thesis fig. 5.3)"""
 
     bl_idname = "facemorph.remove_expression"
     bl_label = "Remove Expression"
@@ -87,7 +92,9 @@ class FACEMORPH_OT_remove_expression(ModelHeadOperator, bpy.types.Operator):
         model = self.model_or_report(context)
         if model is None:
             return {"CANCELLED"}
-        model_head.clear_expression(context.active_object, model)
+        obj = context.active_object
+        model_head.clear_expression(obj, model)
+        self.report({"INFO"}, f"'{obj.name}': expression removed, identity kept")
         return {"FINISHED"}
 
 
@@ -139,6 +146,7 @@ class FACEMORPH_OT_transfer_expression(ModelHeadOperator, bpy.types.Operator):
         for name in [model_head.EXPRESSION_MEAN_KEY, *model.named_expressions]:
             if name in source_keys:
                 model_head.set_key_value(target, name, source_keys[name].value)
+        self.report({"INFO"}, f"'{target.name}' has the expression of '{source.name}'")
         return {"FINISHED"}
 
 
@@ -156,10 +164,9 @@ class FACEMORPH_PT_sliders(FacemorphPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("facemorph.random_face")
         row.operator("facemorph.reset_identity")
-        row.operator("facemorph.remove_expression", text="Reset Expression")
+        row.operator("facemorph.remove_expression")
         row = layout.row(align=True)
         row.operator("facemorph.fit_to_selected")
-        row.operator("facemorph.remove_expression")
         row.operator("facemorph.transfer_expression")
         for title, prefix in (("Identity", model_head.IDENTITY_PREFIX),
                               ("Expression", model_head.EXPRESSION_PREFIX)):

@@ -59,3 +59,17 @@ def test_landmark_json_import_export(tools, facemorph, sphere, tmp_path):
     path.write_text('{"nose_tip": [0, "x", 0]}')
     with pytest.raises(RuntimeError, match="three finite numbers"):
         bpy.ops.facemorph.import_landmarks(filepath=str(path))
+
+
+def test_landmarks_imported_before_make_reference_are_kept(tools, facemorph, sphere, tmp_path, capfd):
+    vertices = facemorph.operators.mesh_data.mesh_vertices(sphere.data)
+    wanted = {"nose_tip": 17, "chin": 40, "eye_outer_left": 123}
+    path = tmp_path / "landmarks.json"
+    facemorph.facemorph_addon.landmark_file.write_landmarks(path, {n: vertices[i] for n, i in wanted.items()})
+    bpy.context.view_layer.objects.active = sphere
+    assert bpy.ops.facemorph.import_landmarks(filepath=str(path)) == {"FINISHED"}
+    assert bpy.ops.facemorph.make_reference() == {"FINISHED"}
+    assert facemorph.operators.landmarks.reference_landmarks(sphere) == wanted
+    assert facemorph.operators.landmarks.landmark_empties(sphere) == []
+    assert bpy.ops.facemorph.export_landmarks(filepath=str(tmp_path / "out.json")) == {"FINISHED"}
+    assert f"wrote 3 landmarks of 'scan' to {tmp_path / 'out.json'}" in capfd.readouterr().out

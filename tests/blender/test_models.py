@@ -180,3 +180,63 @@ def test_import_model_from_ict(cli, core, shared_data, tmp_path):
     model = core("model_file").load_model(out)
     assert model.n_vertices == 9409 and model.identity.n_components == 20
     assert "mouthSmile_L" in model.named_expressions and model.units == "mm"
+
+
+def test_the_model_head_finds_its_model_after_the_project_folder_moves(facemorph, examples, tmp_path):
+    project, moved = tmp_path / "project", tmp_path / "moved"
+    project.mkdir()
+    bpy.ops.wm.save_as_mainfile(filepath=str(project / "faces.blend"))
+    settings = bpy.context.scene.facemorph
+    settings.examples, settings.model_path = examples, "//faces_model.npz"
+    assert bpy.ops.facemorph.build_model() == {"FINISHED"}
+    assert bpy.data.objects["model_head"][facemorph.operators.model_head.MODEL_PATH_PROPERTY] == "//faces_model.npz"
+    bpy.ops.wm.save_mainfile()
+    project.rename(moved)
+    bpy.ops.wm.open_mainfile(filepath=str(moved / "faces.blend"))
+    select(bpy.data.objects["model_head"], bpy.data.objects["p1_smile"])
+    assert bpy.ops.facemorph.fit_to_selected() == {"FINISHED"}
+    assert bpy.ops.facemorph.remove_expression() == {"FINISHED"}
+
+
+def test_build_model_keeps_earlier_model_heads(facemorph, model_head):
+    model_head.name = "anna_head"
+    model_head.data.shape_keys.key_blocks["id_00"].value = 0.7
+    assert bpy.ops.facemorph.build_model() == {"FINISHED"}
+    assert bpy.data.objects["anna_head"].data.shape_keys.key_blocks["id_00"].value == pytest.approx(0.7)
+    assert bpy.context.view_layer.objects.active.name == "model_head"
+
+
+def test_random_face_draws_a_new_face_per_click_and_a_seed_repeats_one(facemorph, model_head):
+    coefficients = facemorph.operators.model_head.coefficients
+    clicks = []
+    for _ in range(2):
+        assert bpy.ops.facemorph.random_face() == {"FINISHED"}
+        clicks.append(coefficients(model_head, "id_"))
+    assert np.abs(clicks[0] - clicks[1]).max() > 0.1
+    seeded = []
+    for _ in range(2):
+        assert bpy.ops.facemorph.random_face(seed=11) == {"FINISHED"}
+        seeded.append(coefficients(model_head, "id_"))
+    np.testing.assert_allclose(seeded[0], seeded[1])
+
+
+def test_every_slider_tool_reports_what_it_did(facemorph, model_head, capfd):
+    source = model_head.copy()
+    source.data = model_head.data.copy()
+    bpy.context.scene.collection.objects.link(source)
+    bpy.ops.facemorph.random_face(seed=1)
+    bpy.ops.facemorph.reset_identity()
+    bpy.ops.facemorph.remove_expression()
+    select(model_head, source)
+    bpy.ops.facemorph.transfer_expression()
+    out = capfd.readouterr().out
+    for line in ("random face on 'model_head' (seed 1", "identity sliders back to zero",
+                 "expression removed, identity kept", f"'model_head' has the expression of '{source.name}'"):
+        assert line in out
+
+
+def test_the_model_head_panel_draws_each_tool_once(facemorph, model_head):
+    import recording_layout
+
+    panel = recording_layout.draw(facemorph.operators.sliders.FACEMORPH_PT_sliders, bpy.context)
+    assert len(panel.operators) == len(set(panel.operators)) == 5

@@ -78,3 +78,131 @@ def test_the_panel_settings_reach_the_registration_options(facemorph, empty_scen
     settings.fill_with_expression, settings.norm_cos = True, 0.25
     assert options(settings).fill_with_expression is True
     assert options(settings).norm_cos == pytest.approx(0.25)
+
+
+def select_only(objects, active):
+    for obj in bpy.context.view_layer.objects:
+        obj.select_set(obj in objects)
+    bpy.context.view_layer.objects.active = active
+
+
+def test_a_deleted_reference_is_refused_with_a_message(sample_scene):
+    ref, scan, _ = sample_scene
+    select_only([ref], ref)
+    bpy.ops.object.delete()
+    select_only([scan], scan)
+    with pytest.raises(RuntimeError, match="'reference' is no longer in the scene"):
+        bpy.ops.facemorph.register_scan()
+    assert "anna_smile_registered" not in bpy.data.objects
+
+
+def test_a_reference_in_edit_mode_is_refused_by_poll(sample_scene):
+    ref, scan, _ = sample_scene
+    select_only([ref], ref)
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.context.view_layer.objects.active = scan
+    assert ref.mode == "EDIT"
+    with pytest.raises(RuntimeError, match="Switch the reference 'reference' to Object Mode"):
+        bpy.ops.facemorph.register_scan()
+    assert "anna_smile_registered" not in bpy.data.objects
+
+
+def test_a_scan_removed_while_it_registers_cancels_cleanly(facemorph, sample_scene):
+    _, scan, _ = sample_scene
+    job = facemorph.operators.registration.RegistrationJob.from_context(bpy.context)
+    bpy.data.objects.remove(scan)
+    job.run()
+    assert "the scan 'anna_smile' was removed" in job.removed()
+    with pytest.raises(ValueError, match="was removed"):
+        job.finish()
+    assert "anna_smile_registered" not in bpy.data.objects
+
+
+def add_non_manifold_fin(scan):
+    """Two triangles on one edge of the scan: that edge joins three faces or more (non-manifold)."""
+    import bmesh
+
+    mesh = bmesh.new()
+    mesh.from_mesh(scan.data)
+    mesh.edges.ensure_lookup_table()
+    a, b = mesh.edges[0].verts
+    height = (b.co - a.co).length
+    for side in (1.0, -1.0):
+        tip = mesh.verts.new((a.co + b.co) / 2 + side * height * (b.co - a.co).orthogonal().normalized())
+        mesh.faces.new((a, b, tip))
+    mesh.to_mesh(scan.data)
+    mesh.free()
+
+
+def test_a_second_registration_keeps_the_label_and_the_report_names_units_rms_and_warnings(
+        facemorph, sample_scene):
+    import recording_layout
+
+    ref, scan, sample = sample_scene
+    add_non_manifold_fin(scan)
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    second = bpy.data.objects["anna_smile_registered.001"]
+    assert facemorph.operators.build_model.object_label(second) == ("anna", "smile")
+    result_info = facemorph.operators.result_info
+    info = result_info.stored_info(second)
+    assert info["units"] == "mm" and info["scan_units"] == sample.units == "cm"
+    assert "1 non-manifold edges" in info["warnings"]
+    assert 0.0 < info["landmark_rms"] < 5.0 and 0.0 < info["median_distance"] < 0.5
+    line = result_info.summary_line(info, 1.0)
+    assert "landmark RMS" in line and " mm" in line and "scan in cm" in line and "non-manifold" in line
+    bpy.context.view_layer.objects.active = second
+    panel = recording_layout.draw(facemorph.operators.registration.FACEMORPH_PT_register, bpy.context)
+    assert any("non-manifold" in text for text in panel.labels)
+    assert any(text.startswith("blue 0 mm") for text in panel.labels)
+    assert {"morph_target", "use_modifiers"} <= set(panel.props)
+
+
+def displaced_error_mm(facemorph, scan, sample):
+    """Face-region median error (mm) of the newest registration of ``scan`` against the truth."""
+    result = max((obj for obj in bpy.data.objects if obj.name.startswith(f"{scan.name}_registered")),
+                 key=lambda obj: obj.name)
+    local = facemorph.operators.mesh_data.mesh_vertices(result.data)
+    to_scan = np.array(scan.matrix_world.inverted() @ result.matrix_world)
+    face = np.zeros(len(local), dtype=bool)
+    face[facemorph.operators.samples.read_reference().regions["face"]] = True
+    values = local @ to_scan[:3, :3].T + to_scan[:3, 3]
+    return median_error_mm(values, sample, face & sample.visible()), result
+
+
+def test_modifiers_are_registered_by_default_and_the_base_mesh_on_request(facemorph, sample_scene):
+    _, scan, sample = sample_scene
+    offset_mm = 4.0
+    displace = scan.modifiers.new("Displace", "DISPLACE")
+    displace.mid_level, displace.strength = 0.0, offset_mm * MM_TO[sample.units]
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    evaluated_error, evaluated = displaced_error_mm(facemorph, scan, sample)
+    bpy.context.scene.facemorph.use_modifiers = False
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    base_error, base = displaced_error_mm(facemorph, scan, sample)
+    info = facemorph.operators.result_info.stored_info
+    assert info(evaluated)["source"] == "evaluated mesh (modifiers Displace)"
+    assert info(base)["source"] == "base mesh (its modifiers ignored)"
+    print(f"error against the undisplaced truth: evaluated {evaluated_error:.2f} mm, base {base_error:.2f} mm")
+    assert base_error < 2.0 and evaluated_error > base_error + 0.5 * offset_mm
+    assert scan.name + "_evaluated" not in bpy.data.objects
+
+
+def test_every_selected_scan_is_registered(facemorph, sample_scene):
+    ops = facemorph.operators
+    _, scan, _ = sample_scene
+    sample = next(s for s in ops.samples.read_scans() if s.name == "ben_neutral")
+    other = ops.mesh_data.import_mesh_file(sample.mesh_path)
+    other.name = sample.name
+    ops.landmarks.set_scan_landmarks(other, sample.landmarks())
+    select_only([scan, other], scan)
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    assert {"anna_smile_registered", "ben_neutral_registered"} <= set(bpy.data.objects.keys())
+    assert ops.scan_queue.selected_scans(bpy.context) == ["anna_smile", "ben_neutral"]
+
+
+def test_the_status_bar_names_the_stage_and_the_queue_progress(facemorph):
+    queue = facemorph.operators.scan_queue
+    text = queue.status_text("anna_smile", 1, 2, 1, 12.4)
+    assert text == "facemorph: registering 'anna_smile' (2 of 2): model fit, 60%, 12 s - Esc to cancel"
+    assert queue.queue_percent(1, 2, len(queue.STAGES)) == pytest.approx(100.0)

@@ -1,0 +1,32 @@
+"""A stand-in for ``UILayout`` that records what a panel or menu draws, to test ``draw()``."""
+
+
+class RecordingLayout:
+    """Records operator ids, property names and label texts; every sub-layout is itself."""
+
+    def __init__(self):
+        self.operators, self.props, self.labels = [], [], []
+
+    def operator(self, idname, **_):
+        self.operators.append(idname)
+        return OperatorProperties()
+
+    def prop(self, _data, name, **_):
+        self.props.append(name)
+
+    def label(self, text="", **_):
+        self.labels.append(text)
+
+    def __getattr__(self, _name):
+        return lambda *args, **kwargs: self
+
+
+class OperatorProperties:
+    """Accepts any operator property the panel sets."""
+
+
+def draw(panel_class, context):
+    """What ``panel_class.draw`` puts into a :class:`RecordingLayout`."""
+    layout = RecordingLayout()
+    panel_class.draw(type("Drawn", (), {"layout": layout})(), context)
+    return layout
