@@ -77,7 +77,8 @@ CLASSES = (FacemorphSceneSettings,)
 
 
 def register_properties():
-    bpy.types.Scene.facemorph = bpy.props.PointerProperty(type=FacemorphSceneSettings)
+    bpy.types.Scene.facemorph = bpy.props.PointerProperty(
+        type=FacemorphSceneSettings, description="facemorph's settings of this scene: reference, model, options")
 
 
 def unregister_properties():

@@ -6,10 +6,6 @@ import bpy
 import recording_layout
 
 
-def facemorph_types(prefix):
-    return [getattr(bpy.types, name) for name in dir(bpy.types) if name.startswith(prefix)]
-
-
 def undescribed(rna, owner):
     """``owner.property`` names of the visible properties of ``rna`` that lack a description."""
     return [f"{owner}.{prop.identifier}" for prop in rna.properties
@@ -17,13 +13,11 @@ def undescribed(rna, owner):
 
 
 def test_tooltips_are_one_line_and_every_property_is_described(facemorph):
-    operators = facemorph_types("FACEMORPH_OT_")
+    operators = {name: getattr(bpy.ops.facemorph, name).get_rna_type() for name in dir(bpy.ops.facemorph)}
     assert len(operators) >= 13
-    bad_tooltips = [cls.__name__ for cls in operators
-                    if not cls.bl_rna.description or "\n" in cls.bl_rna.description]
-    assert bad_tooltips == []
-    lacking = [name for cls in operators for name in undescribed(cls.bl_rna, cls.__name__)]
-    lacking += undescribed(bpy.types.FacemorphSceneSettings.bl_rna, "scene.facemorph")
+    assert [name for name, rna in operators.items() if not rna.description or "\n" in rna.description] == []
+    lacking = [entry for name, rna in operators.items() for entry in undescribed(rna, name)]
+    lacking += undescribed(bpy.types.Scene.bl_rna.properties["facemorph"].fixed_type, "scene.facemorph")
     for owner in (bpy.types.Scene, bpy.types.Object):
         lacking += [f"{owner.__name__}.{prop.identifier}" for prop in owner.bl_rna.properties
                     if prop.identifier.startswith("facemorph") and not prop.description]
