@@ -280,59 +280,37 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
         return 1
 
     def invoke(self, context, event):
-        self.queue, self.finished = scan_queue.selected_scans(context), 0
-        self.count = len(self.queue)
-        if not self.start_next(context):
+        self.run = scan_queue.QueueRun(scan_queue.selected_scans(context), lambda name: self.prepare(context, name),
+                                       self.complete)
+        if not self.run.start_next():
             return {"CANCELLED"}
         self.timer = context.window_manager.event_timer_add(0.2, window=context.window)
         context.window_manager.progress_begin(0, 100)
         context.window_manager.modal_handler_add(self)
         return {"RUNNING_MODAL"}
 
-    def start_next(self, context):
-        """Start the next queued scan that can be prepared; False when none is left."""
-        while self.queue:
-            self.index = self.count - len(self.queue)
-            self.job = self.prepare(context, self.queue.pop(0))
-            if self.job is not None:
-                self.thread = threading.Thread(target=self.job.run, daemon=True)
-                self.thread.start()
-                return True
-        return False
-
     def modal(self, context, event):
         if event.type == "ESC":
-            return self.abort(context, f"registration of '{self.job.scan_name}' cancelled; it changed nothing")
+            return self.end(context, self.run.stop(f"registration of '{self.run.job.scan_name}' cancelled; "
+                                                   "it changed nothing"))
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
-        removed = self.job.removed()
-        if removed is not None:
-            return self.abort(context, removed)
-        if self.thread.is_alive():
-            context.workspace.status_text_set(scan_queue.status_text(
-                self.job.scan_name, self.index, self.count, self.job.stages_done,
-                time.perf_counter() - self.job.started))
-            context.window_manager.progress_update(scan_queue.queue_percent(self.index, self.count,
-                                                                            self.job.stages_done))
+        ended = self.run.step()
+        if ended is None:
+            text, percent = self.run.status()
+            context.workspace.status_text_set(text)
+            context.window_manager.progress_update(percent)
             return {"RUNNING_MODAL"}
-        self.finished += self.complete(self.job)
-        if self.start_next(context):
-            return {"RUNNING_MODAL"}
-        self.stop(context)
-        return {"FINISHED"} if self.finished else {"CANCELLED"}
+        return self.end(context, ended)
 
-    def abort(self, context, message):
-        """Stop the running job and the queue; earlier results stay."""
-        self.job.cancel.set()
-        self.stop(context)
-        skipped = f", {len(self.queue)} queued scans not registered" if self.queue else ""
-        self.report({"WARNING"}, f"{message}{skipped}")
-        return {"FINISHED"} if self.finished else {"CANCELLED"}
-
-    def stop(self, context):
+    def end(self, context, message):
+        """Clear the timer, progress and status; report ``message`` (why it stopped early) if any."""
         context.window_manager.event_timer_remove(self.timer)
         context.window_manager.progress_end()
         context.workspace.status_text_set(None)
+        if message:
+            self.report({"WARNING"}, message)
+        return {"FINISHED"} if self.run.finished else {"CANCELLED"}
 
 
 class FACEMORPH_PT_register(FacemorphPanel, bpy.types.Panel):

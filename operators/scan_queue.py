@@ -1,5 +1,8 @@
 """Register Scan over several selected scans: which scans, the stages and the progress shown."""
 
+import threading
+import time
+
 from . import model_head, reference
 
 STAGES = ("alignment", "model fit", "correspondence and energy", "surface fit", "measures and texture")
@@ -38,3 +41,53 @@ def status_text(name, index, count, stages_done, seconds):
     """The status bar line while scan ``name`` registers."""
     return (f"facemorph: registering '{name}' ({index + 1} of {count}): {stage_name(stages_done)}, "
             f"{queue_percent(index, count, stages_done):.0f}%, {seconds:.0f} s - Esc to cancel")
+
+
+class QueueRun:
+    """Registers queued scans one after another, each in a thread; the modal operator's timer
+    calls :meth:`step`, and Esc calls :meth:`stop`.
+
+    ``prepare(name)`` returns a started-able job (``run``, ``cancel``, ``removed``,
+    ``stages_done``, ``started``, ``scan_name``) or None after reporting why not;
+    ``complete(job)`` creates and reports the job's result and returns 1, or 0 after
+    reporting its error.
+    """
+
+    def __init__(self, names, prepare, complete):
+        self.queue, self.count, self.finished = list(names), len(names), 0
+        self.prepare, self.complete = prepare, complete
+        self.index, self.job, self.thread = 0, None, None
+
+    def start_next(self):
+        """Start the next queued scan that can be prepared; False when none is left."""
+        while self.queue:
+            self.index = self.count - len(self.queue)
+            self.job = self.prepare(self.queue.pop(0))
+            if self.job is not None:
+                self.thread = threading.Thread(target=self.job.run, daemon=True)
+                self.thread.start()
+                return True
+        return False
+
+    def step(self):
+        """One timer tick: None while registering, else why it ended ('' when the queue is done)."""
+        removed = self.job.removed()
+        if removed is not None:
+            return self.stop(removed)
+        if self.thread.is_alive():
+            return None
+        self.finished += self.complete(self.job)
+        return None if self.start_next() else ""
+
+    def stop(self, message):
+        """Cancel the running scan (at its next stage end) and drop the queue; earlier results stay."""
+        self.job.cancel.set()
+        skipped = f"; {len(self.queue)} queued scans not registered" if self.queue else ""
+        self.queue = []
+        return f"{message}{skipped}"
+
+    def status(self):
+        """The status bar line and the progress (0-100) now."""
+        job = self.job
+        return (status_text(job.scan_name, self.index, self.count, job.stages_done, time.perf_counter() - job.started),
+                queue_percent(self.index, self.count, job.stages_done))

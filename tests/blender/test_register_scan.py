@@ -1,6 +1,7 @@
 """Register Scan on the installed extension, with the bundled samples."""
 
 import hashlib
+import time
 
 import bpy
 import numpy as np
@@ -188,17 +189,61 @@ def test_modifiers_are_registered_by_default_and_the_base_mesh_on_request(facemo
     assert scan.name + "_evaluated" not in bpy.data.objects
 
 
-def test_every_selected_scan_is_registered(facemorph, sample_scene):
+def add_sample_scan(facemorph, name):
+    """Import sample scan ``name`` with its landmarks (not active)."""
     ops = facemorph.operators
+    sample = next(s for s in ops.samples.read_scans() if s.name == name)
+    scan = ops.mesh_data.import_mesh_file(sample.mesh_path)
+    scan.name = sample.name
+    ops.landmarks.set_scan_landmarks(scan, sample.landmarks())
+    return scan
+
+
+def test_every_selected_scan_is_registered(facemorph, sample_scene):
     _, scan, _ = sample_scene
-    sample = next(s for s in ops.samples.read_scans() if s.name == "ben_neutral")
-    other = ops.mesh_data.import_mesh_file(sample.mesh_path)
-    other.name = sample.name
-    ops.landmarks.set_scan_landmarks(other, sample.landmarks())
+    other = add_sample_scan(facemorph, "ben_neutral")
     select_only([scan, other], scan)
+    assert facemorph.operators.scan_queue.selected_scans(bpy.context) == ["anna_smile", "ben_neutral"]
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     assert {"anna_smile_registered", "ben_neutral_registered"} <= set(bpy.data.objects.keys())
-    assert ops.scan_queue.selected_scans(bpy.context) == ["anna_smile", "ben_neutral"]
+
+
+def queue_run(facemorph, names):
+    """The modal Register Scan's queue over ``names``, completing each job as the operator does."""
+    job = facemorph.operators.registration.RegistrationJob
+
+    def complete(done):
+        done.finish()
+        return 1
+
+    return facemorph.operators.scan_queue.QueueRun(
+        names, lambda name: job.from_context(bpy.context, bpy.data.objects[name]), complete)
+
+
+def drive(run, interrupt=None):
+    """Tick ``run`` as the modal's timer does until it ends; ``interrupt()`` after the first tick."""
+    assert run.start_next()
+    ticks = 0
+    while (ended := run.step()) is None:
+        if ticks == 0 and interrupt is not None:
+            interrupt()
+        ticks += 1
+        time.sleep(0.05)
+    return ended
+
+
+def test_the_modal_queue_registers_each_scan_and_cancels_cleanly_when_its_scan_is_removed(
+        facemorph, core, sample_scene):
+    add_sample_scan(facemorph, "ben_neutral")
+    run = queue_run(facemorph, ["anna_smile", "ben_neutral"])
+    assert drive(run) == "" and run.finished == 2
+    assert {"anna_smile_registered", "ben_neutral_registered"} <= set(bpy.data.objects.keys())
+    run = queue_run(facemorph, ["anna_smile", "ben_neutral"])
+    ended = drive(run, interrupt=lambda: bpy.data.objects.remove(bpy.data.objects["anna_smile"]))
+    assert "the scan 'anna_smile' was removed" in ended and "1 queued scans not registered" in ended
+    run.thread.join(60)
+    assert isinstance(run.job.error, core("registration").RegistrationCancelled)
+    assert run.finished == 0 and "ben_neutral_registered.001" not in bpy.data.objects
 
 
 def test_the_status_bar_names_the_stage_and_the_queue_progress(facemorph):
