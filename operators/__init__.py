@@ -10,11 +10,11 @@ reverse), ``register_properties()`` / ``unregister_properties()`` and ``append_m
 
 import bpy
 
-from . import (build_model, cli, fill_holes, identify, landmark_tool, menus, panels, preferences, properties,
-               registration, sliders)
+from . import (build_model, cli, fill_holes, heatmap_material, identify, landmark_tool, menus, panels, preferences,
+               properties, registration, sliders)
 
-MODULES = (properties, preferences, panels, landmark_tool, registration, build_model, sliders, identify, fill_holes,
-           menus)
+MODULES = (properties, preferences, panels, landmark_tool, registration, heatmap_material, build_model, sliders, identify,
+           fill_holes, menus)
 HOOKS = (("register_properties", "unregister_properties"), ("append_menus", "remove_menus"))
 """Optional module functions called after registering the classes, and before unregistering them."""
 CLI_COMMAND = "facemorph"

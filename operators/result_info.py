@@ -88,3 +88,4 @@ def draw_info(layout, obj):
     legend.label(text="Heatmap: distance to the scan", icon="COLOR")
     legend.label(text=f"blue 0 {units}  ...  red {info['heatmap_limit']:.2g} {units} or more")
     legend.label(text="grey: no scan data (filled from the model)")
+    legend.operator("facemorph.show_heatmap")

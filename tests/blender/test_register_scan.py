@@ -157,6 +157,13 @@ def test_a_second_registration_keeps_the_label_and_the_report_names_units_rms_an
     assert any("non-manifold" in text for text in panel.labels)
     assert any(text.startswith("blue 0 mm") for text in panel.labels)
     assert {"morph_target", "use_modifiers"} <= set(panel.props)
+    assert "facemorph.show_heatmap" in panel.operators
+    assert bpy.ops.facemorph.show_heatmap() == {"FINISHED"}
+    heatmap = second.material_slots[0].material
+    assert second.material_slots[0].link == "OBJECT" and heatmap.name == "facemorph_heatmap"
+    assert any(getattr(node, "layer_name", "") == "facemorph_heatmap" for node in heatmap.node_tree.nodes)
+    assert bpy.ops.facemorph.show_heatmap() == {"FINISHED"}
+    assert all(slot.link == "DATA" for slot in second.material_slots)
 
 
 def displaced_error_mm(facemorph, scan, sample):
