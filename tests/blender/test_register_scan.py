@@ -47,8 +47,8 @@ def test_register_scan_creates_the_registered_object_and_leaves_the_scan_alone(f
     measured = face & sample.visible()
     error = median_error_mm(values, sample, measured)
     reference_vertices = facemorph.operators.mesh_data.mesh_vertices(ref.data)
-    targets = {name: reference_vertices[i] for name, i in facemorph.operators.landmarks.reference_landmarks(ref).items()}
-    aligned = core("alignment").align_landmarks(targets, sample.landmarks()).transform.apply(reference_vertices)
+    targets = {name: reference_vertices[i] for name, i in facemorph.operators.landmark_objects.reference_landmarks(ref).items()}
+    aligned = core("geometry.alignment").align_landmarks(targets, sample.landmarks()).transform.apply(reference_vertices)
     baseline = median_error_mm(aligned, sample, measured)
     print(f"face-region median correspondence error {error:.2f} mm (landmark alignment alone: {baseline:.2f} mm)")
     assert error < 3.0 and error < 0.95 * baseline
@@ -56,7 +56,7 @@ def test_register_scan_creates_the_registered_object_and_leaves_the_scan_alone(f
 
 def test_register_scan_refuses_a_scan_without_landmarks(facemorph, sample_scene):
     _, scan, _ = sample_scene
-    facemorph.operators.landmarks.set_scan_landmarks(scan, {})
+    facemorph.operators.landmark_objects.set_scan_landmarks(scan, {})
     with pytest.raises(RuntimeError, match="has 0 landmarks, needs at least 3"):
         bpy.ops.facemorph.register_scan()
     assert "anna_smile_registered" not in bpy.data.objects
@@ -202,7 +202,7 @@ def add_sample_scan(facemorph, name):
     sample = next(s for s in ops.samples.read_scans() if s.name == name)
     scan = ops.mesh_data.import_mesh_file(sample.mesh_path)
     scan.name = sample.name
-    ops.landmarks.set_scan_landmarks(scan, sample.landmarks())
+    ops.landmark_objects.set_scan_landmarks(scan, sample.landmarks())
     return scan
 
 
@@ -249,7 +249,7 @@ def test_the_modal_queue_registers_each_scan_and_cancels_cleanly_when_its_scan_i
     ended = drive(run, interrupt=lambda: bpy.data.objects.remove(bpy.data.objects["anna_smile"]))
     assert "the scan 'anna_smile' was removed" in ended and "1 queued scans not registered" in ended
     run.thread.join(60)
-    assert isinstance(run.job.error, core("registration").RegistrationCancelled)
+    assert isinstance(run.job.error, core("registration.pipeline").RegistrationCancelled)
     assert run.finished == 0 and "ben_neutral_registered.001" not in bpy.data.objects
 
 

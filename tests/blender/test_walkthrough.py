@@ -28,7 +28,7 @@ def test_the_walk_through_matches_the_command_line(facemorph, empty_scene, cli, 
     vertices = ops.mesh_data.mesh_vertices(head.data)
     for name in ops.landmark_tool.landmark_order(bpy.context):
         ops.landmark_tool.place_landmark(head, name, vertices[info.landmarks[name]])
-    assert ops.landmarks.reference_landmarks(head) == info.landmarks
+    assert ops.landmark_objects.reference_landmarks(head) == info.landmarks
     # 3. File > Import > Stanford PLY (forward Y, up Z), then the import icon beside Place Landmarks.
     bpy.ops.wm.ply_import(filepath=str(sample.mesh_path), forward_axis="Y", up_axis="Z")
     scan = bpy.context.selected_objects[0]
