@@ -24,8 +24,7 @@ def low_confidence(obj):
 
 
 class FACEMORPH_OT_detect_landmarks(bpy.types.Operator):
-    """Find the reference's landmarks on the active scan (any pose and units); check and drag
-    any that are off"""
+    """Find the reference's landmarks on the active scan (any pose and units); check and drag any that are off"""
 
     bl_idname = "facemorph.detect_landmarks"
     bl_label = "Detect Landmarks"
