@@ -23,9 +23,8 @@ from ..facemorph_addon.registration.pipeline import Reference, RegistrationCance
 from ..facemorph_addon.registration.reference_file import EYES_REGION, FACE_REGION
 from ..facemorph_addon.registration.results_folder import REGISTERED_SUFFIX
 from ..facemorph_addon.texture.scan_texture import register_scan_texture
-from . import (landmark_objects, mesh_data, model_cache, model_texture, polls, reference, result_info, scan_queue,
-               scan_source, texture_data)
-from .build_model import object_label
+from . import (build_model, landmark_objects, mesh_data, model_cache, model_texture, polls, reference, result_info,
+               scan_queue, scan_source, texture_data)
 from .panels import FacemorphPanel
 from .scan_queue import RESULT_SCAN_PROPERTY
 
@@ -117,7 +116,7 @@ def result_object(scan, reference_obj, reference_core, result):
     obj = mesh_data.new_object(name, mesh, collection)
     obj.matrix_world = scan.matrix_world @ Matrix(result.pose.matrix().tolist())
     obj[RESULT_SCAN_PROPERTY] = scan.name
-    obj.facemorph_person, obj.facemorph_expression = object_label(scan)
+    obj.facemorph_person, obj.facemorph_expression = build_model.object_label(scan)
     return obj
 
 
