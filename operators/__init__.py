@@ -11,10 +11,10 @@ reverse), ``register_properties()`` / ``unregister_properties()`` and ``append_m
 import bpy
 
 from . import (build_model, cli, detect_landmarks_tool, fill_holes, heatmap_material, identify, landmark_tool, menus,
-               panels, preferences, properties, registration, sliders)
+               panels, preferences, prior, prior_reference, properties, reference_file, registration, sliders)
 
 MODULES = (properties, preferences, panels, detect_landmarks_tool, landmark_tool, registration, heatmap_material,
-           build_model, sliders, identify, fill_holes, menus)
+           build_model, sliders, identify, fill_holes, prior_reference, prior, reference_file, menus)
 HOOKS = (("register_properties", "unregister_properties"), ("append_menus", "remove_menus"))
 """Optional module functions called after registering the classes, and before unregistering them."""
 CLI_COMMAND = "facemorph"

@@ -26,7 +26,7 @@ from ..facemorph_addon.registration.options import KNOBS, TEXTURE_SIZE, options_
 from ..facemorph_addon.registration.reference_file import read_reference_file
 from ..facemorph_addon.registration.results_folder import ResultsFolder, output_names
 from ..facemorph_addon.texture.scan_texture import register_scan_texture
-from . import model_cache, model_texture
+from . import model_cache, model_texture, prior_reference
 from .detect_landmarks import file_template, scan_landmarks
 from .mesh_files import read_mesh_arrays, read_scan_file, scan_paths, write_mesh_file
 from .progress import progress
@@ -96,7 +96,12 @@ def summary_table(outcomes, units):
 
 
 def run(args):
-    reference_file = read_reference_file(args.reference, read_mesh_arrays, up=BLENDER_UP)
+    if prior_reference.is_preset(args.reference):
+        reference_file, reference_path = prior_reference.preset_reference(), prior_reference.preset_path()
+    else:
+        reference_file = read_reference_file(args.reference, read_mesh_arrays, up=BLENDER_UP)
+        reference_path = args.reference
+    args.model = args.model or prior_reference.default_model_path(args.reference)
     reference = reference_file.reference
     model = model_cache.load_cached(args.model) if args.model else None
     colour_model = model_texture.texture_model_beside(args.model) if args.model else None
@@ -111,7 +116,7 @@ def run(args):
     if args.bootstrap:
         scans = neutral_first(scans)
     texture = texture_writer(reference, args.tsize, colour_model, reference_file.eyes) if args.texture else None
-    folder = ResultsFolder(args.output, reference, batch_options(args, args.reference), write_mesh_file,
+    folder = ResultsFolder(args.output, reference, batch_options(args, reference_path), write_mesh_file,
                            texture, redo=args.redo, report=progress)
     with folder.open():
         result = register_batch(scans, reference, model, options=args.options,
@@ -174,9 +179,12 @@ def add_command(subparsers):
                     "goes on; the exit code is 1 if any scan failed.")
     parser.add_argument("scans", nargs="+", type=Path, help="scan files or folders of them")
     parser.add_argument("--reference", type=Path, required=True,
-                        help="reference JSON (mesh, landmarks, regions), e.g. samples/reference/reference.json")
+                        help="reference JSON (mesh, landmarks, regions), e.g. samples/reference/reference.json, "
+                             "or 'ict' for the bundled ICT face (its prior is then the default --model)")
     parser.add_argument("--model", type=Path, help="face model (.npz) in the reference's topology; a texture model "
-                                                   "beside it (<model>.texture.npz) fills the textures")
+                                                   "beside it (<model>.texture.npz) fills the textures (default: "
+                                                   "the prior transferred onto the reference, <reference>.prior.npz, "
+                                                   "if there is one)")
     parser.add_argument("--landmarks", type=Path, help="folder of <scan>.landmarks.json (default: beside each scan)")
     parser.add_argument("--auto-landmarks", action="store_true",
                         help="detect the landmarks of scans that have no landmark file")

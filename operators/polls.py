@@ -21,7 +21,7 @@ def reference_problem(context):
     """
     ref = context.scene.facemorph.reference
     if ref is None:
-        return "Choose the reference (Make Reference on a mesh with landmarks)"
+        return "Choose the reference (Load Reference, the ICT preset, or Make Reference on a mesh with landmarks)"
     if context.scene.objects.get(ref.name) != ref:
         return f"The reference '{ref.name}' is no longer in the scene: choose or make another"
     if ref.mode != "OBJECT":

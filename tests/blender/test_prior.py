@@ -1,0 +1,134 @@
+"""The ICT face preset, Transfer Prior and the prior commands, on the installed extension."""
+
+import json
+import shutil
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+SAMPLES = Path(__file__).resolve().parents[2] / "samples"
+PRIOR_REGIONS = {"face", "eyes", "lips", "mouth_interior"}
+
+
+def test_ict_preset_is_the_reference_with_landmarks_regions_uvs_and_its_model(facemorph,
+                                                                              empty_scene):
+    assert bpy.ops.facemorph.load_ict_reference() == {"FINISHED"}
+    settings = empty_scene.facemorph
+    obj = settings.reference
+    ops = facemorph.operators
+    landmarks = ops.landmark_objects.reference_landmarks(obj)
+    assert len(obj.data.vertices) == 9409 and len(landmarks) == 68
+    assert PRIOR_REGIONS <= {group.name for group in obj.vertex_groups}
+    assert len(obj.data.uv_layers) == 1
+    vertices = ops.mesh_data.mesh_vertices(obj.data)
+    assert vertices[landmarks["eye_outer_left"], 2] > vertices[landmarks["mouth_corner_left"], 2]
+    assert vertices[landmarks["nose_tip"], 1] < vertices[landmarks["eye_outer_left"], 1]
+    model = ops.model_cache.load_cached(settings.model_path)
+    np.testing.assert_allclose(model.identity.mean.reshape(-1, 3), vertices, atol=1e-3)
+    assert model.identity.n_components == 40 and "jawOpen" in model.named_expressions
+
+
+def test_transfer_prior_on_the_sample_head_gives_sliders_that_move_its_face(facemorph,
+                                                                           empty_scene):
+    ops = facemorph.operators
+    info = ops.samples.read_reference()
+    ref = ops.mesh_data.import_mesh_file(info.closed_path)
+    ops.reference.mark_reference(ref, info.landmarks, {}, info.units)
+    empty_scene.facemorph.reference = ref
+    before = ops.mesh_data.mesh_vertices(ref.data).copy()
+    assert bpy.ops.facemorph.transfer_prior() == {"FINISHED"}
+    model = ops.model_cache.load_cached(empty_scene.facemorph.model_path)
+    assert model.n_vertices == len(ref.data.vertices)
+    np.testing.assert_array_equal(ops.mesh_data.mesh_vertices(ref.data), before)
+    face = ops.mesh_data.vertex_group_mask(ref, "face")
+    assert 0.2 < face.mean() < 0.8 and face[info.landmarks["nose_tip"]]
+    assert {"eyes", "lips", "mouth_interior"} <= {group.name for group in ref.vertex_groups}
+    head = next(obj for obj in bpy.data.objects if ops.model_head.is_model_head(obj))
+    keys = head.data.shape_keys.key_blocks
+    assert {"jawOpen", "mouthSmile_L", "eyeBlink_R", "id_00", "id_39"} <= set(keys.keys())
+    chin = info.landmarks["chin"]
+    jaw = ops.mesh_data.mesh_vertices(head.data)
+    opened = np.array([list(point.co) for point in keys["jawOpen"].data])
+    drop = opened[chin] - jaw[chin]
+    assert drop[2] < -5.0, f"jawOpen should lower the chin (Blender Z up), moved it by {drop}"
+    eye = info.landmarks["eye_outer_left"]
+    assert np.linalg.norm(opened[eye] - jaw[eye]) < 0.2 * np.linalg.norm(drop)
+
+
+def test_transfer_model_command_writes_the_model_and_its_report(cli, tmp_path):
+    out = tmp_path / "sample_prior.npz"
+    assert cli("transfer-model", "--prior", "ict", "--reference",
+               SAMPLES / "reference" / "reference.json", "-o", out) == 0
+    report = json.loads(out.with_suffix(".transfer.json").read_text())
+    assert report["registered"] and 0.4 < report["matched_vertices"] / report["vertices"] < 1.0
+    assert set(report["extrapolated_share"]) >= {"identity_00", "jawOpen"}
+
+
+def test_transfer_model_with_unknown_landmarks_fails_and_writes_nothing(cli, tmp_path):
+    shutil.copy(SAMPLES / "reference" / "head_closed.obj", tmp_path / "head_closed.obj")
+    info = json.loads((SAMPLES / "reference" / "reference.json").read_text())
+    info["landmarks"] = {f"{name}_x": index for name, index in info["landmarks"].items()}
+    info["landmarks"].update({name: info["landmarks"][f"{name}_x"] for name in (
+        "eye_outer_right", "eye_outer_left", "nose_tip", "mouth_corner_right", "mouth_corner_left")})
+    (tmp_path / "renamed.json").write_text(json.dumps(info))
+    out = tmp_path / "out.npz"
+    assert cli("transfer-model", "--reference", tmp_path / "renamed.json", "-o", out,
+               "--landmark-map", "nose_tip=not_a_landmark",
+               "--landmark-map", "eye_outer_left=nor_this") == 1
+    assert not out.exists() and not out.with_suffix(".transfer.json").exists()
+
+
+def test_register_with_the_ict_preset_uses_the_bundled_prior(cli, tmp_path):
+    scan = SAMPLES / "scans" / "anna_neutral.ply"
+    assert cli("register", scan, "--reference", "ict", "-o", tmp_path, "--no-texture") == 0
+    summary = json.loads((tmp_path / "anna_neutral_registered.json").read_text())
+    assert summary["model_components"] == {"identity": 40, "expression": 57}
+    assert summary["median_distance_reference_units"] < 1.0
+
+
+def test_load_and_save_reference_round_trip_landmarks_regions_and_mesh(facemorph, empty_scene,
+                                                                       tmp_path):
+    source = SAMPLES / "reference" / "reference.json"
+    assert bpy.ops.facemorph.load_reference(filepath=str(source)) == {"FINISHED"}
+    ops = facemorph.operators
+    first = empty_scene.facemorph.reference
+    info = json.loads(source.read_text())
+    assert ops.landmark_objects.reference_landmarks(first) == info["landmarks"]
+    assert {group.name for group in first.vertex_groups} == set(info["regions"])
+    face = ops.mesh_data.vertex_group_mask(first, "face")
+    assert np.array_equal(np.flatnonzero(face), sorted(info["regions"]["face"]))
+    saved = tmp_path / "mine.json"
+    assert bpy.ops.facemorph.save_reference(filepath=str(saved)) == {"FINISHED"}
+    assert bpy.ops.facemorph.load_reference(filepath=str(saved)) == {"FINISHED"}
+    second = empty_scene.facemorph.reference
+    assert second != first
+    assert ops.landmark_objects.reference_landmarks(second) == info["landmarks"]
+    for name, indices in info["regions"].items():
+        assert np.array_equal(np.flatnonzero(ops.mesh_data.vertex_group_mask(second, name)),
+                              sorted(indices)), name
+    np.testing.assert_allclose(ops.mesh_data.mesh_vertices(second.data),
+                               ops.mesh_data.mesh_vertices(first.data), atol=1e-4)
+
+
+def test_load_reference_with_a_missing_mesh_fails_and_adds_nothing(facemorph, empty_scene,
+                                                                   tmp_path):
+    broken = tmp_path / "broken.json"
+    broken.write_text(json.dumps({"mesh": "absent.obj", "landmarks": {}, "units": "mm"}))
+    count = len(bpy.data.objects)
+    with pytest.raises(RuntimeError, match="absent.obj', which does not exist"):
+        bpy.ops.facemorph.load_reference(filepath=str(broken))
+    assert len(bpy.data.objects) == count and empty_scene.facemorph.reference is None
+
+
+def test_register_uses_the_prior_transferred_beside_the_reference_file(cli, tmp_path):
+    folder = tmp_path / "reference"
+    shutil.copytree(SAMPLES / "reference", folder)
+    assert cli("transfer-model", "--reference", folder / "reference.json") == 0
+    assert (folder / "reference.prior.npz").is_file()
+    out = tmp_path / "out"
+    assert cli("register", SAMPLES / "scans" / "ben_neutral.ply", "--reference",
+               folder / "reference.json", "-o", out, "--no-texture") == 0
+    summary = json.loads((out / "ben_neutral_registered.json").read_text())
+    assert summary["model_components"] == {"identity": 40, "expression": 57}
