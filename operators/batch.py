@@ -9,6 +9,11 @@ while the batch runs, a scan is skipped when its summary records the same source
 and options (resume after a kill), a bad scan is reported and the batch goes on, and the
 exit code is 1 if any failed. Every option is checked before the first scan (exit 2).
 
+``--jobs N`` and ``--scheduler tcp://HOST:PORT`` hand the independent scans of every pass
+to Dask workers (:mod:`.cluster`, the driver's ``map_scans``); pass 1 of a parallel
+``--bootstrap`` batch then registers every scan with the initial model (the scan-by-scan
+growth is serial), so the results do not depend on the number of workers.
+
 This module keeps what Blender does: reading the reference, scan and mesh files through
 Blender's importers, writing the OBJ files with its exporter, and printing.
 """
@@ -26,7 +31,7 @@ from ..facemorph_addon.registration.options import KNOBS, TEXTURE_SIZE, options_
 from ..facemorph_addon.registration.reference_file import read_reference_file
 from ..facemorph_addon.registration.results_folder import ResultsFolder, output_names
 from ..facemorph_addon.texture.scan_texture import register_scan_texture
-from . import model_cache, model_texture, prior_reference
+from . import cluster, model_cache, model_texture, prior_reference
 from .detect_landmarks import file_template, scan_landmarks
 from .mesh_files import read_mesh_arrays, read_scan_file, scan_paths, write_mesh_file
 from .progress import progress
@@ -118,11 +123,11 @@ def run(args):
     texture = texture_writer(reference, args.tsize, colour_model, reference_file.eyes) if args.texture else None
     folder = ResultsFolder(args.output, reference, batch_options(args, reference_path), write_mesh_file,
                            texture, redo=args.redo, report=progress)
-    with folder.open():
+    with folder.open(), cluster.scan_executor(args.jobs, args.scheduler) as map_scans:
         result = register_batch(scans, reference, model, options=args.options,
                                 bootstrap=args.bootstrap is not None, grow_identity=args.bootstrap == "both",
                                 passes=args.bootstrap_passes, texture_model=colour_model, store=folder,
-                                progress=report)
+                                progress=report, map_scans=map_scans, grow_first_pass=map_scans is map)
     print(summary_table(result.outcomes, reference_file.units), flush=True)
     return 1 if result.failed else 0
 
@@ -201,6 +206,12 @@ def add_command(subparsers):
                         help="with --bootstrap, register all scans N times: every pass after the first "
                              "registers each scan with the model of the other persons' results "
                              "(default %(default)s)")
+    parser.add_argument("--jobs", type=positive_count, default=1, metavar="N",
+                        help="register on N worker processes of this machine (Dask; default "
+                             "%(default)s: this process, one scan after the other)")
+    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                        help="register on the workers of this running Dask scheduler (a cluster that "
+                             "sees the scans at the same paths)")
     parser.add_argument("--redo", action="store_true",
                         help="register every scan again, also in an output folder registered with other options")
     parser.set_defaults(run=run, check=partial(finish_arguments, parser))

@@ -4,7 +4,7 @@ The coordinator submits one task per scan of a pass to Dask workers: ``--jobs N`
 a local cluster of N single-threaded worker processes on 127.0.0.1, ``--scheduler``
 connects to a running scheduler (its workers plain ``dask worker`` processes in an
 environment with the bpy wheel, ``requirements/cluster.txt``). Every worker loads Blender
-and the extension once (:class:`~operators.worker_plugin.LoadFacemorph`). Dask reruns
+and the extension once (:class:`~operators.dask_worker.LoadFacemorph`). Dask reruns
 the task of a worker that dies on another worker.
 
 Dask is imported only here and only when a batch asks for it: the extension works in a
@@ -13,6 +13,7 @@ Blender without Dask.
 
 import hashlib
 import os
+import pickle
 import tomllib
 from contextlib import contextmanager
 from pathlib import Path
@@ -55,9 +56,13 @@ class DaskExecutor:
         self.client = client
 
     def __call__(self, function, items):
+        import cloudpickle
         from distributed import as_completed
 
-        futures = self.client.map(function, list(items), pure=False)
+        from .dask_worker import PickledCall
+
+        envelopes = [cloudpickle.dumps(PickledCall(cloudpickle.dumps((function, item)))) for item in items]
+        futures = self.client.map(pickle.loads, envelopes, pure=False)
         position = {future.key: index for index, future in enumerate(futures)}
         finished, next_index = {}, 0
         for done, future in enumerate(as_completed(futures), start=1):
@@ -84,7 +89,7 @@ def task_result(future):
     from distributed.scheduler import KilledWorker
 
     try:
-        return future.result()
+        return pickle.loads(future.result())
     except KilledWorker as error:
         raise ValueError(f"a scan's task ended every Dask worker that ran it ({error})") from error
 
@@ -104,7 +109,7 @@ def scan_executor(jobs=1, scheduler=None):
 def dask_executor(jobs=1, scheduler=None):
     """A :class:`DaskExecutor` on a local cluster of ``jobs`` worker processes (127.0.0.1)
     or on the running scheduler at ``scheduler`` (``tcp://HOST:PORT``), with every worker
-    loading facemorph (:class:`~operators.worker_plugin.LoadFacemorph`).
+    loading facemorph (:class:`~operators.dask_worker.LoadFacemorph`).
 
     Raises
     ------
@@ -116,7 +121,7 @@ def dask_executor(jobs=1, scheduler=None):
         from distributed import Client, LocalCluster
     except ImportError as error:
         raise ValueError(DASK_MISSING) from error
-    from . import worker_plugin
+    from . import dask_worker
 
     cluster = None if scheduler else LocalCluster(
         n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -127,8 +132,8 @@ def dask_executor(jobs=1, scheduler=None):
         except OSError as error:
             raise ValueError(f"the Dask scheduler {scheduler} cannot be reached: {error}") from error
         with client:
-            cloudpickle.register_pickle_by_value(worker_plugin)
-            client.register_plugin(worker_plugin.LoadFacemorph(__package__.rpartition(".")[0],
+            cloudpickle.register_pickle_by_value(dask_worker)
+            client.register_plugin(dask_worker.LoadFacemorph(__package__.rpartition(".")[0],
                                                                user_folder(), extension_version()))
             progress(f"Dask: {len(client.scheduler_info()['workers'])} workers at "
                      f"{client.scheduler.address}")

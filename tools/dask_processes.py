@@ -39,6 +39,7 @@ class DaskProcesses:
     def __init__(self, workers=2, log_dir=None, environment=None):
         self.count = workers
         self.log_dir = Path(log_dir or tempfile.mkdtemp(prefix="facemorph-dask-"))
+        self.log_dir.mkdir(parents=True, exist_ok=True)
         self.environment = dict(os.environ, **(environment or {}))
         self.scheduler, self.workers, self.address = None, [], None
 

@@ -253,7 +253,8 @@ class _Batch:
 
 def register_batch(scans, reference, model=None, *, options=RegistrationOptions(), bootstrap=False,
                    grow_identity=True, passes=1, texture_model=None, setup=None, store=None,
-                   progress=None, keep_results=False, accept=None, cancelled=None, map_scans=map):
+                   progress=None, keep_results=False, accept=None, cancelled=None, map_scans=map,
+                   grow_first_pass=True):
     """Register a list of scans, optionally growing the model as they register.
 
     Parameters
@@ -299,6 +300,11 @@ def register_batch(scans, reference, model=None, *, options=RegistrationOptions(
         (:class:`~.pipeline.RegistrationCancelled` propagates).
     map_scans : callable
         ``map_scans(function, items)``: an iterable of ``function(item)`` in order.
+    grow_first_pass : bool
+        With ``bootstrap``, grow the model scan by scan in pass 1 (the thesis; serial by
+        nature). False registers pass 1 with the initial model through ``map_scans``
+        (the parallel form: every pass depends only on the pass before, so the results
+        do not depend on how many workers ``map_scans`` uses or in which order they finish).
 
     Returns
     -------
@@ -317,7 +323,7 @@ def register_batch(scans, reference, model=None, *, options=RegistrationOptions(
     batch = _Batch(list(scans), reference, model, options, grow_identity, texture_model, store,
                    progress, keep_results, accept, cancelled)
     setup = setup or prepare(reference, model, options)
-    if bootstrap:
+    if bootstrap and grow_first_pass:
         _first_pass_growing(batch, setup)
     else:
         _independent_pass(batch, range(len(batch.scans)), 1, lambda index: model, setup, map_scans)

@@ -1,0 +1,153 @@
+"""`register --scheduler` and `--jobs`: a real Dask scheduler and two real `dask worker`
+processes on 127.0.0.1 register the sample scans as one process does; a worker killed by
+its PID mid-batch loses no scan and doubles none; a killed coordinator resumes."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import facemorph_cli
+from tools.dask_processes import DaskProcesses
+
+SAMPLES = facemorph_cli.ROOT / "samples"
+REFERENCE = SAMPLES / "reference" / "reference.json"
+SCANS = ("anna_neutral", "ben_neutral", "anna_smile")
+WAIT_SECONDS = 600
+"""Upper bound of one batch of these scans on a loaded machine."""
+
+
+@pytest.fixture(scope="module")
+def scans(tmp_path_factory):
+    """A folder with three sample scans and their landmarks."""
+    folder = tmp_path_factory.mktemp("scans")
+    for name in SCANS:
+        for suffix in (".ply", ".landmarks.json"):
+            shutil.copy(SAMPLES / "scans" / f"{name}{suffix}", folder / f"{name}{suffix}")
+    return folder
+
+
+def register_command(scans, out, *extra):
+    return ["register", str(scans), "--reference", str(REFERENCE), "-o", str(out), *extra]
+
+
+@pytest.fixture(scope="module")
+def serial_outputs(facemorph, scans, tmp_path_factory):
+    """The output folder of the batch registered by this one process."""
+    out = tmp_path_factory.mktemp("serial")
+    assert facemorph.operators.cli.main(register_command(scans, out)) == 0
+    return out
+
+
+@pytest.fixture
+def cluster(facemorph, tmp_path):
+    """A ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1 (stopped after)."""
+    with DaskProcesses(workers=2, log_dir=tmp_path / "dask",
+                       environment={"OPENBLAS_NUM_THREADS": "1"}) as processes:
+        yield processes
+
+
+def registered_shapes(out):
+    """``{scan: model_vertices (n, 3)}`` of every finished scan in an output folder."""
+    shapes = {}
+    for summary in out.glob("*_registered.json"):
+        name = json.loads(summary.read_text())["scan"]
+        with np.load(summary.with_suffix(".npz")) as data:
+            shapes[name] = data["model_vertices"]
+    return shapes
+
+
+def assert_same_registrations(out, expected_out):
+    """The same scans with the same registered vertices (within 1e-9 of the head's size)."""
+    shapes, expected = registered_shapes(out), registered_shapes(expected_out)
+    assert sorted(shapes) == sorted(SCANS) == sorted(expected)
+    size = np.ptp(np.concatenate(list(expected.values())), axis=0).max()
+    for name in SCANS:
+        np.testing.assert_allclose(shapes[name], expected[name], rtol=0, atol=1e-9 * size, err_msg=name)
+
+
+def assert_each_scan_once(out, stdout):
+    """One set of outputs per scan, no temporary file, one summary row per scan."""
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
+    for suffix in (".obj", ".npz", ".json"):
+        assert len(list(out.glob(f"*_registered{suffix}"))) == len(SCANS)
+    table = stdout[stdout.rindex("scan "):]
+    for name in SCANS:
+        assert sum(line.split()[0] == name for line in table.splitlines() if line.split()) == 1
+
+
+def when_first_scan_is_done(out, action):
+    """Run ``action()`` in a thread as soon as the first summary appears in ``out``."""
+    def watch():
+        deadline = time.monotonic() + WAIT_SECONDS
+        while not list(out.glob("*_registered.json")) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        action()
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_two_dask_workers_register_as_one_process_does(facemorph, cluster, scans, serial_outputs,
+                                                       tmp_path, capsys):
+    out = tmp_path / "dask"
+    assert facemorph.operators.cli.main(register_command(scans, out, "--scheduler", cluster.address)) == 0
+    stdout = capsys.readouterr().out
+    assert_same_registrations(out, serial_outputs)
+    assert_each_scan_once(out, stdout)
+    assert "of 2 workers busy" in stdout
+
+
+def test_jobs_2_registers_as_one_process_does(facemorph, scans, serial_outputs, tmp_path, capsys):
+    out = tmp_path / "jobs2"
+    assert facemorph.operators.cli.main(register_command(scans, out, "--jobs", "2")) == 0
+    assert_same_registrations(out, serial_outputs)
+    assert_each_scan_once(out, capsys.readouterr().out)
+
+
+def test_a_worker_killed_mid_batch_loses_no_scan_and_doubles_none(facemorph, cluster, scans,
+                                                                  serial_outputs, tmp_path, capsys):
+    out = tmp_path / "killed_worker"
+    victim = cluster.worker_pids[0]
+    watcher = when_first_scan_is_done(out, lambda: cluster.kill_worker(victim))
+    assert facemorph.operators.cli.main(register_command(scans, out, "--scheduler", cluster.address)) == 0
+    watcher.join(WAIT_SECONDS)
+    assert victim not in cluster.worker_pids and len(cluster.worker_pids) == 1
+    assert_same_registrations(out, serial_outputs)
+    assert_each_scan_once(out, capsys.readouterr().out)
+
+
+def test_a_killed_coordinator_resumes_without_redoing_finished_scans(facemorph, cluster, scans,
+                                                                     serial_outputs, tmp_path):
+    out = tmp_path / "killed_coordinator"
+    user = os.environ["BLENDER_USER_RESOURCES"]
+    (facemorph_cli.Path(user) / facemorph_cli.FINGERPRINT_FILE).write_text(facemorph_cli.extension_fingerprint())
+    env = dict(os.environ, FACEMORPH_BLENDER_USER=user, OPENBLAS_NUM_THREADS="1")
+    command = [sys.executable, "-m", "facemorph_cli",
+               *register_command(scans, out, "--scheduler", cluster.address)]
+    coordinator = subprocess.Popen(command, cwd=facemorph_cli.ROOT, env=env, stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + WAIT_SECONDS
+        while not list(out.glob("*_registered.json")) and time.monotonic() < deadline:
+            assert coordinator.poll() is None, "the coordinator ended before its first scan"
+            time.sleep(0.1)
+    finally:
+        coordinator.send_signal(signal.SIGKILL)
+        coordinator.wait()
+    finished = {p.name: p.stat().st_mtime_ns for p in out.glob("*_registered.json")}
+    assert 1 <= len(finished) < len(SCANS)
+    result = subprocess.run(command, cwd=facemorph_cli.ROOT, env=env, capture_output=True, text=True,
+                            timeout=WAIT_SECONDS)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    assert {name: (out / name).stat().st_mtime_ns for name in finished} == finished
+    assert result.stdout.count(": skipped") == len(finished)
+    assert_same_registrations(out, serial_outputs)
+    assert_each_scan_once(out, result.stdout)
