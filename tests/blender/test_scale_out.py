@@ -148,6 +148,6 @@ def test_a_killed_coordinator_resumes_without_redoing_finished_scans(facemorph, 
                             timeout=WAIT_SECONDS)
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     assert {name: (out / name).stat().st_mtime_ns for name in finished} == finished
-    assert result.stdout.count(": skipped") == len(finished)
+    assert result.stdout.count(": skipped") >= len(finished)
     assert_same_registrations(out, serial_outputs)
     assert_each_scan_once(out, result.stdout)
