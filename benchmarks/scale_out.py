@@ -25,6 +25,7 @@ compete with everything else for the two cores).
 import argparse
 import json
 import os
+import pickle
 import shutil
 import subprocess
 import sys
@@ -92,20 +93,18 @@ def identical(folders):
                for other in shapes[1:])
 
 
-def echo(payload):
-    """A task that registers nothing: it returns a result of a scan's size."""
-    return payload
-
-
 def round_trip_seconds(address, payload):
-    """Mean seconds of one task through the scheduler carrying ``payload`` both ways."""
+    """Mean seconds of one task through the scheduler that carries ``payload`` pickled both
+    ways, as ``register``'s tasks do (their envelope is ``pickle.loads`` of bytes; here the
+    unpickled envelope is the payload's bytes themselves), one task at a time."""
     from distributed import Client
 
+    envelope = pickle.dumps(pickle.dumps(payload))
     with Client(address, timeout="30s") as client:
-        client.submit(echo, payload, pure=False).result()
+        client.submit(pickle.loads, envelope, pure=False).result()
         started = time.perf_counter()
         for _ in range(ROUND_TRIPS):
-            client.submit(echo, payload, pure=False).result()
+            client.submit(pickle.loads, envelope, pure=False).result()
         return (time.perf_counter() - started) / ROUND_TRIPS
 
 
