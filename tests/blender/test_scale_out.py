@@ -75,7 +75,7 @@ def assert_same_registrations(out, expected_out):
 
 def assert_each_scan_once(out, stdout):
     """One set of outputs per scan, no temporary file, one summary row per scan."""
-    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
+    assert [p.name for p in out.iterdir() if ".partial" in p.name] == []
     for suffix in (".obj", ".npz", ".json"):
         assert len(list(out.glob(f"*_registered{suffix}"))) == len(SCANS)
     table = stdout[stdout.rindex("scan "):]

@@ -133,3 +133,21 @@ def test_a_later_pass_leaves_out_the_persons_own_expressions(reference):
     assert components(1) == (3, 1)
     assert components(4) == (2, 2)
     assert components(0, shapes[:2] + [None] + shapes[3:]) == (1, 0)
+
+
+def completion_reversed(function, items):
+    """A ``map_scans`` whose scans finish in the reverse order (as on workers that race)."""
+    items = list(items)
+    return reversed([function(item) for item in reversed(items)])
+
+
+def test_parallel_passes_do_not_depend_on_the_order_workers_finish(reference):
+    scans = two_persons_smiling(reference)
+    runs = [register_batch(scans, reference, options=FAST, bootstrap=True, passes=2, grow_first_pass=False,
+                           map_scans=map_scans) for map_scans in (map, completion_reversed)]
+    size = np.ptp(reference.vertices, axis=0).max()
+    for first, other in zip(*(run.outcomes for run in runs)):
+        assert (first.status, first.bootstrap_pass) == (other.status, other.bootstrap_pass) == ("ok", 2)
+        assert first.model_components == other.model_components
+        np.testing.assert_allclose(other.shape, first.shape, rtol=0, atol=1e-9 * size)
+    assert runs[0].model.expression.n_components == runs[1].model.expression.n_components == 2
