@@ -12,9 +12,9 @@ that time, Python, bpy, the extension and (``--jobs``) the workers starting, is 
 start-up cost, reported apart and subtracted, so ``*_s`` are the batch's own wall times.
 
 ``overhead_s_per_scan`` is Dask's dispatch and result transfer per scan: the mean round
-trip of tasks through the same two workers that carry a scan's job and return a scan's
-result (an Outcome and the registered shape, (n, 3) float64) but register nothing,
-submitted one at a time. ``identical`` is true when the three batches give the same
+trip of tasks through the same two workers that carry as many bytes as a sample scan's
+job and result (:data:`TASK_BYTES` each way) but register nothing, submitted one at a
+time. ``identical`` is true when the three batches give the same
 registered vertices within 1e-9 of the heads' size.
 
 What it cannot show: a real cluster's network and shared file system (here both are
@@ -43,6 +43,9 @@ from tools.dask_processes import DaskProcesses  # noqa: E402
 SAMPLES = ROOT / "samples"
 REFERENCE = SAMPLES / "reference" / "reference.json"
 ROUND_TRIPS = 20
+TASK_BYTES = 4_900_000
+"""What a sample scan's task carries each way (pickled: its job 4.3 MB, the reference and
+the registration setup; its result 5.0 MB, the registration and the scan's arrays)."""
 
 
 def batch_folder(folder, quick):
@@ -124,8 +127,7 @@ def main():
         with DaskProcesses(workers=2, log_dir=work / "dask", environment=environment) as cluster:
             dask2_s, dask2_start = timed_register(scans, work / "dask2", environment,
                                                   ["--scheduler", cluster.address])
-            shape = next(iter(registered_shapes(work / "serial").values()))
-            overhead = round_trip_seconds(cluster.address, (str(scans), shape))
+            overhead = round_trip_seconds(cluster.address, np.zeros(TASK_BYTES // 8))
         same = identical([work / "serial", work / "jobs2", work / "dask2"])
         per_scan = float(np.mean(scan_seconds(work / "serial")))
     finally:
