@@ -308,7 +308,8 @@ class Battery:
         yield Case("options", "missing_input", self.register([self.work / "nothing.ply"], "opt_missing"),
                    mention="nothing.ply")
         yield Case("options", "output_is_file",
-                   ["register", str(scan), "--reference", str(REFERENCE), "-o", str(as_file)], mention=str(as_file))
+                   ["register", str(scan), "--reference", str(REFERENCE), "-o", str(as_file)], expect="usage",
+                   mention=str(as_file))
         yield Case("options", "no_command", [], expect="usage", quick=True)
         yield Case("options", "unknown_command", ["frobnicate"], expect="usage")
 

@@ -148,7 +148,11 @@ def read_missing(path, n_vertices):
         return mask
     mask = np.zeros(n_vertices, dtype=bool)
     text = read_limited(path, MAX_INDEX_FILE_BYTES, "missing-vertex list", ValueError).decode("utf-8-sig")
-    mask[vertex_index_array(json.loads(text), n_vertices, f"missing-vertex list '{path}'")] = True
+    try:
+        indices = json.loads(text)
+    except json.JSONDecodeError as error:
+        raise ValueError(f"missing-vertex list '{path}' is not valid JSON: {error}") from None
+    mask[vertex_index_array(indices, n_vertices, f"missing-vertex list '{path}'")] = True
     return mask
 
 

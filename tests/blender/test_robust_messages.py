@@ -113,6 +113,7 @@ def test_a_model_with_negative_variances_and_a_non_ict_npz_are_refused(cli, tmp_
     ("{}", "must be a list of vertex indices, got dict"),
     ("[1, 2.0]", "whole numbers, got 2.0"),
     ("[true]", "whole numbers, got True"),
+    ("[1, 2", "is not valid JSON"),
 ])
 def test_fill_holes_refuses_what_it_would_coerce(cli, tmp_path, capsys, missing, message):
     (tmp_path / "missing.json").write_text(missing)
