@@ -90,6 +90,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from facemorph_addon.geometry.alignment import align_landmarks, fit_similarity  # noqa: E402
+from facemorph_addon.geometry.closest_points import closest_points  # noqa: E402
 from facemorph_addon.registration.batch import BatchScan, register_batch  # noqa: E402
 from facemorph_addon.registration.bootstrapping import bootstrapped_model  # noqa: E402
 from facemorph_addon.models.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
@@ -102,7 +103,6 @@ from facemorph_addon.registration.quality import (displacement_smoothness,  # no
 from facemorph_addon.models.shape_import import model_from_ict  # noqa: E402
 from facemorph_addon.synthetic.scanner import ScannerOptions, virtual_scan  # noqa: E402
 from facemorph_addon.texture.model import fit_texture_model  # noqa: E402
-from facemorph_addon.texture.warp import closest_points  # noqa: E402
 from skin_colour import FaceFeatures, realistic_skin_colours  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"

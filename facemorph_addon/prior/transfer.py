@@ -41,7 +41,7 @@ from ..geometry.mesh import (bounding_box_diagonal, median_edge_length, triangul
 from ..models.model_file import FaceModel, check_face_model
 from ..models.ppca import ppca_from_components
 from ..registration import RegistrationError, RegistrationOptions, register
-from ..texture.warp import closest_points
+from ..geometry.closest_points import closest_points
 from .bundled import prior_reference
 
 MIN_COMMON_LANDMARKS = 5

@@ -54,7 +54,7 @@ from .energy import RegistrationEnergy, adaptive_weights, model_examples, residu
 from .model_fit import fit_coefficients, fit_model, robust_sigma, shape_basis
 from .options import RegistrationOptions
 from .quality import caricature_bounds, displacement_smoothness, surface_distances
-from .surface_fit import ScanPoints, fit_to_surface
+from .surface_fit import fit_to_surface, outward_scan_points
 
 
 class RegistrationError(ValueError):
@@ -610,7 +610,7 @@ def _pull_to_surface(state, current, pose, covered):
     setup, options = state.setup, state.options
     if options.surface.iterations == 0:
         return current, ~covered
-    scan_points = (ScanPoints.of_mesh(setup.frame, state.aligned, state.scan.triangles)
+    scan_points = (outward_scan_points(setup.frame, state.aligned, state.scan.triangles)
                    if options.surface.closest_distance > 0 else None)
     pulled = fit_to_surface(pose.apply(current), setup.reference.faces, setup.energy,
                             state.image, setup.spacing, allowed=setup.reference.face_mask,

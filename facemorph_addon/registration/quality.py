@@ -15,7 +15,7 @@ Lengths are in the units of the vertices given.
 import numpy as np
 
 from ..geometry.mesh import face_normals, triangulate, unique_edges
-from ..geometry.surface_distance import SurfaceDistance, point_surface_distance
+from ..geometry.closest_points import point_surface_distance
 
 
 def displacement_smoothness(displacement, base, faces, defined=None):
@@ -129,54 +129,6 @@ def surface_distances(vertices, scan_vertices, scan_faces, measured=None, max_di
     measured = np.ones(len(vertices), dtype=bool) if measured is None else np.asarray(measured)
     result = np.full(len(vertices), np.nan)
     if measured.any():
-        result[measured] = closest_surface_points(vertices[measured], scan_vertices, scan_faces,
+        result[measured] = point_surface_distance(vertices[measured], scan_vertices, scan_faces,
                                                   max_distance).distance
     return result
-
-
-def closest_surface_points(points, vertices, faces, max_distance=np.inf, split_quantile=0.9):
-    """Exact closest points on a mesh, fast also when a few of its edges are long.
-
-    :func:`~facemorph_addon.geometry.surface_distance.point_surface_distance` searches
-    a radius grown by the mesh's longest edge; the triangles are therefore
-    split into the usual ones and the few with an edge longer than the
-    ``split_quantile`` of the edge lengths, each group is searched on its own
-    and the nearer answer kept. The result is the same exact distance.
-
-    Parameters
-    ----------
-    points : array_like, shape (p, 3)
-    vertices : array_like, shape (m, 3)
-    faces : array_like, shape (f, 3) or (f, 4)
-    max_distance : float
-    split_quantile : float
-
-    Returns
-    -------
-    SurfaceDistance
-        ``triangle`` indexes ``triangulate(faces)``.
-    """
-    vertices = np.asarray(vertices, dtype=np.float64)
-    triangles = triangulate(faces)
-    corners = vertices[triangles]
-    longest = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
-    long = longest > np.quantile(longest, split_quantile)
-    best = None
-    for group in (np.flatnonzero(~long), np.flatnonzero(long)):
-        if len(group) == 0:
-            continue
-        used, compact = np.unique(triangles[group], return_inverse=True)
-        found = point_surface_distance(points, vertices[used], compact.reshape(-1, 3),
-                                       max_distance)
-        found = SurfaceDistance(found.distance, found.closest,
-                                np.where(found.triangle >= 0, group[found.triangle], -1))
-        best = found if best is None else _nearer(best, found)
-    return best
-
-
-def _nearer(first, second):
-    """Per point, the nearer of two :class:`SurfaceDistance` answers."""
-    pick = second.distance < first.distance
-    return SurfaceDistance(np.where(pick, second.distance, first.distance),
-                           np.where(pick[:, None], second.closest, first.closest),
-                           np.where(pick, second.triangle, first.triangle))

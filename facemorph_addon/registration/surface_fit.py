@@ -20,7 +20,7 @@ back of an ear, the skin behind its rim or under the chin, an inner lip)
 cannot see the scan along its ray; such a vertex, and any other without a
 ray target, takes the nearest scan vertex instead (point-to-plane on that
 vertex's normal, ICP-style) when it lies within a short reach and the
-normals agree (:class:`ScanPoints`). A range scanner sees much of what the
+normals agree (:func:`outward_scan_points`). A range scanner sees much of what the
 cylinder hides (its cameras are not on the axis: views from the front-left
 and front-right look behind an ear's rim), and on the benchmark's virtual
 scans these targets take the 95th percentile of the correspondence error
@@ -30,11 +30,11 @@ current position and follow their neighbours.
 Lengths are in the units of the vertices given.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from ..geometry.closest_points import NearestVertex
 from ..geometry.cylindrical import orient_outward, project
 from ..geometry.mesh import vertex_normals
 
@@ -100,32 +100,25 @@ class SurfaceFit:
     on_surface: np.ndarray
 
 
-@dataclass(frozen=True)
-class ScanPoints:
-    """The scan's vertices with outward unit normals and a KD-tree, for nearest-vertex targets.
+def outward_scan_points(frame, vertices, triangles):
+    """The scan's vertices, for nearest-vertex targets, with normals facing away from the axis.
 
-    Attributes
+    Parameters
     ----------
-    points : ndarray, shape (u, 3)
-        The scan vertices used by a triangle.
-    normals : ndarray, shape (u, 3)
-        Their area-weighted vertex normals, facing away from the cylinder
-        axis like the projection's.
-    tree : scipy.spatial.cKDTree
-        Of ``points``.
+    frame : CylinderFrame
+    vertices : array_like, shape (m, 3)
+        Scan vertices in the frame's coordinates.
+    triangles : array_like, shape (t, 3)
+
+    Returns
+    -------
+    NearestVertex
+        The vertices used by a triangle, with area-weighted unit normals
+        oriented like the projection's.
     """
-
-    points: np.ndarray
-    normals: np.ndarray
-    tree: cKDTree
-
-    @classmethod
-    def of_mesh(cls, frame, vertices, triangles):
-        """From scan vertices (m, 3) in the frame's coordinates and its triangles (t, 3)."""
-        vertices = np.asarray(vertices, dtype=np.float64)
-        used = np.unique(triangles)
-        normals, _ = orient_outward(frame, vertices[used], vertex_normals(vertices, triangles)[used])
-        return cls(vertices[used], normals, cKDTree(vertices[used]))
+    scan_points = NearestVertex.of_mesh(vertices, triangles)
+    normals, _ = orient_outward(frame, scan_points.points, scan_points.normals)
+    return replace(scan_points, normals=normals)
 
 
 def closest_targets(vertices, faces, scan_points, candidates, max_distance, min_normal_cos):
@@ -135,8 +128,8 @@ def closest_targets(vertices, faces, scan_points, candidates, max_distance, min_
     ----------
     vertices : array_like, shape (n, 3)
     faces : array_like, shape (f, 3) or (f, 4)
-    scan_points : ScanPoints
-        In the frame of ``vertices``.
+    scan_points : NearestVertex
+        In the frame of ``vertices`` (:func:`outward_scan_points`).
     candidates : array_like, shape (n,), bool
         Vertices that may get a target.
     max_distance : float
@@ -154,7 +147,7 @@ def closest_targets(vertices, faces, scan_points, candidates, max_distance, min_
     normals = np.zeros_like(vertices)
     usable = np.zeros(len(vertices), dtype=bool)
     index = np.flatnonzero(candidates)
-    distance, nearest = scan_points.tree.query(vertices[index], distance_upper_bound=max_distance)
+    distance, nearest = scan_points.query(vertices[index], max_distance=max_distance)
     index, nearest = index[np.isfinite(distance)], nearest[np.isfinite(distance)]
     agree = np.einsum("ij,ij->i", vertex_normals(vertices, faces)[index],
                       scan_points.normals[nearest]) >= min_normal_cos
@@ -227,7 +220,7 @@ def fit_to_surface(vertices, faces, energy, scan, spacing, *, allowed=None, scan
         Reference edge length, the unit of ``options`` distances.
     allowed : array_like, shape (n,), bool, optional
         Vertices that may get a surface target (e.g. the face region).
-    scan_points : ScanPoints, optional
+    scan_points : NearestVertex, optional
         The scan's vertices in the frame of ``scan``: vertices without a ray
         target take their nearest one (``options.closest_distance``).
     options : SurfaceFitOptions

@@ -30,8 +30,9 @@ import numpy as np
 from ..geometry.mesh import vertex_normals
 from .push_pull import DEFAULT_SWEEPS, push_pull
 from ..geometry.raster import interpolate
-from .warp import (locate_on_surface, sample_texture, scan_texture_coordinates,
-                           vertex_color_texture, vertex_colors_on_surface, warp_texture)
+from ..geometry.closest_points import locate_on_surface
+from .warp import (sample_texture, scan_texture_coordinates, vertex_color_texture,
+                   vertex_colors_on_surface, warp_texture)
 
 
 @dataclass(frozen=True)

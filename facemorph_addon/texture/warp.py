@@ -14,7 +14,8 @@ Sampling is bilinear between texel centres and clamps at the image border.
 The warp follows the thesis. The reference's UV layout is rasterized once
 (:func:`uv_layout`): every texel knows the reference triangle it lies in and
 its barycentric coordinates there. Each registered vertex is located on the
-scan surface (closest point, :func:`locate_on_surface`), which gives it a
+scan surface (closest point,
+:func:`~facemorph_addon.geometry.closest_points.locate_on_surface`), which gives it a
 texture coordinate of the scan's own image. A texel of a reference triangle
 whose three corners all have such a coordinate samples the scan image at the
 same barycentric combination of the three corner coordinates (eq. of 4.6,
@@ -41,18 +42,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
-from scipy.spatial import cKDTree
 from skimage.util import img_as_float
 
-from ..geometry.mesh import check_faces, check_vertices, triangulate
+from ..geometry.mesh import check_faces, triangulate
 from ..geometry.raster import interpolate, rasterize
-from ..geometry.surface_distance import Triangles, gather, nearest_of_pairs, vertex_corners
+from ..geometry.closest_points import gather, pseudo_inverse
 
 DEFAULT_TEXTURE_SIZE = 1024
 """Side of the registered texture, texels (the thesis tool's ``--tsize``)."""
-
-NEAREST_VERTICES = 4
-"""Nearest scan vertices whose triangles are searched for a closest point."""
 
 SEAM_STRETCH = 4.0
 """uv edge length, in predicted lengths, above which a triangle is taken to straddle a scan seam."""
@@ -92,115 +89,6 @@ class UVLayout:
     def inside(self):
         """Texels (H, W) inside some reference triangle."""
         return self.raster.covered
-
-
-@dataclass(frozen=True)
-class SurfacePoints:
-    """Points located on a triangle mesh.
-
-    Attributes
-    ----------
-    triangle : ndarray, shape (m,), int64
-        Index into ``triangulate(faces)`` of the triangle holding the closest
-        point; -1 for points not located.
-    barycentric : ndarray, shape (m, 3)
-        Barycentric coordinates of the closest point in that triangle; NaN
-        for points not located.
-    distance : ndarray, shape (m,)
-        Distance to the surface, mesh units; ``inf`` for points not located.
-    surface : SurfaceIndex
-        The mesh they were located on, ready for more queries.
-    """
-
-    triangle: np.ndarray
-    barycentric: np.ndarray
-    distance: np.ndarray
-    surface: "SurfaceIndex"
-
-    @property
-    def located(self):
-        """Points (m,) that have a closest point."""
-        return self.triangle >= 0
-
-
-@dataclass(frozen=True)
-class SurfaceIndex:
-    """A triangle mesh prepared for :func:`closest_points`: built once, queried many times.
-
-    Attributes
-    ----------
-    vertices : ndarray, shape (n, 3), float64
-    triangles : ndarray, shape (t, 3), int64
-    frames : Triangles
-        Per-triangle quantities of the closest-point computation.
-    facing : ndarray, shape (t, 3)
-        Unit triangle normals.
-    used : ndarray, shape (u,), int64
-        The vertices used by a triangle.
-    tree : scipy.spatial.cKDTree
-        Of ``vertices[used]``.
-    start : ndarray, shape (n + 1,)
-    corners : ndarray, shape (3 t,)
-        Vertex -> corner incidence: the corners (flat indices into
-        ``triangles``) of vertex ``i`` are ``corners[start[i]:start[i + 1]]``,
-        in increasing order.
-    """
-
-    vertices: np.ndarray
-    triangles: np.ndarray
-    frames: Triangles
-    facing: np.ndarray
-    used: np.ndarray
-    tree: cKDTree
-    start: np.ndarray
-    corners: np.ndarray
-
-    @classmethod
-    def of_mesh(cls, vertices, faces):
-        """From mesh vertices (n, 3) and faces (f, 3) or (f, 4), checked and triangulated."""
-        vertices = check_vertices(vertices, "scan")
-        return cls.of_triangles(vertices, triangulate(check_faces(faces, len(vertices), "scan")))
-
-    @classmethod
-    def of_triangles(cls, vertices, triangles):
-        """From mesh vertices (n, 3) and triangles (t, 3)."""
-        vertices = np.asarray(vertices, dtype=np.float64)
-        triangles = np.asarray(triangles, dtype=np.int64)
-        frames = Triangles.of_mesh(vertices, triangles)
-        length = np.linalg.norm(frames.normal, axis=1, keepdims=True)
-        start, corners = vertex_corners(triangles, len(vertices))
-        used = np.flatnonzero(np.diff(start))
-        return cls(vertices, triangles, frames, frames.normal / np.maximum(length, 1e-300), used,
-                   cKDTree(vertices[used]), start, corners)
-
-    def closest_points(self, points, neighbours=NEAREST_VERTICES, max_distance=np.inf,
-                       normals=None, normal_cos=0.0, chunk_size=1 << 20):
-        """:func:`closest_points` of ``points`` on this mesh."""
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        pair_point, pair_triangle = self._near_triangles(points, neighbours)
-        if normals is not None:
-            keep = np.einsum("pd,pd->p", self.facing[pair_triangle],
-                             normals[pair_point]) >= normal_cos
-            pair_point, pair_triangle = pair_point[keep], pair_triangle[keep]
-        found = nearest_of_pairs(points, self.frames, pair_point, pair_triangle, max_distance,
-                                 chunk_size)
-        hit = found.triangle >= 0
-        barycentric = np.full((len(points), 3), np.nan)
-        barycentric[hit] = triangle_barycentric(found.closest[hit],
-                                                self.vertices[self.triangles[found.triangle[hit]]])
-        return found.triangle, barycentric, found.distance
-
-    def _near_triangles(self, points, neighbours):
-        """Candidate ``(point, triangle)`` pairs of :func:`closest_points`, sorted by point.
-
-        The triangles of each point's ``neighbours`` nearest vertices (among
-        those used by a triangle), each pair once; two int64 arrays (p,).
-        """
-        _, nearest = self.tree.query(points, k=min(neighbours, len(self.used)))
-        nearest = self.used[nearest.reshape(len(points), -1)]
-        row, corner = gather(self.start, self.corners, nearest.ravel())
-        pairs = np.unique(row // nearest.shape[1] * len(self.triangles) + corner // 3)
-        return np.divmod(pairs, len(self.triangles))
 
 
 def uv_to_pixel(uv, shape):
@@ -298,118 +186,6 @@ def uv_layout(uv, uv_faces, faces, size=DEFAULT_TEXTURE_SIZE):
     return UVLayout(raster, triangulate(faces), uv_triangles, uv)
 
 
-def locate_on_surface(points, vertices, faces, valid=None, max_distance=np.inf, normals=None,
-                      normal_cos=0.0):
-    """Closest points of ``points`` on a mesh, as triangle and barycentric coordinates.
-
-    Parameters
-    ----------
-    points : array_like, shape (m, 3)
-        E.g. registered reference vertices, in the mesh's units.
-    vertices : array_like, shape (n, 3)
-    faces : array_like, shape (f, 3) or (f, 4)
-    valid : array_like of bool, shape (m,), optional
-        Points to locate (those with a correspondence); all by default.
-    max_distance : float
-        Points farther than this from the surface are not located.
-    normals : array_like, shape (m, 3), optional
-        Unit normals at the points (e.g. of the registered surface); with
-        them only triangles facing the same way (cosine >= ``normal_cos``)
-        are matched, so the two walls of a thin part (closed lips) are told
-        apart. Both meshes must be oriented alike.
-    normal_cos : float
-
-    Returns
-    -------
-    SurfacePoints
-    """
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    surface = SurfaceIndex.of_mesh(vertices, faces)
-    valid = np.ones(len(points), dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
-    valid = valid & np.isfinite(points).all(axis=1)
-    triangle = np.full(len(points), -1, dtype=np.int64)
-    barycentric = np.full((len(points), 3), np.nan)
-    distance = np.full(len(points), np.inf)
-    if valid.any():
-        facing = None if normals is None else np.asarray(normals, dtype=np.float64)[valid]
-        found = surface.closest_points(points[valid], max_distance=max_distance, normals=facing,
-                                       normal_cos=normal_cos)
-        index = np.flatnonzero(valid)
-        triangle[index], barycentric[index], distance[index] = found
-    return SurfacePoints(triangle, barycentric, distance, surface)
-
-
-def closest_points(points, vertices, triangles, neighbours=NEAREST_VERTICES,
-                   max_distance=np.inf, normals=None, normal_cos=0.0, chunk_size=1 << 20):
-    """Closest points of ``points`` on the triangles around their nearest vertices.
-
-    Each point is matched against the triangles of its ``neighbours``
-    nearest mesh vertices (among those used by a triangle). This is the
-    exact closest point unless a triangle none of whose corners is among
-    those vertices comes closer, which takes long sliver triangles; it is
-    much faster than the exact search of
-    :func:`facemorph_addon.geometry.surface_distance.point_surface_distance` on meshes
-    with a few long edges.
-
-    Parameters
-    ----------
-    points : array_like, shape (m, 3)
-    vertices : ndarray, shape (n, 3)
-    triangles : ndarray, shape (t, 3)
-    neighbours : int
-    max_distance : float
-        Points farther than this are not located.
-    normals : ndarray, shape (m, 3), optional
-        Unit normals of the points: only triangles whose unit normal has a
-        cosine >= ``normal_cos`` with it are matched.
-    normal_cos : float
-    chunk_size : int
-        Maximum (point, triangle) pairs evaluated at once.
-
-    Returns
-    -------
-    triangle : ndarray, shape (m,), int64
-        -1 for points not located.
-    barycentric : ndarray, shape (m, 3)
-        NaN for points not located.
-    distance : ndarray, shape (m,)
-        ``inf`` for points not located.
-    """
-    return SurfaceIndex.of_triangles(vertices, triangles).closest_points(
-        points, neighbours, max_distance, normals, normal_cos, chunk_size)
-
-
-def triangle_barycentric(points, corners):
-    """Barycentric coordinates (m, 3) of points (m, 3) in triangles ``corners`` (m, 3, 3).
-
-    Points off the plane are projected onto it; degenerate triangles give the
-    least-squares (minimum-norm) solution.
-    """
-    a = corners[:, 0]
-    edges = np.stack([corners[:, 1] - a, corners[:, 2] - a], axis=2)
-    offset = np.asarray(points, dtype=np.float64) - a
-    weights = np.einsum("mij,mj->mi", _pseudo_inverse(edges), offset)
-    return np.concatenate([1.0 - weights.sum(axis=1, keepdims=True), weights], axis=1)
-
-
-def _pseudo_inverse(edges):
-    """Pseudo-inverses (m, 2, 3) of edge matrices (m, 3, 2): ``(E^T E)^-1 E^T``.
-
-    In closed form through the 2 x 2 normal equations; (near-)degenerate
-    triangles fall back to :func:`numpy.linalg.pinv`.
-    """
-    gram = np.einsum("mki,mkj->mij", edges, edges)
-    det = gram[:, 0, 0] * gram[:, 1, 1] - gram[:, 0, 1] * gram[:, 1, 0]
-    regular = np.abs(det) > 1e-12 * np.maximum(gram[:, 0, 0] * gram[:, 1, 1], 1e-300)
-    adjugate = np.stack([np.stack([gram[:, 1, 1], -gram[:, 0, 1]], -1),
-                         np.stack([-gram[:, 1, 0], gram[:, 0, 0]], -1)], axis=1)
-    adjugate /= np.where(regular, det, 1.0)[:, None, None]
-    pseudo = np.einsum("mij,mkj->mik", adjugate, edges)
-    if not regular.all():
-        pseudo[~regular] = np.linalg.pinv(edges[~regular])
-    return pseudo
-
-
 def scan_texture_coordinates(layout, points, located, scan_uv, scan_uv_faces,
                              stretch=SEAM_STRETCH, agreement=SEAM_AGREEMENT, max_distance=np.inf,
                              normals=None, normal_cos=0.0):
@@ -422,7 +198,8 @@ def scan_texture_coordinates(layout, points, located, scan_uv, scan_uv_faces,
     points : array_like, shape (n, 3)
         Registered reference vertices, in scan units.
     located : SurfacePoints
-        ``points`` located on the scan (:func:`locate_on_surface`); the
+        ``points`` located on the scan
+        (:func:`~facemorph_addon.geometry.closest_points.locate_on_surface`); the
         triangles whose three corners are located are covered.
     scan_uv : array_like, shape (q, 2)
     scan_uv_faces : array_like, shape like the scan faces
@@ -446,7 +223,7 @@ def scan_texture_coordinates(layout, points, located, scan_uv, scan_uv_faces,
     normals : array_like, shape (n, 3), optional
         Unit vertex normals of the registered surface; seam texels then match
         only scan triangles facing within ``normal_cos`` of the interpolated
-        normal (see :func:`locate_on_surface`).
+        normal (see :func:`~facemorph_addon.geometry.closest_points.locate_on_surface`).
     normal_cos : float
 
     Returns
@@ -604,7 +381,7 @@ def _uv_jacobians(which, scan_vertices, scan_triangles, scan_uv, scan_uv_triangl
     edges = np.stack([corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]], axis=2)
     uv_edges = np.stack([corner_uv[:, 1] - corner_uv[:, 0], corner_uv[:, 2] - corner_uv[:, 0]],
                         axis=2)
-    return np.einsum("tij,tjk->tik", uv_edges, _pseudo_inverse(edges))
+    return np.einsum("tij,tjk->tik", uv_edges, pseudo_inverse(edges))
 
 
 def _locate_texels(raster, texels, points, triangles, surface, scan_uv, scan_uv_triangles,
@@ -613,7 +390,7 @@ def _locate_texels(raster, texels, points, triangles, surface, scan_uv, scan_uv_
 
     The 3D point (and, with ``normals``, the normalised interpolated normal)
     of each texel on the registered surface is located with
-    :func:`closest_points`.
+    :meth:`~facemorph_addon.geometry.closest_points.SurfaceIndex.closest_points`.
     """
     index = np.flatnonzero(texels)
     owner = triangles[np.take(raster.triangle, index)]

@@ -58,7 +58,7 @@ def cli(facemorph):
 
 @pytest.fixture
 def core(facemorph):
-    """Import a module of the installed extension's core: ``core("geometry.surface_distance")``."""
+    """Import a module of the installed extension's core: ``core("geometry.closest_points")``."""
     return lambda name: importlib.import_module(f"{facemorph.__name__}.facemorph_addon.{name}")
 
 

@@ -65,7 +65,7 @@ def test_sample_set_covers_identities_and_expressions(scans):
 
 def test_ground_truth_lies_on_the_scan_surface(facemorph, core, scans, empty_scene):
     
-    surface_distance = core("geometry.surface_distance")
+    closest_points = core("geometry.closest_points")
     listing = json.loads((SAMPLES / "scans" / "scans.json").read_text())
     noise = {entry["name"]: entry["noise_sigma"] for entry in listing["scans"]}
     mesh_data = facemorph.operators.mesh_data
@@ -74,7 +74,7 @@ def test_ground_truth_lies_on_the_scan_surface(facemorph, core, scans, empty_sce
         vertices, faces = mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data)
         visible = scan.visible()
         assert 0.3 < visible.mean() < 0.95, scan.name
-        distances = surface_distance.point_surface_distance(scan.truth()[visible], vertices, faces).distance
+        distances = closest_points.point_surface_distance(scan.truth()[visible], vertices, faces).distance
         sigma = noise[scan.name]
         assert np.median(distances) < 1.5 * sigma, scan.name
         assert np.percentile(distances, 99) < 4 * sigma, scan.name

@@ -6,7 +6,8 @@ import pytest
 from facemorph_addon.geometry.cylindrical import project
 from facemorph_addon.geometry.mesh import triangulate, vertex_normals
 from facemorph_addon.registration.pipeline import Reference, prepare
-from facemorph_addon.registration.surface_fit import ScanPoints, SurfaceFitOptions, closest_targets, fit_to_surface
+from facemorph_addon.registration.surface_fit import (SurfaceFitOptions, closest_targets, fit_to_surface,
+                                                      outward_scan_points)
 from facemorph_addon.synthetic.reference_head import reference_head
 
 
@@ -23,7 +24,7 @@ def setup(head):
 
 def pulled(setup, vertices, scan_vertices, scan_faces, options=SurfaceFitOptions()):
     scan = project(setup.frame, scan_vertices, scan_faces)
-    points = ScanPoints.of_mesh(setup.frame, scan_vertices, triangulate(scan_faces))
+    points = outward_scan_points(setup.frame, scan_vertices, triangulate(scan_faces))
     return fit_to_surface(vertices, setup.reference.faces, setup.energy, scan, setup.spacing,
                           allowed=setup.reference.face_mask, scan_points=points, options=options)
 
@@ -120,8 +121,8 @@ def test_nearest_scan_vertex_targets_need_reach_and_agreeing_normals(head, setup
     """2 mm off (0.6 spacings) found, 4 mm off not; flipped faces disagree; scan winding is moot."""
     normals = vertex_normals(head.vertices, head.faces)
     triangles = triangulate(head.faces)
-    points = ScanPoints.of_mesh(setup.frame, head.vertices, triangles)
-    inward = ScanPoints.of_mesh(setup.frame, head.vertices, triangles[:, ::-1])
+    points = outward_scan_points(setup.frame, head.vertices, triangles)
+    inward = outward_scan_points(setup.frame, head.vertices, triangles[:, ::-1])
     every = np.ones(len(head.vertices), dtype=bool)
 
     def found(vertices, faces=head.faces, scan_points=points):

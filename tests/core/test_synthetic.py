@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 from facemorph_addon.models.ict import FACE_VERTEX_COUNT
 from facemorph_addon.geometry.mesh import (boundary_edges, edge_face_counts, face_normals, polygon_edges,
                                   triangle_areas, triangulate)
-from facemorph_addon.geometry.surface_distance import point_surface_distance
+from facemorph_addon.geometry.closest_points import point_surface_distance
 from facemorph_addon.synthetic.face_variation import (ACTION_UNITS, EXPRESSIONS, IDENTITY_MODES,
                                                       identity_vertices, random_identity,
                                                       synthetic_head)

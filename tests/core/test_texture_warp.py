@@ -6,13 +6,13 @@ from skimage.metrics import peak_signal_noise_ratio
 
 from facemorph_addon.texture import warp as texture_warp
 from facemorph_addon.texture.push_pull import push_pull
-from facemorph_addon.geometry.surface_distance import point_surface_distance
+from facemorph_addon.geometry.closest_points import locate_on_surface
 from facemorph_addon.synthetic.reference_head import reference_head
 from facemorph_addon.texture.registration import register_texture, texture_points
-from facemorph_addon.texture.warp import (closest_points, locate_on_surface, pixel_to_uv,
-                                          sample_texture, scan_texture_coordinates, texel_uv_grid,
-                                          uv_layout, uv_to_pixel, vertex_color_texture,
-                                          vertex_colors_on_surface, warp_texture)
+from facemorph_addon.texture.warp import (pixel_to_uv, sample_texture, scan_texture_coordinates,
+                                          texel_uv_grid, uv_layout, uv_to_pixel,
+                                          vertex_color_texture, vertex_colors_on_surface,
+                                          warp_texture)
 
 
 def grid_mesh(size=21, extent=100.0):
@@ -52,21 +52,6 @@ def split_uv(vertices, faces, uv):
     scan_uv = np.concatenate([left_uv, right_uv])
     scan_uv_faces = np.where(right[:, None], faces + len(uv), faces)
     return scan_uv, scan_uv_faces
-
-
-def test_closest_points_near_a_regular_mesh_are_the_exact_ones():
-    vertices, faces, _ = grid_mesh()
-    vertices[:, 2] = 5.0 * np.sin(vertices[:, 0] / 15.0) * np.cos(vertices[:, 1] / 20.0)
-    rng = np.random.default_rng(1)
-    points = rng.uniform([0, 0, -6], [100, 100, 6], size=(400, 3))
-    exact = point_surface_distance(points, vertices, faces)
-    triangle, barycentric, distance = closest_points(points, vertices, faces)
-    assert np.allclose(distance, exact.distance, atol=1e-9)
-    on_surface = np.einsum("mc,mcd->md", barycentric, vertices[faces[triangle]])
-    assert np.allclose(on_surface, exact.closest, atol=1e-9)
-    far, _, far_distance = closest_points(points, vertices, faces, max_distance=1.0)
-    assert np.array_equal(far >= 0, exact.distance <= 1.0)
-    assert np.isinf(far_distance[far < 0]).all()
 
 
 def test_uv_convention_round_trip_and_orientation():

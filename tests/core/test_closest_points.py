@@ -1,8 +1,13 @@
-"""Exact point-to-triangle and point-to-surface distances."""
+"""Closest points on a mesh: exact point-to-triangle and point-to-surface distances, nearest
+vertices with normals, points located near their nearest vertices with barycentrics."""
 
 import numpy as np
 
-from facemorph_addon.geometry.surface_distance import closest_point_on_triangles, point_surface_distance
+from facemorph_addon.geometry.closest_points import (NearestVertex, closest_point_on_triangles,
+                                                     closest_points, point_surface_distance,
+                                                     triangle_barycentric)
+from facemorph_addon.geometry.mesh import triangulate, vertex_normals
+from test_texture_warp import grid_mesh
 
 
 def _dense_min_distance(points, a, b, c, samples=3000, seed=0):
@@ -77,3 +82,55 @@ def test_points_on_the_surface_have_zero_distance_and_max_distance_cuts_off():
     assert np.allclose(result.distance, 0.0)
     far = point_surface_distance([[5.0, 5.0, 50.0]], vertices, faces, max_distance=10.0)
     assert np.isinf(far.distance[0]) and far.triangle[0] == -1 and np.isnan(far.closest).all()
+
+
+def test_long_triangles_searched_apart_give_the_same_exact_distance():
+    vertices, faces = _grid_mesh()
+    far_corner = len(vertices)
+    vertices = np.concatenate([vertices, [[30.0, 30.0, 1.0]]])
+    slivers = np.array([[0, 19, far_corner], [19, 399, far_corner], [399, 380, far_corner]])
+    faces = np.concatenate([triangulate(faces), slivers])
+    points = np.random.default_rng(4).uniform([-5, -5, -3], [35, 35, 3], size=(300, 3))
+    split = point_surface_distance(points, vertices, faces)
+    whole = point_surface_distance(points, vertices, faces, split_quantile=1.0)
+    assert np.allclose(split.distance, whole.distance, atol=1e-12)
+    assert np.allclose(split.closest, whole.closest, atol=1e-9)
+    assert np.isin(split.triangle, np.arange(len(faces) - 3, len(faces))).any()
+
+
+def test_nearest_vertex_skips_unused_vertices_and_carries_their_normals():
+    vertices, faces = _grid_mesh()
+    triangles = triangulate(faces)
+    isolated = np.concatenate([vertices, [[5.0, 5.0, 3.0]]])
+    nearest = NearestVertex.of_mesh(isolated, triangles)
+    assert np.array_equal(nearest.index, np.arange(len(vertices)))
+    assert np.allclose(nearest.normals, vertex_normals(vertices, triangles))
+    distance, which = nearest.query(vertices + [0.0, 0.0, 0.1])
+    assert np.array_equal(nearest.index[which], np.arange(len(vertices)))
+    assert np.allclose(distance, 0.1)
+    distance, which = nearest.query([[5.0, 5.0, 3.0], [5.0, 5.0, 40.0]], max_distance=10.0)
+    assert distance[0] > 2.0 and np.isinf(distance[1]) and which[1] == len(nearest.points)
+
+
+def test_barycentric_coordinates_rebuild_the_point_projected_on_the_plane():
+    rng = np.random.default_rng(5)
+    corners = rng.normal(size=(200, 3, 3))
+    weights = rng.dirichlet([1, 1, 1], size=200)
+    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    points = np.einsum("mc,mcd->md", weights, corners) + 0.3 * normal
+    assert np.allclose(triangle_barycentric(points, corners), weights, atol=1e-9)
+
+
+def test_closest_points_near_a_regular_mesh_are_the_exact_ones():
+    vertices, faces, _ = grid_mesh()
+    vertices[:, 2] = 5.0 * np.sin(vertices[:, 0] / 15.0) * np.cos(vertices[:, 1] / 20.0)
+    rng = np.random.default_rng(1)
+    points = rng.uniform([0, 0, -6], [100, 100, 6], size=(400, 3))
+    exact = point_surface_distance(points, vertices, faces)
+    triangle, barycentric, distance = closest_points(points, vertices, faces)
+    assert np.allclose(distance, exact.distance, atol=1e-9)
+    on_surface = np.einsum("mc,mcd->md", barycentric, vertices[faces[triangle]])
+    assert np.allclose(on_surface, exact.closest, atol=1e-9)
+    far, _, far_distance = closest_points(points, vertices, faces, max_distance=1.0)
+    assert np.array_equal(far >= 0, exact.distance <= 1.0)
+    assert np.isinf(far_distance[far < 0]).all()
