@@ -1,5 +1,5 @@
 """facemorph in Blender's menus, so its tools are found with F3 and where artists look:
-File > Import / Export (landmarks), Object > facemorph (reference, landmarks, registration,
+File > Import / Export (reference files, landmarks), Object > facemorph (reference, landmarks, registration,
 model, hole filling, identify) and the Shape Keys menu of the mesh properties (the model
 head's sliders)."""
 
@@ -22,10 +22,12 @@ class FACEMORPH_MT_object(bpy.types.Menu):
 
 
 def draw_import(self, context):
+    self.layout.operator("facemorph.load_reference", text="facemorph Reference (.json)")
     self.layout.operator("facemorph.import_landmarks", text="facemorph Landmarks (.json)")
 
 
 def draw_export(self, context):
+    self.layout.operator("facemorph.save_reference", text="facemorph Reference (.json)")
     self.layout.operator("facemorph.export_landmarks", text="facemorph Landmarks (.json)")
 
 

@@ -124,16 +124,4 @@ class FACEMORPH_OT_save_reference(bpy.types.Operator, ExportHelper):
         return {"FINISHED"}
 
 
-def import_menu_entry(self, context):
-    self.layout.operator(FACEMORPH_OT_load_reference.bl_idname, text="facemorph Reference (.json)")
-
-
-def register_properties():
-    bpy.types.TOPBAR_MT_file_import.append(import_menu_entry)
-
-
-def unregister_properties():
-    bpy.types.TOPBAR_MT_file_import.remove(import_menu_entry)
-
-
 CLASSES = (FACEMORPH_OT_load_reference, FACEMORPH_OT_save_reference)
