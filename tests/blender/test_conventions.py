@@ -33,7 +33,8 @@ def test_menus_lead_to_the_tools(facemorph):
         draw(type("Menu", (), {"layout": layout})(), bpy.context)
         found[menu] = layout.operators
     object_menu = recording_layout.draw(menus.FACEMORPH_MT_object, bpy.context).operators
-    assert "facemorph.import_landmarks" in found["TOPBAR_MT_file_import"]
+    assert {"facemorph.import_landmarks", "facemorph.load_reference"} <= set(found["TOPBAR_MT_file_import"])
+    assert {"facemorph.export_landmarks", "facemorph.save_reference"} <= set(found["TOPBAR_MT_file_export"])
     assert "facemorph.register_scan" in object_menu and "facemorph.make_reference" in object_menu
     assert "facemorph.random_face" in found["MESH_MT_shape_key_context_menu"]
     for idname in object_menu + [name for names in found.values() for name in names]:
