@@ -48,9 +48,12 @@ def read_mesh_arrays(path, what="mesh file"):
 
 
 def write_mesh_file(path, vertices, faces, uv=None, uv_faces=None):
-    """Write a mesh given as arrays with Blender's exporter (format by suffix); the
-    temporary object is removed again."""
-    mesh = mesh_data.new_mesh(Path(path).stem, vertices, faces, uv, uv_faces)
+    """Write a mesh given as arrays with Blender's exporter (format by suffix)."""
+    write_mesh(mesh_data.new_mesh(Path(path).stem, vertices, faces, uv, uv_faces), path)
+
+
+def write_mesh(mesh, path):
+    """Export ``mesh`` through a temporary object, atomically, then remove both."""
     obj = mesh_data.new_object(mesh.name, mesh)
     try:
         mesh_data.export_mesh_file(obj, path)

@@ -19,13 +19,12 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import bpy
 import numpy as np
 
 from ..facemorph_addon.files.atomic import atomic_path, write_text_atomic
 from ..facemorph_addon.registration.landmarks import read_landmarks, write_landmarks
 from ..facemorph_addon.synthetic import ScannerOptions, random_identity, reference_head, synthetic_head, virtual_scan
-from . import mesh_data
+from .mesh_files import write_mesh_file
 from .progress import progress
 
 BUNDLED_SAMPLES = Path(__file__).resolve().parent.parent / "samples"
@@ -147,9 +146,7 @@ def samples_readme(seed):
 def write_reference(folder, closed, opened):
     """Write both reference variants as OBJ and their landmarks and regions as JSON."""
     for head, filename in ((closed, "head_closed.obj"), (opened, "head_open.obj")):
-        mesh = mesh_data.new_mesh(Path(filename).stem, to_blender_frame(head.vertices), head.faces,
-                                  head.uv, head.uv_faces)
-        write_object(mesh, folder / filename)
+        write_mesh_file(folder / filename, to_blender_frame(head.vertices), head.faces, head.uv, head.uv_faces)
     info = {"mesh": "head_closed.obj", "units": closed.units,
             "landmarks": {name: int(index) for name, index in closed.landmarks.items()},
             "regions": {name: np.flatnonzero(mask).tolist() for name, mask in closed.regions.items()}}
@@ -158,22 +155,11 @@ def write_reference(folder, closed, opened):
 
 def write_scan(folder, name, virtual):
     """Write one virtual scan (rotated into Blender's frame): mesh, landmarks, ground truth."""
-    write_object(mesh_data.new_mesh(name, to_blender_frame(virtual.vertices), virtual.faces),
-                 folder / f"{name}.ply")
+    write_mesh_file(folder / f"{name}.ply", to_blender_frame(virtual.vertices), virtual.faces)
     write_landmarks(folder / f"{name}.landmarks.json",
                     {key: to_blender_frame(xyz) for key, xyz in virtual.landmarks.items()})
     write_array(folder / f"{name}.truth.npy", to_blender_frame(virtual.truth).astype(np.float64))
     write_array(folder / f"{name}.visible.npy", virtual.visible.astype(bool))
-
-
-def write_object(mesh, path):
-    """Export ``mesh`` through a temporary object, atomically, then remove both."""
-    obj = mesh_data.new_object(mesh.name, mesh)
-    try:
-        mesh_data.export_mesh_file(obj, path)
-    finally:
-        bpy.data.objects.remove(obj)
-        bpy.data.meshes.remove(mesh)
 
 
 def write_array(path, array):
