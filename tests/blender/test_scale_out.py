@@ -38,11 +38,25 @@ def register_command(scans, out, *extra):
     return ["register", str(scans), "--reference", str(REFERENCE), "-o", str(out), *extra]
 
 
+def cli_process(args):
+    """``(command, environment)`` of a ``facemorph_cli`` process on this session's installed
+    extension with single-threaded BLAS, as Dask runs its workers: the registration's last
+    bits, and through its thresholds up to 0.2 mm at single vertices, depend on the BLAS
+    thread count."""
+    user = os.environ["BLENDER_USER_RESOURCES"]
+    (facemorph_cli.Path(user) / facemorph_cli.FINGERPRINT_FILE).write_text(facemorph_cli.extension_fingerprint())
+    env = dict(os.environ, FACEMORPH_BLENDER_USER=user, OPENBLAS_NUM_THREADS="1")
+    return [sys.executable, "-m", "facemorph_cli", *args], env
+
+
 @pytest.fixture(scope="module")
 def serial_outputs(facemorph, scans, tmp_path_factory):
-    """The output folder of the batch registered by this one process."""
+    """The output folder of the batch registered by one process (single-threaded BLAS)."""
     out = tmp_path_factory.mktemp("serial")
-    assert facemorph.operators.cli.main(register_command(scans, out)) == 0
+    command, env = cli_process(register_command(scans, out))
+    result = subprocess.run(command, cwd=facemorph_cli.ROOT, env=env, capture_output=True, text=True,
+                            timeout=WAIT_SECONDS)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
     return out
 
 
@@ -127,11 +141,7 @@ def test_a_worker_killed_mid_batch_loses_no_scan_and_doubles_none(facemorph, clu
 def test_a_killed_coordinator_resumes_without_redoing_finished_scans(facemorph, cluster, scans,
                                                                      serial_outputs, tmp_path):
     out = tmp_path / "killed_coordinator"
-    user = os.environ["BLENDER_USER_RESOURCES"]
-    (facemorph_cli.Path(user) / facemorph_cli.FINGERPRINT_FILE).write_text(facemorph_cli.extension_fingerprint())
-    env = dict(os.environ, FACEMORPH_BLENDER_USER=user, OPENBLAS_NUM_THREADS="1")
-    command = [sys.executable, "-m", "facemorph_cli",
-               *register_command(scans, out, "--scheduler", cluster.address)]
+    command, env = cli_process(register_command(scans, out, "--scheduler", cluster.address))
     coordinator = subprocess.Popen(command, cwd=facemorph_cli.ROOT, env=env, stdout=subprocess.DEVNULL,
                                    stderr=subprocess.DEVNULL)
     try:
