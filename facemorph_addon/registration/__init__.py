@@ -8,9 +8,10 @@ every job that registers scans goes through.
 
 from .batch import BatchResult, BatchScan, ScanData, ScanOutcome, register_batch
 from .bootstrapping import bootstrapped_model, neutral_first, other_persons_model
+from .cancellation import RegistrationCancelled
 from .landmarks import REQUIRED_LANDMARKS, LandmarkFileError, missing_required, read_landmarks, write_landmarks
 from .options import KNOBS, RegistrationOptions, check_options, options_from_knobs
-from .pipeline import Reference, RegistrationCancelled, RegistrationError, RegistrationResult, prepare, register
+from .pipeline import Reference, RegistrationError, RegistrationResult, prepare, register
 from .reference_file import ReferenceFile, read_reference_file
 from .results_folder import ResultsFolder, ResultsFolderError, output_names
 

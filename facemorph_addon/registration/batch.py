@@ -23,8 +23,9 @@ from functools import partial
 import numpy as np
 
 from .bootstrapping import bootstrapped_model, other_persons_model
+from .cancellation import RegistrationCancelled
 from .options import RegistrationOptions, check_options
-from .pipeline import RegistrationCancelled, prepare, register
+from .pipeline import prepare, register
 
 
 @dataclass(frozen=True)
@@ -157,6 +158,7 @@ class _Job:
     texture_model: object
     bootstrap_pass: int
     cancelled: object = None
+    stage_finished: object = None
 
 
 def model_components(model):
@@ -176,6 +178,7 @@ def _run_job(job):
         result = register(data.vertices, data.faces, data.landmarks, job.reference, job.model,
                           scan_colors=data.colors, exclude=data.exclude, options=job.options,
                           name=job.scan.name, setup=job.setup, cancelled=job.cancelled,
+                          stage_finished=job.stage_finished,
                           texture_model=job.texture_model)
     except RegistrationCancelled:
         raise
@@ -205,18 +208,18 @@ class _Batch:
     """The state of one :func:`register_batch` call."""
 
     def __init__(self, scans, reference, model, options, grow_identity, texture_model, store,
-                 progress, keep_results, accept, cancelled):
+                 progress, keep_results, accept, cancelled, stage_finished):
         self.scans, self.reference, self.initial = scans, reference, model
         self.options, self.grow_identity, self.texture_model = options, grow_identity, texture_model
         self.store, self.progress, self.keep_results = store, progress, keep_results
-        self.accept, self.cancelled = accept, cancelled
+        self.accept, self.cancelled, self.stage_finished = accept, cancelled, stage_finished
         self.labels = [scan.label for scan in scans]
         self.shapes = [None] * len(scans)
         self.outcomes = [None] * len(scans)
 
     def job(self, index, model, setup, bootstrap_pass):
         return _Job(self.scans[index], self.reference, model, setup, self.options,
-                    self.texture_model, bootstrap_pass, self.cancelled)
+                    self.texture_model, bootstrap_pass, self.cancelled, self.stage_finished)
 
     def finished(self, index, bootstrap_pass):
         """The store's record of scan ``index`` if it is done up to ``bootstrap_pass``."""
@@ -253,8 +256,8 @@ class _Batch:
 
 def register_batch(scans, reference, model=None, *, options=RegistrationOptions(), bootstrap=False,
                    grow_identity=True, passes=1, texture_model=None, setup=None, store=None,
-                   progress=None, keep_results=False, accept=None, cancelled=None, map_scans=map,
-                   grow_first_pass=True):
+                   progress=None, keep_results=False, accept=None, cancelled=None, stage_finished=None,
+                   map_scans=map, grow_first_pass=True):
     """Register a list of scans, optionally growing the model as they register.
 
     Parameters
@@ -296,8 +299,11 @@ def register_batch(scans, reference, model=None, *, options=RegistrationOptions(
         ``accept(result) -> bool``: whether a result's shape may grow the model
         (default: every successful one).
     cancelled : callable, optional
-        As for :func:`~.pipeline.register`; a cancellation stops the batch
-        (:class:`~.pipeline.RegistrationCancelled` propagates).
+        As for :func:`~.pipeline.register` (checked at every safe point of every scan); a
+        cancellation stops the batch: :class:`~.cancellation.RegistrationCancelled`
+        propagates, the scan it stopped is neither failed nor recorded.
+    stage_finished : callable, optional
+        As for :func:`~.pipeline.register`, for every scan (progress).
     map_scans : callable
         ``map_scans(function, items)``: an iterable of ``function(item)`` in order.
     grow_first_pass : bool
@@ -321,7 +327,7 @@ def register_batch(scans, reference, model=None, *, options=RegistrationOptions(
         raise ValueError(f"passes must be a positive integer, got {passes!r}")
     check_options(options)
     batch = _Batch(list(scans), reference, model, options, grow_identity, texture_model, store,
-                   progress, keep_results, accept, cancelled)
+                   progress, keep_results, accept, cancelled, stage_finished)
     setup = setup or prepare(reference, model, options)
     if bootstrap and grow_first_pass:
         _first_pass_growing(batch, setup)

@@ -44,6 +44,7 @@ from scipy.spatial.transform import Rotation
 
 from ..geometry.cylindrical import project
 from ..geometry.mesh import triangle_areas, triangulate, vertex_normals
+from .cancellation import check_cancelled
 
 
 @dataclass(frozen=True)
@@ -229,6 +230,7 @@ def fit_model(scan, basis, faces, frame, spacing, *, mask=None, landmark_vertice
     distance = options.start_distance * spacing
     data, seen = _Data(np.zeros(n, dtype=bool), np.zeros((n, 3)), np.zeros(0)), np.zeros(0)
     for iteration in range(options.iterations):
+        check_cancelled("the model fit")
         if iteration % options.visibility_every == 0:
             visible = _visible(frame, pose.posed, faces, spacing)
         target, normal, found = _correspondence(scan, frame, pose.posed, faces, options.min_normal_cos)
@@ -446,6 +448,7 @@ def fit_coefficients(basis, frame, coefficients, scale, points, used, sigma, sca
                    np.eye(3), np.zeros(3))
     prior = np.concatenate([np.ones(k), np.full(2, 1.0 / scale_sigma ** 2)])
     for _ in range(iterations):
+        check_cancelled("the model refit")
         shape = basis.shape(state.alpha)
         scaled = _scale(frame, shape, state.scale)
         jacobian = _point_jacobian(_Pose(state, shape, scaled), basis, frame, np.zeros(3),

@@ -40,6 +40,8 @@ from scipy.sparse.linalg import cg
 from skimage.filters import gaussian
 from skimage.transform import pyramid_gaussian, pyramid_laplacian, resize
 
+from .cancellation import check_cancelled
+
 MIN_LEVEL_SIZE = 8
 """The coarsest pyramid level keeps at least this many pixels along each axis."""
 
@@ -141,6 +143,7 @@ def optical_flow(reference_image, moving_image, reference_void=None, moving_void
                              cg_maxiter * 2 ** level, cg_rtol)
         flow = _expand(flow, reference_levels[level][0].shape[:2])
         for _ in range(iterations):
+            check_cancelled("the optical flow")
             flow, fixed = _refine(reference_levels[level], moving_levels[level], flow, settings)
     valid = reference_valid & _warp_valid(moving_valid, _targets(flow))
     confidence = np.where(valid, fixed.sum(axis=-1) / 2.0, 0.0)
@@ -454,5 +457,6 @@ def _smooth(flow, anchors, stiffness, maxiter, rtol):
     initial = flow.reshape(-1, 2)
     rhs = np.einsum("nab,nb->an", potential, initial).ravel()
     jacobi = sparse.diags(1.0 / system.diagonal())
-    solution, _ = cg(system, rhs, x0=initial.T.ravel(), rtol=rtol, maxiter=maxiter, M=jacobi)
+    solution, _ = cg(system, rhs, x0=initial.T.ravel(), rtol=rtol, maxiter=maxiter, M=jacobi,
+                     callback=lambda _: check_cancelled("the flow smoothing"))
     return solution.reshape(2, *shape).transpose(1, 2, 0)

@@ -49,6 +49,7 @@ from ..geometry.mesh import (MeshError, check_faces, check_vertices, edge_face_c
 from ..geometry.stray_vertices import MAX_STRAY_FRACTION, stray_vertex_mask, without_vertices
 from ..models.model_file import FaceModel, ModelFileError, check_topology
 from ..texture.approximation import fit_scan_colors, vertex_texture_model
+from .cancellation import cancellable, check_cancelled
 from .correspondence import estimate_correspondence
 from .energy import RegistrationEnergy, adaptive_weights, model_examples, residual_rigid_motion, stiffness_matrix
 from .model_fit import fit_coefficients, fit_model, robust_sigma, shape_basis
@@ -59,10 +60,6 @@ from .surface_fit import fit_to_surface, outward_scan_points
 
 class RegistrationError(ValueError):
     """A scan cannot be registered, or its registration failed; the message says why."""
-
-
-class RegistrationCancelled(Exception):
-    """The caller's ``cancelled`` callback stopped a registration."""
 
 
 @dataclass(frozen=True)
@@ -368,7 +365,7 @@ def align_scan(scan, scan_landmarks, reference, options=RegistrationOptions(), n
 
 def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *,
              scan_colors=None, exclude=None, options=RegistrationOptions(), name="scan",
-             setup=None, cancelled=None, texture_model=None):
+             setup=None, cancelled=None, stage_finished=None, texture_model=None):
     """Register a scan: deform the reference to fit it (thesis chapter 4).
 
     Parameters
@@ -395,8 +392,15 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     setup : RegistrationSetup, optional
         From :func:`prepare` for this reference, model and options, to reuse.
     cancelled : callable, optional
-        Checked after every stage; when it returns True the registration stops
-        with :class:`RegistrationCancelled` (e.g. the user pressed Esc).
+        ``cancelled() -> bool``, checked at every safe point: between the stages and
+        inside their loops (:mod:`.cancellation`), so that a cancel stops the
+        registration within a fraction of a second; when it returns True the
+        registration stops with :class:`~.cancellation.RegistrationCancelled` (e.g. the
+        user pressed Esc).
+    stage_finished : callable, optional
+        ``stage_finished(stage)`` with the name of each stage before the measures
+        (``"alignment"``, ``"model_fit"``, ``"correspondence_energy"``,
+        ``"surface_fit"``) as it ends (progress).
     texture_model : TextureModel, optional
         In the reference's topology or UV layout: with ``scan_colors`` its
         coefficients and the colour transform are fit at the model fit
@@ -409,81 +413,103 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     Raises
     ------
     RegistrationError
+    RegistrationCancelled
+        See ``cancelled``.
     """
-    timings = {}
-    clock = time.perf_counter()
+    stages = _Stages(stage_finished)
+    with cancellable(cancelled, name):
+        setup = setup or prepare(reference, model, options)
+        state = stages.run("alignment", _aligned_scan, setup, scan_vertices, scan_faces, scan_colors, exclude,
+                           scan_landmarks, options, name)
+        state, approximation = stages.run("model_fit", _approximate, state, scan_landmarks, texture_model)
+        registered = stages.run("correspondence_energy", _correspond, state, approximation)
+        current, no_data = stages.run("surface_fit", _pull_to_surface, state, registered)
+        result = stages.run("measures", _finish, state, current, no_data, registered, approximation.fit,
+                            last=True)
+    return replace(result, timings=stages.timings, texture_fit=approximation.texture_fit)
 
-    def lap(stage):
-        nonlocal clock
+
+class _Stages:
+    """Runs the stages of :func:`register` in order: the seconds of each (from the end of
+    the one before), a safe point after each but the last, and ``stage_finished(stage)``."""
+
+    def __init__(self, stage_finished):
+        self.timings, self.stage_finished, self.clock = {}, stage_finished, time.perf_counter()
+
+    def run(self, stage, function, *args, last=False):
+        """``function(*args)`` as the stage named ``stage``."""
+        value = function(*args)
         now = time.perf_counter()
-        timings[stage] = now - clock
-        clock = now
-        if cancelled is not None and cancelled():
-            raise RegistrationCancelled(f"{name}: registration cancelled after {stage}")
-
-    setup = setup or prepare(reference, model, options)
-    scan = check_scan(scan_vertices, scan_faces, scan_colors, exclude, name)
-    alignment = align_scan(scan, scan_landmarks, reference, options, name)
-    aligned = alignment.transform.apply(scan.vertices)
-    lap("alignment")
-    faces = reference.faces
-    state = _ScanState(setup, scan, alignment, aligned,
-                       project(setup.frame, aligned, scan.triangles, colors=scan.colors), options, name)
-    fit, texture_fit = _approximate(state, scan_landmarks, texture_model)
-    scan_image = state.image
-    pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
-    approximation = fit.approximation
-    lap("model_fit")
-    n = len(approximation)
-    current, base, debug = approximation, approximation, {}
-    found, covered = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
-    for flow_settings in _flow_rounds(options, texture_fit is not None):
-        placed = pose.apply(current)
-        correspondence = estimate_correspondence(placed, faces, scan_image,
-                                                 visible=reference.face_mask,
-                                                 norm_cos=options.norm_cos, settings=flow_settings,
-                                                 approximation_colors=_colors(texture_fit))
-        found, covered = correspondence.found, correspondence.covered
-        _check_coverage(covered, reference.face_mask, options, name)
-        pose = _compose(residual_rigid_motion(placed, correspondence.points, found), pose)
-        targets = pose.inverse().apply(correspondence.points)
-        found = _trim_corrections(base, targets, found, options.max_correction_mad)
-        targets[~found] = np.nan
-        if options.refit_model and setup.basis.n_components:
-            base, current = _refit_and_solve(setup, fit, targets, found, covered, options)
-        else:
-            current = _solve(setup, base, targets, found, options)
-        debug = {"scan": scan_image, "correspondence": correspondence}
-    lap("correspondence_energy")
-    current, no_data = _pull_to_surface(state, current, pose, covered)
-    lap("surface_fit")
-    result = _finish(state, current, no_data, pose, fit, timings, debug)
-    timings["measures"] = time.perf_counter() - clock
-    return replace(result, texture_fit=texture_fit)
+        self.timings[stage], self.clock = now - self.clock, now
+        if not last:
+            check_cancelled(f"the end of {stage}")
+            if self.stage_finished is not None:
+                self.stage_finished(stage)
+        return value
 
 
 @dataclass(frozen=True)
 class _ScanState:
     """What the stages of :func:`register` after the alignment read: the setup, the checked
     :class:`ScanMesh`, its landmark alignment, its vertices in the reference frame (m, 3),
-    its projection on the reference's cylinder (computed once, reused by every stage),
-    the options and the scan's name in messages."""
+    its projection on the reference's cylinder (computed once by the model fit, reused by
+    every later stage), the options and the scan's name in messages."""
 
     setup: RegistrationSetup
     scan: ScanMesh
     alignment: object
     aligned: np.ndarray
-    image: object
     options: RegistrationOptions
     name: str
+    image: object = None
+
+
+@dataclass(frozen=True)
+class _Approximation:
+    """The model fit of :func:`register`: the :class:`~.model_fit.ModelFit`, the texture
+    model's fit to the scan colours (or None) and the fit's pose as a :class:`Similarity`
+    from the model frame to the aligned scan."""
+
+    fit: object
+    texture_fit: object
+    pose: Similarity
+
+
+@dataclass(frozen=True)
+class _Round:
+    """The state after a correspondence round: the result (n, 3) in the model frame, the
+    approximation it is relative to (n, 3), the pose to the aligned scan, the vertices
+    with scan data (n,) bool, and the debug images."""
+
+    vertices: np.ndarray
+    base: np.ndarray
+    pose: Similarity
+    covered: np.ndarray
+    debug: dict
+
+
+def _aligned_scan(setup, scan_vertices, scan_faces, scan_colors, exclude, scan_landmarks, options, name):
+    """Stage 1-2 of :func:`register`: the checked scan and its landmark alignment, as a :class:`_ScanState`."""
+    scan = check_scan(scan_vertices, scan_faces, scan_colors, exclude, name)
+    alignment = align_scan(scan, scan_landmarks, setup.reference, options, name)
+    return _ScanState(setup, scan, alignment, alignment.transform.apply(scan.vertices), options, name)
 
 
 def _approximate(state, scan_landmarks, texture_model=None):
-    """The model fit of :func:`register` (pose-only without a model, identity with no_rec).
+    """Stage 3 of :func:`register`: the scan's projection on the reference's cylinder and the
+    model fit to it (pose-only without a model, identity with no_rec).
 
-    Returns the :class:`~facemorph_addon.registration.model_fit.ModelFit` and the texture
-    model's fit to the scan colours there (None without either).
+    Returns the state with the projection and the :class:`_Approximation`.
     """
+    state = replace(state, image=project(state.setup.frame, state.aligned, state.scan.triangles,
+                                         colors=state.scan.colors))
+    fit = _fit_model(state, scan_landmarks)
+    pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
+    return state, _Approximation(fit, _fit_colors(state.setup, texture_model, state.image, fit, state.name), pose)
+
+
+def _fit_model(state, scan_landmarks):
+    """The :class:`~.model_fit.ModelFit` to the scan's projection, refused when it fails."""
     setup, alignment, options, name = state.setup, state.alignment, state.options, state.name
     reference = setup.reference
     names = alignment.names
@@ -500,7 +526,7 @@ def _approximate(state, scan_landmarks, texture_model=None):
             f"{name}: the model fit failed: 10% of the face region is more than "
             f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
             f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
-    return fit, _fit_colors(setup, texture_model, state.image, fit, name)
+    return fit
 
 
 def _fit_colors(setup, texture_model, scan_image, fit, name):
@@ -519,6 +545,39 @@ def _fit_colors(setup, texture_model, scan_image, fit, name):
 def _colors(texture_fit):
     """Per-vertex approximation colours (n, 3) of a texture fit, or None."""
     return None if texture_fit is None else texture_fit.texture
+
+
+def _correspond(state, approximation):
+    """Stage 4 of :func:`register`: the correspondence rounds from the approximation, as the last :class:`_Round`."""
+    fit = approximation.fit
+    round_ = _Round(fit.approximation, fit.approximation, approximation.pose,
+                    np.zeros(len(fit.approximation), dtype=bool), {})
+    for flow_settings in _flow_rounds(state.options, approximation.texture_fit is not None):
+        round_ = _correspondence_round(state, approximation, flow_settings, round_)
+    return round_
+
+
+def _correspondence_round(state, approximation, flow_settings, previous):
+    """One round of stage 4 after ``previous`` (a :class:`_Round`): optical-flow correspondence
+    from the current result to the scan, the residual rigid motion, the outlier trimming and
+    the energy (relative to the model refit with ``refit_model``)."""
+    setup, options, reference = state.setup, state.options, state.setup.reference
+    placed = previous.pose.apply(previous.vertices)
+    correspondence = estimate_correspondence(placed, reference.faces, state.image,
+                                             visible=reference.face_mask, norm_cos=options.norm_cos,
+                                             settings=flow_settings,
+                                             approximation_colors=_colors(approximation.texture_fit))
+    found, covered = correspondence.found, correspondence.covered
+    _check_coverage(covered, reference.face_mask, options, state.name)
+    pose = _compose(residual_rigid_motion(placed, correspondence.points, found), previous.pose)
+    targets = pose.inverse().apply(correspondence.points)
+    found = _trim_corrections(previous.base, targets, found, options.max_correction_mad)
+    targets[~found] = np.nan
+    if options.refit_model and setup.basis.n_components:
+        base, current = _refit_and_solve(setup, approximation.fit, targets, found, covered, options)
+    else:
+        base, current = previous.base, _solve(setup, previous.base, targets, found, options)
+    return _Round(current, base, pose, covered, {"scan": state.image, "correspondence": correspondence})
 
 
 def _flow_rounds(options, with_colors):
@@ -558,6 +617,7 @@ def _fill(setup, fit, current, covered, options):
 
 def _solve(setup, base, targets, found, options):
     """The adaptive-smoothness energy's minimiser relative to ``base``."""
+    check_cancelled("the energy")
     lambdas, _ = adaptive_weights(base, targets, found, setup.reference.faces, options.energy)
     return setup.energy.solve(base, targets, lambdas)
 
@@ -567,6 +627,7 @@ def _refit(setup, fit, targets, found, options, basis=None):
 
     ``basis`` is ``setup.basis`` (default) or ``setup.fill_basis``.
     """
+    check_cancelled("the model refit")
     basis = setup.basis if basis is None else basis
     coefficients = fit.coefficients[:basis.n_components]
     _, _, base = fit_coefficients(basis, setup.frame, coefficients, fit.scale, targets, found,
@@ -602,29 +663,30 @@ def _check_coverage(covered, face_mask, options, name):
             f"the reference's face, or it covers too little of it")
 
 
-def _pull_to_surface(state, current, pose, covered):
-    """Surface fit; returns the vertices and the no-data flags.
-
-    ``pose`` maps the current vertices into the aligned frame of the scan's projection.
-    """
-    setup, options = state.setup, state.options
+def _pull_to_surface(state, registered):
+    """Stage 5 of :func:`register`: the surface fit after the last :class:`_Round`; returns
+    the vertices (n, 3) in the model frame and the no-data flags (n,) bool."""
+    setup, options, pose, covered = state.setup, state.options, registered.pose, registered.covered
     if options.surface.iterations == 0:
-        return current, ~covered
+        return registered.vertices, ~covered
     scan_points = (outward_scan_points(setup.frame, state.aligned, state.scan.triangles)
                    if options.surface.closest_distance > 0 else None)
-    pulled = fit_to_surface(pose.apply(current), setup.reference.faces, setup.energy,
+    pulled = fit_to_surface(pose.apply(registered.vertices), setup.reference.faces, setup.energy,
                             state.image, setup.spacing, allowed=setup.reference.face_mask,
                             scan_points=scan_points, options=options.surface)
     return pose.inverse().apply(pulled.vertices), ~(pulled.on_surface | covered)
 
 
-def _finish(state, current, no_data, pose, fit, timings, debug):
-    """Map back to scan coordinates, measure, and refuse results far from the scan."""
+def _finish(state, current, no_data, registered, fit):
+    """Stage 6 of :func:`register`: map back to scan coordinates, measure, and refuse results
+    far from the scan (the timings and the texture fit are the caller's to add)."""
     setup, scan, alignment, options, name = state.setup, state.scan, state.alignment, state.options, state.name
+    pose = registered.pose
     reference = setup.reference
     to_scan = alignment.transform.inverse()
     vertices = to_scan.apply(pose.apply(current))
     distance = surface_distances(vertices, scan.vertices, scan.triangles, ~no_data)
+    check_cancelled("the measures")
     scale = alignment.transform.scale
     median = float(np.median(distance[~no_data])) * scale if (~no_data).any() else np.inf
     if median > options.max_median_distance * setup.spacing:
@@ -639,5 +701,5 @@ def _finish(state, current, no_data, pose, fit, timings, debug):
         vertices=vertices, no_data=no_data, distance=distance, smoothness=smoothness,
         caricature_lower=lower, caricature_upper=upper, model_vertices=current,
         alignment=alignment, pose=_compose(to_scan, pose), coefficients=fit.coefficients,
-        approximation=to_scan.apply(fit.vertices), timings=timings, warnings=scan.warnings,
-        debug=debug if options.debug else None)
+        approximation=to_scan.apply(fit.vertices), timings={}, warnings=scan.warnings,
+        debug=registered.debug if options.debug else None)

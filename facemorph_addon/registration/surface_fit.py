@@ -37,6 +37,7 @@ import numpy as np
 from ..geometry.closest_points import NearestVertex
 from ..geometry.cylindrical import orient_outward, project
 from ..geometry.mesh import vertex_normals
+from .cancellation import check_cancelled
 
 
 @dataclass(frozen=True)
@@ -233,6 +234,7 @@ def fit_to_surface(vertices, faces, energy, scan, spacing, *, allowed=None, scan
     allowed = np.ones(len(vertices), dtype=bool) if allowed is None else np.asarray(allowed, bool)
     usable = np.zeros(len(vertices), dtype=bool)
     for _ in range(options.iterations):
+        check_cancelled("the surface fit")
         targets, normals, usable = surface_targets(
             vertices, faces, scan, options.max_distance * spacing, options.min_normal_cos,
             allowed, front_distance=options.front_distance * spacing)
@@ -241,6 +243,7 @@ def fit_to_surface(vertices, faces, energy, scan, spacing, *, allowed=None, scan
                 vertices, faces, scan_points, allowed & ~usable,
                 options.closest_distance * spacing, options.closest_normal_cos)
             targets[found], normals[found], usable = near[found], near_normals[found], usable | found
+        check_cancelled("the surface fit")
         lambdas = np.where(usable, options.weight, options.free_weight)
         vertices = energy.solve_point_to_plane(vertices, targets, normals, lambdas,
                                                options.tangential)
