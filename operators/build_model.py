@@ -22,7 +22,7 @@ from ..facemorph_addon.files.reads import read_limited
 from ..facemorph_addon.models.ict import load_ict_facekit
 from ..facemorph_addon.models.model_file import save_model
 from ..facemorph_addon.models.shape_import import model_from_ict, model_from_modes
-from . import mesh_data, model_cache, model_head, model_texture, preferences, scene
+from . import mesh_data, model_cache, model_head, model_texture, packed_model, preferences, scene
 from .batch import positive_count
 from .panels import FacemorphPanel
 from .progress import progress
@@ -61,13 +61,15 @@ def n_identity_setting(settings):
     return None
 
 
-def build_from_objects(objects, n_identity, units):
-    """A FaceModel from meshes in one topology, labelled by :func:`object_label`."""
+def build_from_objects(objects, n_identity, units, standard_names=False):
+    """A FaceModel from meshes in one topology, labelled by :func:`object_label` (expressions
+    by their ARKit / FACS names with ``standard_names``)."""
     shapes, faces = same_topology_arrays(objects)
     uv, uv_faces = mesh_data.mesh_uv(objects[0].data)
     topology = {} if uv is None else {"uv": uv, "uv_faces": uv_faces}
     return model_from_labelled(shapes, [object_label(obj) for obj in objects], faces, n_identity=n_identity,
-                               units=units, names=[f"'{obj.name}'" for obj in objects], **topology)
+                               units=units, names=[f"'{obj.name}'" for obj in objects],
+                               standard_names=standard_names, **topology)
 
 
 def show_model_head(model, path):
@@ -111,13 +113,16 @@ class FACEMORPH_OT_build_model(bpy.types.Operator):
         objects = [obj for obj in settings.examples.all_objects if obj.type == "MESH"]
         path = model_output_path(context)
         try:
-            model = build_from_objects(objects, n_identity_setting(settings), settings.units)
+            model = build_from_objects(objects, n_identity_setting(settings), settings.units,
+                                       settings.standard_names)
             save_model(path, model)
         except (ValueError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         texture = model_texture.build_texture_model(objects, model.uv, model.uv_faces, path)
         head = show_model_head(model, path)
+        if settings.pack_model:
+            packed_model.pack_model_file(head, path)
         context.view_layer.objects.active = head
         expression = model.expression.n_components if model.expression is not None else 0
         textured = "" if texture is None else f" and a texture model of {texture.n_components} components"
@@ -137,6 +142,9 @@ class FACEMORPH_PT_build_model(FacemorphPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.prop(settings, "identity_components")
         row.prop(settings, "identity_variance")
+        row = layout.row(align=True)
+        row.prop(settings, "standard_names")
+        row.prop(settings, "pack_model")
         obj = context.active_object
         if obj is not None and obj.type == "MESH":
             person, expression = object_label(obj)

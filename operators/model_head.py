@@ -10,7 +10,7 @@ fitted coefficient lies beyond.
 
 import numpy as np
 
-from . import landmark_objects, mesh_data, model_cache
+from . import landmark_objects, mesh_data, model_cache, packed_model
 
 MODEL_PATH_PROPERTY = "facemorph_model"
 IDENTITY_PREFIX = "id_"
@@ -64,8 +64,8 @@ def is_model_head(obj):
 
 
 def head_model(obj):
-    """The FaceModel behind a model head (loaded from its file)."""
-    return model_cache.load_cached(obj[MODEL_PATH_PROPERTY])
+    """The FaceModel behind a model head: its packed model (:mod:`.packed_model`), else its file."""
+    return model_cache.load_cached(packed_model.packed_model_path(obj) or obj[MODEL_PATH_PROPERTY])
 
 
 def prefixed_keys(obj, prefix):

@@ -21,7 +21,7 @@ from ..facemorph_addon.models.model_file import save_model
 from ..facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior, make_ict_prior,
                                      transfer_prior)
 from ..facemorph_addon.registration.reference_file import read_reference_file, region_mask
-from . import build_model, mesh_data, polls, reference
+from . import build_model, mesh_data, polls, preferences, reference
 from .mesh_files import read_mesh_arrays
 from .prior_reference import model_folder, transferred_prior_path
 from .progress import progress
@@ -137,7 +137,8 @@ class FACEMORPH_OT_transfer_prior(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     prior: bpy.props.StringProperty(
-        name="Prior", default="ict", description="A bundled prior (ict) or a model file (.npz)")
+        name="Prior", default="ict",
+        description="A bundled prior (ict) or a model file (.npz); unset: the preferences' Default Prior")
 
     @classmethod
     def poll(cls, context):
@@ -150,7 +151,8 @@ class FACEMORPH_OT_transfer_prior(bpy.types.Operator):
             core = core_reference(obj)
             regions = {group.name: mesh_data.vertex_group_mask(obj, group.name)
                        for group in obj.vertex_groups}
-            transfer = transfer_prior(load_prior(self.prior), core, units=settings.units,
+            prior = self.prior if self.properties.is_property_set("prior") else preferences.default_prior(context)
+            transfer = transfer_prior(load_prior(prior), core, units=settings.units,
                                       regions=regions)
             path = model_folder() / f"{safe_file_name(obj.name)}_prior.npz"
             save_model(path, transfer.model, compress=True)

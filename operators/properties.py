@@ -26,6 +26,15 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
     identity_variance: bpy.props.FloatProperty(
         name="Variance", min=0.01, max=1.0, default=1.0,
         description="Fraction of the identity variance to keep when Components is 0 (1: all, plain PCA)")
+    pack_model: bpy.props.BoolProperty(
+        name="Pack Model", default=False,
+        description="Build Model also packs the model file into the .blend, so the model head works "
+                    "after the .blend moves without the file")
+    standard_names: bpy.props.BoolProperty(
+        name="ARKit / FACS Names", default=False,
+        description="Build Model names the expression sliders by their ARKit blendshape names (jawopen, "
+                    "mouthSmile_L -> jawOpen, mouthSmileLeft) and the six basic expressions by their FACS "
+                    "action units (smile -> AU6+AU12); other labels are kept")
     mask_group: bpy.props.StringProperty(
         name="Mask", default="facemorph_mask",
         description="Vertex group of each scan that marks regions to exclude (hair, clothes, mouth interior)")

@@ -19,11 +19,13 @@ from ..facemorph_addon.geometry.mesh import median_edge_length
 from ..facemorph_addon.registration.landmarks import missing_required
 from ..facemorph_addon.registration.batch import BatchScan, register_batch
 from ..facemorph_addon.registration.options import KNOBS, RegistrationOptions, options_from_knobs
-from ..facemorph_addon.registration.pipeline import Reference, RegistrationCancelled
+from ..facemorph_addon.registration.cancellation import RegistrationCancelled
+from ..facemorph_addon.registration.pipeline import Reference
 from ..facemorph_addon.registration.reference_file import EYES_REGION, FACE_REGION
 from ..facemorph_addon.registration.results_folder import REGISTERED_SUFFIX
 from ..facemorph_addon.texture.scan_texture import register_scan_texture
-from . import (build_model, landmark_objects, mesh_data, model_cache, model_texture, polls, reference, result_info,
+from . import (build_model, landmark_objects, mesh_data, model_cache, model_texture, polls, preferences, reference,
+               result_info,
                scan_queue, scan_source, texture_data)
 from .panels import FacemorphPanel
 from .scan_queue import RESULT_SCAN_PROPERTY
@@ -162,7 +164,7 @@ class RegistrationJob:
         """The job for ``scan`` (default the active object) and the scene's reference, model and settings."""
         settings = context.scene.facemorph
         scan = scan or context.active_object
-        texture_size = settings.texture_size if settings.register_texture else None
+        texture_size = preferences.texture_size(context) if settings.register_texture else None
         folder = texture_data.texture_folder(settings.texture_storage, settings.texture_folder) \
             if texture_size else None
         texture_model = model_texture.texture_model_beside(settings.model_path) if settings.model_path else None
@@ -171,10 +173,9 @@ class RegistrationJob:
                        options_from_knobs(settings), settings.mask_group, texture_size, texture_model, folder,
                        source, source_name)
 
-    def stage_finished(self):
-        """Called by the core after each stage: count it; True asks the core to stop."""
+    def stage_finished(self, stage):
+        """Called by the core as each stage ends: count it (the progress)."""
         self.stages_done += 1
-        return self.cancel.is_set()
 
     def run(self):
         """Register the scan through the core's batch driver (one scan) and its texture."""
@@ -184,7 +185,8 @@ class RegistrationJob:
         try:
             outcome = register_batch([scan], self.reference, self.model, options=self.options,
                                      texture_model=self.texture_model, keep_results=True,
-                                     cancelled=self.stage_finished).outcomes[0]
+                                     cancelled=self.cancel.is_set,
+                                     stage_finished=self.stage_finished).outcomes[0]
             if outcome.status == "failed":
                 self.error = outcome.message
                 return
@@ -228,6 +230,33 @@ class RegistrationJob:
             info, time.perf_counter() - self.started)
 
 
+def load_default_reference(context):
+    """Load the preferences' Default Reference when the scene has no reference, keeping the
+    selection; return the report line, or None when the scene has one.
+
+    Raises
+    ------
+    ValueError
+        If it cannot be loaded (the message names it).
+    """
+    if context.scene.facemorph.reference is not None:
+        return None
+    source = preferences.default_reference(context)
+    view_layer = context.view_layer
+    active, selected = view_layer.objects.active, set(context.selected_objects)
+    try:
+        if source == preferences.ICT_PRESET:
+            bpy.ops.facemorph.load_ict_reference()
+        else:
+            bpy.ops.facemorph.load_reference(filepath=bpy.path.abspath(source))
+    except RuntimeError as error:
+        raise ValueError(f"the Default Reference '{source}' of the preferences: {error}") from error
+    for obj in view_layer.objects:
+        obj.select_set(obj in selected)
+    view_layer.objects.active = active
+    return f"loaded the Default Reference '{source}' of the preferences as '{context.scene.facemorph.reference.name}'"
+
+
 class FACEMORPH_OT_register_scan(bpy.types.Operator):
     """Deform the reference onto each selected scan in turn; the scans are left untouched"""
 
@@ -241,7 +270,8 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if polls.scene_reference(cls, context) is None:
+        uses_default = context.scene.facemorph.reference is None and preferences.default_reference(context)
+        if not uses_default and polls.scene_reference(cls, context) is None:
             return False
         hint = "Select the scan to register (not the reference)"
         if polls.active_mesh(cls, context, hint, object_mode=True) is None:
@@ -258,7 +288,20 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
             self.report({"ERROR"}, str(error))
             return None
 
+    def reference_ready(self, context):
+        """Load the Default Reference if the scene needs it; False after reporting why it failed."""
+        try:
+            loaded = load_default_reference(context)
+        except ValueError as error:
+            self.report({"ERROR"}, str(error))
+            return False
+        if loaded:
+            self.report({"INFO"}, loaded)
+        return True
+
     def execute(self, context):
+        if not self.reference_ready(context):
+            return {"CANCELLED"}
         finished = 0
         for name in scan_queue.selected_scans(context):
             job = self.prepare(context, name)
@@ -281,6 +324,8 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
         return 1
 
     def invoke(self, context, event):
+        if not self.reference_ready(context):
+            return {"CANCELLED"}
         self.run = scan_queue.QueueRun(scan_queue.selected_scans(context), lambda name: self.prepare(context, name),
                                        self.complete)
         if not self.run.start_next():

@@ -80,7 +80,7 @@ class QueueRun:
         return None if self.start_next() else ""
 
     def stop(self, message):
-        """Cancel the running scan (at its next stage end) and drop the queue; earlier results stay."""
+        """Cancel the running scan (at its next safe point) and drop the queue; earlier results stay."""
         self.job.cancel.set()
         skipped = f"; {len(self.queue)} queued scans not registered" if self.queue else ""
         self.queue = []

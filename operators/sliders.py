@@ -5,7 +5,7 @@ import bpy
 import numpy as np
 
 from ..facemorph_addon.models.coefficients import fit_coefficients
-from . import mesh_data, model_head, model_texture
+from . import mesh_data, model_head, model_texture, packed_model
 from .panels import FacemorphPanel
 
 
@@ -150,6 +150,25 @@ class FACEMORPH_OT_transfer_expression(ModelHeadOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
+class FACEMORPH_OT_pack_model(ModelHeadOperator, bpy.types.Operator):
+    """Pack the model head's model file into the .blend: the head works after the .blend moves without the file"""
+
+    bl_idname = "facemorph.pack_model"
+    bl_label = "Pack Model"
+
+    def execute(self, context):
+        obj = context.active_object
+        path = obj[model_head.MODEL_PATH_PROPERTY]
+        try:
+            size = packed_model.pack_model_file(obj, path)
+        except OSError as error:
+            self.report({"ERROR"}, f"'{obj.name}': {error}")
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"'{obj.name}': model file {path} ({size / 1e6:.1f} MB) packed into the .blend "
+                              "(saved with it; the head no longer needs the file)")
+        return {"FINISHED"}
+
+
 class FACEMORPH_PT_sliders(FacemorphPanel, bpy.types.Panel):
     bl_label = "Model Head"
     bl_parent_id = "FACEMORPH_PT_main"
@@ -168,6 +187,9 @@ class FACEMORPH_PT_sliders(FacemorphPanel, bpy.types.Panel):
         row = layout.row(align=True)
         row.operator("facemorph.fit_to_selected")
         row.operator("facemorph.transfer_expression")
+        packed = packed_model.packed_holder(obj) is not None
+        layout.operator("facemorph.pack_model", text="Pack Model Again" if packed else "Pack Model",
+                        icon="PACKAGE" if packed else "UGLYPACKAGE")
         for title, prefix in (("Identity", model_head.IDENTITY_PREFIX),
                               ("Expression", model_head.EXPRESSION_PREFIX)):
             keys = model_head.prefixed_keys(obj, prefix)
@@ -187,4 +209,5 @@ class FACEMORPH_PT_sliders(FacemorphPanel, bpy.types.Panel):
 
 
 CLASSES = (FACEMORPH_OT_random_face, FACEMORPH_OT_reset_identity, FACEMORPH_OT_remove_expression,
-           FACEMORPH_OT_fit_to_selected, FACEMORPH_OT_transfer_expression, FACEMORPH_PT_sliders)
+           FACEMORPH_OT_fit_to_selected, FACEMORPH_OT_transfer_expression, FACEMORPH_OT_pack_model,
+           FACEMORPH_PT_sliders)

@@ -8,6 +8,7 @@ its person's neutral trains the expression model (section 2.1.1).
 
 import numpy as np
 
+from .expression_names import standard_name
 from .shape_import import model_from_examples
 
 NEUTRAL = "neutral"
@@ -73,7 +74,8 @@ def group_examples(labels, names=None):
     return persons, np.array([neutrals[p] for p in persons], dtype=np.int64), expression_indices, expression_persons
 
 
-def model_from_labelled(shapes, labels, faces, n_identity=None, units="", names=None, **topology):
+def model_from_labelled(shapes, labels, faces, n_identity=None, units="", names=None, standard_names=False,
+                        **topology):
     """Build a FaceModel from labelled example faces.
 
     Parameters
@@ -88,6 +90,10 @@ def model_from_labelled(shapes, labels, faces, n_identity=None, units="", names=
     units : str
     names : sequence of str, optional
         Names of the examples, for error messages.
+    standard_names : bool
+        Name the expressions (the sliders) by their ARKit or FACS names
+        (:func:`~.expression_names.standard_name`); labels that spell one ARKit name
+        differently make one named expression.
     **topology
         ``uv``, ``uv_faces``, ``landmarks``, ``region_masks``.
 
@@ -102,4 +108,5 @@ def model_from_labelled(shapes, labels, faces, n_identity=None, units="", names=
         shapes[neutral_indices], faces, expression_shapes=expressions,
         expression_persons=expression_persons if expressions is not None else None,
         n_identity=n_identity, units=units, person_names=persons,
-        expression_names=[labels[i][1] for i in expression_indices], **topology)
+        expression_names=[standard_name(labels[i][1]) if standard_names else labels[i][1]
+                          for i in expression_indices], **topology)

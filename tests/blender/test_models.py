@@ -240,3 +240,46 @@ def test_the_model_head_panel_draws_each_tool_once(facemorph, model_head):
 
     panel = recording_layout.draw(facemorph.operators.sliders.FACEMORPH_PT_sliders, bpy.context)
     assert len(panel.operators) == len(set(panel.operators)) == 5
+
+
+def test_build_model_names_sliders_by_arkit_and_facs_names(facemorph, examples, tmp_path):
+    for obj in examples.objects:
+        if obj.name.endswith("_frown"):
+            obj.facemorph_expression = "mouthSmile_L"
+    settings = bpy.context.scene.facemorph
+    settings.examples, settings.model_path = examples, str(tmp_path / "named.npz")
+    assert bpy.ops.facemorph.build_model() == {"FINISHED"}
+    keys = bpy.context.view_layer.objects.active.data.shape_keys.key_blocks
+    assert [key.name for key in keys][-2:] == ["smile", "mouthSmile_L"]
+    settings.standard_names = True
+    assert bpy.ops.facemorph.build_model() == {"FINISHED"}
+    keys = bpy.context.view_layer.objects.active.data.shape_keys.key_blocks
+    assert [key.name for key in keys][-2:] == ["AU6+AU12", "mouthSmileLeft"]
+
+
+def test_a_packed_model_works_after_the_blend_moves_without_the_model_file(facemorph, model_head, tmp_path):
+    model_file = tmp_path / "model.npz"
+    bpy.context.view_layer.objects.active = model_head
+    assert bpy.ops.facemorph.pack_model() == {"FINISHED"}
+    project, moved = tmp_path / "project", tmp_path / "elsewhere"
+    project.mkdir()
+    moved.mkdir()
+    bpy.ops.wm.save_as_mainfile(filepath=str(project / "faces.blend"))
+    (project / "faces.blend").rename(moved / "faces.blend")
+    model_file.unlink()
+    bpy.ops.wm.open_mainfile(filepath=str(moved / "faces.blend"))
+    head = bpy.data.objects["model_head"]
+    assert facemorph.operators.packed_model.packed_holder(head) is not None
+    select(head, bpy.data.objects["p1_smile"])
+    assert bpy.ops.facemorph.fit_to_selected() == {"FINISHED"}
+    assert head.data.shape_keys.key_blocks["id_00"].value != 0.0
+    assert bpy.ops.facemorph.remove_expression() == {"FINISHED"}
+
+
+def test_build_model_can_pack_its_model(facemorph, examples, tmp_path):
+    settings = bpy.context.scene.facemorph
+    settings.examples, settings.model_path, settings.pack_model = examples, str(tmp_path / "packed.npz"), True
+    assert bpy.ops.facemorph.build_model() == {"FINISHED"}
+    head = bpy.context.view_layer.objects.active
+    holder = facemorph.operators.packed_model.packed_holder(head)
+    assert holder is not None and holder.packed_file.size == (tmp_path / "packed.npz").stat().st_size

@@ -249,7 +249,7 @@ def test_the_modal_queue_registers_each_scan_and_cancels_cleanly_when_its_scan_i
     ended = drive(run, interrupt=lambda: bpy.data.objects.remove(bpy.data.objects["anna_smile"]))
     assert "the scan 'anna_smile' was removed" in ended and "1 queued scans not registered" in ended
     run.thread.join(60)
-    assert isinstance(run.job.error, core("registration.pipeline").RegistrationCancelled)
+    assert isinstance(run.job.error, core("registration.cancellation").RegistrationCancelled)
     assert run.finished == 0 and "ben_neutral_registered.001" not in bpy.data.objects
 
 
