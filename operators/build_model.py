@@ -231,7 +231,8 @@ def run_build_model(args):
     n_identity = args.components if args.components else args.variance
     model = model_from_labelled(shapes, [(person, expression) for _, person, expression in entries], faces,
                                 n_identity=n_identity, units=args.units,
-                                names=[f"'{file}'" for file, _, _ in entries], **topology)
+                                names=[f"'{file}'" for file, _, _ in entries],
+                                standard_names=args.standard_names, **topology)
     save_model(args.output, model)
     progress(f"wrote {args.output}: {model.identity.n_components} identity components"
              + (f", {model.expression.n_components} expression components" if model.expression else ""))
@@ -300,6 +301,9 @@ def add_command(subparsers):
     build.add_argument("identity", nargs="*", type=Path, help="neutral meshes of further persons")
     build.add_argument("--xp", type=Path, help="expression config (INI: [person] neutral = FILE, xps = DIR)")
     build.add_argument("--topology", type=Path, help="reference mesh whose faces and UVs the model gets")
+    build.add_argument("--standard-names", action="store_true",
+                       help="name the expressions (sliders) by their ARKit names and the six basic "
+                            "expressions by their FACS action units (smile -> AU6+AU12)")
     choice = build.add_mutually_exclusive_group()
     choice.add_argument("--components", type=positive_count, help="identity components to keep")
     choice.add_argument("--variance", type=variance_fraction,

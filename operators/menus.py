@@ -9,7 +9,7 @@ OBJECT_OPERATORS = ("facemorph.make_reference", "facemorph.detect_landmarks", "f
                     "facemorph.register_scan", "facemorph.show_heatmap", "facemorph.build_model",
                     "facemorph.fill_holes", "facemorph.identify")
 SHAPE_KEY_OPERATORS = ("facemorph.random_face", "facemorph.reset_identity", "facemorph.remove_expression",
-                       "facemorph.fit_to_selected", "facemorph.transfer_expression")
+                       "facemorph.fit_to_selected", "facemorph.transfer_expression", "facemorph.pack_model")
 
 
 class FACEMORPH_MT_object(bpy.types.Menu):

@@ -150,7 +150,7 @@ def test_poll_explains_why_an_operator_is_unavailable(facemorph, empty_scene):
     assert not bpy.ops.facemorph.fit_to_selected.poll()
 
 
-def test_build_model_and_fit_commands(facemorph, examples, cli, tmp_path):
+def test_build_model_and_fit_commands(facemorph, core, examples, cli, tmp_path):
     mesh_data = facemorph.operators.mesh_data
     folder = tmp_path / "meshes"
     config = ["[p0]", "neutral = meshes/p0_neutral.ply", "xps = meshes/p0"]
@@ -172,6 +172,9 @@ def test_build_model_and_fit_commands(facemorph, examples, cli, tmp_path):
     fit = json.loads(coefficients.read_text())[str(folder / "p3_smile.ply")]
     assert len(fit["identity"]) == PERSONS - 1 and fit["rms"] < 1e-4
     assert cli("fit", "--model", tmp_path / "missing.npz", folder / "p3_smile.ply", "-o", coefficients) == 1
+    named = tmp_path / "named.npz"
+    assert cli("build-model", "--xp", tmp_path / "xp.ini", "-o", named, "--standard-names") == 0
+    assert set(core("models.model_file").load_model(named).named_expressions) == {"AU6+AU12", "frown"}
 
 
 def test_import_model_from_ict(cli, core, shared_data, tmp_path):
