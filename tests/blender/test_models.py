@@ -242,7 +242,7 @@ def test_the_model_head_panel_draws_each_tool_once(facemorph, model_head):
     import recording_layout
 
     panel = recording_layout.draw(facemorph.operators.sliders.FACEMORPH_PT_sliders, bpy.context)
-    assert len(panel.operators) == len(set(panel.operators)) == 5
+    assert len(panel.operators) == len(set(panel.operators)) == 6
 
 
 def test_build_model_names_sliders_by_arkit_and_facs_names(facemorph, examples, tmp_path):
