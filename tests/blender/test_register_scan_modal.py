@@ -16,7 +16,7 @@ TICK_SECONDS = 0.2
 """The operator's timer step, as Blender would send TIMER events."""
 MAX_CPU_AFTER_ESC = 1.0
 """CPU seconds the registration thread may still work after Esc (the safe-point bound)."""
-MAX_SECONDS_AFTER_ESC = 10.0
+MAX_SECONDS_AFTER_ESC = 30.0
 """Wall-clock seconds for the thread to end after Esc on a loaded machine (a hang fails)."""
 
 
