@@ -107,7 +107,7 @@ def main(argv=None):
     os.environ["BLENDER_USER_RESOURCES"] = str(folder)
     import bpy  # noqa: F401  (Blender reads BLENDER_USER_RESOURCES when bpy is imported)
 
-    return ensure_extension().operators.cli.main(argv)
+    return ensure_extension().operators.cli.main.main(argv)
 
 
 if __name__ == "__main__":

@@ -16,15 +16,15 @@ BLENDER, CORE, FILES = "#dbe9f6", "#e6f2e1", "#f6ecd9"
 BOXES = {
     "bootstrap": (340, 30, CORE, "registration/bootstrapping.py", "the rule: which shapes grow a model"),
     "options": (650, 30, CORE, "registration/options.py", "RegistrationOptions, KNOBS, checks"),
-    "cli": (30, 150, BLENDER, "operators/batch.py", "register: paths, argparse from KNOBS"),
+    "cli": (30, 150, BLENDER, "operators/cli/batch.py", "register: paths, argparse from KNOBS"),
     "pipeline": (650, 180, CORE, "registration/pipeline.py", "register: align, fit, flow, energy, pull"),
     "stages": (960, 180, CORE, "geometry/, models/, registration/*", "alignment, model fit, flow, fit"),
     "driver": (340, 250, CORE, "registration/batch.py", "register_batch: passes, outcomes"),
-    "panel": (30, 350, BLENDER, "operators/registration.py", "Register Scan: settings, texture"),
+    "panel": (30, 350, BLENDER, "operators/ops/registration.py", "Register Scan: settings, texture"),
     "folder": (650, 350, CORE, "registration/results_folder.py", "lock, resume state, summaries"),
     "outputs": (960, 350, FILES, "OUTDIR/<name>_registered.*", ".obj .npz .png .json"),
     "scene": (30, 480, BLENDER, "<scan>_registered object", "mesh, heatmap, texture material"),
-    "adapters": (340, 480, BLENDER, "operators/mesh_files.py, mesh_data.py", "Blender import / export"),
+    "adapters": (340, 480, BLENDER, "operators/data/mesh_*.py", "mesh_files, mesh_data: Blender I/O"),
     "texture": (960, 480, CORE, "texture/scan_texture.py", "register_scan_texture"),
 }
 

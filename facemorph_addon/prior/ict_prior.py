@@ -50,7 +50,7 @@ MULTIPIE_NAMES = (
     "inner_lower_lip_centre", "inner_lower_lip_right",
 )
 """Names of the 68 Multi-PIE (iBUG) landmarks in their order; left and right are the person's.
-Those of the project's reference landmarks (``operators.landmark_tool``: the thesis's five,
+Those of the project's reference landmarks (``operators.ops.landmark_tool``: the thesis's five,
 nasion, subnasale, nose alae, lip centres, chin) are the same names as there."""
 
 EYE_CONTOURS = {"right": range(36, 42), "left": range(42, 48)}

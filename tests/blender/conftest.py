@@ -46,14 +46,14 @@ def facemorph(platform_zip):
 @pytest.fixture
 def empty_scene(facemorph):
     """A fresh empty scene with the extension still enabled."""
-    facemorph.operators.scene.empty_scene()
+    facemorph.operators.data.scene.empty_scene()
     return bpy.context.scene
 
 
 @pytest.fixture
 def cli(facemorph):
     """Call ``blender -c facemorph ARGS`` in-process; returns the exit code."""
-    return lambda *args: facemorph.operators.cli.main([str(arg) for arg in args])
+    return lambda *args: facemorph.operators.cli.main.main([str(arg) for arg in args])
 
 
 @pytest.fixture
@@ -69,13 +69,13 @@ def load_sample(facemorph, empty_scene):
     ops = facemorph.operators
 
     def load(name):
-        info = ops.samples.read_reference()
-        ref = ops.reference.import_reference(info.closed_path, "reference", info)
+        info = ops.cli.samples.read_reference()
+        ref = ops.data.reference.import_reference(info.closed_path, "reference", info)
         bpy.context.scene.facemorph.reference = ref
-        sample = next(s for s in ops.samples.read_scans() if s.name == name)
-        scan = ops.mesh_data.import_mesh_file(sample.mesh_path)
+        sample = next(s for s in ops.cli.samples.read_scans() if s.name == name)
+        scan = ops.data.mesh_data.import_mesh_file(sample.mesh_path)
         scan.name = sample.name
-        ops.landmark_objects.set_scan_landmarks(scan, sample.landmarks())
+        ops.data.landmark_objects.set_scan_landmarks(scan, sample.landmarks())
         bpy.context.view_layer.objects.active = scan
         return ref, scan, sample
 

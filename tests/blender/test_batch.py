@@ -41,7 +41,7 @@ def nan_scan(folder, facemorph):
     Blender's PLY importer reads such a vertex as (0, 0, 0), so the batch sees a stray
     outlier vertex, which registration tolerates: this scan registers.
     """
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     obj = mesh_data.import_mesh_file(SAMPLES / "scans" / "anna_smile.ply")
     vertices = mesh_data.mesh_vertices(obj.data)
     vertices[100, 1] = np.nan
@@ -54,11 +54,11 @@ def sphere_scan(folder, facemorph):
     """A sphere (not a face) with the five landmarks placed where a face would have them."""
     bpy.ops.mesh.primitive_uv_sphere_add(radius=90.0, segments=96, ring_count=64)
     obj = bpy.context.active_object
-    facemorph.operators.mesh_data.export_mesh_file(obj, folder / "sphere.ply")
+    facemorph.operators.data.mesh_data.export_mesh_file(obj, folder / "sphere.ply")
     info = json.loads(REFERENCE.read_text())
     names = ["eye_outer_right", "eye_outer_left", "nose_tip", "mouth_corner_right", "mouth_corner_left"]
-    reference_obj = facemorph.operators.mesh_data.import_mesh_file(SAMPLES / "reference" / "head_closed.obj")
-    vertices = facemorph.operators.mesh_data.mesh_vertices(reference_obj.data)
+    reference_obj = facemorph.operators.data.mesh_data.import_mesh_file(SAMPLES / "reference" / "head_closed.obj")
+    vertices = facemorph.operators.data.mesh_data.mesh_vertices(reference_obj.data)
     points = {n: vertices[info["landmarks"][n]] for n in names}
     (folder / "sphere.landmarks.json").write_text(json.dumps(
         {n: (90.0 * p / np.linalg.norm(p)).tolist() for n, p in points.items()}))
@@ -78,7 +78,7 @@ def bad_batch(facemorph, tmp_path_factory):
     sphere_scan(folder, facemorph)
     before = {p.name: p.read_bytes() for p in folder.iterdir()}
     out = tmp_path_factory.mktemp("out")
-    code = facemorph.operators.cli.main(["register", str(folder), "--reference", str(REFERENCE), "-o", str(out)])
+    code = facemorph.operators.cli.main.main(["register", str(folder), "--reference", str(REFERENCE), "-o", str(out)])
     return folder, out, code, before
 
 
@@ -94,7 +94,7 @@ def test_a_bad_scan_never_stops_the_batch(bad_batch):
 
 def test_each_failure_is_reported_with_its_reason(facemorph, bad_batch, capsys):
     folder, out, _, _ = bad_batch
-    code = facemorph.operators.cli.main(["register", str(folder), "--reference", str(REFERENCE), "-o", str(out)])
+    code = facemorph.operators.cli.main.main(["register", str(folder), "--reference", str(REFERENCE), "-o", str(out)])
     text = capsys.readouterr().out
     assert code == 1
     reasons = {"no_landmarks": "landmark file", "unreadable": "could not be read", "no_faces": "has no faces",
@@ -147,10 +147,10 @@ def test_a_new_scan_whose_name_collides_is_registered_not_skipped(facemorph, tmp
     folder, out = tmp_path / "scans", tmp_path / "out"
     folder.mkdir()
     copy_scan("anna_neutral", folder, "a_b")
-    assert facemorph.operators.cli.main(register_command(folder, out)) == 0
+    assert facemorph.operators.cli.main.main(register_command(folder, out)) == 0
     copy_scan("ben_neutral", folder, "a b")
     capsys.readouterr()
-    assert facemorph.operators.cli.main(register_command(folder, out)) == 0
+    assert facemorph.operators.cli.main.main(register_command(folder, out)) == 0
     text = capsys.readouterr().out
     renamed = next(line.split(" is written as ")[1].strip() for line in text.splitlines() if "'" in line
                    and "a b.ply' is written as" in line)
@@ -166,7 +166,7 @@ def test_a_new_scan_whose_name_collides_is_registered_not_skipped(facemorph, tmp
                                     ("--tsize", "100000")])
 def test_an_option_out_of_range_is_a_usage_error_before_any_work(facemorph, tmp_path, capsys, option):
     out = tmp_path / "out"
-    assert facemorph.operators.cli.main(register_command(SAMPLES / "scans", out, *option)) == 2
+    assert facemorph.operators.cli.main.main(register_command(SAMPLES / "scans", out, *option)) == 2
     assert option[0] in capsys.readouterr().err
     assert not out.exists()
 
@@ -174,14 +174,14 @@ def test_an_option_out_of_range_is_a_usage_error_before_any_work(facemorph, tmp_
 def test_an_output_folder_that_cannot_be_written_is_a_usage_error(facemorph, tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
-    assert facemorph.operators.cli.main(register_command(SAMPLES / "scans", blocker / "out")) == 2
+    assert facemorph.operators.cli.main.main(register_command(SAMPLES / "scans", blocker / "out")) == 2
     assert "cannot be written" in capsys.readouterr().err
 
 
 def test_a_folder_another_batch_holds_is_refused_naming_it(facemorph, core, tmp_path, capsys):
     out = tmp_path / "out"
     with core("files.folder_lock").folder_lock(out):
-        assert facemorph.operators.cli.main(register_command(SAMPLES / "scans", out)) == 1
+        assert facemorph.operators.cli.main.main(register_command(SAMPLES / "scans", out)) == 1
     assert f"process {os.getpid()}" in capsys.readouterr().err
     assert list(out.iterdir()) == []
 
@@ -190,12 +190,12 @@ def test_a_folder_registered_with_other_options_is_resumed_only_with_redo(facemo
     folder, out = tmp_path / "scans", tmp_path / "out"
     folder.mkdir()
     copy_scan("chen_neutral", folder)
-    assert facemorph.operators.cli.main(register_command(folder, out)) == 0
+    assert facemorph.operators.cli.main.main(register_command(folder, out)) == 0
     first = json.loads((out / "chen_neutral_registered.json").read_text())
     assert first["options"]["registration"]["energy"]["wsmooth"] == 0.5
-    assert facemorph.operators.cli.main(register_command(folder, out, "--wsmooth", "0.3")) == 1
+    assert facemorph.operators.cli.main.main(register_command(folder, out, "--wsmooth", "0.3")) == 1
     assert "other options" in capsys.readouterr().err
-    assert facemorph.operators.cli.main(register_command(folder, out, "--wsmooth", "0.3", "--redo")) == 0
+    assert facemorph.operators.cli.main.main(register_command(folder, out, "--wsmooth", "0.3", "--redo")) == 0
     again = json.loads((out / "chen_neutral_registered.json").read_text())
     assert again["options"]["registration"]["energy"]["wsmooth"] == 0.3
 
@@ -235,10 +235,10 @@ def test_bootstrap_grows_the_model_scan_by_scan_and_again_after_a_resume(facemor
     command, summaries = bootstrap_batch(tmp_path)
     expected = {"anna_neutral": (0, 0), "ben_neutral": (1, 0), "anna_smile": (2, 0),
                 "ben_anger": (2, 1)}
-    assert facemorph.operators.cli.main(command) == 0
+    assert facemorph.operators.cli.main.main(command) == 0
     assert used_components(summaries()) == expected
     forget(tmp_path / "out", "ben_anger")
-    assert facemorph.operators.cli.main(command) == 0
+    assert facemorph.operators.cli.main.main(command) == 0
     assert used_components(summaries()) == expected
     with np.load(tmp_path / "out" / "anna_smile_registered.npz") as data:
         assert data["model_vertices"].shape == (11352, 3)
@@ -248,14 +248,14 @@ def test_a_second_bootstrap_pass_uses_the_other_persons_and_resumes(facemorph, t
     command, summaries = bootstrap_batch(tmp_path, "--bootstrap-passes", "2")
     expected = {"anna_neutral": (1, 1), "ben_neutral": (1, 1), "anna_smile": (2, 1),
                 "ben_anger": (2, 1)}
-    assert facemorph.operators.cli.main(command) == 0
+    assert facemorph.operators.cli.main.main(command) == 0
     first = summaries()
     assert used_components(first) == expected
     assert {summary["bootstrap_pass"] for summary in first.values()} == {2}
     forget(tmp_path / "out", "ben_anger")
-    assert facemorph.operators.cli.main(command) == 0
+    assert facemorph.operators.cli.main.main(command) == 0
     again = summaries()
     assert used_components(again) == expected
     assert again["anna_smile"] == first["anna_smile"]
     assert again["ben_anger"]["bootstrap_pass"] == 2
-    assert facemorph.operators.cli.main(command[:-1] + ["0"]) == 2
+    assert facemorph.operators.cli.main.main(command[:-1] + ["0"]) == 2

@@ -25,7 +25,7 @@ def test_tooltips_are_one_line_and_every_property_is_described(facemorph):
 
 
 def test_menus_lead_to_the_tools(facemorph):
-    menus = facemorph.operators.menus
+    menus = facemorph.operators.ui.menus
     found = {}
     for menu, draw in menus.MENU_ENTRIES:
         assert draw in getattr(bpy.types, menu).draw._draw_funcs
@@ -42,13 +42,13 @@ def test_menus_lead_to_the_tools(facemorph):
 
 
 def test_the_fill_holes_panel_holds_its_options(facemorph, empty_scene):
-    panel = recording_layout.draw(facemorph.operators.fill_holes.FACEMORPH_PT_fill_holes, bpy.context)
+    panel = recording_layout.draw(facemorph.operators.ops.fill_holes.FACEMORPH_PT_fill_holes, bpy.context)
     assert panel.props == ["facemorph_fill_method", "facemorph_fill_output"]
     assert panel.operators == ["facemorph.fill_holes"]
 
 
 def test_build_model_writes_into_the_preferences_model_folder(facemorph, empty_scene, tmp_path):
-    preferences = facemorph.operators.preferences
+    preferences = facemorph.operators.ui.preferences
     examples = bpy.data.collections.new("faces")
     assert preferences.default_model_path(bpy.context, examples) is None
     preferences.addon_preferences(bpy.context).model_folder = str(tmp_path)

@@ -8,12 +8,12 @@ import pytest
 @pytest.fixture(scope="module")
 def demo_output(facemorph, tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "new" / "folder"
-    assert facemorph.operators.cli.main(["demo", "-o", str(out)]) == 0
+    assert facemorph.operators.cli.main.main(["demo", "-o", str(out)]) == 0
     return out
 
 
 def test_demo_saves_a_blend_with_references_and_landmarked_scans(facemorph, demo_output):
-    scans = facemorph.operators.samples.read_scans()
+    scans = facemorph.operators.cli.samples.read_scans()
     bpy.ops.wm.open_mainfile(filepath=str(demo_output / "facemorph_demo.blend"))
     references = bpy.data.collections["Reference"].objects
     assert sorted(o.name for o in references) == ["reference_closed", "reference_open"]
@@ -21,7 +21,7 @@ def test_demo_saves_a_blend_with_references_and_landmarked_scans(facemorph, demo
     scan_objects = [o for o in bpy.data.collections["Scans"].objects if o.type == "MESH"]
     assert sorted(o.name for o in scan_objects) == sorted(s.name for s in scans)
     for obj in scan_objects:
-        assert len(facemorph.operators.landmark_objects.scan_landmarks(obj)) >= 5
+        assert len(facemorph.operators.data.landmark_objects.scan_landmarks(obj)) >= 5
     registered = bpy.data.collections["Registered"].objects
     assert sorted(o.name for o in registered) == sorted(f"{s.name}_registered" for s in scans)
     for obj in registered:
@@ -30,12 +30,12 @@ def test_demo_saves_a_blend_with_references_and_landmarked_scans(facemorph, demo
 
 
 def test_demo_builds_a_model_and_a_fitted_model_head(facemorph, demo_output):
-    model = facemorph.operators.model_cache.load_cached(demo_output / "facemorph_demo_model.npz")
+    model = facemorph.operators.data.model_cache.load_cached(demo_output / "facemorph_demo_model.npz")
     assert model.person_names == ["anna", "ben", "chen"]
     assert set(model.named_expressions) == {"smile", "surprise", "anger"}
     bpy.ops.wm.open_mainfile(filepath=str(demo_output / "facemorph_demo.blend"))
     head, neutral = bpy.data.objects["model_head"], bpy.data.objects["model_head_neutral"]
-    heads = facemorph.operators.model_head
+    heads = facemorph.operators.data.model_head
     assert np.abs(heads.coefficients(head, "xp_")).sum() > 0
     assert not heads.coefficients(neutral, "xp_").any()
     np.testing.assert_allclose(heads.coefficients(neutral, "id_"), heads.coefficients(head, "id_"))

@@ -17,7 +17,7 @@ CM_PER_MM = 0.1
 
 def turned_scan_in_cm(facemorph, name, folder):
     """Sample scan ``name`` turned by 120 degrees and written in cm; returns its true landmarks."""
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     obj = mesh_data.import_mesh_file(SAMPLES / "scans" / f"{name}.ply")
     vertices = mesh_data.mesh_vertices(obj.data)
     mesh_data.set_vertex_coordinates(obj.data, vertices @ TURN.T * CM_PER_MM)
@@ -48,7 +48,7 @@ def test_auto_landmarks_batch_reports_a_non_face_and_finishes(facemorph, cli, tm
     scans.mkdir()
     shutil.copy(SAMPLES / "scans" / "anna_smile.ply", scans / "anna_smile.ply")
     bpy.ops.mesh.primitive_uv_sphere_add(radius=90.0, segments=96, ring_count=64)
-    facemorph.operators.mesh_data.export_mesh_file(bpy.context.active_object, scans / "ball.ply")
+    facemorph.operators.data.mesh_data.export_mesh_file(bpy.context.active_object, scans / "ball.ply")
     code = cli("register", scans, "--reference", REFERENCE, "--auto-landmarks", "-o", out)
     text = capsys.readouterr().out
     assert code == 1
@@ -64,11 +64,11 @@ def test_auto_landmarks_batch_reports_a_non_face_and_finishes(facemorph, cli, tm
 def test_detect_landmarks_on_a_turned_scan_in_cm_then_register_scan(facemorph, load_sample):
     ops = facemorph.operators
     reference, scan, sample = load_sample("anna_neutral")
-    ops.landmark_objects.set_scan_landmarks(scan, {})
-    vertices = ops.mesh_data.mesh_vertices(scan.data)
-    ops.mesh_data.set_vertex_coordinates(scan.data, vertices @ TURN.T * CM_PER_MM)
+    ops.data.landmark_objects.set_scan_landmarks(scan, {})
+    vertices = ops.data.mesh_data.mesh_vertices(scan.data)
+    ops.data.mesh_data.set_vertex_coordinates(scan.data, vertices @ TURN.T * CM_PER_MM)
     assert bpy.ops.facemorph.detect_landmarks() == {"FINISHED"}
-    placed = ops.landmark_objects.scan_landmarks(scan)
+    placed = ops.data.landmark_objects.scan_landmarks(scan)
     truth = {name: xyz @ TURN.T * CM_PER_MM for name, xyz in sample.landmarks().items()}
     assert sorted(placed) == sorted(truth)
     errors_mm = [np.linalg.norm(placed[name] - truth[name]) / CM_PER_MM for name in truth]

@@ -23,7 +23,7 @@ def test_one_validated_zip_per_platform_with_its_own_wheels(built_zips):
         assert len(scipy_wheels) == 1 and PLATFORM_SCIPY_TAGS[platform] in scipy_wheels[0]
         assert any(n.startswith("wheels/scikit_image-") for n in names)
         assert not any(n.startswith(("tests/", "benchmarks/", ".venv", "wheels/numpy")) for n in names)
-        assert "facemorph_addon/geometry/mesh.py" in names and "operators/cli.py" in names
+        assert "facemorph_addon/geometry/mesh.py" in names and "operators/cli/main.py" in names
 
 
 def test_installed_extension_is_the_zip_not_the_source_tree(facemorph):

@@ -17,7 +17,7 @@ def grid(facemorph, empty_scene):
     index = np.arange(GRID * GRID).reshape(GRID, GRID)
     faces = np.stack([index[:-1, :-1], index[:-1, 1:], index[1:, 1:], index[1:, :-1]], axis=-1).reshape(-1, 4)
     hole = ((np.abs(xs - 5.5) < 2.6) & (np.abs(ys - 5.5) < 2.6)).ravel()
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     obj = mesh_data.new_object("grid", mesh_data.new_mesh("grid", vertices, faces))
     obj.vertex_groups.new(name="hole").add(np.flatnonzero(hole).tolist(), 1.0, "REPLACE")
     bpy.context.view_layer.objects.active = obj
@@ -83,7 +83,7 @@ def test_undo_and_bad_input(grid, tmp_path):
 
 def test_fill_holes_command_line(grid, facemorph, cli, tmp_path):
     obj, vertices, _, hole = grid
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     damaged = vertices.copy()
     damaged[hole, 2] -= 2.0
     obj.data.vertices.foreach_set("co", damaged.astype(np.float32).ravel())

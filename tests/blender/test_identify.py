@@ -29,8 +29,8 @@ def probes(facemorph, gallery):
 
     Exact model faces whose combined-model identity coefficients are their neutral's.
     """
-    model = facemorph.operators.model_cache.scene_model(bpy.context)
-    mesh_data = facemorph.operators.mesh_data
+    model = facemorph.operators.data.model_cache.scene_model(bpy.context)
+    mesh_data = facemorph.operators.data.mesh_data
     rng = np.random.default_rng(11)
     for person, name in enumerate(PROBES):
         neutral = mesh_data.mesh_vertices(bpy.data.objects[f"p{person}_neutral"].data)
@@ -46,7 +46,7 @@ def select(names):
 
 
 def stored_ranking(facemorph):
-    return json.loads(getattr(bpy.context.scene, facemorph.operators.identify.RESULT_PROPERTY))
+    return json.loads(getattr(bpy.context.scene, facemorph.operators.ops.identify.RESULT_PROPERTY))
 
 
 @pytest.mark.parametrize("norm", ["angle", "l2"])
@@ -89,7 +89,7 @@ def test_identify_reports_the_match_and_handles_unlabelled_probes(facemorph, gal
 
 
 def test_identify_names_a_probe_of_another_topology(facemorph, gallery):
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     mesh_data.new_object("odd", mesh_data.new_mesh("odd", np.zeros((3, 3)), [[0, 1, 2]]))
     select(["odd"])
     with pytest.raises(RuntimeError, match="'odd'"):
@@ -102,7 +102,7 @@ def test_identify_poll_explains_what_is_missing(facemorph, empty_scene):
 
 def export(facemorph, names, folder):
     for name in names:
-        facemorph.operators.mesh_data.export_mesh_file(bpy.data.objects[name], folder / f"{name}.ply")
+        facemorph.operators.data.mesh_data.export_mesh_file(bpy.data.objects[name], folder / f"{name}.ply")
 
 
 def test_identify_command_writes_the_ranking_as_csv(facemorph, gallery, probes, cli, tmp_path, capsys):
@@ -129,7 +129,7 @@ def test_identify_command_fails_on_a_bad_model_an_empty_gallery_or_another_topol
     (tmp_path / "empty").mkdir()
     assert cli("identify", "--model", model, "--gallery", tmp_path / "empty", *probes) == 1
     assert "no .ply or .obj meshes" in capsys.readouterr().err
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     mesh_data.new_object("odd", mesh_data.new_mesh("odd", np.zeros((GRID, 3)), [[0, 1, 2]]))
     export(facemorph, ["odd"], tmp_path / "odd")
     assert cli("identify", "--model", model, "--gallery", tmp_path / "odd", *probes) == 1

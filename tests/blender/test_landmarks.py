@@ -7,7 +7,7 @@ import pytest
 
 @pytest.fixture
 def tools(facemorph):
-    return facemorph.operators.landmark_tool
+    return facemorph.operators.ops.landmark_tool
 
 
 @pytest.fixture
@@ -28,20 +28,20 @@ def test_clicks_place_landmarks_on_a_scan_and_survive_a_reload(tools, facemorph,
     path = tmp_path / "scene.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     bpy.ops.wm.open_mainfile(filepath=str(path))
-    placed = facemorph.operators.landmark_objects.scan_landmarks(bpy.data.objects["scan"])
+    placed = facemorph.operators.data.landmark_objects.scan_landmarks(bpy.data.objects["scan"])
     assert set(placed) == {"chin", "nose_tip"}
     np.testing.assert_allclose(placed["nose_tip"], (0.0, -9.5, 1.0), atol=1e-6)
     tools.remove_landmark(bpy.data.objects["scan"], "chin")
-    assert set(facemorph.operators.landmark_objects.scan_landmarks(bpy.data.objects["scan"])) == {"nose_tip"}
+    assert set(facemorph.operators.data.landmark_objects.scan_landmarks(bpy.data.objects["scan"])) == {"nose_tip"}
 
 
 def test_reference_landmarks_are_nearest_vertex_indices(tools, facemorph, sphere):
     bpy.context.view_layer.objects.active = sphere
     assert bpy.ops.facemorph.make_reference() == {"FINISHED"}
     assert bpy.context.scene.facemorph.reference == sphere
-    stored = facemorph.operators.landmark_objects.reference_landmarks
+    stored = facemorph.operators.data.landmark_objects.reference_landmarks
     assert tools.missing_required(stored(sphere)) == list(tools.REQUIRED_LANDMARKS)
-    vertices = facemorph.operators.mesh_data.mesh_vertices(sphere.data)
+    vertices = facemorph.operators.data.mesh_data.mesh_vertices(sphere.data)
     tools.place_landmark(sphere, "nose_tip", vertices[17] + 0.01)
     assert stored(sphere) == {"nose_tip": 17}
     assert "nose_tip" not in tools.missing_required(stored(sphere))
@@ -63,14 +63,14 @@ def test_landmark_json_import_export(tools, facemorph, sphere, tmp_path):
 
 
 def test_landmarks_imported_before_make_reference_are_kept(tools, facemorph, sphere, tmp_path, capfd):
-    vertices = facemorph.operators.mesh_data.mesh_vertices(sphere.data)
+    vertices = facemorph.operators.data.mesh_data.mesh_vertices(sphere.data)
     wanted = {"nose_tip": 17, "chin": 40, "eye_outer_left": 123}
     path = tmp_path / "landmarks.json"
     facemorph.facemorph_addon.registration.landmarks.write_landmarks(path, {n: vertices[i] for n, i in wanted.items()})
     bpy.context.view_layer.objects.active = sphere
     assert bpy.ops.facemorph.import_landmarks(filepath=str(path)) == {"FINISHED"}
     assert bpy.ops.facemorph.make_reference() == {"FINISHED"}
-    assert facemorph.operators.landmark_objects.reference_landmarks(sphere) == wanted
-    assert facemorph.operators.landmark_objects.landmark_empties(sphere) == []
+    assert facemorph.operators.data.landmark_objects.reference_landmarks(sphere) == wanted
+    assert facemorph.operators.data.landmark_objects.landmark_empties(sphere) == []
     assert bpy.ops.facemorph.export_landmarks(filepath=str(tmp_path / "out.json")) == {"FINISHED"}
     assert f"wrote 3 landmarks of 'scan' to {tmp_path / 'out.json'}" in capfd.readouterr().out

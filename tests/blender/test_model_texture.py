@@ -11,7 +11,7 @@ SIZE = 32
 
 def grid_uv(facemorph, obj):
     """Give a grid example UVs (its vertex x, y scaled into [0, 1]) and return them."""
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     vertices, faces = mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data)
     uv = (vertices[:, :2] - vertices[:, :2].min(axis=0)) / np.ptp(vertices[:, :2], axis=0)
     layer = obj.data.uv_layers.new(name="UVMap")
@@ -29,7 +29,7 @@ def person_texture(seed):
 
 @pytest.fixture
 def textured_examples(facemorph, examples):  # noqa: F811
-    texture_data = facemorph.operators.texture_data
+    texture_data = facemorph.operators.data.texture_data
     textures = {}
     for index, obj in enumerate(sorted(examples.objects, key=lambda o: o.name)):
         grid_uv(facemorph, obj)
@@ -39,7 +39,7 @@ def textured_examples(facemorph, examples):  # noqa: F811
 
 
 def head_texture(facemorph, head):
-    return facemorph.operators.texture_data.image_pixels(facemorph.operators.texture_data.material_image(head))
+    return facemorph.operators.data.texture_data.image_pixels(facemorph.operators.data.texture_data.material_image(head))
 
 
 def test_textured_examples_give_a_texture_model_and_a_textured_head(facemorph, textured_examples, tmp_path):

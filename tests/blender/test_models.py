@@ -42,7 +42,7 @@ def examples(facemorph, empty_scene):
     rng = np.random.default_rng(3)
     collection = bpy.data.collections.new("examples")
     bpy.context.scene.collection.children.link(collection)
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     for person in range(PERSONS):
         neutral = base + np.tensordot(rng.standard_normal(5), identity_modes, axes=1)
         faces = {"neutral": neutral}
@@ -81,7 +81,7 @@ def select(active, other):
 
 
 def test_build_model_creates_a_model_head_with_sliders(facemorph, model_head):
-    model = facemorph.operators.model_head.head_model(model_head)
+    model = facemorph.operators.data.model_head.head_model(model_head)
     keys = model_head.data.shape_keys.key_blocks
     assert model.person_names == [f"p{i}" for i in range(PERSONS)]
     assert model.identity.n_components == PERSONS - 1 and model.identity.sigma2 == 0
@@ -92,7 +92,7 @@ def test_build_model_creates_a_model_head_with_sliders(facemorph, model_head):
 
 
 def test_identity_slider_moves_vertices_by_its_column(facemorph, model_head):
-    model = facemorph.operators.model_head.head_model(model_head)
+    model = facemorph.operators.data.model_head.head_model(model_head)
     mean = model.identity.mean.reshape(-1, 3)
     np.testing.assert_allclose(evaluated_vertices(model_head), mean, atol=1e-5)
     model_head.data.shape_keys.key_blocks["id_00"].value = 1.0
@@ -102,13 +102,13 @@ def test_identity_slider_moves_vertices_by_its_column(facemorph, model_head):
 
 def test_fit_to_selected_recovers_coefficients_and_remove_expression_gives_the_neutral(
         facemorph, core, model_head):
-    heads = facemorph.operators.model_head
+    heads = facemorph.operators.data.model_head
     model = heads.head_model(model_head)
     rng = np.random.default_rng(7)
     a_id = rng.standard_normal(model.identity.n_components)
     a_xp = rng.standard_normal(model.expression.n_components)
     face = core("models.coefficients").model_face(model, a_id, a_xp)
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     target = mesh_data.new_object("target", mesh_data.new_mesh("target", face, model.faces))
     select(model_head, target)
     assert bpy.ops.facemorph.fit_to_selected() == {"FINISHED"}
@@ -122,7 +122,7 @@ def test_fit_to_selected_recovers_coefficients_and_remove_expression_gives_the_n
 
 
 def test_random_face_reset_and_transfer_expression(facemorph, model_head):
-    heads = facemorph.operators.model_head
+    heads = facemorph.operators.data.model_head
     assert bpy.ops.facemorph.random_face(seed=3) == {"FINISHED"}
     assert np.abs(heads.coefficients(model_head, "id_")).sum() > 0.1
     assert bpy.ops.facemorph.reset_identity() == {"FINISHED"}
@@ -151,7 +151,7 @@ def test_poll_explains_why_an_operator_is_unavailable(facemorph, empty_scene):
 
 
 def test_build_model_and_fit_commands(facemorph, examples, cli, tmp_path):
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     folder = tmp_path / "meshes"
     config = ["[p0]", "neutral = meshes/p0_neutral.ply", "xps = meshes/p0"]
     (folder / "p0").mkdir(parents=True)
@@ -189,7 +189,7 @@ def test_the_model_head_finds_its_model_after_the_project_folder_moves(facemorph
     settings = bpy.context.scene.facemorph
     settings.examples, settings.model_path = examples, "//faces_model.npz"
     assert bpy.ops.facemorph.build_model() == {"FINISHED"}
-    assert bpy.data.objects["model_head"][facemorph.operators.model_head.MODEL_PATH_PROPERTY] == "//faces_model.npz"
+    assert bpy.data.objects["model_head"][facemorph.operators.data.model_head.MODEL_PATH_PROPERTY] == "//faces_model.npz"
     bpy.ops.wm.save_mainfile()
     project.rename(moved)
     bpy.ops.wm.open_mainfile(filepath=str(moved / "faces.blend"))
@@ -207,7 +207,7 @@ def test_build_model_keeps_earlier_model_heads(facemorph, model_head):
 
 
 def test_random_face_draws_a_new_face_per_click_and_a_seed_repeats_one(facemorph, model_head):
-    coefficients = facemorph.operators.model_head.coefficients
+    coefficients = facemorph.operators.data.model_head.coefficients
     clicks = []
     for _ in range(2):
         assert bpy.ops.facemorph.random_face() == {"FINISHED"}
@@ -238,5 +238,5 @@ def test_every_slider_tool_reports_what_it_did(facemorph, model_head, capfd):
 def test_the_model_head_panel_draws_each_tool_once(facemorph, model_head):
     import recording_layout
 
-    panel = recording_layout.draw(facemorph.operators.sliders.FACEMORPH_PT_sliders, bpy.context)
+    panel = recording_layout.draw(facemorph.operators.ops.sliders.FACEMORPH_PT_sliders, bpy.context)
     assert len(panel.operators) == len(set(panel.operators)) == 5

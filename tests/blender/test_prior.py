@@ -18,14 +18,14 @@ def test_ict_preset_is_the_reference_with_landmarks_regions_uvs_and_its_model(fa
     settings = empty_scene.facemorph
     obj = settings.reference
     ops = facemorph.operators
-    landmarks = ops.landmark_objects.reference_landmarks(obj)
+    landmarks = ops.data.landmark_objects.reference_landmarks(obj)
     assert len(obj.data.vertices) == 9409 and len(landmarks) == 68
     assert PRIOR_REGIONS <= {group.name for group in obj.vertex_groups}
     assert len(obj.data.uv_layers) == 1
-    vertices = ops.mesh_data.mesh_vertices(obj.data)
+    vertices = ops.data.mesh_data.mesh_vertices(obj.data)
     assert vertices[landmarks["eye_outer_left"], 2] > vertices[landmarks["mouth_corner_left"], 2]
     assert vertices[landmarks["nose_tip"], 1] < vertices[landmarks["eye_outer_left"], 1]
-    model = ops.model_cache.load_cached(settings.model_path)
+    model = ops.data.model_cache.load_cached(settings.model_path)
     np.testing.assert_allclose(model.identity.mean.reshape(-1, 3), vertices, atol=1e-3)
     assert model.identity.n_components == 40 and "jawOpen" in model.named_expressions
 
@@ -33,23 +33,23 @@ def test_ict_preset_is_the_reference_with_landmarks_regions_uvs_and_its_model(fa
 def test_transfer_prior_on_the_sample_head_gives_sliders_that_move_its_face(facemorph,
                                                                            empty_scene):
     ops = facemorph.operators
-    info = ops.samples.read_reference()
-    ref = ops.mesh_data.import_mesh_file(info.closed_path)
-    ops.reference.mark_reference(ref, info.landmarks, {}, info.units)
+    info = ops.cli.samples.read_reference()
+    ref = ops.data.mesh_data.import_mesh_file(info.closed_path)
+    ops.data.reference.mark_reference(ref, info.landmarks, {}, info.units)
     empty_scene.facemorph.reference = ref
-    before = ops.mesh_data.mesh_vertices(ref.data).copy()
+    before = ops.data.mesh_data.mesh_vertices(ref.data).copy()
     assert bpy.ops.facemorph.transfer_prior() == {"FINISHED"}
-    model = ops.model_cache.load_cached(empty_scene.facemorph.model_path)
+    model = ops.data.model_cache.load_cached(empty_scene.facemorph.model_path)
     assert model.n_vertices == len(ref.data.vertices)
-    np.testing.assert_array_equal(ops.mesh_data.mesh_vertices(ref.data), before)
-    face = ops.mesh_data.vertex_group_mask(ref, "face")
+    np.testing.assert_array_equal(ops.data.mesh_data.mesh_vertices(ref.data), before)
+    face = ops.data.mesh_data.vertex_group_mask(ref, "face")
     assert 0.2 < face.mean() < 0.8 and face[info.landmarks["nose_tip"]]
     assert {"eyes", "lips", "mouth_interior"} <= {group.name for group in ref.vertex_groups}
-    head = next(obj for obj in bpy.data.objects if ops.model_head.is_model_head(obj))
+    head = next(obj for obj in bpy.data.objects if ops.data.model_head.is_model_head(obj))
     keys = head.data.shape_keys.key_blocks
     assert {"jawOpen", "mouthSmile_L", "eyeBlink_R", "id_00", "id_39"} <= set(keys.keys())
     chin = info.landmarks["chin"]
-    jaw = ops.mesh_data.mesh_vertices(head.data)
+    jaw = ops.data.mesh_data.mesh_vertices(head.data)
     opened = np.array([list(point.co) for point in keys["jawOpen"].data])
     drop = opened[chin] - jaw[chin]
     assert drop[2] < -5.0, f"jawOpen should lower the chin (Blender Z up), moved it by {drop}"
@@ -95,21 +95,21 @@ def test_load_and_save_reference_round_trip_landmarks_regions_and_mesh(facemorph
     ops = facemorph.operators
     first = empty_scene.facemorph.reference
     info = json.loads(source.read_text())
-    assert ops.landmark_objects.reference_landmarks(first) == info["landmarks"]
+    assert ops.data.landmark_objects.reference_landmarks(first) == info["landmarks"]
     assert {group.name for group in first.vertex_groups} == set(info["regions"])
-    face = ops.mesh_data.vertex_group_mask(first, "face")
+    face = ops.data.mesh_data.vertex_group_mask(first, "face")
     assert np.array_equal(np.flatnonzero(face), sorted(info["regions"]["face"]))
     saved = tmp_path / "mine.json"
     assert bpy.ops.facemorph.save_reference(filepath=str(saved)) == {"FINISHED"}
     assert bpy.ops.facemorph.load_reference(filepath=str(saved)) == {"FINISHED"}
     second = empty_scene.facemorph.reference
     assert second != first
-    assert ops.landmark_objects.reference_landmarks(second) == info["landmarks"]
+    assert ops.data.landmark_objects.reference_landmarks(second) == info["landmarks"]
     for name, indices in info["regions"].items():
-        assert np.array_equal(np.flatnonzero(ops.mesh_data.vertex_group_mask(second, name)),
+        assert np.array_equal(np.flatnonzero(ops.data.mesh_data.vertex_group_mask(second, name)),
                               sorted(indices)), name
-    np.testing.assert_allclose(ops.mesh_data.mesh_vertices(second.data),
-                               ops.mesh_data.mesh_vertices(first.data), atol=1e-4)
+    np.testing.assert_allclose(ops.data.mesh_data.mesh_vertices(second.data),
+                               ops.data.mesh_data.mesh_vertices(first.data), atol=1e-4)
 
 
 def test_load_reference_with_a_missing_mesh_fails_and_adds_nothing(facemorph, empty_scene,

@@ -39,15 +39,15 @@ def test_register_scan_creates_the_registered_object_and_leaves_the_scan_alone(f
         assert name in result.data.attributes
     assert result.data.color_attributes.active_color.name == "facemorph_heatmap"
     assert "anna_smile" in ref.data.shape_keys.key_blocks
-    local = facemorph.operators.mesh_data.mesh_vertices(result.data)
+    local = facemorph.operators.data.mesh_data.mesh_vertices(result.data)
     to_scan = np.array(scan.matrix_world.inverted() @ result.matrix_world)
     values = local @ to_scan[:3, :3].T + to_scan[:3, 3]
     face = np.zeros(len(values), dtype=bool)
-    face[facemorph.operators.samples.read_reference().regions["face"]] = True
+    face[facemorph.operators.cli.samples.read_reference().regions["face"]] = True
     measured = face & sample.visible()
     error = median_error_mm(values, sample, measured)
-    reference_vertices = facemorph.operators.mesh_data.mesh_vertices(ref.data)
-    targets = {name: reference_vertices[i] for name, i in facemorph.operators.landmark_objects.reference_landmarks(ref).items()}
+    reference_vertices = facemorph.operators.data.mesh_data.mesh_vertices(ref.data)
+    targets = {name: reference_vertices[i] for name, i in facemorph.operators.data.landmark_objects.reference_landmarks(ref).items()}
     aligned = core("geometry.alignment").align_landmarks(targets, sample.landmarks()).transform.apply(reference_vertices)
     baseline = median_error_mm(aligned, sample, measured)
     print(f"face-region median correspondence error {error:.2f} mm (landmark alignment alone: {baseline:.2f} mm)")
@@ -56,7 +56,7 @@ def test_register_scan_creates_the_registered_object_and_leaves_the_scan_alone(f
 
 def test_register_scan_refuses_a_scan_without_landmarks(facemorph, sample_scene):
     _, scan, _ = sample_scene
-    facemorph.operators.landmark_objects.set_scan_landmarks(scan, {})
+    facemorph.operators.data.landmark_objects.set_scan_landmarks(scan, {})
     with pytest.raises(RuntimeError, match="has 0 landmarks, needs at least 3"):
         bpy.ops.facemorph.register_scan()
     assert "anna_smile_registered" not in bpy.data.objects
@@ -64,7 +64,7 @@ def test_register_scan_refuses_a_scan_without_landmarks(facemorph, sample_scene)
 
 def test_register_scan_refuses_a_scan_with_many_nan_coordinates(facemorph, sample_scene):
     _, scan, _ = sample_scene
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     vertices = mesh_data.mesh_vertices(scan.data)
     vertices[::50] = np.nan
     mesh_data.set_vertex_coordinates(scan.data, vertices)
@@ -110,7 +110,7 @@ def test_a_reference_in_edit_mode_is_refused_by_poll(sample_scene):
 
 def test_a_scan_removed_while_it_registers_cancels_cleanly(facemorph, sample_scene):
     _, scan, _ = sample_scene
-    job = facemorph.operators.registration.RegistrationJob.from_context(bpy.context)
+    job = facemorph.operators.ops.registration.RegistrationJob.from_context(bpy.context)
     bpy.data.objects.remove(scan)
     job.run()
     assert "the scan 'anna_smile' was removed" in job.removed()
@@ -144,8 +144,8 @@ def test_a_second_registration_keeps_the_label_and_the_report_names_units_rms_an
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     second = bpy.data.objects["anna_smile_registered.001"]
-    assert facemorph.operators.build_model.object_label(second) == ("anna", "smile")
-    result_info = facemorph.operators.result_info
+    assert facemorph.operators.ops.build_model.object_label(second) == ("anna", "smile")
+    result_info = facemorph.operators.data.result_info
     info = result_info.stored_info(second)
     assert info["units"] == "mm" and info["scan_units"] == sample.units == "cm"
     assert "1 non-manifold edges" in info["warnings"]
@@ -153,7 +153,7 @@ def test_a_second_registration_keeps_the_label_and_the_report_names_units_rms_an
     line = result_info.summary_line(info, 1.0)
     assert "landmark RMS" in line and " mm" in line and "scan in cm" in line and "non-manifold" in line
     bpy.context.view_layer.objects.active = second
-    panel = recording_layout.draw(facemorph.operators.registration.FACEMORPH_PT_register, bpy.context)
+    panel = recording_layout.draw(facemorph.operators.ops.registration.FACEMORPH_PT_register, bpy.context)
     assert any("non-manifold" in text for text in panel.labels)
     assert any(text.startswith("blue 0 mm") for text in panel.labels)
     assert {"morph_target", "use_modifiers"} <= set(panel.props)
@@ -170,10 +170,10 @@ def displaced_error_mm(facemorph, scan, sample):
     """Face-region median error (mm) of the newest registration of ``scan`` against the truth."""
     result = max((obj for obj in bpy.data.objects if obj.name.startswith(f"{scan.name}_registered")),
                  key=lambda obj: obj.name)
-    local = facemorph.operators.mesh_data.mesh_vertices(result.data)
+    local = facemorph.operators.data.mesh_data.mesh_vertices(result.data)
     to_scan = np.array(scan.matrix_world.inverted() @ result.matrix_world)
     face = np.zeros(len(local), dtype=bool)
-    face[facemorph.operators.samples.read_reference().regions["face"]] = True
+    face[facemorph.operators.cli.samples.read_reference().regions["face"]] = True
     values = local @ to_scan[:3, :3].T + to_scan[:3, 3]
     return median_error_mm(values, sample, face & sample.visible()), result
 
@@ -188,7 +188,7 @@ def test_modifiers_are_registered_by_default_and_the_base_mesh_on_request(facemo
     bpy.context.scene.facemorph.use_modifiers = False
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     base_error, base = displaced_error_mm(facemorph, scan, sample)
-    info = facemorph.operators.result_info.stored_info
+    info = facemorph.operators.data.result_info.stored_info
     assert info(evaluated)["source"] == "evaluated mesh (modifiers Displace)"
     assert info(base)["source"] == "base mesh (its modifiers ignored)"
     print(f"error against the undisplaced truth: evaluated {evaluated_error:.2f} mm, base {base_error:.2f} mm")
@@ -199,10 +199,10 @@ def test_modifiers_are_registered_by_default_and_the_base_mesh_on_request(facemo
 def add_sample_scan(facemorph, name):
     """Import sample scan ``name`` with its landmarks (not active)."""
     ops = facemorph.operators
-    sample = next(s for s in ops.samples.read_scans() if s.name == name)
-    scan = ops.mesh_data.import_mesh_file(sample.mesh_path)
+    sample = next(s for s in ops.cli.samples.read_scans() if s.name == name)
+    scan = ops.data.mesh_data.import_mesh_file(sample.mesh_path)
     scan.name = sample.name
-    ops.landmark_objects.set_scan_landmarks(scan, sample.landmarks())
+    ops.data.landmark_objects.set_scan_landmarks(scan, sample.landmarks())
     return scan
 
 
@@ -210,20 +210,20 @@ def test_every_selected_scan_is_registered(facemorph, sample_scene):
     _, scan, _ = sample_scene
     other = add_sample_scan(facemorph, "ben_neutral")
     select_only([scan, other], scan)
-    assert facemorph.operators.scan_queue.selected_scans(bpy.context) == ["anna_smile", "ben_neutral"]
+    assert facemorph.operators.ui.scan_queue.selected_scans(bpy.context) == ["anna_smile", "ben_neutral"]
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     assert {"anna_smile_registered", "ben_neutral_registered"} <= set(bpy.data.objects.keys())
 
 
 def queue_run(facemorph, names):
     """The modal Register Scan's queue over ``names``, completing each job as the operator does."""
-    job = facemorph.operators.registration.RegistrationJob
+    job = facemorph.operators.ops.registration.RegistrationJob
 
     def complete(done):
         done.finish()
         return 1
 
-    return facemorph.operators.scan_queue.QueueRun(
+    return facemorph.operators.ui.scan_queue.QueueRun(
         names, lambda name: job.from_context(bpy.context, bpy.data.objects[name]), complete)
 
 
@@ -254,7 +254,7 @@ def test_the_modal_queue_registers_each_scan_and_cancels_cleanly_when_its_scan_i
 
 
 def test_the_status_bar_names_the_stage_and_the_queue_progress(facemorph):
-    queue = facemorph.operators.scan_queue
+    queue = facemorph.operators.ui.scan_queue
     text = queue.status_text("anna_smile", 1, 2, 1, 12.4)
     assert text == "facemorph: registering 'anna_smile' (2 of 2): model fit, 60%, 12 s - Esc to cancel"
     assert queue.queue_percent(1, 2, len(queue.STAGES)) == pytest.approx(100.0)

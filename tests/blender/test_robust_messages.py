@@ -19,7 +19,7 @@ def empty_scene_afterwards(facemorph):
     """Commands run in this process leave their imported objects behind: start the next
     test from an empty scene (a leftover 'head_closed' would rename later exports)."""
     yield
-    facemorph.operators.scene.empty_scene()
+    facemorph.operators.data.scene.empty_scene()
 
 
 def reference_with(tmp_path, change):
@@ -137,6 +137,6 @@ def test_fill_holes_writes_only_mesh_formats_and_never_its_input(cli, tmp_path, 
 
 def test_n_gons_are_triangulated_on_import(facemorph, tmp_path):
     (tmp_path / "ngon.obj").write_text("v 0 0 0\nv 2 0 0\nv 3 1 0\nv 1 3 0\nv -1 1 0\nf 1 2 3 4 5\nf 1 2 3\n")
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     faces = mesh_data.mesh_faces(mesh_data.import_mesh_file(tmp_path / "ngon.obj").data)
     assert faces.shape == (4, 3)

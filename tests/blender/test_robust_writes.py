@@ -20,7 +20,7 @@ def empty_scene_afterwards(facemorph):
     """Commands run in this process leave their imported objects behind: start the next
     test from an empty scene (a leftover 'head_closed' would rename later exports)."""
     yield
-    facemorph.operators.scene.empty_scene()
+    facemorph.operators.data.scene.empty_scene()
 
 
 @pytest.fixture
@@ -81,7 +81,7 @@ def test_a_saved_blend_leaves_no_partial_backup(cli, tmp_path):
 
 
 def test_an_exported_mesh_is_read_back_equal(facemorph, tmp_path):
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     obj = mesh_data.import_mesh_file(REFERENCE_MESH)
     mesh_data.export_mesh_file(obj, tmp_path / "copy.ply")
     copy = mesh_data.import_mesh_file(tmp_path / "copy.ply")

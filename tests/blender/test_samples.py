@@ -55,7 +55,7 @@ def test_samples_stay_small():
 
 @pytest.fixture(scope="module")
 def scans(facemorph):
-    return facemorph.operators.samples.read_scans(SAMPLES)
+    return facemorph.operators.cli.samples.read_scans(SAMPLES)
 
 
 def test_sample_set_covers_identities_and_expressions(scans):
@@ -68,7 +68,7 @@ def test_ground_truth_lies_on_the_scan_surface(facemorph, core, scans, empty_sce
     closest_points = core("geometry.closest_points")
     listing = json.loads((SAMPLES / "scans" / "scans.json").read_text())
     noise = {entry["name"]: entry["noise_sigma"] for entry in listing["scans"]}
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     for scan in scans:
         obj = mesh_data.import_mesh_file(scan.mesh_path)
         vertices, faces = mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data)

@@ -112,7 +112,7 @@ def when_first_scan_is_done(out, action):
 def test_two_dask_workers_register_as_one_process_does(facemorph, cluster, scans, serial_outputs,
                                                        tmp_path, capsys):
     out = tmp_path / "dask"
-    assert facemorph.operators.cli.main(register_command(scans, out, "--scheduler", cluster.address)) == 0
+    assert facemorph.operators.cli.main.main(register_command(scans, out, "--scheduler", cluster.address)) == 0
     stdout = capsys.readouterr().out
     assert_same_registrations(out, serial_outputs)
     assert_each_scan_once(out, stdout)
@@ -121,7 +121,7 @@ def test_two_dask_workers_register_as_one_process_does(facemorph, cluster, scans
 
 def test_jobs_2_registers_as_one_process_does(facemorph, scans, serial_outputs, tmp_path, capsys):
     out = tmp_path / "jobs2"
-    assert facemorph.operators.cli.main(register_command(scans, out, "--jobs", "2")) == 0
+    assert facemorph.operators.cli.main.main(register_command(scans, out, "--jobs", "2")) == 0
     assert_same_registrations(out, serial_outputs)
     assert_each_scan_once(out, capsys.readouterr().out)
 
@@ -131,7 +131,7 @@ def test_a_worker_killed_mid_batch_loses_no_scan_and_doubles_none(facemorph, clu
     out = tmp_path / "killed_worker"
     victim = cluster.worker_pids[0]
     watcher = when_first_scan_is_done(out, lambda: cluster.kill_worker(victim))
-    assert facemorph.operators.cli.main(register_command(scans, out, "--scheduler", cluster.address)) == 0
+    assert facemorph.operators.cli.main.main(register_command(scans, out, "--scheduler", cluster.address)) == 0
     watcher.join(WAIT_SECONDS)
     assert victim not in cluster.worker_pids and len(cluster.worker_pids) == 1
     assert_same_registrations(out, serial_outputs)

@@ -19,11 +19,11 @@ def coloured_scan(facemorph, load_sample):
     """The sample scan chen_neutral with a smooth colour field as its colour attribute."""
     ref, scan, sample = load_sample("chen_neutral")
     wavelength = 80.0 * MM_TO[sample.units]
-    colors = colour_field(facemorph.operators.mesh_data.mesh_vertices(scan.data), wavelength)
+    colors = colour_field(facemorph.operators.data.mesh_data.mesh_vertices(scan.data), wavelength)
     attribute = scan.data.color_attributes.new("Col", "FLOAT_COLOR", "POINT")
     attribute.data.foreach_set("color", np.hstack([colors, np.ones((len(colors), 1))]).astype(np.float32).ravel())
     scan.data.color_attributes.active_color = attribute
-    return ref, scan, sample, wavelength, facemorph.operators.samples.read_reference()
+    return ref, scan, sample, wavelength, facemorph.operators.cli.samples.read_reference()
 
 
 def test_registered_object_carries_the_scan_colours_on_the_reference_uvs(facemorph, core, coloured_scan):
@@ -34,8 +34,8 @@ def test_registered_object_carries_the_scan_colours_on_the_reference_uvs(facemor
     material = result.data.materials[0]
     image = next(n.image for n in material.node_tree.nodes if n.type == "TEX_IMAGE")
     assert tuple(image.size) == (512, 512) and image.packed_file is not None
-    texture = facemorph.operators.texture_data.image_pixels(image)
-    mesh_data = facemorph.operators.mesh_data
+    texture = facemorph.operators.data.texture_data.image_pixels(image)
+    mesh_data = facemorph.operators.data.mesh_data
     uv, uv_faces = mesh_data.mesh_uv(result.data)
     faces = mesh_data.mesh_faces(result.data)
     sampled = core("texture.registration").vertex_colors_from_texture(texture, uv, uv_faces, faces, len(result.data.vertices))
@@ -69,14 +69,14 @@ def textured_reference_scan(facemorph, empty_scene):
     """The sample reference (the scene's reference) and a copy of it textured with
     :func:`uv_pattern` on the same UVs, with the reference's landmarks, active."""
     ops = facemorph.operators
-    info = ops.samples.read_reference()
-    ref = ops.reference.import_reference(info.closed_path, "reference", info)
+    info = ops.cli.samples.read_reference()
+    ref = ops.data.reference.import_reference(info.closed_path, "reference", info)
     bpy.context.scene.facemorph.reference = ref
-    scan = ops.mesh_data.import_mesh_file(info.closed_path)
+    scan = ops.data.mesh_data.import_mesh_file(info.closed_path)
     scan.name = "eyescan"
-    ops.texture_data.apply_texture(scan, uv_pattern(512))
-    vertices = ops.mesh_data.mesh_vertices(scan.data)
-    ops.landmark_objects.set_scan_landmarks(scan, {name: vertices[index] for name, index in info.landmarks.items()})
+    ops.data.texture_data.apply_texture(scan, uv_pattern(512))
+    vertices = ops.data.mesh_data.mesh_vertices(scan.data)
+    ops.data.landmark_objects.set_scan_landmarks(scan, {name: vertices[index] for name, index in info.landmarks.items()})
     bpy.context.view_layer.objects.active = scan
     bpy.context.scene.facemorph.texture_size = 256
     return ref, scan, info
@@ -84,11 +84,11 @@ def textured_reference_scan(facemorph, empty_scene):
 
 def registered_image(facemorph):
     obj = bpy.data.objects["eyescan_registered"]
-    return obj, facemorph.operators.texture_data.material_image(obj)
+    return obj, facemorph.operators.data.texture_data.material_image(obj)
 
 
 def layout_of(core, ref, facemorph, size=256):
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     uv, uv_faces = mesh_data.mesh_uv(ref.data)
     return core("texture.warp").uv_layout(uv, uv_faces, mesh_data.mesh_faces(ref.data), size)
 
@@ -99,8 +99,8 @@ def test_eye_texels_without_surface_data_get_the_scan_image_colour(facemorph, co
     obj, image = registered_image(facemorph)
     eyes = np.zeros(len(obj.data.vertices), dtype=bool)
     eyes[info.regions["eyes"]] = True
-    assert facemorph.operators.mesh_data.bool_attribute(obj.data, "facemorph_no_data")[eyes].all()
-    texture = facemorph.operators.texture_data.image_pixels(image)
+    assert facemorph.operators.data.mesh_data.bool_attribute(obj.data, "facemorph_no_data")[eyes].all()
+    texture = facemorph.operators.data.texture_data.image_pixels(image)
     layout = layout_of(core, ref, facemorph)
     region = core("texture.registration").vertex_mask_texels(layout, eyes)
     truth = uv_pattern(256)
@@ -115,7 +115,7 @@ def test_eye_texels_without_surface_data_get_the_scan_image_colour(facemorph, co
 def test_texture_model_beside_the_model_fills_the_texels_without_data(facemorph, core, textured_reference_scan,
                                                                       tmp_path):
     ref, scan, info = textured_reference_scan
-    mesh_data = facemorph.operators.mesh_data
+    mesh_data = facemorph.operators.data.mesh_data
     vertices, faces = mesh_data.mesh_vertices(ref.data), mesh_data.mesh_faces(ref.data)
     uv, uv_faces = mesh_data.mesh_uv(ref.data)
     bump = np.zeros((1, len(vertices), 3))
@@ -132,7 +132,7 @@ def test_texture_model_beside_the_model_fills_the_texels_without_data(facemorph,
     layout = layout_of(core, ref, facemorph)
     without = layout.inside & core("texture.registration").vertex_mask_texels(layout, no_data) & \
         ~core("texture.registration").vertex_mask_texels(layout, ~no_data)
-    texture = facemorph.operators.texture_data.image_pixels(image)
+    texture = facemorph.operators.data.texture_data.image_pixels(image)
     error = np.abs(texture - uv_pattern(256))[without].mean()
     print(f"{without.sum()} texels without data: mean error {error:.4f}")
     assert without.sum() > 5000 and error < 0.03
@@ -146,20 +146,20 @@ def test_registered_texture_saved_as_png_beside_the_blend_file(facemorph, colour
     assert "chen_neutral_registered" not in bpy.data.objects
     bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
-    image = facemorph.operators.texture_data.material_image(bpy.data.objects["chen_neutral_registered"])
+    image = facemorph.operators.data.texture_data.material_image(bpy.data.objects["chen_neutral_registered"])
     path = tmp_path / "textures" / "chen_neutral_registered_texture.png"
     assert path.is_file() and image.packed_file is None
     assert image.filepath == "//textures/chen_neutral_registered_texture.png"
-    saved = facemorph.operators.texture_data.image_pixels(bpy.data.images.load(str(path)))
-    np.testing.assert_allclose(saved, facemorph.operators.texture_data.image_pixels(image), atol=1 / 255)
+    saved = facemorph.operators.data.texture_data.image_pixels(bpy.data.images.load(str(path)))
+    np.testing.assert_allclose(saved, facemorph.operators.data.texture_data.image_pixels(image), atol=1 / 255)
 
 
 def register_command_error(facemorph, core, cli, folder, truth, uv, uv_faces, faces, *model_args):
     """Mean colour error at the vertices without data of ``register`` on ``folder/vscan.ply``."""
     out = folder / ("with_model" if model_args else "plain")
-    assert cli("register", folder / "vscan.ply", "--reference", facemorph.operators.samples.BUNDLED_SAMPLES
+    assert cli("register", folder / "vscan.ply", "--reference", facemorph.operators.cli.samples.BUNDLED_SAMPLES
                / "reference" / "reference.json", "-o", out, "--tsize", 256, *model_args) == 0
-    png = facemorph.operators.texture_data.image_pixels(bpy.data.images.load(str(out / "vscan_registered.png")))
+    png = facemorph.operators.data.texture_data.image_pixels(bpy.data.images.load(str(out / "vscan_registered.png")))
     with np.load(out / "vscan_registered.npz") as data:
         no_data = data["no_data"]
     colours = core("texture.registration").vertex_colors_from_texture(png, uv, uv_faces, faces, len(truth))
@@ -169,8 +169,8 @@ def register_command_error(facemorph, core, cli, folder, truth, uv, uv_faces, fa
 def test_register_command_fills_from_the_texture_model_beside_the_model(facemorph, core, cli, empty_scene,
                                                                          tmp_path):
     ops = facemorph.operators
-    mesh_data = ops.mesh_data
-    info = ops.samples.read_reference()
+    mesh_data = ops.data.mesh_data
+    info = ops.cli.samples.read_reference()
     scan = mesh_data.import_mesh_file(info.closed_path)
     vertices, faces = mesh_data.mesh_vertices(scan.data), mesh_data.mesh_faces(scan.data)
     uv, uv_faces = mesh_data.mesh_uv(scan.data)
@@ -185,7 +185,7 @@ def test_register_command_fills_from_the_texture_model_beside_the_model(facemorp
                           export_uv=False, export_normals=False, forward_axis="Y", up_axis="Z")
     core("registration.landmarks").write_landmarks(tmp_path / "vscan.landmarks.json",
                                           {name: vertices[index] for name, index in info.landmarks.items()})
-    truth = ops.texture_data.texture_source(mesh_data.import_mesh_file(tmp_path / "vscan.ply")).colors
+    truth = ops.data.texture_data.texture_source(mesh_data.import_mesh_file(tmp_path / "vscan.ply")).colors
     assert truth.shape == vertices.shape
     bump = np.zeros((1, len(vertices), 3))
     bump[0, :, 2] = 0.001

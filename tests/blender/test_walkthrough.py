@@ -17,18 +17,18 @@ def error_in_scan_frame_mm(registered, reference_to_scan, sample, measured):
 
 def test_the_walk_through_matches_the_command_line(facemorph, empty_scene, cli, tmp_path):
     ops = facemorph.operators
-    info = ops.samples.read_reference()
-    sample = next(s for s in ops.samples.read_scans() if s.name == "anna_smile")
+    info = ops.cli.samples.read_reference()
+    sample = next(s for s in ops.cli.samples.read_scans() if s.name == "anna_smile")
     # 1. File > Import > Wavefront (.obj), Forward Axis Y, Up Axis Z.
     bpy.ops.wm.obj_import(filepath=str(info.closed_path), forward_axis="Y", up_axis="Z")
     head = bpy.context.selected_objects[0]
     bpy.context.view_layer.objects.active = head
     # 2. Make Reference, then Place Landmarks: each click lands where the tool puts it, on the landmark's vertex.
     assert bpy.ops.facemorph.make_reference() == {"FINISHED"}
-    vertices = ops.mesh_data.mesh_vertices(head.data)
-    for name in ops.landmark_tool.landmark_order(bpy.context):
-        ops.landmark_tool.place_landmark(head, name, vertices[info.landmarks[name]])
-    assert ops.landmark_objects.reference_landmarks(head) == info.landmarks
+    vertices = ops.data.mesh_data.mesh_vertices(head.data)
+    for name in ops.ops.landmark_tool.landmark_order(bpy.context):
+        ops.ops.landmark_tool.place_landmark(head, name, vertices[info.landmarks[name]])
+    assert ops.data.landmark_objects.reference_landmarks(head) == info.landmarks
     # 3. File > Import > Stanford PLY (forward Y, up Z), then the import icon beside Place Landmarks.
     bpy.ops.wm.ply_import(filepath=str(sample.mesh_path), forward_axis="Y", up_axis="Z")
     scan = bpy.context.selected_objects[0]
@@ -43,7 +43,7 @@ def test_the_walk_through_matches_the_command_line(facemorph, empty_scene, cli, 
     def walked_error(result_name):
         result = bpy.data.objects[result_name]
         to_scan = np.array(scan.matrix_world.inverted() @ result.matrix_world)
-        return error_in_scan_frame_mm(ops.mesh_data.mesh_vertices(result.data), to_scan, sample, measured)
+        return error_in_scan_frame_mm(ops.data.mesh_data.mesh_vertices(result.data), to_scan, sample, measured)
 
     as_written = walked_error("anna_smile_registered")
     reference_file = info.closed_path.parent / "reference.json"

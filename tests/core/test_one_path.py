@@ -17,8 +17,8 @@ def calls_into(path, module, function):
 
 
 def test_the_benchmark_and_the_command_line_register_through_the_same_driver():
-    for path in (ROOT / "benchmarks" / "registration.py", ROOT / "operators" / "batch.py",
-                 ROOT / "operators" / "registration.py"):
+    for path in (ROOT / "benchmarks" / "registration.py", ROOT / "operators" / "cli" / "batch.py",
+                 ROOT / "operators" / "ops" / "registration.py"):
         assert calls_into(path, "registration.batch", "register_batch"), path
 
 
@@ -26,7 +26,7 @@ def test_no_layer_above_the_core_runs_the_registration_pipeline_itself():
     """The Blender layer neither grows models nor picks a pass's model; the benchmark may
     build a model from registrations it already has (leave-one-expression-out), but the
     pass rule (which results a scan's later pass uses) stays the driver's."""
-    for path in sorted((ROOT / "operators").glob("*.py")):
+    for path in sorted((ROOT / "operators").rglob("*.py")):
         assert not calls_into(path, "registration.bootstrapping", "bootstrapped_model"), path
-    for path in (ROOT / "benchmarks" / "registration.py", *sorted((ROOT / "operators").glob("*.py"))):
+    for path in (ROOT / "benchmarks" / "registration.py", *sorted((ROOT / "operators").rglob("*.py"))):
         assert not calls_into(path, "registration.bootstrapping", "other_persons_model"), path

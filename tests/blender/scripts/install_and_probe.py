@@ -37,5 +37,5 @@ print(json.dumps({
     "skimage_file": skimage.__file__,
     "solution": solution.tolist(),
     "pyramid_levels": len(pyramid),
-    "help_exit": module.operators.cli.main(["--help"]),
+    "help_exit": module.operators.cli.main.main(["--help"]),
 }))

@@ -1,0 +1,150 @@
+"""Dask for ``register --jobs N`` and ``register --scheduler tcp://HOST:PORT``.
+
+The coordinator submits one task per scan of a pass to Dask workers: ``--jobs N`` starts
+a local cluster of N single-threaded worker processes on 127.0.0.1, ``--scheduler``
+connects to a running scheduler (its workers plain ``dask worker`` processes in an
+environment with the bpy wheel, ``requirements/cluster.txt``). Every worker loads Blender
+and the extension once (:class:`~operators.cli.dask_worker.LoadFacemorph`). Dask reruns
+the task of a worker that dies on another worker.
+
+Dask is imported only here and only when a batch asks for it: the extension works in a
+Blender without Dask.
+"""
+
+import hashlib
+import os
+import pickle
+import tomllib
+from contextlib import contextmanager
+from pathlib import Path
+
+from ..ui.progress import progress
+
+PACKAGE = Path(__file__).resolve().parents[2]
+"""The installed extension's folder."""
+
+DASK_MISSING = ("--jobs above 1 and --scheduler need Dask: run facemorph in a Python environment "
+                "with the bpy wheel and requirements/cluster.txt (see the README, Batches on many "
+                "cores and machines)")
+
+
+def extension_version():
+    """The extension's manifest version and a hash of its Python sources, e.g.
+    ``0.1.0+3f2a...``: equal on coordinator and workers that run the same code."""
+    digest = hashlib.sha256()
+    for path in sorted(PACKAGE.rglob("*.py")):
+        digest.update(str(path.relative_to(PACKAGE)).encode())
+        digest.update(path.read_bytes())
+    with (PACKAGE / "blender_manifest.toml").open("rb") as manifest:
+        version = tomllib.load(manifest)["version"]
+    return f"{version}+{digest.hexdigest()[:12]}"
+
+
+class DaskExecutor:
+    """A map-like callable that runs each call on a Dask worker.
+
+    ``executor(function, items)`` submits one task per item and yields the results in
+    the order of ``items``, each as soon as it and those before it are done, printing a
+    progress line (done, busy workers) as each task finishes.
+
+    Parameters
+    ----------
+    client : distributed.Client
+    """
+
+    def __init__(self, client):
+        self.client = client
+
+    def __call__(self, function, items):
+        import cloudpickle
+        from distributed import as_completed
+
+        from .dask_worker import PickledCall
+
+        envelopes = [cloudpickle.dumps(PickledCall(cloudpickle.dumps((function, item)))) for item in items]
+        futures = self.client.map(pickle.loads, envelopes, pure=False)
+        position = {future.key: index for index, future in enumerate(futures)}
+        finished, next_index = {}, 0
+        for done, future in enumerate(as_completed(futures), start=1):
+            finished[position[future.key]] = future
+            progress(f"[dask {done}/{len(futures)} done] {self.busy_workers()} of "
+                     f"{len(self.client.scheduler_info()['workers'])} workers busy")
+            while next_index in finished:
+                yield task_result(finished.pop(next_index))
+                next_index += 1
+
+    def busy_workers(self):
+        """How many workers are running (or holding) a task now."""
+        return sum(1 for keys in self.client.processing().values() if keys)
+
+
+def task_result(future):
+    """The result of a finished task.
+
+    Raises
+    ------
+    ValueError
+        If the task killed the workers Dask allows (``distributed.scheduler.allowed-failures``).
+    """
+    from distributed.scheduler import KilledWorker
+
+    try:
+        return pickle.loads(future.result())
+    except KilledWorker as error:
+        raise ValueError(f"a scan's task ended every Dask worker that ran it ({error})") from error
+
+
+@contextmanager
+def scan_executor(jobs=1, scheduler=None):
+    """The map-like callable of a batch: the built-in ``map`` (serial, this process) for one
+    job and no scheduler, else a :func:`dask_executor`."""
+    if jobs == 1 and not scheduler:
+        yield map
+    else:
+        with dask_executor(jobs, scheduler) as executor:
+            yield executor
+
+
+@contextmanager
+def dask_executor(jobs=1, scheduler=None):
+    """A :class:`DaskExecutor` on a local cluster of ``jobs`` worker processes (127.0.0.1)
+    or on the running scheduler at ``scheduler`` (``tcp://HOST:PORT``), with every worker
+    loading facemorph (:class:`~operators.cli.dask_worker.LoadFacemorph`).
+
+    Raises
+    ------
+    ValueError
+        Without Dask, or when the scheduler cannot be reached.
+    """
+    try:
+        import cloudpickle
+        from distributed import Client, LocalCluster
+    except ImportError as error:
+        raise ValueError(DASK_MISSING) from error
+    from . import dask_worker
+
+    cluster = None if scheduler else LocalCluster(
+        n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
+        dashboard_address=None, silence_logs=40)
+    try:
+        try:
+            client = Client(scheduler or cluster, timeout="30s")
+        except OSError as error:
+            raise ValueError(f"the Dask scheduler {scheduler} cannot be reached: {error}") from error
+        with client:
+            cloudpickle.register_pickle_by_value(dask_worker)
+            client.register_plugin(dask_worker.LoadFacemorph(__package__.rsplit(".", 2)[0],
+                                                               user_folder(), extension_version()))
+            progress(f"Dask: {len(client.scheduler_info()['workers'])} workers at "
+                     f"{client.scheduler.address}")
+            yield DaskExecutor(client)
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+def user_folder():
+    """The Blender user folder this process runs with (where the extension is installed)."""
+    import bpy
+
+    return os.environ.get("BLENDER_USER_RESOURCES") or bpy.utils.resource_path("USER")

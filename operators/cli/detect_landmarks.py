@@ -1,0 +1,96 @@
+"""``blender -c facemorph detect-landmarks SCAN... -o DIR``: landmark files with no clicks.
+
+For every scan writes ``<stem>.landmarks.json`` (the landmark file format,
+name -> xyz in the scan's units and frame) and ``<stem>.landmark_confidence.json``
+(name -> confidence in 0..1) into DIR. The template is the reference (and its
+model with ``--model``). A scan that cannot be read or is not a face is
+reported and the others go on; the exit code is 1 when any failed.
+"""
+
+import json
+from pathlib import Path
+
+from ...facemorph_addon.files.atomic import write_text_atomic
+from ...facemorph_addon.landmark_detection import detect_landmarks, template_from_reference
+from ...facemorph_addon.registration.landmarks import read_landmarks, write_landmarks
+from ...facemorph_addon.registration.reference_file import read_reference_file
+from ...facemorph_addon.synthetic.scanner import MILLIMETRES_PER_UNIT
+from ..data import model_cache
+from ..data.mesh_files import read_mesh_arrays, read_scan_file, scan_paths
+from ..ops.registration import BLENDER_UP
+
+CONFIDENCE_SUFFIX = ".landmark_confidence.json"
+
+
+def file_template(reference_file, model=None):
+    """The detection template of a read reference file (and its face model); references in
+    units other than mm, cm or m are taken as mm."""
+    units = reference_file.units if reference_file.units in MILLIMETRES_PER_UNIT else "mm"
+    return template_from_reference(reference_file.reference, model, units)
+
+
+def scan_landmarks(landmark_file, source, template, name):
+    """The landmarks ``register`` uses for a read scan and the names it detected.
+
+    The scan's landmark file; with a ``template`` (``--auto-landmarks``) and no
+    such file, the landmarks detected on ``source``.
+
+    Returns
+    -------
+    landmarks : dict of str to ndarray (3,)
+    detected : tuple of str
+        Names of the detected landmarks (empty when read from the file).
+    """
+    if template is None or Path(landmark_file).exists():
+        return read_landmarks(landmark_file), ()
+    found = detect_landmarks(source.vertices, source.faces, template, name=name)
+    return found.positions, tuple(sorted(found.positions))
+
+
+def write_detected(out_dir, stem, detected):
+    """Write the landmark file and the confidence file of one scan; returns the landmark path."""
+    landmark_file = Path(out_dir) / f"{stem}.landmarks.json"
+    write_landmarks(landmark_file, detected.positions)
+    write_text_atomic(Path(out_dir) / f"{stem}{CONFIDENCE_SUFFIX}",
+                      json.dumps(detected.confidence, indent=1) + "\n")
+    return landmark_file
+
+
+def run(args):
+    out_dir = Path(args.output)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    model = model_cache.load_cached(args.model) if args.model else None
+    template = file_template(read_reference_file(args.reference, read_mesh_arrays, up=BLENDER_UP),
+                             model)
+    paths = scan_paths(args.scans)
+    failed = 0
+    for path in paths:
+        try:
+            source = read_scan_file(path)
+            detected = detect_landmarks(source.vertices, source.faces, template,
+                                        name=f"scan '{path}'")
+        except (ValueError, OSError, RuntimeError) as error:
+            failed += 1
+            print(f"{path.name}: failed: {error}", flush=True)
+            continue
+        written = write_detected(out_dir, path.stem, detected)
+        low = sorted(name for name, value in detected.confidence.items() if value < 0.5)
+        print(f"{path.name}: {len(detected.positions)} landmarks -> {written}"
+              + (f" (low confidence: {', '.join(low)})" if low else ""), flush=True)
+    print(f"{len(paths)} scans: {len(paths) - failed} detected, {failed} failed", flush=True)
+    return 1 if failed or not paths else 0
+
+
+def add_command(subparsers):
+    parser = subparsers.add_parser(
+        "detect-landmarks", help="find the reference's landmarks on raw scans (no clicks)",
+        description="Detect the reference's landmarks on scans in any pose and units; writes "
+                    "<stem>.landmarks.json and <stem>.landmark_confidence.json per scan.")
+    parser.add_argument("scans", nargs="+", type=Path, help="scan files or folders of them")
+    parser.add_argument("--reference", type=Path, required=True,
+                        help="reference JSON (mesh, landmarks, regions), e.g. "
+                             "samples/reference/reference.json")
+    parser.add_argument("--model", type=Path,
+                        help="face model (.npz) in the reference's topology, fitted while detecting")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+    parser.set_defaults(run=run)

@@ -1,0 +1,55 @@
+"""The ``blender -c facemorph`` command line.
+
+Every subcommand parses its arguments with argparse, prints progress for long work
+and returns a non-zero exit code on failure. ``main(argv)`` is what Blender calls;
+tests and the bpy-wheel launcher call it directly.
+"""
+
+import argparse
+import sys
+import traceback
+
+from ..ops import build_model, fill_holes, identify, prior
+from . import batch, demo, detect_landmarks, samples
+
+COMMANDS = (demo, batch, detect_landmarks, build_model, fill_holes, identify, samples, prior)
+"""Modules that each add one subcommand with ``add_command(subparsers)``."""
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+
+
+def build_parser():
+    """The argument parser of ``blender -c facemorph``."""
+    parser = argparse.ArgumentParser(
+        prog="blender -c facemorph",
+        description="facemorph: register 3D face scans and build identity/expression models.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for module in COMMANDS:
+        module.add_command(subparsers)
+    return parser
+
+
+def main(argv):
+    """Run one subcommand; return its exit code (0 success, 1 failure, 2 usage)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(list(argv))
+        if getattr(args, "check", None) is not None:
+            args.check(args)
+    except SystemExit as exit_request:
+        return EXIT_USAGE if exit_request.code else EXIT_OK
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return args.run(args)
+    except (ValueError, OSError) as error:
+        print(f"facemorph {args.command}: error: {error}", file=sys.stderr, flush=True)
+        return EXIT_FAILED
+    except Exception:
+        traceback.print_exc()
+        print(f"facemorph {args.command}: internal error (see the traceback above)", file=sys.stderr, flush=True)
+        return EXIT_FAILED

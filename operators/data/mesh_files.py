@@ -1,0 +1,62 @@
+"""Mesh files read through Blender's importers: the scan files of a command line, and a
+mesh file as arrays (the importer's temporary object is removed again)."""
+
+from pathlib import Path
+
+import bpy
+
+from ...facemorph_addon.registration.results_folder import REGISTERED_SUFFIX
+from ...facemorph_addon.texture.scan_texture import ScanColour
+from . import mesh_data, texture_data
+
+
+def scan_paths(inputs):
+    """Scan files from files and folders (every .ply / .obj in a folder, less the registered
+    meshes a batch writes, ``*_registered.*``), in order."""
+    paths = []
+    for item in inputs:
+        item = Path(item)
+        if item.is_dir():
+            paths += sorted(p for p in item.iterdir() if p.suffix.lower() in mesh_data.MESH_SUFFIXES
+                            and not p.stem.endswith(REGISTERED_SUFFIX))
+        else:
+            paths.append(item)
+    return paths
+
+
+def read_scan_file(path, what="scan file"):
+    """A mesh file as a :class:`~facemorph_addon.texture.scan_texture.ScanColour` (arrays, colour if
+    any); ``what`` names the file in messages."""
+    obj = mesh_data.import_mesh_file(path, what)
+    mesh = obj.data
+    try:
+        source = texture_data.texture_source(obj)
+        if source is None:
+            uv, uv_faces = mesh_data.mesh_uv(mesh)
+            source = ScanColour(mesh_data.mesh_vertices(mesh), mesh_data.mesh_faces(mesh),
+                                                uv, uv_faces)
+    finally:
+        bpy.data.objects.remove(obj)
+        bpy.data.meshes.remove(mesh)
+    return source
+
+
+def read_mesh_arrays(path, what="mesh file"):
+    """``(vertices, faces, uv, uv_faces)`` of a mesh file; ``what`` names it in messages."""
+    source = read_scan_file(path, what)
+    return source.vertices, source.faces, source.uv, source.uv_faces
+
+
+def write_mesh_file(path, vertices, faces, uv=None, uv_faces=None):
+    """Write a mesh given as arrays with Blender's exporter (format by suffix)."""
+    write_mesh(mesh_data.new_mesh(Path(path).stem, vertices, faces, uv, uv_faces), path)
+
+
+def write_mesh(mesh, path):
+    """Export ``mesh`` through a temporary object, atomically, then remove both."""
+    obj = mesh_data.new_object(mesh.name, mesh)
+    try:
+        mesh_data.export_mesh_file(obj, path)
+    finally:
+        bpy.data.objects.remove(obj)
+        bpy.data.meshes.remove(mesh)

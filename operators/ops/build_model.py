@@ -1,0 +1,339 @@
+"""Build Model (operator and commands): identity and expression models from meshes in
+correspondence, written to a model file and shown as a model head with sliders.
+
+Commands: ``build-model`` (the thesis's inputs, appendix B.4.4: identity meshes and a
+config listing per person a neutral and that person's expression meshes), ``fit``
+(coefficients of meshes as JSON) and ``import-model`` (ICT-FaceKit, or a neutral mesh
+plus folders of identity and expression shapes in correspondence).
+"""
+
+import argparse
+import configparser
+import json
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ...facemorph_addon.files.atomic import write_text_atomic
+from ...facemorph_addon.files.reads import read_limited
+from ...facemorph_addon.models.coefficients import fit_coefficients
+from ...facemorph_addon.models.example_sets import NEUTRAL, label_from_name, model_from_labelled
+from ...facemorph_addon.models.ict import load_ict_facekit
+from ...facemorph_addon.models.model_file import save_model
+from ...facemorph_addon.models.shape_import import model_from_ict, model_from_modes
+from ..cli.arguments import positive_count
+from ..data import mesh_data, model_cache, model_head, model_texture, scene
+from ..ui import preferences
+from ..ui.panels import FacemorphPanel
+from ..ui.progress import progress
+
+MODEL_COLLECTION = "Model"
+
+MAX_CONFIG_BYTES = 1 << 20
+"""An expression config larger than this is refused."""
+
+
+def object_label(obj):
+    """``(person, expression)`` of a mesh: its tags, else parsed from its name."""
+    person, expression = label_from_name(obj.name)
+    return obj.facemorph_person or person, obj.facemorph_expression or expression
+
+
+def same_topology_arrays(objects):
+    """Vertices (m, n, 3) and the faces of meshes that must share one topology."""
+    first = objects[0]
+    faces = mesh_data.mesh_faces(first.data)
+    for obj in objects[1:]:
+        if len(obj.data.vertices) != len(first.data.vertices) or not np.array_equal(
+                mesh_data.mesh_faces(obj.data), faces):
+            raise ValueError(f"'{obj.name}' ({len(obj.data.vertices)} vertices) and '{first.name}' "
+                             f"({len(first.data.vertices)} vertices) do not share one topology: "
+                             "the meshes are not in correspondence")
+    return np.stack([mesh_data.mesh_vertices(obj.data) for obj in objects]), faces
+
+
+def n_identity_setting(settings):
+    """The identity component choice of the scene settings: a count, a fraction or None."""
+    if settings.identity_components > 0:
+        return settings.identity_components
+    if settings.identity_variance < 1.0:
+        return settings.identity_variance
+    return None
+
+
+def build_from_objects(objects, n_identity, units):
+    """A FaceModel from meshes in one topology, labelled by :func:`object_label`."""
+    shapes, faces = same_topology_arrays(objects)
+    uv, uv_faces = mesh_data.mesh_uv(objects[0].data)
+    topology = {} if uv is None else {"uv": uv, "uv_faces": uv_faces}
+    return model_from_labelled(shapes, [object_label(obj) for obj in objects], faces, n_identity=n_identity,
+                               units=units, names=[f"'{obj.name}'" for obj in objects], **topology)
+
+
+def show_model_head(model, path):
+    """A new model head for the model file ``path`` in the Model collection; earlier heads stay."""
+    collection = scene.ensure_collection(MODEL_COLLECTION)
+    head = model_head.create_model_head(model, model_cache.stored_path(path), collection=collection)
+    texture = model_texture.head_texture_model(head, model_head.MODEL_PATH_PROPERTY)
+    if texture is not None:
+        model_texture.show_texture(head, texture)
+    return head
+
+
+def model_output_path(context):
+    """Where Build Model writes: the scene's Model, else the preferences' Model Folder; None without either."""
+    settings = context.scene.facemorph
+    if settings.model_path:
+        return Path(bpy.path.abspath(settings.model_path))
+    return preferences.default_model_path(context, settings.examples)
+
+
+class FACEMORPH_OT_build_model(bpy.types.Operator):
+    """Build identity and expression models from a collection's meshes, write the model file, add a model head"""
+
+    bl_idname = "facemorph.build_model"
+    bl_label = "Build Model"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        settings = context.scene.facemorph
+        if settings.examples is None:
+            cls.poll_message_set("Choose the collection of example meshes (Examples)")
+            return False
+        if model_output_path(context) is None:
+            cls.poll_message_set("Choose where to write the model file (Model, or Model Folder in the preferences)")
+            return False
+        return True
+
+    def execute(self, context):
+        settings = context.scene.facemorph
+        objects = [obj for obj in settings.examples.all_objects if obj.type == "MESH"]
+        path = model_output_path(context)
+        try:
+            model = build_from_objects(objects, n_identity_setting(settings), settings.units)
+            save_model(path, model)
+        except (ValueError, OSError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        texture = model_texture.build_texture_model(objects, model.uv, model.uv_faces, path)
+        head = show_model_head(model, path)
+        context.view_layer.objects.active = head
+        expression = model.expression.n_components if model.expression is not None else 0
+        textured = "" if texture is None else f" and a texture model of {texture.n_components} components"
+        self.report({"INFO"}, f"model of {len(model.person_names)} persons: {model.identity.n_components} identity "
+                              f"and {expression} expression components{textured}, written to {path}; new model head '{head.name}'")
+        return {"FINISHED"}
+
+
+class FACEMORPH_PT_build_model(FacemorphPanel, bpy.types.Panel):
+    bl_label = "Build Model"
+    bl_parent_id = "FACEMORPH_PT_main"
+
+    def draw(self, context):
+        settings = context.scene.facemorph
+        layout = self.layout
+        layout.prop(settings, "examples")
+        row = layout.row(align=True)
+        row.prop(settings, "identity_components")
+        row.prop(settings, "identity_variance")
+        obj = context.active_object
+        if obj is not None and obj.type == "MESH":
+            person, expression = object_label(obj)
+            column = layout.column(align=True)
+            column.label(text=f"'{obj.name}': person '{person}', expression '{expression}'")
+            column.prop(obj, "facemorph_person")
+            column.prop(obj, "facemorph_expression")
+        layout.operator("facemorph.build_model")
+
+
+CLASSES = (FACEMORPH_OT_build_model, FACEMORPH_PT_build_model)
+
+
+def register_properties():
+    bpy.types.Object.facemorph_person = bpy.props.StringProperty(
+        name="Person", description="Who this face is (empty: the name before the first '_')")
+    bpy.types.Object.facemorph_expression = bpy.props.StringProperty(
+        name="Expression", description=f"Which expression it shows, '{NEUTRAL}' for the neutral face "
+                                       "(empty: the name after the first '_')")
+
+
+def unregister_properties():
+    del bpy.types.Object.facemorph_person
+    del bpy.types.Object.facemorph_expression
+
+
+def read_shapes(paths):
+    """Vertices (m, n, 3), faces and UVs of mesh files that share one topology."""
+    objects = [mesh_data.import_mesh_file(path) for path in paths]
+    try:
+        shapes, faces = same_topology_arrays(objects)
+        uv, uv_faces = mesh_data.mesh_uv(objects[0].data)
+    finally:
+        for obj in objects:
+            mesh = obj.data
+            bpy.data.objects.remove(obj)
+            bpy.data.meshes.remove(mesh)
+    return shapes, faces, uv, uv_faces
+
+
+def read_expression_config(path):
+    """Per person a neutral mesh and expression meshes, from the thesis's INI config.
+
+    Each section is a person: ``neutral = FILE`` and ``xps = DIR`` (every .ply/.obj in
+    it) or a list of files; paths are relative to the config file. Returns a list of
+    ``(file, person, expression)``; an expression is named by its file's stem, less a
+    leading ``<person>_``.
+    """
+    parser = configparser.ConfigParser(interpolation=None)
+    try:
+        text = read_limited(path, MAX_CONFIG_BYTES, "expression config", ValueError).decode("utf-8-sig")
+        parser.read_string(text, source=str(path))
+    except (configparser.Error, UnicodeDecodeError) as error:
+        raise ValueError(f"expression config '{path}' is not a valid INI file: {error}") from None
+    base = Path(path).parent
+    entries = []
+    for person in parser.sections():
+        section = parser[person]
+        if "neutral" not in section or "xps" not in section:
+            raise ValueError(f"expression config '{path}': section [{person}] needs 'neutral' and 'xps'")
+        entries.append((base / section["neutral"], person, NEUTRAL))
+        for item in section["xps"].split():
+            target = base / item
+            files = sorted(p for p in target.iterdir() if p.suffix.lower() in mesh_data.MESH_SUFFIXES) \
+                if target.is_dir() else [target]
+            entries += [(file, person, file.stem.removeprefix(f"{person}_")) for file in files]
+    return entries
+
+
+def run_build_model(args):
+    entries = [(Path(p), label_from_name(Path(p).stem)[0], NEUTRAL) for p in args.identity]
+    if args.xp:
+        entries += read_expression_config(args.xp)
+    if not entries:
+        raise ValueError("no example meshes: give identity meshes or --xp CONFIG")
+    progress(f"reading {len(entries)} meshes")
+    shapes, faces, uv, uv_faces = read_shapes([file for file, _, _ in entries])
+    if args.topology:
+        topology_shape, faces, uv, uv_faces = read_shapes([args.topology])
+        if topology_shape.shape[1] != shapes.shape[1]:
+            raise ValueError(f"topology mesh '{args.topology}' has {topology_shape.shape[1]} vertices, "
+                             f"the example meshes {shapes.shape[1]}: it is not their topology")
+    topology = {} if uv is None else {"uv": uv, "uv_faces": uv_faces}
+    n_identity = args.components if args.components else args.variance
+    model = model_from_labelled(shapes, [(person, expression) for _, person, expression in entries], faces,
+                                n_identity=n_identity, units=args.units,
+                                names=[f"'{file}'" for file, _, _ in entries], **topology)
+    save_model(args.output, model)
+    progress(f"wrote {args.output}: {model.identity.n_components} identity components"
+             + (f", {model.expression.n_components} expression components" if model.expression else ""))
+    return write_model_blend(model, args)
+
+
+def write_model_blend(model, args):
+    """Save a .blend with the model head when ``--blend`` is given."""
+    if args.blend:
+        scene.empty_scene()
+        show_model_head(model, Path(args.output).resolve())
+        scene.save_blend(args.blend)
+        progress(f"saved the model head to {args.blend}")
+    return 0
+
+
+def run_fit(args):
+    model = model_cache.load_cached(args.model)
+    results = {}
+    for path in args.meshes:
+        shapes, _, _, _ = read_shapes([path])
+        fit = fit_coefficients(model, shapes[0], name=f"'{path}'")
+        results[str(path)] = {"identity": fit.identity.tolist(),
+                              "expression": None if fit.expression is None else fit.expression.tolist(),
+                              "rms": fit.rms, "units": model.units}
+        progress(f"{path}: residual {fit.rms:.4g} {model.units} RMS")
+    write_text_atomic(args.output, json.dumps(results, indent=1) + "\n")
+    progress(f"wrote {args.output}")
+    return 0
+
+
+def run_import_model(args):
+    if args.ict:
+        model = model_from_ict(load_ict_facekit(args.ict), n_identity=args.components or 100,
+                               face_only=not args.whole_head, units=args.units)
+    else:
+        if not (args.neutral and args.identity_dir):
+            raise ValueError("import-model needs --ict, or --neutral with --identity-dir")
+        identity, faces, uv, uv_faces = read_shapes([args.neutral, *mesh_files(args.identity_dir)])
+        neutral = identity[0]
+        expression_files = mesh_files(args.expression_dir) if args.expression_dir else []
+        expression = read_shapes([args.neutral, *expression_files])[0][1:] - neutral if expression_files else None
+        topology = {} if uv is None else {"uv": uv, "uv_faces": uv_faces}
+        model = model_from_modes(neutral, identity[1:] - neutral, faces, expression_deltas=expression,
+                                 units=args.units, expression_names=[p.stem for p in expression_files], **topology)
+    save_model(args.output, model)
+    progress(f"wrote {args.output}: {model.identity.n_components} identity modes, "
+             f"{0 if model.expression is None else model.expression.n_components} expression shapes")
+    return write_model_blend(model, args)
+
+
+def mesh_files(folder):
+    """The .ply / .obj files of ``folder``, sorted by name."""
+    files = sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in mesh_data.MESH_SUFFIXES)
+    if not files:
+        raise ValueError(f"no .ply or .obj files in '{folder}'")
+    return files
+
+
+def add_command(subparsers):
+    build = subparsers.add_parser(
+        "build-model", help="build identity + expression models from meshes in correspondence",
+        description="Build a face model (thesis appendix B.4.4): identity meshes (neutral faces, one "
+                    "per person) and an expression config listing per person a neutral and "
+                    "expression meshes.")
+    build.add_argument("identity", nargs="*", type=Path, help="neutral meshes of further persons")
+    build.add_argument("--xp", type=Path, help="expression config (INI: [person] neutral = FILE, xps = DIR)")
+    build.add_argument("--topology", type=Path, help="reference mesh whose faces and UVs the model gets")
+    choice = build.add_mutually_exclusive_group()
+    choice.add_argument("--components", type=positive_count, help="identity components to keep")
+    choice.add_argument("--variance", type=variance_fraction,
+                        help="fraction of identity variance to keep, e.g. 0.98")
+    add_output_arguments(build)
+    build.set_defaults(run=run_build_model)
+
+    fit = subparsers.add_parser("fit", help="write the model coefficients of meshes as JSON",
+                                description="Fit the identity (and expression) coefficients of meshes "
+                                            "in the model's topology.")
+    fit.add_argument("meshes", nargs="+", type=Path)
+    fit.add_argument("--model", type=Path, required=True)
+    fit.add_argument("-o", "--output", type=Path, required=True, help="JSON file")
+    fit.set_defaults(run=run_fit)
+
+    imported = subparsers.add_parser(
+        "import-model", help="a model from ICT-FaceKit or from shapes in correspondence",
+        description="Import a face model: ICT-FaceKit's npz (--ict), or a neutral mesh with folders "
+                    "of identity shapes and expression shapes in its topology.")
+    imported.add_argument("--ict", type=Path, help="ICT-FaceKit npz file or its folder")
+    imported.add_argument("--whole-head", action="store_true", help="ICT: keep the whole head, not the face")
+    imported.add_argument("--components", type=positive_count, help="ICT: identity modes to keep (default 100)")
+    imported.add_argument("--neutral", type=Path)
+    imported.add_argument("--identity-dir", type=Path, help="one identity shape (+1 sigma) per file")
+    imported.add_argument("--expression-dir", type=Path, help="one expression shape per file")
+    add_output_arguments(imported)
+    imported.set_defaults(run=run_import_model)
+
+
+def variance_fraction(text):
+    """An argparse type: a fraction of the variance, above 0 and at most 1."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a fraction above 0 and at most 1, got {text!r}")
+    return value
+
+
+def add_output_arguments(parser):
+    parser.add_argument("--units", default="mm", help="length unit of the meshes (default %(default)s)")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="model file (.npz)")
+    parser.add_argument("--blend", type=Path, help="also save a .blend with the model head")

@@ -1,0 +1,63 @@
+"""Detect Landmarks: the reference's landmarks placed on the active scan with no clicks.
+
+The detected landmarks become the same editable empties Place Landmarks makes
+(:mod:`..data.landmark_objects`); their confidences (0..1) are kept on the scan in
+``facemorph_landmark_confidence`` so the landmarks panel can mark the doubtful ones.
+"""
+
+import bpy
+
+from ...facemorph_addon.landmark_detection import detect_landmarks, template_from_reference
+from ..data import landmark_objects, mesh_data
+from ..ui import polls
+from .registration import core_reference
+
+CONFIDENCE_PROPERTY = "facemorph_landmark_confidence"
+
+LOW_CONFIDENCE = 0.5
+"""Landmarks below this confidence are marked in the panel."""
+
+
+def low_confidence(obj):
+    """Names of the landmarks of ``obj`` detected with a confidence below :data:`LOW_CONFIDENCE`."""
+    stored = obj.get(CONFIDENCE_PROPERTY) or {}
+    return {name for name, value in stored.items() if value < LOW_CONFIDENCE}
+
+
+class FACEMORPH_OT_detect_landmarks(bpy.types.Operator):
+    """Find the reference's landmarks on the active scan (any pose and units); check and drag any that are off"""
+
+    bl_idname = "facemorph.detect_landmarks"
+    bl_label = "Detect Landmarks"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        if polls.active_mesh(cls, context, "Select the scan to detect landmarks on") is None:
+            return False
+        reference_obj = context.scene.facemorph.reference
+        if reference_obj is None or reference_obj == context.active_object:
+            cls.poll_message_set("Make a reference first, then select a scan")
+            return False
+        return True
+
+    def execute(self, context):
+        scan = context.active_object
+        try:
+            template = template_from_reference(core_reference(context.scene.facemorph.reference))
+            found = detect_landmarks(mesh_data.mesh_vertices(scan.data),
+                                     mesh_data.mesh_faces(scan.data), template,
+                                     name=f"scan '{scan.name}'")
+        except ValueError as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        landmark_objects.set_scan_landmarks(scan, found.positions)
+        scan[CONFIDENCE_PROPERTY] = found.confidence
+        doubtful = sorted(low_confidence(scan))
+        self.report({"WARNING"} if doubtful else {"INFO"},
+                    f"detected {len(found.positions)} landmarks on '{scan.name}'"
+                    + (f"; check {', '.join(doubtful)}" if doubtful else ""))
+        return {"FINISHED"}
+
+
+CLASSES = (FACEMORPH_OT_detect_landmarks,)

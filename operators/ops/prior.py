@@ -1,0 +1,173 @@
+"""Priors on the command line and in Blender: ``make-prior``, ``transfer-model``, Transfer Prior.
+
+``blender -b -c facemorph make-prior --ict DIR -o PRIOR.npz`` builds the generic prior from
+ICT-FaceKit (:func:`facemorph_addon.prior.make_ict_prior`). ``transfer-model --prior
+ict|MODEL.npz --reference REF.json -o MODEL.npz`` transfers a prior onto a reference file's
+mesh (:func:`facemorph_addon.prior.transfer_prior`) and writes the model with a report
+``<MODEL>.transfer.json``; the *Transfer Prior* operator does the same for the scene's
+reference, shows the result as a model head with sliders, and gives the reference the
+prior's regions it lacks (``face``, ``eyes`` ...) as vertex groups.
+"""
+
+import json
+import re
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+from ...facemorph_addon.files import write_text_atomic
+from ...facemorph_addon.models.model_file import save_model
+from ...facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior, make_ict_prior,
+                                     transfer_prior)
+from ...facemorph_addon.registration.reference_file import read_reference_file, region_mask
+from ..data import mesh_data, reference
+from ..data.mesh_files import read_mesh_arrays
+from ..ui import polls
+from ..ui.progress import progress
+from . import build_model
+from .prior_reference import model_folder, transferred_prior_path
+from .registration import BLENDER_UP, core_reference
+
+REPORTED_MODES = 5
+"""Modes listed by name in the transfer's summary line (those extrapolated most)."""
+
+
+def transfer_report(transfer):
+    """The transfer's figures as a JSON-ready dict."""
+    return {"matched_vertices": int(transfer.matched.sum()),
+            "vertices": int(len(transfer.matched)),
+            "seconds": transfer.seconds,
+            "registered": transfer.registration is not None,
+            "unmatched_parts": transfer.unmatched_parts,
+            "ignored_landmarks": transfer.ignored_landmarks,
+            "extrapolated_share": transfer.extrapolated_share}
+
+
+def transfer_summary(transfer):
+    """One line: matched share, the most extrapolated modes, loose parts left out."""
+    worst = sorted(transfer.extrapolated_share.items(), key=lambda item: -item[1])[:REPORTED_MODES]
+    line = (f"{100 * transfer.matched.mean():.0f}% of the vertices on the prior's surface, "
+            f"the rest extended smoothly; most extrapolated modes: "
+            + ", ".join(f"{name} {100 * share:.0f}%" for name, share in worst))
+    if transfer.unmatched_parts:
+        line += (f"; {len(transfer.unmatched_parts)} loose parts not matched (vertex counts "
+                 f"{transfer.unmatched_parts}) keep no displacement")
+    if transfer.ignored_landmarks:
+        line += f"; landmarks the prior lacks: {transfer.ignored_landmarks}"
+    return line
+
+
+def reference_regions(path, n_vertices):
+    """The regions (name -> (n,) mask) of a reference JSON file."""
+    regions = json.loads(Path(path).read_text(encoding="utf-8")).get("regions", {})
+    return {name: region_mask(indices, n_vertices, f"reference file '{path}': region '{name}'")
+            for name, indices in regions.items()}
+
+
+def landmark_mapping(pairs):
+    """``{"ours": "prior's"}`` from ``OURS=PRIOR`` strings."""
+    mapping = {}
+    for pair in pairs or ():
+        ours, _, theirs = pair.partition("=")
+        if not ours or not theirs:
+            raise ValueError(f"--landmark-map expects NAME=PRIOR_NAME, got {pair!r}")
+        mapping[ours] = theirs
+    return mapping
+
+
+def run_make_prior(args):
+    model, explained = make_ict_prior(args.ict, args.output)
+    progress(f"wrote {args.output}: {model.n_vertices} vertices, {model.identity.n_components} "
+             f"identity modes ({100 * explained:.2f}% of ICT's identity variance on the face), "
+             f"{model.expression.n_components} blendshapes, {len(model.landmarks)} landmarks, "
+             f"regions {sorted(model.region_masks)}; {Path(args.output).stat().st_size / 1e6:.1f} MB")
+    return 0
+
+
+def run_transfer(args):
+    prior = load_prior(args.prior)
+    reference_file = read_reference_file(args.reference, read_mesh_arrays, up=BLENDER_UP)
+    reference, units = reference_file.reference, reference_file.units
+    regions = reference_regions(args.reference, len(reference.vertices))
+    options = TransferOptions(landmark_map=landmark_mapping(args.landmark_map))
+    transfer = transfer_prior(prior, reference, units=units, regions=regions, options=options)
+    output = args.output or transferred_prior_path(args.reference)
+    save_model(output, transfer.model, compress=True)
+    report_path = Path(output).with_suffix(".transfer.json")
+    write_text_atomic(report_path, json.dumps(transfer_report(transfer), indent=1) + "\n")
+    progress(f"wrote {output} and {report_path.name} in {transfer.seconds:.1f} s: "
+             f"{transfer_summary(transfer)}")
+    return 0
+
+
+def add_command(subparsers):
+    maker = subparsers.add_parser(
+        "make-prior", help="build the generic face prior from ICT-FaceKit",
+        description="Build the bundled face prior from ICT-FaceKit: its face region, the identity "
+                    "modes for 98%% of its identity variance there, its 57 blendshapes, 68 "
+                    "landmarks and the face, eyes, lips and mouth interior regions.")
+    maker.add_argument("--ict", type=Path, required=True,
+                       help="ICT-FaceKit folder (with ict_facekit_light_float32.npz)")
+    maker.add_argument("-o", "--output", type=Path, required=True, help="model file to write")
+    maker.set_defaults(run=run_make_prior)
+    transfer = subparsers.add_parser(
+        "transfer-model", help="transfer a face prior onto a reference mesh of any topology",
+        description="Register the prior's mean face onto the reference's mesh and carry its identity "
+                    "modes and expressions over; the rest of the mesh gets smooth displacements that "
+                    "fade to zero. Writes the model and a report <OUTPUT>.transfer.json.")
+    transfer.add_argument("--prior", default="ict",
+                          help=f"a bundled prior ({', '.join(BUNDLED_PRIORS)}) or a model file (.npz)")
+    transfer.add_argument("--reference", type=Path, required=True, help="reference JSON (mesh, landmarks, regions)")
+    transfer.add_argument("--landmark-map", action="append", metavar="NAME=PRIOR_NAME",
+                          help="use the reference landmark NAME as the prior's PRIOR_NAME (repeatable)")
+    transfer.add_argument("-o", "--output", type=Path,
+                          help="model file to write (default <reference>.prior.npz beside the "
+                               "reference, which register then uses by default)")
+    transfer.set_defaults(run=run_transfer)
+
+
+def safe_file_name(name):
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "reference"
+
+
+class FACEMORPH_OT_transfer_prior(bpy.types.Operator):
+    """Transfer the bundled face prior onto the reference: identity modes and expression sliders in its topology"""
+
+    bl_idname = "facemorph.transfer_prior"
+    bl_label = "Transfer Prior"
+    bl_options = {"REGISTER", "UNDO"}
+
+    prior: bpy.props.StringProperty(
+        name="Prior", default="ict", description="A bundled prior (ict) or a model file (.npz)")
+
+    @classmethod
+    def poll(cls, context):
+        return polls.scene_reference(cls, context) is not None
+
+    def execute(self, context):
+        settings = context.scene.facemorph
+        obj = settings.reference
+        try:
+            core = core_reference(obj)
+            regions = {group.name: mesh_data.vertex_group_mask(obj, group.name)
+                       for group in obj.vertex_groups}
+            transfer = transfer_prior(load_prior(self.prior), core, units=settings.units,
+                                      regions=regions)
+            path = model_folder() / f"{safe_file_name(obj.name)}_prior.npz"
+            save_model(path, transfer.model, compress=True)
+        except (ValueError, OSError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        settings.model_path = str(path)
+        added = {name: np.flatnonzero(mask) for name, mask in transfer.model.region_masks.items()
+                 if obj.vertex_groups.get(name) is None}
+        reference.mark_reference(obj, core.landmarks, added, settings.units)
+        build_model.show_model_head(transfer.model, path)
+        self.report({"INFO"}, f"prior transferred onto '{obj.name}' in {transfer.seconds:.1f} s "
+                              f"(model {path}): {transfer_summary(transfer)}"
+                    + (f"; the prior's regions {sorted(added)} became vertex groups" if added else ""))
+        return {"FINISHED"}
+
+
+CLASSES = (FACEMORPH_OT_transfer_prior,)

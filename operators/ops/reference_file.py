@@ -1,0 +1,128 @@
+"""Load Reference and Save Reference: a reference head as a ``reference.json`` file and its mesh.
+
+The file (``samples/reference/reference.json`` is one) names its mesh (``"mesh"``, an OBJ
+or PLY relative to the file), ``"units"``, ``"landmarks"`` (name -> vertex index) and
+``"regions"`` (name -> vertex indices). Load Reference imports the mesh, stores the
+landmarks, makes the regions vertex groups and sets the object as the scene's reference;
+Save Reference writes the reference object's mesh (``<stem>_mesh.obj``) and such a file beside it.
+"""
+
+import json
+from pathlib import Path
+
+import bpy
+import numpy as np
+from bpy_extras.io_utils import ExportHelper, ImportHelper
+
+from ...facemorph_addon.files import write_text_atomic
+from ...facemorph_addon.registration.landmarks import missing_required
+from ..data import landmark_objects, mesh_data, reference
+from ..ui import polls
+
+
+def read_reference_info(path):
+    """``(mesh path, units, landmarks, regions)`` of a reference file, checked.
+
+    Raises
+    ------
+    ValueError
+        Unreadable JSON, a missing mesh or entries of the wrong kind; the message names the file.
+    """
+    path = Path(path)
+    try:
+        info = json.loads(path.read_text(encoding="utf-8"))
+        found = {name: int(index) for name, index in info["landmarks"].items()}
+        regions = {name: np.asarray(indices, dtype=np.int64)
+                   for name, indices in info.get("regions", {}).items()}
+        mesh_path, units = path.parent / info["mesh"], str(info.get("units", ""))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
+        raise ValueError(f"reference file '{path}' is not usable: {error!r}") from error
+    if not mesh_path.is_file():
+        raise ValueError(f"reference file '{path}' names the mesh '{mesh_path}', which does not exist")
+    return mesh_path, units, found, regions
+
+
+def load_reference_file(path, context):
+    """Import a reference file as a new object, marked as the scene's reference; return it."""
+    mesh_path, units, found, regions = read_reference_info(path)
+    obj = mesh_data.import_mesh_file(mesh_path)
+    count = len(obj.data.vertices)
+    bad = {name: index for name, index in found.items() if not 0 <= index < count}
+    bad.update({name: "out of range" for name, indices in regions.items()
+                if len(indices) and not (0 <= indices.min() and indices.max() < count)})
+    if bad:
+        mesh = obj.data
+        bpy.data.objects.remove(obj)
+        bpy.data.meshes.remove(mesh)
+        raise ValueError(f"reference file '{path}': landmarks or regions {bad} are not vertices "
+                         f"of its mesh ({count} vertices)")
+    obj.name = Path(path).stem if Path(path).stem != "reference" else mesh_path.stem
+    reference.mark_reference(obj, found, regions, units or context.scene.facemorph.units)
+    context.scene.facemorph.reference = obj
+    if units:
+        context.scene.facemorph.units = units
+    return obj
+
+
+def save_reference_file(obj, path, units):
+    """Write ``obj``'s mesh (``<stem>_mesh.obj`` beside ``path``) and its reference file ``path``."""
+    path = Path(path)
+    mesh_path = path.with_name(f"{path.stem}_mesh.obj")
+    mesh_data.export_mesh_file(obj, mesh_path)
+    regions = {group.name: np.flatnonzero(mesh_data.vertex_group_mask(obj, group.name)).tolist()
+               for group in obj.vertex_groups}
+    info = {"mesh": mesh_path.name, "units": units,
+            "landmarks": landmark_objects.reference_landmarks(obj), "regions": regions}
+    write_text_atomic(path, json.dumps(info) + "\n")
+    return mesh_path
+
+
+class FACEMORPH_OT_load_reference(bpy.types.Operator, ImportHelper):
+    """Read a reference file (reference.json: mesh, units, landmarks, regions) and make it the reference"""
+
+    bl_idname = "facemorph.load_reference"
+    bl_label = "Load Reference"
+    bl_options = {"REGISTER", "UNDO"}
+    filename_ext = ".json"
+    filter_glob: bpy.props.StringProperty(default="*.json", options={"HIDDEN"})
+
+    def execute(self, context):
+        try:
+            obj = load_reference_file(self.filepath, context)
+        except (ValueError, OSError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        lacking = missing_required(landmark_objects.reference_landmarks(obj))
+        groups = sorted(group.name for group in obj.vertex_groups)
+        level = {"WARNING"} if lacking or "face" not in groups else {"INFO"}
+        self.report(level, f"'{obj.name}' is the reference: {len(obj.data.vertices)} vertices, "
+                           f"regions {groups}" + (f"; it lacks the landmarks {lacking}" if lacking else "")
+                    + ("" if "face" in groups else "; without a 'face' region the whole mesh is "
+                       "registered (Transfer Prior adds the prior's face region to the model)"))
+        return {"FINISHED"}
+
+
+class FACEMORPH_OT_save_reference(bpy.types.Operator, ExportHelper):
+    """Write the scene's reference (mesh, units, landmarks, vertex groups as regions) as a reference file"""
+
+    bl_idname = "facemorph.save_reference"
+    bl_label = "Save Reference"
+    filename_ext = ".json"
+    filter_glob: bpy.props.StringProperty(default="*.json", options={"HIDDEN"})
+
+    @classmethod
+    def poll(cls, context):
+        return polls.scene_reference(cls, context) is not None
+
+    def execute(self, context):
+        settings = context.scene.facemorph
+        try:
+            mesh_path = save_reference_file(settings.reference, self.filepath, settings.units)
+        except (ValueError, OSError, RuntimeError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"wrote {self.filepath} and {mesh_path.name}")
+        return {"FINISHED"}
+
+
+CLASSES = (FACEMORPH_OT_load_reference, FACEMORPH_OT_save_reference)
