@@ -8,7 +8,7 @@ import pytest
 @pytest.fixture
 def preferences(facemorph):
     """The installed extension's preferences, restored afterwards."""
-    prefs = bpy.context.preferences.addons[facemorph.operators.preferences.ADDON_NAME].preferences
+    prefs = bpy.context.preferences.addons[facemorph.operators.ui.preferences.ADDON_NAME].preferences
     saved = {name: getattr(prefs, name) for name in ("default_reference", "default_prior", "texture_size")}
     yield prefs
     for name, value in saved.items():
@@ -18,7 +18,7 @@ def preferences(facemorph):
 def test_register_scan_takes_the_texture_size_of_the_preferences_until_the_scene_sets_one(
         facemorph, preferences, load_sample):
     _, scan, _ = load_sample("anna_smile")
-    job = facemorph.operators.registration.RegistrationJob
+    job = facemorph.operators.ops.registration.RegistrationJob
     preferences.texture_size = 128
     assert job.from_context(bpy.context, scan).texture_size == 128
     bpy.context.scene.facemorph.texture_size = 256
@@ -31,7 +31,7 @@ def test_register_scan_loads_the_default_reference_when_the_scene_has_none(facem
     bpy.context.scene.facemorph.reference = None
     preferences.default_reference = ""
     assert not bpy.ops.facemorph.register_scan.poll()
-    preferences.default_reference = str(facemorph.operators.samples.read_reference().closed_path.with_name("reference.json"))
+    preferences.default_reference = str(facemorph.operators.cli.samples.read_reference().closed_path.with_name("reference.json"))
     assert bpy.ops.facemorph.register_scan.poll()
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     loaded = bpy.context.scene.facemorph.reference

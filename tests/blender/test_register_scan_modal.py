@@ -106,7 +106,7 @@ def cpu_until_end(thread, clock_id, since):
 def test_esc_during_register_scan_stops_within_the_bound_and_leaves_the_scene_clean(facemorph, core, load_sample):
     reference, scan, _ = load_sample("anna_smile")
     objects, scan_hash = set(bpy.data.objects.keys()), vertex_hash(scan)
-    operator, context = stand_in(facemorph.operators.registration.FACEMORPH_OT_register_scan), Context()
+    operator, context = stand_in(facemorph.operators.ops.registration.FACEMORPH_OT_register_scan), Context()
     assert operator.invoke(context, Event("LEFTMOUSE", "PRESS")) == {"RUNNING_MODAL"}
     assert context.window_manager.handlers == [operator] and context.window_manager.timers == [TICK_SECONDS]
     assert operator.modal(context, Event("MOUSEMOVE")) == {"PASS_THROUGH"}
@@ -132,7 +132,7 @@ def test_esc_during_register_scan_stops_within_the_bound_and_leaves_the_scene_cl
 
 def test_timer_events_run_register_scan_to_its_result(facemorph, load_sample):
     load_sample("anna_smile")
-    operator, context = stand_in(facemorph.operators.registration.FACEMORPH_OT_register_scan), Context()
+    operator, context = stand_in(facemorph.operators.ops.registration.FACEMORPH_OT_register_scan), Context()
     operator.morph_target = False
     assert operator.invoke(context, Event("LEFTMOUSE", "PRESS")) == {"RUNNING_MODAL"}
     started = time.perf_counter()
