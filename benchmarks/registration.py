@@ -58,7 +58,10 @@ normals flow; colour rows normals and colour flow, as Register Scan does.
 
 Fig. 4.9 of the thesis (``fig49_*``, :func:`mean_displacement_smoothness`):
 the mean displacement smoothness of the registered neutral faces from their
-average shape, beside the same measure of their ground truth.
+average shape, beside the same measure of their ground truth and of a
+BV99-style registration of the same faces (``fig49_smoothness_no_model``:
+the pipeline with no model, so landmarks, optical flow and smoothing only;
+not Blanz and Vetter's own code).
 
 The peer, ``trimesh.registration.nricp_amberg``, gets the same template,
 scans and landmarks, after the same landmark similarity (it cannot undo a
@@ -406,7 +409,8 @@ def scan_metrics(reference, setup, scan, ict, outcome):
             "caricature_lower_median": float(np.median(finite_lower)) if len(finite_lower) else None,
             "caricature_upper_median": float(np.median(finite_upper)) if len(finite_upper) else None,
             "seconds": seconds, "cpu_seconds": cpu, "scan_vertices": int(len(scan.vertices)),
-            "floor_mm": model_floor(reference, setup, scan), "shape": result.model_vertices,
+            "floor_mm": model_floor(reference, setup, scan) if setup.model else None,
+            "shape": result.model_vertices,
             "truth": scan.truth[:FACE_VERTEX_COUNT]}
 
 
@@ -547,7 +551,8 @@ def register_all(reference, setup, scans, ict, texture=None, header=True):
         print(f"{label:<18} {metrics['scan_vertices']:>6} {e['mean']:6.2f} {e['median']:6.2f} "
               f"{e['p95']:6.2f} {metrics['visible_error']['mean']:6.2f} "
               f"{metrics['surface_mm']:6.3f} {metrics['landmark_mm']:6.2f} "
-              f"{metrics['no_data']:6.2f} {metrics['smoothness']:6.3f} {metrics['floor_mm']:6.2f} "
+              f"{metrics['no_data']:6.2f} {metrics['smoothness']:6.3f} "
+              f"{metrics['floor_mm'] if metrics['floor_mm'] is not None else float('nan'):6.2f} "
               f"{metrics['seconds']:5.1f} {metrics['cpu_seconds']:5.1f}", flush=True)
 
     batch = [BatchScan.from_arrays(scan.vertices, scan.faces, scan.landmarks,
@@ -668,6 +673,10 @@ def main():
     print("expression in the model, realistic colour (normals and colour flow, texture model "
           "of other persons):", flush=True)
     rows = register_all(reference, setup, scans, ict, texture)
+    print("no model (BV99-style: landmarks, optical flow and smoothing, no model fit), neutral "
+          "faces, geometry only:", flush=True)
+    no_model_rows = register_all(reference, prepare(reference),
+                                 [entry for entry in scans if entry[1] == "neutral"], ict)
     peer_scans = scans[::max(1, len(scans) // peer_count)][:peer_count] if peer_count else []
     if args.peer_threshold is not None or args.quick or not peer_count:
         threshold, tuning = (args.peer_threshold or TUNED_THRESHOLD), {}
@@ -691,14 +700,17 @@ def main():
            ("leave-one-expression-out, geometry only", loeo_rows),
            ("identity-only prior, geometry only", identity_rows),
            ("expression in the model, realistic colour", rows),
-           ("expression in the model, geometry only", geometry_rows)])
+           ("expression in the model, geometry only", geometry_rows),
+           ("no model (BV99-style), neutral faces, geometry only", no_model_rows)])
     smoothness, truth_smoothness = fig49(rows, reference)
     geometry_smoothness, _ = fig49(geometry_rows, reference)
+    no_model_smoothness, _ = fig49(no_model_rows, reference)
     if smoothness:
         print(f"fig. 4.9 mean displacement smoothness of the {smoothness['shapes']} registered "
               f"neutral faces from their average (sum over neighbours, thesis 4.5.2): colour "
               f"{smoothness['mean']:.3f} (std {smoothness['std']:.3f}), geometry only "
-              f"{geometry_smoothness['mean']:.3f}; their ground truth "
+              f"{geometry_smoothness['mean']:.3f}, no model (BV99-style) "
+              f"{no_model_smoothness['mean']:.3f}; their ground truth "
               f"{truth_smoothness['mean']:.3f} (std {truth_smoothness['std']:.3f}); thesis "
               f"0.138 (std 0.086), BV99 0.204 (std 0.182)", flush=True)
     if peer:
@@ -734,6 +746,8 @@ def main():
         "geometry_p95_mm": overall(geometry_rows, "p95"),
         "fig49_smoothness": smoothness["mean"] if smoothness else None,
         "fig49_smoothness_truth": truth_smoothness["mean"] if smoothness else None,
+        "fig49_smoothness_no_model": no_model_smoothness["mean"] if no_model_smoothness else None,
+        "no_model_neutral_mean_mm": overall(no_model_rows, "mean"),
         "bootstrap_persons": persons,
         "bootstrap_passes": args.bootstrap_passes if persons else 0,
         "seconds_per_scan": float(np.mean([m["seconds"] for _, _, m in rows])),
