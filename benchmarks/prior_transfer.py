@@ -17,7 +17,8 @@ Run ``.venv/bin/python benchmarks/prior_transfer.py [--quick]``.
    (foreign to ICT), registered with no model (``sample_none_*``) and with the ICT prior
    transferred onto the head (``sample_prior_*``); errors against the exact ground truth
    over the head's ``face`` region; ``*_expr_*`` over the expression scans only, and a row
-   per expression.
+   per expression; ``sample_prior_fallbacks``: scans whose expression the registration found
+   outside the prior (registered with its identity part only).
 4. ``transfer_s``: seconds of the transfer onto the sample head; ``prior_mb``: the bundled file.
 
 What it cannot show: every scan here is virtual (no hair, no real skin); the sample head's
@@ -129,9 +130,9 @@ def sample_head_rows(prior, persons, expressions, seed):
           f"{100 * transfer.matched.mean():.0f}% matched, {transfer.seconds:.1f} s", flush=True)
     face = head.regions["face"]
     rows = []
-    print(f"{'sample scan':<18} {'none':>7} {'prior':>7}", flush=True)
+    print(f"{'sample scan':<18} {'none':>7} {'prior':>7}  prior used", flush=True)
     for expression, scan in scans:
-        errors = []
+        errors, used = [], None
         for model in (None, transfer.model):
             try:
                 result = register(scan.vertices, scan.faces, scan.landmarks, reference, model)
@@ -141,8 +142,10 @@ def sample_head_rows(prior, persons, expressions, seed):
                 continue
             distance = np.linalg.norm(result.vertices - scan.truth, axis=1) / scan.scale
             errors.append(float(distance[face].mean()))
-        rows.append((expression, *errors))
-        print(f"{expression:<18} {errors[0]:7.3f} {errors[1]:7.3f}", flush=True)
+            used = result.prior if model is not None else used
+        rows.append((expression, *errors, used))
+        note = "refused" if used is None else used.kind + (" (fallback)" if used.fallback else "")
+        print(f"{expression:<18} {errors[0]:7.3f} {errors[1]:7.3f}  {note}", flush=True)
     return rows, transfer.seconds
 
 
@@ -172,6 +175,7 @@ def main():
         "sample_prior_mean_mm": float(np.nanmean([row[2] for row in rows])),
         "sample_none_expr_mean_mm": float(np.nanmean([row[1] for row in expressive])),
         "sample_prior_expr_mean_mm": float(np.nanmean([row[2] for row in expressive])),
+        "sample_prior_fallbacks": sum(row[3] is not None and row[3].fallback for row in rows),
         "transfer_s": transfer_seconds,
         "prior_mb": BUNDLED_PRIORS["ict"].stat().st_size / 1e6,
         "ict_scans": ict_count, "sample_scans": len(rows), "quick": args.quick,

@@ -83,6 +83,9 @@ class FaceModel:
         Labelled expression displacements (e.g. ``"smile"``) for sliders.
     region_masks : dict of str to ndarray of bool (n,)
         Named vertex regions.
+    source : str
+        The file it was read from (not stored in the file; empty for a model made in memory),
+        named in what a registration records about its prior.
     """
 
     identity: PPCAModel
@@ -96,6 +99,7 @@ class FaceModel:
     expression_names: list = field(default_factory=list)
     named_expressions: dict = field(default_factory=dict)
     region_masks: dict = field(default_factory=dict)
+    source: str = ""
 
     @property
     def n_vertices(self):
@@ -296,7 +300,8 @@ def _model_from_arrays(arrays, name):
                                  list(_expect(arrays, "named_expression_deltas", "f", 2, name)),
                                  name, "named expression"),
         region_masks=_named(_expect(arrays, "region_names", "U", 1, name),
-                            list(_expect(arrays, "region_masks", "b", 2, name)), name, "region"))
+                            list(_expect(arrays, "region_masks", "b", 2, name)), name, "region"),
+        source=name)
     check_face_model(model, name)
     return model
 

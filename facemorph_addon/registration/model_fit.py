@@ -70,7 +70,7 @@ class ShapeBasis:
         return self.mean + self.components @ np.asarray(coefficients, dtype=np.float64)
 
 
-def shape_basis(model=None, mean=None, include_expression=True):
+def shape_basis(model=None, mean=None, include_expression=True, expression_sigma=1.0):
     """The :class:`ShapeBasis` of a face model, or a basis with no component.
 
     Parameters
@@ -81,6 +81,10 @@ def shape_basis(model=None, mean=None, include_expression=True):
     mean : array_like, shape (n, 3), optional
         Mean used without a model (the reference vertices).
     include_expression : bool
+    expression_sigma : float
+        Prior standard deviation of the expression coefficients in the model's own
+        standard deviations: the expression components are scaled by it, so the basis's
+        coefficients keep their ``N(0, I)`` prior; 0 leaves the expression part out.
 
     Returns
     -------
@@ -90,11 +94,11 @@ def shape_basis(model=None, mean=None, include_expression=True):
         mean = np.asarray(mean, dtype=np.float64)
         return ShapeBasis(mean, np.zeros(mean.shape + (0,)))
     n = model.n_vertices
-    parts = [model.identity]
-    if include_expression and model.expression is not None:
-        parts.append(model.expression)
-    total_mean = sum(part.mean for part in parts).reshape(n, 3)
-    components = np.concatenate([part.components for part in parts], axis=1)
+    parts = [(model.identity, 1.0)]
+    if include_expression and expression_sigma > 0 and model.expression is not None:
+        parts.append((model.expression, expression_sigma))
+    total_mean = sum(part.mean for part, _ in parts).reshape(n, 3)
+    components = np.concatenate([part.components * scale for part, scale in parts], axis=1)
     return ShapeBasis(total_mean.astype(np.float64),
                       components.reshape(n, 3, -1).astype(np.float64))
 

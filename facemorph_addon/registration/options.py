@@ -34,6 +34,15 @@ class RegistrationOptions:
         Skip the model fit: the reference itself is the approximation.
     use_expression : bool
         Fit the model's expression components too.
+    expression_sigma : float
+        Prior standard deviation of the expression coefficients, in the model's own
+        standard deviations (:mod:`.expression_prior`): 1 is the model as built, smaller
+        binds the fit closer to the neutral face, 0 fits the identity part only.
+    expression_min_gain : float
+        The expression fallback: the identity part alone is fit too, and the registration
+        goes on with it when the expression part explains less than this share of what
+        the identity part leaves unexplained (:func:`~.expression_prior.overruled`: the
+        scan's expression is outside the model); 0 never falls back.
     iterations : int
         Correspondence / energy rounds.
     color_rounds : int
@@ -90,6 +99,8 @@ class RegistrationOptions:
     norm_cos: float = 0.0
     no_rec: bool = False
     use_expression: bool = True
+    expression_sigma: float = 1.0
+    expression_min_gain: float = 0.3
     iterations: int = 1
     color_rounds: int = 2
     refine_flow: FlowOptions = FlowOptions(levels=2, iterations=1)
@@ -199,6 +210,14 @@ KNOBS = (
     Knob("no_rec", bool, _DEFAULTS.no_rec, label="No Model Fit",
          help="Skip the model fit: start from the reference itself", section="4.3", flag="--no-rec",
          field="no_rec"),
+    Knob("expression_sigma", float, _DEFAULTS.expression_sigma, 0.0, 4.0, "Expression Prior",
+         "Strength of the model's expression part, its prior standard deviation in the model's own "
+         "(1: as built; smaller follows the scan's expression less; 0: identity only)", "2.1.1, 4.3",
+         "--expression-sigma", "expression_sigma"),
+    Knob("expression_min_gain", float, _DEFAULTS.expression_min_gain, 0.0, 1.0, "Expression Fallback",
+         "Use the identity part alone when the expression part explains less than this share of "
+         "what it leaves of the scan (an expression outside the model; 0: never)", "4.3",
+         "--expression-fallback", "expression_min_gain"),
     Knob("fill_with_expression", bool, _DEFAULTS.fill_with_expression, label="Fill with Expression",
          help="Fill the parts the scan lacks from the expression model too; right for a model built "
               "from complete shapes, not for one built from registrations, which knows only its own "

@@ -51,6 +51,7 @@ from ..models.model_file import FaceModel, ModelFileError, check_topology
 from ..texture.approximation import fit_scan_colors, vertex_texture_model
 from .correspondence import estimate_correspondence
 from .energy import RegistrationEnergy, adaptive_weights, model_examples, residual_rigid_motion, stiffness_matrix
+from .expression_prior import overruled, prior_use
 from .model_fit import fit_coefficients, fit_model, robust_sigma, shape_basis
 from .options import RegistrationOptions
 from .quality import caricature_bounds, displacement_smoothness, surface_distances
@@ -169,6 +170,10 @@ class RegistrationResult:
         Texture coefficients ``beta`` and colour transform ``gamma`` of the
         scan's colours (thesis 4.3), with the approximation's colour (n, 3) per
         vertex in scan colour units; None without a texture model or scan colours.
+    prior : PriorUse
+        Which prior the model fit used (none, identity only, identity and expression;
+        the model's file), how far its expression coefficients went and whether the
+        expression fallback fired (:mod:`~.expression_prior`).
     """
 
     vertices: np.ndarray
@@ -186,6 +191,7 @@ class RegistrationResult:
     warnings: list
     debug: dict = None
     texture_fit: object = None
+    prior: object = None
 
 
 @dataclass(frozen=True)
@@ -236,7 +242,8 @@ def prepare(reference, model=None, options=RegistrationOptions()):
     examples = None if model is None else model_examples(model.identity, model.expression)
     energy = RegistrationEnergy(stiffness_matrix(reference.faces, n, examples))
     use_model = model is not None and not options.no_rec
-    basis = shape_basis(model if use_model else None, reference.vertices, options.use_expression)
+    basis = shape_basis(model if use_model else None, reference.vertices, options.use_expression,
+                        options.expression_sigma)
     fill_basis = basis if options.fill_with_expression else shape_basis(
         model if use_model else None, reference.vertices, include_expression=False)
     return RegistrationSetup(reference, model, frame, spacing, energy, basis, fill_basis)
@@ -429,7 +436,8 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     faces = reference.faces
     state = _ScanState(setup, scan, alignment, aligned,
                        project(setup.frame, aligned, scan.triangles, colors=scan.colors), options, name)
-    fit, texture_fit = _approximate(state, scan_landmarks, texture_model)
+    state, fit, texture_fit, prior = _approximate(state, scan_landmarks, texture_model)
+    setup = state.setup
     scan_image = state.image
     pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
     approximation = fit.approximation
@@ -459,7 +467,7 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     lap("surface_fit")
     result = _finish(state, current, no_data, pose, fit, timings, debug)
     timings["measures"] = time.perf_counter() - clock
-    return replace(result, texture_fit=texture_fit)
+    return replace(result, texture_fit=texture_fit, prior=prior)
 
 
 @dataclass(frozen=True)
@@ -481,8 +489,11 @@ class _ScanState:
 def _approximate(state, scan_landmarks, texture_model=None):
     """The model fit of :func:`register` (pose-only without a model, identity with no_rec).
 
-    Returns the :class:`~facemorph_addon.registration.model_fit.ModelFit` and the texture
-    model's fit to the scan colours there (None without either).
+    Returns the state (its setup's basis the identity part when the scan overruled the
+    expression part, :func:`_overrule_expression`), the
+    :class:`~facemorph_addon.registration.model_fit.ModelFit`, the texture model's fit to
+    the scan colours there (None without either) and the
+    :class:`~facemorph_addon.registration.expression_prior.PriorUse`.
     """
     setup, alignment, options, name = state.setup, state.alignment, state.options, state.name
     reference = setup.reference
@@ -492,15 +503,46 @@ def _approximate(state, scan_landmarks, texture_model=None):
                                                                dtype=np.float64)
                                                     for key in names]))
     fit_options = options.fit if not options.no_rec else replace(options.fit, iterations=0)
-    fit = fit_model(state.image, setup.basis, reference.faces, setup.frame, setup.spacing,
-                    mask=reference.face_mask, landmark_vertices=indices,
-                    landmark_positions=positions, options=fit_options)
+
+    def fit_with(basis):
+        return fit_model(state.image, basis, reference.faces, setup.frame, setup.spacing,
+                         mask=reference.face_mask, landmark_vertices=indices,
+                         landmark_positions=positions, options=fit_options)
+
+    fit = fit_with(setup.basis)
     if fit_options.iterations and fit.residual_p90 > options.max_fit_residual * setup.spacing:
         raise RegistrationError(
             f"{name}: the model fit failed: 10% of the face region is more than "
             f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
             f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
-    return fit, _fit_colors(setup, texture_model, state.image, fit, name)
+    state, fit, prior = _overrule_expression(state, fit, fit_with)
+    return state, fit, _fit_colors(setup, texture_model, state.image, fit, name), prior
+
+
+def _overrule_expression(state, fit, fit_with):
+    """The fit's expression part kept, or left out when the scan overrules it.
+
+    With ``options.expression_min_gain`` and an expression part in the fit, the identity
+    part alone is fit too (``fit_with(basis)``: the model fit on another basis); when
+    :func:`~.expression_prior.overruled` finds that the expression part does not explain
+    the scan, the identity-only fit and basis are used for the rest of the registration.
+    Returns the state, the fit and the
+    :class:`~facemorph_addon.registration.expression_prior.PriorUse`.
+    """
+    setup, options = state.setup, state.options
+    model = None if options.no_rec else setup.model
+    k_identity = model.identity.n_components if model is not None else 0
+    expression = fit.coefficients[k_identity:]
+    if not (options.expression_min_gain > 0 and len(expression)):
+        return state, fit, prior_use(model, k_identity, expression, options.expression_sigma)
+    identity_basis = shape_basis(model, include_expression=False)
+    identity_fit = fit_with(identity_basis)
+    reason = overruled(fit, identity_fit, options.expression_min_gain)
+    if not reason:
+        return state, fit, prior_use(model, k_identity, expression, options.expression_sigma)
+    chosen = replace(setup, basis=identity_basis, fill_basis=identity_basis)
+    return (replace(state, setup=chosen), identity_fit,
+            prior_use(model, k_identity, expression, options.expression_sigma, reason))
 
 
 def _fit_colors(setup, texture_model, scan_image, fit, name):

@@ -8,7 +8,9 @@ For a scan named ``NAME`` the folder holds::
                            (model_vertices); per-triangle caricature bounds
     NAME_registered.png    the registered texture, when ``write_texture`` gives one
     NAME_registered.json   the summary: figures, ``reference_to_scan`` (4 x 4), the model
-                           components, the bootstrap pass, the scan's source fingerprint
+                           components, the prior the model fit used (``prior``: kind,
+                           model file, extent of the expression coefficients, whether
+                           the expression fallback fired), the bootstrap pass, the scan's source fingerprint
                            (path, size, SHA-256 of each input file) and the options; written
                            last, it marks the scan as done
 
@@ -184,6 +186,7 @@ class ResultsFolder:
                 "reference_to_scan": result.pose.matrix().tolist(),
                 "timings": result.timings, "warnings": list(result.warnings),
                 "model_components": {"identity": identity, "expression": expression},
+                "prior": result.prior.record(),
                 "bootstrap_pass": outcome.bootstrap_pass, "source": scan.fingerprint,
                 "options": self.options, "detected_landmarks": list(data.detected_landmarks)}
 

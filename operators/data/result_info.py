@@ -45,7 +45,7 @@ def registration_info(result, heatmap_limit, reference_units, source):
     return {"median_distance": median, "landmark_rms": float(result.alignment.rms),
             "no_data_percent": 100.0 * float(result.no_data.mean()), "units": reference_units,
             "scan_units": scan_unit(scale, reference_units), "heatmap_limit": float(heatmap_limit) * scale,
-            "source": source, "warnings": "\n".join(result.warnings)}
+            "source": source, "warnings": "\n".join(result.warnings), "prior": result.prior.text()}
 
 
 def summary_line(info, seconds):
@@ -54,7 +54,7 @@ def summary_line(info, seconds):
     warnings = info["warnings"].replace("\n", "; ")
     return (f"{seconds:.1f} s, median distance to the scan {info['median_distance']:.3g} {units}, "
             f"landmark RMS {info['landmark_rms']:.3g} {units}, {info['no_data_percent']:.0f}% of vertices "
-            f"without data; scan in {info['scan_units']}, its {info['source']} registered"
+            f"without data; scan in {info['scan_units']}, its {info['source']} registered; {info['prior']}"
             + (f"; warnings: {warnings}" if warnings else ""))
 
 
@@ -82,6 +82,7 @@ def draw_info(layout, obj):
     column.label(text=f"Landmark RMS: {info['landmark_rms']:.3g} {units}")
     column.label(text=f"No scan data: {info['no_data_percent']:.0f}% of vertices")
     column.label(text=f"Scan in {info['scan_units']}; its {info['source']}")
+    column.label(text=info.get("prior", ""))
     for warning in filter(None, info["warnings"].split("\n")):
         column.label(text=warning, icon="ERROR")
     legend = box.column(align=True)

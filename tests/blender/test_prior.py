@@ -86,6 +86,11 @@ def test_register_with_the_ict_preset_uses_the_bundled_prior(cli, tmp_path):
     summary = json.loads((tmp_path / "anna_neutral_registered.json").read_text())
     assert summary["model_components"] == {"identity": 40, "expression": 57}
     assert summary["median_distance_reference_units"] < 1.0
+    prior = summary["prior"]
+    assert prior["model"] == "ict_face_prior.npz" and prior["identity_components"] == 40
+    assert (prior["kind"], prior["expression_components"]) == (
+        ("identity", 0) if prior["fallback"] else ("identity+expression", 57))
+    assert prior["expression_mahalanobis"] >= prior["expression_max_sigma"] > 0.0
 
 
 def test_load_and_save_reference_round_trip_landmarks_regions_and_mesh(facemorph, empty_scene,

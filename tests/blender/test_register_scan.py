@@ -152,6 +152,7 @@ def test_a_second_registration_keeps_the_label_and_the_report_names_units_rms_an
     assert 0.0 < info["landmark_rms"] < 5.0 and 0.0 < info["median_distance"] < 0.5
     line = result_info.summary_line(info, 1.0)
     assert "landmark RMS" in line and " mm" in line and "scan in cm" in line and "non-manifold" in line
+    assert info["prior"] in line and info["prior"].endswith("prior")  # the scene has no model
     bpy.context.view_layer.objects.active = second
     panel = recording_layout.draw(facemorph.operators.ops.registration.FACEMORPH_PT_register, bpy.context)
     assert any("non-manifold" in text for text in panel.labels)

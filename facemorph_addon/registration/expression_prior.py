@@ -1,0 +1,143 @@
+"""The model prior a registration uses, how strongly its expression part binds, and what a
+result records about it.
+
+A face model's expression part (thesis 2.1.1) is a prior like its identity part: its
+coefficients have a Gaussian prior ``N(0, sigma^2 I)`` in the model's own standard
+deviations. ``sigma`` (:attr:`~.options.RegistrationOptions.expression_sigma`) is 1 for the
+model as built; below 1 the scan must show more before the model follows it, and 0 leaves
+the expression part out (the identity-only prior). A generic expression prior is not free
+on expressions it does not contain: the fit explains them with a wrong mixture of its own
+expressions, which the later stages are then pulled towards. :func:`prior_use` records per
+scan which prior was used (none, identity only, identity and expression; the model's file),
+how far the expression coefficients went and whether the fallback
+(:mod:`~.pipeline`'s model fit) left the expression part out.
+"""
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+NO_MODEL, IDENTITY, IDENTITY_EXPRESSION = "none", "identity", "identity+expression"
+"""The kinds of prior a registration can use."""
+
+
+@dataclass(frozen=True)
+class PriorUse:
+    """What one registration's model fit used and where it ended.
+
+    Attributes
+    ----------
+    kind : str
+        :data:`NO_MODEL`, :data:`IDENTITY` or :data:`IDENTITY_EXPRESSION`.
+    model : str
+        The model's file name ("" without a model, "(in memory)" for one made in memory).
+    identity_components, expression_components : int
+        Components of the basis that was fit (expression 0 for the identity-only prior).
+    expression_sigma : float
+        The expression prior's standard deviation, in the model's own standard deviations.
+    expression_max_sigma : float
+        Largest ``|c_j|`` of the fitted expression coefficients in the model's own
+        standard deviations (0 without an expression part; with the fallback, of the
+        expression fit the scan overruled).
+    expression_mahalanobis : float
+        ``|c|`` of the same coefficients, the Mahalanobis norm under the model's
+        ``N(0, I)`` (about ``sqrt(k)`` for a typical draw of ``k`` components).
+    fallback : bool
+        The expression part was offered but left out because the scan overruled it.
+    reason : str
+        Why the fallback fired ("" when it did not).
+    """
+
+    kind: str
+    model: str = ""
+    identity_components: int = 0
+    expression_components: int = 0
+    expression_sigma: float = 0.0
+    expression_max_sigma: float = 0.0
+    expression_mahalanobis: float = 0.0
+    fallback: bool = False
+    reason: str = ""
+
+    def record(self):
+        """The fields as a JSON-ready dict (a batch summary's ``prior``)."""
+        return asdict(self)
+
+    def text(self):
+        """One line for a report, e.g. ``identity+expression prior (ict_face_prior.npz): ...``."""
+        if self.kind == NO_MODEL:
+            return "no model prior"
+        line = f"{self.kind} prior ({self.model}, {self.identity_components} identity"
+        line += (f", {self.expression_components} expression components)"
+                 if self.expression_components else " components)")
+        if self.expression_components or self.fallback:
+            line += (f"; expression coefficients at most {self.expression_max_sigma:.2g} sigma, "
+                     f"Mahalanobis norm {self.expression_mahalanobis:.2g}")
+        return line + (f"; expression fallback: {self.reason}" if self.fallback else "")
+
+
+def model_name(model):
+    """The file name of ``model`` for :attr:`PriorUse.model` ("" for None)."""
+    if model is None:
+        return ""
+    return Path(model.source).name if model.source else "(in memory)"
+
+
+def prior_use(model, identity_components, expression_coefficients, expression_sigma, reason=""):
+    """The :class:`PriorUse` of a model fit.
+
+    Parameters
+    ----------
+    model : FaceModel or None
+        The model offered (None: no model, or the model fit skipped).
+    identity_components : int
+    expression_coefficients : array_like, shape (e,)
+        Fitted coefficients of the expression basis, in its own units (the model's
+        standard deviations divided by ``expression_sigma``); empty for the identity-only
+        prior. With ``reason``, those of the expression fit the scan overruled.
+    expression_sigma : float
+    reason : str
+        Why the expression part was left out by the fallback ("": it was not).
+
+    Returns
+    -------
+    PriorUse
+    """
+    if model is None:
+        return PriorUse(NO_MODEL)
+    coefficients = np.asarray(expression_coefficients, dtype=np.float64) * expression_sigma
+    extent = ((float(np.abs(coefficients).max()), float(np.linalg.norm(coefficients)))
+              if len(coefficients) else (0.0, 0.0))
+    kept = len(coefficients) > 0 and not reason
+    return PriorUse(IDENTITY_EXPRESSION if kept else IDENTITY, model_name(model), identity_components,
+                    len(coefficients) if kept else 0, float(expression_sigma) if kept else 0.0,
+                    *extent, fallback=bool(reason), reason=reason)
+
+
+def expression_gain(fit, identity_fit):
+    """The share of the identity-only fit's squared data residual that the expression part
+    explains: ``1 - rms^2 / rms_identity^2`` of two
+    :class:`~facemorph_addon.registration.model_fit.ModelFit` (NaN when either has no data)."""
+    if not (np.isfinite(fit.rms) and np.isfinite(identity_fit.rms)) or identity_fit.rms <= 0:
+        return float("nan")
+    return 1.0 - (fit.rms / identity_fit.rms) ** 2
+
+
+def overruled(fit, identity_fit, min_gain):
+    """Why the scan overrules the expression part of ``fit``, or "" when it does not.
+
+    An expression the model contains leaves little of the scan unexplained once the
+    expression part is fit: most of what the identity part alone could not explain goes.
+    An expression outside the model is matched only in part, by a mixture of the model's
+    own expressions that moves the face in ways the scan does not (the later stages are
+    pulled towards it): the expression part is left out when it explains less than
+    ``min_gain`` of the identity-only fit's squared residual (:func:`expression_gain`).
+    A neutral face the identity part explains leaves nothing to gain either, and is then
+    registered with the identity part, as it would be anyway.
+    """
+    gain = expression_gain(fit, identity_fit)
+    if not np.isfinite(gain) or gain >= min_gain:
+        return ""
+    return (f"the expression part explains {max(gain, 0.0):.0%} of what the identity part leaves of "
+            f"the scan (RMS {identity_fit.rms:.3g} -> {fit.rms:.3g}; need {min_gain:.0%}): the scan's "
+            f"expression is outside the model")

@@ -1,0 +1,129 @@
+"""The expression prior the scan can overrule (issue 23, item 4): its strength, the fallback to
+the identity part when the scan's expression is outside the model, and what each result and
+batch summary records about the prior."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from facemorph_addon.geometry.mesh import vertex_normals
+from facemorph_addon.models.model_file import FaceModel, load_model, save_model
+from facemorph_addon.models.ppca import ppca_from_components
+from facemorph_addon.registration.batch import BatchScan, register_batch
+from facemorph_addon.registration.model_fit import shape_basis
+from facemorph_addon.registration.options import RegistrationOptions, options_record
+from facemorph_addon.registration.pipeline import Reference, register
+from facemorph_addon.registration.results_folder import ResultsFolder
+from facemorph_addon.synthetic.reference_head import reference_head
+
+FAST = RegistrationOptions(fit=RegistrationOptions().fit.__class__(iterations=8), color_rounds=0)
+BUMP_MM = 5.0
+
+
+@pytest.fixture(scope="module")
+def reference():
+    head = reference_head()
+    return Reference.from_mesh(head.vertices, head.faces, head.landmarks, head.regions["face"])
+
+
+def _bump(reference, offset, radius):
+    """A smooth outward displacement (n, 3), ``BUMP_MM`` at the face vertex nearest
+    ``nose tip + offset`` (mm), falling off over ``radius`` mm."""
+    nose = reference.vertices[reference.landmarks["nose_tip"]]
+    face = np.flatnonzero(reference.face_mask)
+    centre = reference.vertices[face[np.argmin(np.linalg.norm(reference.vertices[face] - nose - offset,
+                                                              axis=1))]]
+    weight = np.exp(-(np.linalg.norm(reference.vertices - centre, axis=1) / radius) ** 2)
+    return BUMP_MM * weight[:, None] * vertex_normals(reference.vertices, reference.faces)
+
+
+@pytest.fixture(scope="module")
+def bumps(reference):
+    """Four displacements (n, 3): left cheek, right cheek, chin (the model's expressions) and
+    the forehead (an expression the model does not know)."""
+    return {"left": _bump(reference, (35.0, 0.0, -20.0), 15.0),
+            "right": _bump(reference, (-35.0, 0.0, -20.0), 15.0),
+            "chin": _bump(reference, (0.0, -55.0, -5.0), 15.0),
+            "forehead": _bump(reference, (0.0, 50.0, -10.0), 25.0)}
+
+
+@pytest.fixture(scope="module")
+def model(reference, bumps):
+    """No identity variation; the expression part spans the cheeks and the chin."""
+    n = len(reference.vertices)
+    identity = ppca_from_components(reference.vertices.ravel(), np.zeros((3 * n, 0)))
+    components = np.stack([bumps[key].ravel() for key in ("left", "right", "chin")], axis=1)
+    return FaceModel(identity=identity, expression=ppca_from_components(np.zeros(3 * n), components),
+                     faces=reference.faces)
+
+
+def _register(reference, model, vertices, options=FAST):
+    landmarks = {name: vertices[index] for name, index in reference.landmarks.items()}
+    return register(vertices, reference.faces, landmarks, reference, model, options=options)
+
+
+def _error(result, truth, reference):
+    return float(np.linalg.norm(result.vertices - truth, axis=1)[reference.face_mask].mean())
+
+
+def test_expression_sigma_scales_the_expression_components_and_zero_leaves_them_out(model):
+    full = shape_basis(model)
+    half = shape_basis(model, expression_sigma=0.5)
+    assert full.n_components == half.n_components == 3
+    assert np.allclose(half.components, 0.5 * full.components)
+    assert shape_basis(model, expression_sigma=0.0).n_components == 0
+
+
+def test_an_expression_in_the_prior_is_fitted_as_before(reference, model, bumps):
+    """1 sigma of the left cheek and 0.5 of the chin: the fallback keeps the expression part,
+    the coefficients are found, and the result is the one without the fallback."""
+    truth = reference.vertices + bumps["left"] + 0.5 * bumps["chin"]
+    result = _register(reference, model, truth)
+    without_fallback = _register(reference, model, truth, replace(FAST, expression_min_gain=0.0))
+    prior = result.prior
+    assert (prior.kind, prior.fallback, prior.expression_components) == ("identity+expression", False, 3)
+    assert 0.6 < prior.expression_max_sigma <= 1.05  # the MAP estimate shrinks towards 0
+    assert prior.expression_mahalanobis / prior.expression_max_sigma == pytest.approx(np.hypot(1.0, 0.5),
+                                                                                       abs=0.1)
+    assert np.allclose(result.vertices, without_fallback.vertices, atol=1e-9)
+    assert _error(result, truth, reference) < 0.3
+
+
+def test_an_expression_outside_the_prior_falls_back_to_the_identity_part(reference, model, bumps):
+    """A raised forehead the model's cheeks and chin cannot explain: the fallback fires, and
+    the result is no worse than the identity-only prior's (it is that registration)."""
+    truth = reference.vertices + bumps["forehead"] + 0.3 * bumps["left"]
+    result = _register(reference, model, truth)
+    identity_only = _register(reference, model, truth, replace(FAST, expression_sigma=0.0))
+    prior = result.prior
+    assert (prior.kind, prior.fallback, prior.expression_components) == ("identity", True, 0)
+    assert "outside the model" in prior.reason and prior.expression_max_sigma > 0
+    assert _error(result, truth, reference) <= _error(identity_only, truth, reference) + 0.05
+    assert identity_only.prior.kind == "identity" and not identity_only.prior.fallback
+
+
+def test_the_batch_summary_records_the_prior(tmp_path, reference, model, bumps):
+    """Each summary names the prior's kind and file, the expression extent and the fallback."""
+    path = tmp_path / "model.npz"
+    save_model(path, model)
+    loaded = load_model(path)
+    vertices = reference.vertices + bumps["left"]
+    landmarks = {name: vertices[index] for name, index in reference.landmarks.items()}
+    scans = [BatchScan.from_arrays(vertices, reference.faces, landmarks, name="cheek")]
+    store = ResultsFolder(tmp_path / "out", reference, {"registration": options_record(FAST)},
+                          lambda path, *arrays: np.savetxt(path, arrays[0]))
+    with store.open():
+        register_batch(scans, reference, loaded, options=FAST, store=store)
+    prior = json.loads((tmp_path / "out" / "cheek_registered.json").read_text())["prior"]
+    assert prior["kind"] == "identity+expression" and prior["model"] == "model.npz"
+    assert (prior["identity_components"], prior["expression_components"]) == (0, 3)
+    assert prior["fallback"] is False and prior["reason"] == ""
+    assert 0.6 < prior["expression_max_sigma"] <= 1.05
+
+
+def test_no_model_and_no_model_fit_record_no_prior(reference, model):
+    vertices = reference.vertices
+    assert _register(reference, None, vertices).prior.kind == "none"
+    assert _register(reference, model, vertices, replace(FAST, no_rec=True)).prior.kind == "none"
