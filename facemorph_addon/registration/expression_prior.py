@@ -139,5 +139,5 @@ def overruled(fit, identity_fit, min_gain):
     if not np.isfinite(gain) or gain >= min_gain:
         return ""
     return (f"the expression part explains {max(gain, 0.0):.0%} of what the identity part leaves of "
-            f"the scan (RMS {identity_fit.rms:.3g} -> {fit.rms:.3g}; need {min_gain:.0%}): the scan's "
+            f"the scan (RMS {identity_fit.rms:.3g} -> {fit.rms:.3g}, need {min_gain:.0%}): the scan's "
             f"expression is outside the model")

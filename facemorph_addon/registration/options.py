@@ -215,8 +215,9 @@ KNOBS = (
          "(1: as built; smaller follows the scan's expression less; 0: identity only)", "2.1.1, 4.3",
          "--expression-sigma", "expression_sigma"),
     Knob("expression_min_gain", float, _DEFAULTS.expression_min_gain, 0.0, 1.0, "Expression Fallback",
-         "Use the identity part alone when the expression part explains less than this share of "
-         "what it leaves of the scan (an expression outside the model; 0: never)", "4.3",
+         "Register with the identity part alone when the expression part explains less than this "
+         "share of what the identity part leaves of the scan (an expression outside the model; "
+         "0: never)", "4.3",
          "--expression-fallback", "expression_min_gain"),
     Knob("fill_with_expression", bool, _DEFAULTS.fill_with_expression, label="Fill with Expression",
          help="Fill the parts the scan lacks from the expression model too; right for a model built "

@@ -82,7 +82,8 @@ def draw_info(layout, obj):
     column.label(text=f"Landmark RMS: {info['landmark_rms']:.3g} {units}")
     column.label(text=f"No scan data: {info['no_data_percent']:.0f}% of vertices")
     column.label(text=f"Scan in {info['scan_units']}; its {info['source']}")
-    column.label(text=info.get("prior", ""))
+    for part in info.get("prior", "").split("; "):
+        column.label(text=part)
     for warning in filter(None, info["warnings"].split("\n")):
         column.label(text=warning, icon="ERROR")
     legend = box.column(align=True)
