@@ -52,6 +52,7 @@ from ..texture.approximation import fit_scan_colors, vertex_texture_model
 from .cancellation import cancellable, check_cancelled
 from .correspondence import estimate_correspondence
 from .energy import RegistrationEnergy, adaptive_weights, model_examples, residual_rigid_motion, stiffness_matrix
+from .expression_prior import overruled, prior_use
 from .model_fit import fit_coefficients, fit_model, robust_sigma, shape_basis
 from .options import RegistrationOptions
 from .quality import caricature_bounds, displacement_smoothness, surface_distances
@@ -166,6 +167,10 @@ class RegistrationResult:
         Texture coefficients ``beta`` and colour transform ``gamma`` of the
         scan's colours (thesis 4.3), with the approximation's colour (n, 3) per
         vertex in scan colour units; None without a texture model or scan colours.
+    prior : PriorUse
+        Which prior the model fit used (none, identity only, identity and expression;
+        the model's file), how far its expression coefficients went and whether the
+        expression fallback fired (:mod:`~.expression_prior`).
     """
 
     vertices: np.ndarray
@@ -183,6 +188,7 @@ class RegistrationResult:
     warnings: list
     debug: dict = None
     texture_fit: object = None
+    prior: object = None
 
 
 @dataclass(frozen=True)
@@ -233,7 +239,8 @@ def prepare(reference, model=None, options=RegistrationOptions()):
     examples = None if model is None else model_examples(model.identity, model.expression)
     energy = RegistrationEnergy(stiffness_matrix(reference.faces, n, examples))
     use_model = model is not None and not options.no_rec
-    basis = shape_basis(model if use_model else None, reference.vertices, options.use_expression)
+    basis = shape_basis(model if use_model else None, reference.vertices, options.use_expression,
+                        options.expression_sigma)
     fill_basis = basis if options.fill_with_expression else shape_basis(
         model if use_model else None, reference.vertices, include_expression=False)
     return RegistrationSetup(reference, model, frame, spacing, energy, basis, fill_basis)
@@ -426,7 +433,8 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         current, no_data = stages.run("surface_fit", _pull_to_surface, state, registered)
         result = stages.run("measures", _finish, state, current, no_data, registered, approximation.fit,
                             last=True)
-    return replace(result, timings=stages.timings, texture_fit=approximation.texture_fit)
+    return replace(result, timings=stages.timings, texture_fit=approximation.texture_fit,
+                   prior=approximation.prior)
 
 
 class _Stages:
@@ -467,12 +475,14 @@ class _ScanState:
 @dataclass(frozen=True)
 class _Approximation:
     """The model fit of :func:`register`: the :class:`~.model_fit.ModelFit`, the texture
-    model's fit to the scan colours (or None) and the fit's pose as a :class:`Similarity`
-    from the model frame to the aligned scan."""
+    model's fit to the scan colours (or None), the fit's pose as a :class:`Similarity`
+    from the model frame to the aligned scan, and the
+    :class:`~facemorph_addon.registration.expression_prior.PriorUse`."""
 
     fit: object
     texture_fit: object
     pose: Similarity
+    prior: object
 
 
 @dataclass(frozen=True)
@@ -497,36 +507,76 @@ def _aligned_scan(setup, scan_vertices, scan_faces, scan_colors, exclude, scan_l
 
 def _approximate(state, scan_landmarks, texture_model=None):
     """Stage 3 of :func:`register`: the scan's projection on the reference's cylinder and the
-    model fit to it (pose-only without a model, identity with no_rec).
+    model fit to it (pose-only without a model, identity with no_rec), refused when it fails.
 
-    Returns the state with the projection and the :class:`_Approximation`.
+    Returns the state (with the projection; its setup's basis the identity part when the
+    scan overruled the expression part, :func:`_overrule_expression`) and the
+    :class:`_Approximation`.
     """
     state = replace(state, image=project(state.setup.frame, state.aligned, state.scan.triangles,
                                          colors=state.scan.colors))
-    fit = _fit_model(state, scan_landmarks)
+    setup, options, name = state.setup, state.options, state.name
+    fit_with = _model_fitter(state, scan_landmarks)
+    fit = fit_with(setup.basis)
+    if _fit_options(options).iterations and fit.residual_p90 > options.max_fit_residual * setup.spacing:
+        raise RegistrationError(
+            f"{name}: the model fit failed: 10% of the face region is more than "
+            f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
+            f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
+    state, fit, prior = _overrule_expression(state, fit, fit_with)
     pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
-    return state, _Approximation(fit, _fit_colors(state.setup, texture_model, state.image, fit, state.name), pose)
+    return state, _Approximation(fit, _fit_colors(setup, texture_model, state.image, fit, name), pose, prior)
 
 
-def _fit_model(state, scan_landmarks):
-    """The :class:`~.model_fit.ModelFit` to the scan's projection, refused when it fails."""
-    setup, alignment, options, name = state.setup, state.alignment, state.options, state.name
+def _model_fitter(state, scan_landmarks):
+    """``fit_with(basis)``: the :class:`~.model_fit.ModelFit` of a shape basis to the scan's
+    projection, with the landmarks."""
+    setup, alignment, options = state.setup, state.alignment, state.options
     reference = setup.reference
     names = alignment.names
     indices = [reference.landmarks[key] for key in names]
     positions = alignment.transform.apply(np.stack([np.asarray(dict(scan_landmarks)[key],
                                                                dtype=np.float64)
                                                     for key in names]))
-    fit_options = options.fit if not options.no_rec else replace(options.fit, iterations=0)
-    fit = fit_model(state.image, setup.basis, reference.faces, setup.frame, setup.spacing,
-                    mask=reference.face_mask, landmark_vertices=indices,
-                    landmark_positions=positions, options=fit_options)
-    if fit_options.iterations and fit.residual_p90 > options.max_fit_residual * setup.spacing:
-        raise RegistrationError(
-            f"{name}: the model fit failed: 10% of the face region is more than "
-            f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
-            f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
-    return fit
+    fit_options = _fit_options(options)
+
+    def fit_with(basis):
+        return fit_model(state.image, basis, reference.faces, setup.frame, setup.spacing,
+                         mask=reference.face_mask, landmark_vertices=indices,
+                         landmark_positions=positions, options=fit_options)
+
+    return fit_with
+
+
+def _fit_options(options):
+    """The model fit's options: none of its iterations with ``no_rec``."""
+    return options.fit if not options.no_rec else replace(options.fit, iterations=0)
+
+
+def _overrule_expression(state, fit, fit_with):
+    """The fit's expression part kept, or left out when the scan overrules it.
+
+    With ``options.expression_min_gain`` and an expression part in the fit, the identity
+    part alone is fit too (``fit_with(basis)``: the model fit on another basis); when
+    :func:`~.expression_prior.overruled` finds that the expression part does not explain
+    the scan, the identity-only fit and basis are used for the rest of the registration.
+    Returns the state, the fit and the
+    :class:`~facemorph_addon.registration.expression_prior.PriorUse`.
+    """
+    setup, options = state.setup, state.options
+    model = None if options.no_rec else setup.model
+    k_identity = model.identity.n_components if model is not None else 0
+    expression = fit.coefficients[k_identity:]
+    if not (options.expression_min_gain > 0 and len(expression)):
+        return state, fit, prior_use(model, k_identity, expression, options.expression_sigma)
+    identity_basis = shape_basis(model, include_expression=False)
+    identity_fit = fit_with(identity_basis)
+    reason = overruled(fit, identity_fit, options.expression_min_gain)
+    if not reason:
+        return state, fit, prior_use(model, k_identity, expression, options.expression_sigma)
+    chosen = replace(setup, basis=identity_basis, fill_basis=identity_basis)
+    return (replace(state, setup=chosen), identity_fit,
+            prior_use(model, k_identity, expression, options.expression_sigma, reason))
 
 
 def _fit_colors(setup, texture_model, scan_image, fit, name):
