@@ -73,7 +73,8 @@ class Context:
 
 def stand_in(operator_class):
     """An object with the operator's methods and ``report``, as Blender's operator instance."""
-    methods = {name: getattr(operator_class, name) for name in ("invoke", "modal", "end", "prepare", "complete")}
+    methods = {name: getattr(operator_class, name)
+               for name in ("invoke", "modal", "end", "prepare", "complete", "reference_ready")}
 
     def report(self, kind, message):
         self.reports.append((next(iter(kind)), message))
