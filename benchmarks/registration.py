@@ -72,8 +72,11 @@ is chosen on the first scans from a grid and kept for all; it runs on
 
 Real part: MeshMonk ``DemoFace_10K.obj`` (5 landmarks) and menpo3d
 ``james.obj`` (68 landmarks; aligned with the thesis's 5, the other 63 are
-compared with the registered ICT landmark vertices). PNG renders of input,
-result and distance heatmap go to ``out/benchmarks/``.
+compared with the registered ICT landmark vertices). Every scan, virtual or real, is
+registered by the core's batch driver
+(:func:`facemorph_addon.registration.batch.register_batch`), the one the ``register``
+command and Register Scan call. PNG renders of input, result and distance heatmap go to
+``out/benchmarks/``.
 
 The last line printed is one JSON object with the summary.
 """
@@ -100,7 +103,7 @@ from facemorph_addon.models.ict import FACE_VERTEX_COUNT, load_ict_facekit  # no
 from facemorph_addon.geometry.mesh import triangulate, unique_edges, vertex_normals  # noqa: E402
 from facemorph_addon.registration.model_fit import fit_coefficients  # noqa: E402
 from facemorph_addon.geometry.raster import interpolate, rasterize  # noqa: E402
-from facemorph_addon.registration.pipeline import Reference, prepare, register  # noqa: E402
+from facemorph_addon.registration.pipeline import Reference, RegistrationError, prepare  # noqa: E402
 from facemorph_addon.registration.quality import (displacement_smoothness,  # noqa: E402
                                                   surface_distances)
 from facemorph_addon.models.shape_import import model_from_ict  # noqa: E402
@@ -484,14 +487,29 @@ def real_scans(reference, setup, ict, demoface=True):
     return report
 
 
+def register_real_scan(vertices, faces, landmarks, reference, setup, name):
+    """A real scan's registration through the command line's batch driver (one scan).
+
+    Raises
+    ------
+    RegistrationError
+        When the driver refuses the scan (its message).
+    """
+    batch = register_batch([BatchScan.from_arrays(vertices, faces, landmarks, name=name)], reference,
+                           setup.model, setup=setup, keep_results=True)
+    outcome = batch.outcomes[0]
+    if outcome.status != "ok":
+        raise RegistrationError(outcome.message)
+    return outcome.result
+
+
 def demoface_scan(reference, setup):
     """MeshMonk DemoFace_10K (mm, 5 landmarks): surface distance of the result."""
     demo = trimesh.load(DATA / "meshmonk" / "DemoFace_10K.obj", process=False, force="mesh")
     points = np.loadtxt(DATA / "meshmonk" / "DemoFaceLandmarks.csv", delimiter=",")
     landmarks = dict(zip(THESIS_LANDMARKS, points))
     start = time.perf_counter()
-    result = register(demo.vertices, demo.faces, landmarks, reference, setup=setup,
-                      name="DemoFace_10K")
+    result = register_real_scan(demo.vertices, demo.faces, landmarks, reference, setup, "DemoFace_10K")
     save_renders("demoface", demo.vertices, demo.faces, result, reference, 1.0)
     return {"surface_mm": summary(result.distance), "no_data": float(result.no_data.mean()),
             "seconds": time.perf_counter() - start}
@@ -505,8 +523,7 @@ def james_scan(reference, setup, ict):
                         dtype=np.float64)[JAMES_TO_IBUG]
     landmarks = {name: points[i] for name, i in THESIS_LANDMARKS.items()}
     start = time.perf_counter()
-    result = register(james.vertices, james.faces, landmarks, reference, setup=setup,
-                      name="james")
+    result = register_real_scan(james.vertices, james.faces, landmarks, reference, setup, "james")
     to_mm = result.alignment.transform.scale * MM_PER_CM
     others = [i for i in range(68) if i not in THESIS_LANDMARKS.values()
               and ict.landmarks_multipie68[i] < FACE_VERTEX_COUNT]

@@ -23,21 +23,25 @@ scans), for facefuns from the other composites (leave one out); the fit is
 
 Correspondence: every scan is measured with the ground-truth correspondence
 (the true head in the reference topology) and, for the synthetic and ICT
-scans, also with ``facemorph_addon.registration.pipeline.register`` as Register Scan
-runs it with a texture model (no shape model; the texture model and the
-scan's vertex colours, so the flow matches normals and colours; the
+scans, also with the core's batch driver
+(:func:`facemorph_addon.registration.batch.register_batch`, one scan) as Register Scan
+and the ``register`` command run it with a texture model (no shape model; the texture
+model and the scan's vertex colours, so the flow matches normals and colours; the
 ground-truth landmarks that are not in a hole); a scan the registration
 refuses is reported and has no registration row. facefuns has no landmarks
-and is measured with the ground truth only.
+and is measured with the ground truth only. The texture is registered by the core's
+entry point :func:`facemorph_addon.texture.scan_texture.register_scan_texture`, the one
+Register Scan and the ``register`` command call.
 
 Metrics, against the ground-truth texture in the reference UV layout (the
 colour field at each texel's ground-truth surface point, or the composite's
 own texture): PSNR and SSIM (scikit-image) over the texels warped from the
 scan ("covered"), reconstructed from filled texture coordinates
 ("recovered") and filled by push-pull ("filled"), and the seconds of the
-texture registration (sampling, coordinate fill, push-pull; the texture
-model fit is timed apart, ``model_fit_seconds``); ``psnr_filled_plain`` is
-the filled region with plain push-pull, for comparison. The peer is
+texture registration without a texture model (sampling, coordinate fill,
+push-pull); ``model_fit_seconds`` is what the texture model adds (its fit and
+the fill of the residual); ``psnr_filled_plain`` is the filled region with
+plain push-pull, for comparison. The peer is
 Blender's bake "Selected to Active" (Cycles, CPU, one sample, diffuse colour
 pass) from the scan onto the registered mesh at the same size
 (``benchmarks/texture_bake.py`` in a subprocess with ``.venv/bin/python``),
@@ -57,6 +61,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from skimage import io
@@ -69,14 +74,14 @@ sys.path.insert(0, str(REPO))
 from facemorph_addon.texture.color_transform import ColorTransform, apply_color_transform  # noqa: E402
 from facemorph_addon.models.ict import (CENTIMETRES_TO_MILLIMETRES, FACE_VERTEX_COUNT,  # noqa: E402
                                  load_ict_facekit)
-from facemorph_addon.geometry.mesh import triangulate, unique_edges  # noqa: E402
+from facemorph_addon.geometry.alignment import Similarity  # noqa: E402
+from facemorph_addon.geometry.mesh import median_edge_length, triangulate  # noqa: E402
 from facemorph_addon.texture.push_pull import push_pull  # noqa: E402
-from facemorph_addon.registration.pipeline import Reference, RegistrationError, register  # noqa: E402
+from facemorph_addon.registration.batch import BatchScan, register_batch  # noqa: E402
+from facemorph_addon.registration.pipeline import Reference  # noqa: E402
 from facemorph_addon.synthetic import random_identity, reference_head, synthetic_head  # noqa: E402
-from facemorph_addon.texture.scan_texture import MATCH_EDGE_FRACTION  # noqa: E402
-from facemorph_addon.texture.registration import (complete_texture, sample_scan_texture,  # noqa: E402
-                                     texture_points, vertex_colors_from_texture, vertex_mask_texels)
-from facemorph_addon.texture.approximation import approximation_texture  # noqa: E402
+from facemorph_addon.texture.scan_texture import ScanColour, register_scan_texture  # noqa: E402
+from facemorph_addon.texture.registration import texture_points  # noqa: E402
 from facemorph_addon.texture.model import fit_texture_model  # noqa: E402
 from facemorph_addon.texture.warp import (as_float_image, sample_texture,  # noqa: E402
                                           texel_uv_grid, uv_layout)
@@ -295,32 +300,37 @@ def truth_texture(layout, case):
     return case.field(np.nan_to_num(texture_points(layout, case.truth)))
 
 
-def scan_vertex_colours(scan):
-    """The scan image read at the scan vertices (n, 3); black at vertices of no triangle."""
-    corner_faces = np.arange(scan.triangles.size).reshape(-1, 3)
-    return np.nan_to_num(vertex_colors_from_texture(scan.image, scan.corner_uv.reshape(-1, 2),
-                                                    corner_faces, scan.triangles,
-                                                    len(scan.vertices)))
+def scan_colour(scan):
+    """The scan's geometry and image as the core's texture registration takes them."""
+    return ScanColour(scan.vertices, scan.triangles, uv=scan.corner_uv.reshape(-1, 2),
+                      uv_faces=np.arange(scan.triangles.size).reshape(-1, 3), image=scan.image)
 
 
-def correspond(case, scan, reference, method, texture_model):
-    """Registered vertices and their validity (None: all), or None if registration refuses."""
+def ground_truth_result(case):
+    """The true head as a registration result: every vertex on the scan, no pose."""
+    return SimpleNamespace(vertices=case.truth, no_data=np.zeros(len(case.truth), dtype=bool),
+                           alignment=SimpleNamespace(transform=Similarity(1.0, np.eye(3), np.zeros(3))))
+
+
+def correspond(case, scan, colour, reference, method, texture_model):
+    """The registration result of ``method``, or None if the registration refuses the scan."""
     if method == "ground truth":
-        return case.truth, None
-    try:
-        result = register(scan.vertices, scan.triangles, scan.landmarks, reference,
-                          scan_colors=scan_vertex_colours(scan), texture_model=texture_model)
-    except RegistrationError as error:
-        print(f"  {case.name}: registration refused ({error}); row skipped")
+        return ground_truth_result(case)
+    batch = register_batch([BatchScan.from_arrays(scan.vertices, scan.triangles, scan.landmarks,
+                                                  colors=colour.vertex_rgb(), name=case.name)],
+                           reference, texture_model=texture_model, keep_results=True)
+    outcome = batch.outcomes[0]
+    if outcome.status != "ok":
+        print(f"  {case.name}: registration refused ({outcome.message}); row skipped")
         return None
-    return result.vertices, ~result.no_data
+    return outcome.result
 
 
-def model_approximation(model, sampled, layout):
-    """The texture model's approximation (H, W, 3) of a sampled texture and its seconds."""
+def timed_texture(colour, reference, result, size, texture_model, eyes):
+    """:func:`register_scan_texture` and its seconds."""
     clock = time.perf_counter()
-    approximation, _ = approximation_texture(model, sampled, layout)
-    return approximation, time.perf_counter() - clock
+    texture = register_scan_texture(colour, reference, result, size, texture_model, eyes)
+    return texture, time.perf_counter() - clock
 
 
 def resize_image(image, size):
@@ -381,46 +391,33 @@ def save_images(name, **images):
                   check_contrast=False)
 
 
-def run_case(source, case, scan, layout, reference, models, method, args):
-    """Scores of one scan and correspondence method, or None when registration refuses it."""
+def run_case(source, case, scan, layout, references, models, method, args):
+    """Scores of one scan and correspondence method, or None when registration refuses it.
+
+    ``references`` is ``(registration reference or None, texture reference)``."""
     model = models[case.name]
-    found = correspond(case, scan, reference, method, model)
-    if found is None:
+    colour = scan_colour(scan)
+    registration_reference, reference = references
+    registered = correspond(case, scan, colour, registration_reference, method, model)
+    if registered is None:
         return None
-    registered, valid = found
-    spacing = median_edge(case.truth, source.faces)
     truth = truth_texture(layout, case)
-    clock = time.perf_counter()
-    sampled = sample_scan_texture(layout, registered, scan.vertices, scan.triangles,
-                                  scan.corner_uv.reshape(-1, 2),
-                                  np.arange(scan.triangles.size).reshape(-1, 3), scan.image,
-                                  valid=valid,
-                                  coordinate_region=vertex_mask_texels(layout, source.eyes),
-                                  max_distance=MATCH_EDGE_FRACTION * spacing, normal_cos=0.0)
-    sample_seconds = time.perf_counter() - clock
-    approximation, fit_seconds = model_approximation(model, sampled, layout)
-    clock = time.perf_counter()
-    result = complete_texture(sampled, approximation)
-    seconds = sample_seconds + time.perf_counter() - clock
-    baked, bake_seconds = bake(scan, registered, source, args.size, 0.5 * spacing)
+    plain, seconds = timed_texture(colour, reference, registered, args.size, None, source.eyes)
+    result, model_seconds = timed_texture(colour, reference, registered, args.size, model, source.eyes)
+    spacing = median_edge_length(case.truth, source.faces)
+    baked, bake_seconds = bake(scan, registered.vertices, source, args.size, 0.5 * spacing)
     scores = {"case": case.name, "correspondence": method, "seconds": seconds,
-              "bake_seconds": bake_seconds, "model_fit_seconds": fit_seconds}
+              "bake_seconds": bake_seconds, "model_fit_seconds": model_seconds - seconds}
     for label, mask in (("covered", result.warped), ("recovered", result.recovered),
                         ("filled", result.filled)):
         psnr, ssim = region_scores(truth, result.texture, mask)
         scores[f"psnr_{label}"], scores[f"ssim_{label}"] = psnr, ssim
-    plain = complete_texture(sampled)
     scores["psnr_filled_plain"] = region_scores(truth, plain.texture, plain.filled)[0]
     scores["bake_psnr_covered"], scores["bake_ssim_covered"] = region_scores(truth, baked,
                                                                              result.warped)
     save_images(f"{case.name}_{method.replace(' ', '_')}", ours=result.texture, bake=baked,
                 truth=truth)
     return scores
-
-
-def median_edge(vertices, faces):
-    edges = unique_edges(faces)
-    return float(np.median(np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)))
 
 
 def sources_and_cases(args, rng):
@@ -496,13 +493,15 @@ def main():
         if args.registration and source.landmarks and not (args.quick and number > 0):
             methods.append("registration")
         layout = uv_layout(source.uv, source.uv_faces, source.faces, args.size)
-        reference = Reference.from_mesh(source.vertices, source.faces, source.landmarks,
-                                        source.face_mask, uv=source.uv,
-                                        uv_faces=source.uv_faces) if source.landmarks else None
+        references = (Reference.from_mesh(source.vertices, source.faces, source.landmarks,
+                                          source.face_mask, uv=source.uv,
+                                          uv_faces=source.uv_faces) if source.landmarks else None,
+                      Reference(source.vertices, source.faces, source.landmarks, source.face_mask,
+                                uv=source.uv, uv_faces=source.uv_faces))
         for case in chosen:
             scan = make_scan(source, case, args.scan_size)
             for method in methods:
-                row = run_case(source, case, scan, layout, reference, models, method, args)
+                row = run_case(source, case, scan, layout, references, models, method, args)
                 if row is not None:
                     rows.append(row)
                     print(f"  {case.name}: done ({method})", flush=True)
