@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from facemorph_addon.prior import load_prior, prior_reference  # noqa: E402
-from facemorph_addon.registration import RegistrationCancelled, prepare, register  # noqa: E402
+from facemorph_addon.registration import BatchScan, RegistrationCancelled, prepare, register_batch  # noqa: E402
 from facemorph_addon.registration.pipeline import Reference  # noqa: E402
 from facemorph_addon.synthetic import reference_head, synthetic_head, virtual_scan  # noqa: E402
 
@@ -83,9 +83,10 @@ def ict_case():
 
 
 def registration(case, setup, points):
+    """Register the case's scan through the batch driver, as Register Scan does."""
     _, reference, model, scan = case
-    register(scan.vertices, scan.faces, scan.landmarks, reference, model, setup=setup,
-             cancelled=points, stage_finished=points.stage_finished)
+    register_batch([BatchScan.from_arrays(scan.vertices, scan.faces, scan.landmarks)], reference, model,
+                   setup=setup, cancelled=points, stage_finished=points.stage_finished)
 
 
 def gaps_by_stage(points):
