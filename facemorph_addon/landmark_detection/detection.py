@@ -187,9 +187,9 @@ def _search_pose(prepared, scan, name):
         raise LandmarkDetectionError(f"{name}: is not a face: it has no protruding point like a "
                                      f"nose tip")
     anchor = prepared.vertices[prepared.anchor]
-    transforms = hypotheses(anchor, _anchor_normals(prepared), coarse[chosen], normals[chosen])
+    poses = hypotheses(anchor, _anchor_normals(prepared), coarse[chosen], normals[chosen])
     fits = search(prepared.vertices[prepared.samples], prepared.normals[prepared.samples],
-                  prepared.coarse, transforms, scan.tree, scan.points, scan.normals)
+                  prepared.coarse, poses, scan.tree, scan.points, scan.normals)
     if not fits:
         raise LandmarkDetectionError(f"{name}: is not a face: no pose of the template fits it at "
                                      f"a face's size")

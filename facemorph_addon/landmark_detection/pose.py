@@ -33,8 +33,15 @@ FIELD_SPACING_MM = 4.0
 FIELD_MAX_VOXELS = 1_000_000
 """Voxel size and largest voxel count of the :class:`DistanceField` that scores hypotheses."""
 
-SHORTLIST = 96
-"""Best-scored hypotheses refined by a short ICP of the inner-face samples."""
+COARSE_STAGES = (2, 2, 2)
+"""Iterations of the distance-field ICP per stage of :func:`coarse_search`."""
+
+SHORTLIST = 24
+"""Best-scored distinct refined hypotheses refined further by a short ICP of the inner-face
+samples."""
+
+DISTINCT_MM = 5.0
+"""Shortlisted poses move the inner-face samples at least this far (RMS) from each other."""
 
 SHORT_ITERATIONS = 4
 
@@ -79,6 +86,48 @@ class PoseFit:
     fraction: float
 
 
+@dataclass(frozen=True)
+class Poses:
+    """Many similarities ``p -> scale * rotation @ p + translation`` as arrays.
+
+    Attributes
+    ----------
+    scales : ndarray, shape (h,)
+    rotations : ndarray, shape (h, 3, 3)
+    translations : ndarray, shape (h, 3)
+    """
+
+    scales: np.ndarray
+    rotations: np.ndarray
+    translations: np.ndarray
+
+    def __len__(self):
+        return len(self.scales)
+
+    def __getitem__(self, index):
+        """The ``index``-th pose as a :class:`~facemorph_addon.geometry.alignment.Similarity`."""
+        return Similarity(float(self.scales[index]), self.rotations[index],
+                          self.translations[index])
+
+    def apply(self, points):
+        """Every pose applied to ``points`` (p, 3): (h, p, 3)."""
+        return self.scales[:, None, None] * self.turn(points) + self.translations[:, None]
+
+    def turn(self, normals):
+        """Every pose's rotation applied to ``normals`` (p, 3): (h, p, 3)."""
+        return np.matmul(normals, self.rotations.transpose(0, 2, 1))
+
+    def take(self, indices):
+        """The poses at ``indices``."""
+        return Poses(self.scales[indices], self.rotations[indices], self.translations[indices])
+
+    def after(self, step):
+        """The poses followed by the ``step`` poses (one each)."""
+        return Poses(step.scales * self.scales, step.rotations @ self.rotations,
+                     step.scales[:, None] * np.einsum("hij,hj->hi", step.rotations,
+                                                      self.translations) + step.translations)
+
+
 def hypotheses(anchor, anchor_normals, candidates, candidate_normals):
     """Similarities (template mm -> scan mm) for every candidate, scale and roll.
 
@@ -94,30 +143,47 @@ def hypotheses(anchor, anchor_normals, candidates, candidate_normals):
 
     Returns
     -------
-    list of Similarity
+    Poses
     """
-    result = []
+    scales, rotations, translations = [], [], []
     for point, normal in zip(candidates, candidate_normals):
         for scale, anchor_normal in anchor_normals.items():
             tilt, _ = Rotation.align_vectors(normal[None], anchor_normal[None])
-            for roll in np.arange(ROLLS) * 2 * np.pi / ROLLS:
-                rotation = (Rotation.from_rotvec(roll * normal) * tilt).as_matrix()
-                result.append(Similarity(scale, rotation, point - scale * rotation @ anchor))
-    return result
+            turns = Rotation.from_rotvec(np.outer(np.arange(ROLLS) * 2 * np.pi / ROLLS, normal))
+            turned = (turns * tilt).as_matrix()
+            scales.append(np.full(ROLLS, scale))
+            rotations.append(turned)
+            translations.append(point - scale * turned @ anchor)
+    return Poses(np.concatenate(scales), np.concatenate(rotations), np.concatenate(translations))
 
 
 @dataclass(frozen=True)
 class DistanceField:
-    """Distance (mm) to the nearest scan sample and that sample's normal on a voxel grid.
+    """Distance (mm) to the nearest scan sample and that sample on a voxel grid.
 
     Distances are truncated at :data:`COARSE_TRUNCATION_MM`; thousands of
-    hypotheses are scored by lookups instead of nearest-neighbour queries.
+    hypotheses are scored and refined by lookups instead of nearest-neighbour
+    queries.
+
+    Attributes
+    ----------
+    origin : ndarray, shape (3,)
+    spacing : float
+        Voxel edge, mm.
+    distance : ndarray, shape (a, b, c)
+        Truncated distance of each voxel centre to the nearest sample, mm.
+    nearest : ndarray, shape (a, b, c) int
+        Index of that sample.
+    points, normals : ndarray, shape (m, 3)
+        The scan samples and their unit normals.
     """
 
     origin: np.ndarray
     spacing: float
     distance: np.ndarray
-    normal: np.ndarray
+    nearest: np.ndarray
+    points: np.ndarray
+    normals: np.ndarray
 
     @classmethod
     def of(cls, points, normals, spacing=FIELD_SPACING_MM, max_voxels=FIELD_MAX_VOXELS):
@@ -129,13 +195,21 @@ class DistanceField:
         spacing = max(spacing, float(np.cbrt(np.prod(size) / max_voxels)))
         shape = tuple(np.ceil(size / spacing).astype(np.int64) + 1)
         cells = tuple(np.floor((points - origin) / spacing).astype(np.int64).T)
-        sample = np.zeros(shape, dtype=np.int64)
+        sample = np.zeros(shape, dtype=np.int32)
         sample[cells] = np.arange(len(points))
         empty = np.ones(shape, dtype=bool)
         empty[cells] = False
         distance, nearest = distance_transform_edt(empty, sampling=spacing, return_indices=True)
-        normal = normals[sample[tuple(nearest)]].astype(np.float32)
-        return cls(origin, spacing, np.minimum(distance, COARSE_TRUNCATION_MM), normal)
+        return cls(origin, spacing, np.minimum(distance, COARSE_TRUNCATION_MM).astype(np.float32),
+                   sample[tuple(nearest)], points, normals)
+
+    def lookup(self, points):
+        """Nearest-sample index (p,) of each of ``points`` (p, 3), -1 outside the grid."""
+        cells = np.floor((points - self.origin) / self.spacing + 0.5).astype(np.int64)
+        inside = ((cells >= 0) & (cells < np.array(self.distance.shape))).all(axis=1)
+        result = np.full(len(points), -1, dtype=np.int64)
+        result[inside] = self.nearest[tuple(cells[inside].T)]
+        return result
 
     def __call__(self, points, normals):
         """Truncated distances (p,) of ``points`` (p, 3), mm; where the nearest sample's normal
@@ -144,33 +218,80 @@ class DistanceField:
         inside = ((cells >= 0) & (cells < np.array(self.distance.shape))).all(axis=1)
         result = np.full(len(points), COARSE_TRUNCATION_MM)
         index = tuple(cells[inside].T)
-        agree = np.abs(np.einsum("ij,ij->i", self.normal[index], normals[inside])) \
-            >= MIN_NORMAL_COS
+        agree = np.abs(np.einsum("ij,ij->i", self.normals[self.nearest[index]],
+                                 normals[inside])) >= MIN_NORMAL_COS
         result[inside] = np.where(agree, self.distance[index], COARSE_TRUNCATION_MM)
         return result
 
 
-def coarse_scores(points, normals, transforms, field):
+def coarse_scores(points, normals, poses, field):
     """Mean truncated squared distance of template ``points`` (p, 3) with unit ``normals``
-    (p, 3) under each transform (see :class:`DistanceField`), in template mm^2 (distances
-    divided by the transform's scale, so that a smaller template does not score better)."""
-    scales = np.array([transform.scale for transform in transforms])
-    rotations = np.stack([transform.rotation for transform in transforms])
-    translations = np.stack([transform.translation for transform in transforms])
-    moved = scales[:, None, None] * np.einsum("hij,pj->hpi", rotations, points) \
-        + translations[:, None]
-    turned = np.einsum("hij,pj->hpi", rotations, normals)
-    distance = field(moved.reshape(-1, 3), turned.reshape(-1, 3)).reshape(len(transforms), -1)
-    relative = np.minimum(distance / scales[:, None], COARSE_TRUNCATION_MM)
-    return (relative ** 2).mean(axis=1)
+    (p, 3) in each of the :class:`Poses`, in template mm^2 (see :class:`DistanceField`;
+    distances divided by the pose's scale, so that a smaller template does not score better;
+    poses outside :data:`SCALE_RANGE` score infinity)."""
+    moved, turned = poses.apply(points), poses.turn(normals)
+    distance = field(moved.reshape(-1, 3), turned.reshape(-1, 3)).reshape(len(poses), -1)
+    relative = np.minimum(distance / poses.scales[:, None], COARSE_TRUNCATION_MM)
+    scores = (relative ** 2).mean(axis=1)
+    scores[(poses.scales < SCALE_RANGE[0]) | (poses.scales > SCALE_RANGE[1])] = np.inf
+    return scores
 
 
-def search(template_points, template_normals, inner, transforms, tree, scan_points,
-           scan_normals):
+def coarse_icp(points, normals, poses, field, reaches):
+    """Every pose refined at once by a point-to-plane similarity ICP on the distance field.
+
+    Like :func:`icp`, but each template point is matched to the scan sample
+    its voxel of ``field`` names (no tree queries), so that thousands of
+    hypotheses are refined in one array computation.
+
+    Parameters
+    ----------
+    points, normals : ndarray, shape (p, 3)
+        Template samples (mm) and their unit normals.
+    poses : Poses
+    field : DistanceField
+    reaches : sequence of float
+        Largest match distance of each iteration, mm.
+
+    Returns
+    -------
+    Poses
+    """
+    for reach in reaches:
+        moved, turned = poses.apply(points), poses.turn(normals)
+        index = field.lookup(moved.reshape(-1, 3)).reshape(moved.shape[:2])
+        target, normal = field.points[index], field.normals[index]
+        offset = target - moved
+        found = (index >= 0) & (np.abs((normal * turned).sum(axis=2)) >= MIN_NORMAL_COS) \
+            & ((offset * offset).sum(axis=2) < reach ** 2)
+        along = (offset * normal).sum(axis=2)
+        spread = (found * np.abs(along)).sum(axis=1) / np.maximum(found.sum(axis=1), 1)
+        sigma = np.maximum(1.2533 * spread, 0.3)
+        weights = found / (1.0 + (along / sigma[:, None]) ** 2)
+        poses = poses.after(plane_steps(moved, normal, along, weights))
+    return poses
+
+
+def coarse_search(points, normals, poses, field):
+    """All hypotheses refined by :func:`coarse_icp` in stages, the worse half dropped after
+    each (:data:`COARSE_STAGES`); returns the kept poses and their :func:`coarse_scores`."""
+    reaches = iter(np.geomspace(ICP_START_DISTANCE_MM, ICP_MIN_DISTANCE_MM,
+                                sum(COARSE_STAGES)))
+    for iterations in COARSE_STAGES:
+        poses = coarse_icp(points, normals, poses, field,
+                           [next(reaches) for _ in range(iterations)])
+        scores = coarse_scores(points, normals, poses, field)
+        kept = np.argsort(scores)[:max(SHORTLIST, len(poses) // 2)]
+        poses, scores = poses.take(kept), scores[kept]
+    return poses, scores
+
+
+def search(template_points, template_normals, inner, poses, tree, scan_points, scan_normals):
     """The best pose among hypotheses, refined in three stages.
 
-    All ``transforms`` are scored by :func:`coarse_scores` of the ``inner``
-    samples; the :data:`SHORTLIST` best get a short ICP of those samples, the
+    All ``poses`` are refined by :func:`coarse_icp` and then scored by
+    :func:`coarse_scores` of the ``inner`` samples; the :data:`SHORTLIST`
+    best distinct ones get a short ICP of those samples, the
     :data:`FINALISTS` that then fit best the full ICP of all samples, and the
     pose fitting the largest share of the template wins.
 
@@ -180,7 +301,7 @@ def search(template_points, template_normals, inner, transforms, tree, scan_poin
         Face-region samples of the template (mm) and their unit normals.
     inner : ndarray, shape (c,) int
         Indices of the samples that score hypotheses.
-    transforms : list of Similarity
+    poses : Poses
         Pose hypotheses.
     tree : scipy.spatial.cKDTree
         Of ``scan_points``.
@@ -191,14 +312,28 @@ def search(template_points, template_normals, inner, transforms, tree, scan_poin
     list of PoseFit
         The finalists within :data:`SCALE_RANGE`, best first.
     """
-    scores = coarse_scores(template_points[inner], template_normals[inner], transforms,
-                           DistanceField.of(scan_points, scan_normals))
-    shortlist = [icp(template_points[inner], template_normals[inner], transforms[i], tree,
-                     scan_points, scan_normals, SHORT_ITERATIONS)
-                 for i in np.argsort(scores)[:SHORTLIST]]
+    field = DistanceField.of(scan_points, scan_normals)
+    points, normals = template_points[inner], template_normals[inner]
+    poses, scores = coarse_search(points, normals, poses, field)
+    shortlist = [icp(points, normals, poses[i], tree, scan_points, scan_normals,
+                     SHORT_ITERATIONS) for i in distinct(poses, scores, points, SHORTLIST)]
     finalists = [icp(template_points, template_normals, fit.transform, tree, scan_points,
                      scan_normals) for fit in _best(shortlist, FINALISTS)]
     return _best(finalists, len(finalists))
+
+
+def distinct(poses, scores, points, count):
+    """Indices of the ``count`` best-scored finite poses that differ: each moves the template
+    ``points`` (p, 3) by at least :data:`DISTINCT_MM` RMS from every better one."""
+    chosen = []
+    for index in np.argsort(scores):
+        if not np.isfinite(scores[index]) or len(chosen) == count:
+            break
+        moved = poses[index].apply(points)
+        if all(np.sqrt(((moved - other) ** 2).sum(axis=1).mean()) >= DISTINCT_MM
+               for _, other in chosen):
+            chosen.append((index, moved))
+    return [index for index, _ in chosen]
 
 
 def _best(fits, count):
@@ -271,30 +406,42 @@ def icp(points, normals, transform, tree, scan_points, scan_normals, iterations=
 
 
 def plane_step(points, normals, along, weights):
-    """The small similarity moving ``points`` (p, 3) by ``along`` (p,) along ``normals``.
+    """The small similarity moving ``points`` (p, 3) by ``along`` (p,) along ``normals``
+    (see :func:`plane_steps`; weights (p,))."""
+    return plane_steps(points[None], normals[None], along[None], weights[None])[0]
 
-    Weighted least squares of the linearised point-to-plane residuals
-    measured in template units, ``(n . ((1 + d) (x - c) + w x (x - c) + t) -
-    along) / (1 + d)``, over the rotation vector ``w``, translation ``t`` and
-    scale change ``d`` about the weighted centroid ``c``. Measuring in
-    template units keeps the fit from shrinking the template (which would
-    shrink every residual); the scale column becomes ``n . (q - c)`` with ``q``
-    the target point.
+
+def plane_steps(points, normals, along, weights):
+    """For each of h point sets, the small similarity moving ``points`` (h, p, 3) by ``along``
+    (h, p) along ``normals`` (h, p, 3).
+
+    Weighted (``weights`` (h, p)) least squares of the linearised
+    point-to-plane residuals measured in template units, ``(n . ((1 + d)
+    (x - c) + w x (x - c) + t) - along) / (1 + d)``, over the rotation vector
+    ``w``, translation ``t`` and scale change ``d`` about the weighted
+    centroid ``c``. Measuring in template units keeps the fit from shrinking
+    the template (which would shrink every residual); the scale column becomes
+    ``n . (q - c)`` with ``q`` the target point. A set without weight gets the
+    identity.
 
     Returns
     -------
-    Similarity
+    Poses
     """
-    centre = weights @ points / weights.sum()
-    offset = points - centre
+    total = weights.sum(axis=1)
+    centre = np.matmul(weights[:, None], points)[:, 0] / np.maximum(total, 1e-12)[:, None]
+    offset = points - centre[:, None]
     jacobian = np.concatenate([np.cross(offset, normals), normals,
-                               (np.einsum("ij,ij->i", normals, offset) + along)[:, None]],
-                              axis=1)
-    weighted = jacobian * weights[:, None]
-    step = np.linalg.solve(weighted.T @ jacobian + 1e-9 * np.eye(7), weighted.T @ along)
-    rotation = Rotation.from_rotvec(step[:3]).as_matrix()
-    scale = 1.0 + step[6]
-    return Similarity(scale, rotation, centre + step[3:6] - scale * rotation @ centre)
+                               ((normals * offset).sum(axis=2) + along)[..., None]], axis=2)
+    weighted = jacobian * weights[..., None]
+    normal_matrix = np.matmul(weighted.transpose(0, 2, 1), jacobian) + 1e-9 * np.eye(7)
+    step = np.linalg.solve(normal_matrix, np.matmul(along[:, None], weighted)[:, 0, :, None])
+    step = step[..., 0]
+    rotation = Rotation.from_rotvec(step[:, :3]).as_matrix()
+    scale = 1.0 + step[:, 6]
+    translation = centre + step[:, 3:6] - scale[:, None] * np.einsum("hij,hj->hi", rotation,
+                                                                     centre)
+    return Poses(scale, rotation, translation)
 
 
 def compose(outer, inner):

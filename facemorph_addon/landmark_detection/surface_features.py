@@ -33,7 +33,9 @@ def voxel_sample(points, spacing):
         Sorted indices into ``points``.
     """
     keys = np.floor(points / spacing).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    keys -= keys.min(axis=0)
+    cells = np.ravel_multi_index(keys.T, tuple(keys.max(axis=0) + 1))
+    _, first = np.unique(cells, return_index=True)
     return np.sort(first)
 
 
