@@ -9,9 +9,11 @@ holes, noise, outlier blobs, hair, shoulders and any expression:
    about :data:`SCAN_SPACING_MM` apart.
 2. The most protruding scan points (:func:`~.surface_features.local_frames`)
    are nose-tip candidates; every candidate, turn about its normal and scale
-   is a pose hypothesis of the template (:mod:`.pose`), scored by the
-   template's inner face; the best are refined by a robust similarity ICP and
-   the one that fits most of the template's face region wins.
+   is a pose hypothesis of the template (:mod:`.pose`). All hypotheses are
+   refined at once by a coarse ICP on a nearest-sample voxel field and scored
+   by the template's inner face; the best distinct ones are refined by a
+   robust similarity ICP and the one that fits most of the template's face
+   region wins.
 3. With a shape model, its coefficients are fitted to the scan in turn with
    the pose (point-to-plane, Gaussian prior on the coefficients).
 4. The landmarks are read off the fitted template and moved onto the tangent
@@ -33,7 +35,7 @@ from scipy.spatial import cKDTree
 from ..geometry.alignment import Similarity
 from ..geometry.mesh import MeshError, check_faces, check_vertices, vertex_normals
 from ..synthetic.scanner import MILLIMETRES_PER_UNIT
-from .pose import SCALES, hypotheses, icp, match, search
+from .pose import SCALES, Poses, hypotheses, icp, match, search
 from .surface_features import (FRAME_RADIUS_MM, local_frames, protruding_points, robust_extent,
                                voxel_sample)
 
@@ -114,6 +116,14 @@ class _ScanSamples:
     normals: np.ndarray
     tree: cKDTree
 
+    @classmethod
+    def of(cls, vertices, normals, centre, scale):
+        """Samples :data:`SCAN_SPACING_MM` apart of the scan ``vertices`` (m, 3) with unit
+        vertex ``normals`` (m, 3), normalised by ``centre`` (3,) and ``scale``."""
+        points = (vertices - centre) * scale
+        kept = voxel_sample(points, SCAN_SPACING_MM)
+        return cls(centre, scale, points[kept], normals[kept], cKDTree(points[kept]))
+
     def to_scan(self, points_mm):
         return np.asarray(points_mm) / self.scale + self.centre
 
@@ -148,7 +158,8 @@ def detect_landmarks(vertices, faces, template, name="scan"):
         raise LandmarkDetectionError(f"{name}: has {len(vertices)} vertices, too few for a face "
                                      f"scan (at least {MIN_SCAN_VERTICES})")
     prepared = template.prepared
-    scan = _normalised(vertices, faces, prepared.extent, name)
+    normals = vertex_normals(vertices, faces)
+    scan = _normalised(vertices, normals, prepared.extent, name)
     pose = _search_pose(prepared, scan, name)
     shape, pose = _fit_shape(prepared, scan, pose)
     anchor_fraction = _anchor_fraction(prepared, shape, pose)
@@ -161,8 +172,9 @@ def detect_landmarks(vertices, faces, template, name="scan"):
     return _read_off(template, prepared, shape, pose, scan)
 
 
-def _normalised(vertices, faces, template_extent, name):
-    """Scan samples scaled to the template's size (:class:`_ScanSamples`)."""
+def _normalised(vertices, normals, template_extent, name):
+    """Scan samples scaled to about the template's size (:class:`_ScanSamples`) by the ratio of
+    their robust extents (``normals`` (m, 3): the vertex normals)."""
     size = float(np.ptp(vertices, axis=0).max())
     if size <= 0:
         raise LandmarkDetectionError(f"{name}: all vertices coincide")
@@ -170,16 +182,12 @@ def _normalised(vertices, faces, template_extent, name):
     extent = robust_extent(even)
     if extent <= 1e-9 * size:
         raise LandmarkDetectionError(f"{name}: is not a face: it is flat along a line")
-    scale = template_extent / extent
-    centre = np.median(even, axis=0)
-    points = (vertices - centre) * scale
-    kept = voxel_sample(points, SCAN_SPACING_MM)
-    normals = vertex_normals(vertices, faces)[kept]
-    return _ScanSamples(centre, scale, points[kept], normals, cKDTree(points[kept]))
+    return _ScanSamples.of(vertices, normals, np.median(even, axis=0), template_extent / extent)
 
 
 def _search_pose(prepared, scan, name):
-    """The best refined pose hypothesis (:class:`~.pose.PoseFit`)."""
+    """The best refined pose hypothesis (:class:`~.pose.PoseFit`): the most protruding scan
+    points are the nose-tip candidates, each tried at every scale of :data:`~.pose.SCALES`."""
     coarse = scan.points[voxel_sample(scan.points, FEATURE_SPACING_MM)]
     normals, protrusion, count = local_frames(coarse, coarse)
     chosen = protruding_points(coarse, protrusion, count, CANDIDATES, CANDIDATE_SEPARATION_MM)
@@ -187,7 +195,8 @@ def _search_pose(prepared, scan, name):
         raise LandmarkDetectionError(f"{name}: is not a face: it has no protruding point like a "
                                      f"nose tip")
     anchor = prepared.vertices[prepared.anchor]
-    poses = hypotheses(anchor, _anchor_normals(prepared), coarse[chosen], normals[chosen])
+    poses = Poses.concatenate([hypotheses(anchor, normal, coarse[chosen], normals[chosen], scale)
+                               for scale, normal in _anchor_normals(prepared).items()])
     fits = search(prepared.vertices[prepared.samples], prepared.normals[prepared.samples],
                   prepared.coarse, poses, scan.tree, scan.points, scan.normals)
     if not fits:

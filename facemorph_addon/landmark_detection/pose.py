@@ -2,10 +2,17 @@
 
 Each hypothesis puts the template's anchor (its nose tip) on a protruding
 scan point with the anchor's outward normal along the point's, turned about
-that normal by one of :data:`ROLLS` angles, at one of a few scales. The
-hypotheses are scored by the truncated squared distances of the template's
-inner-face samples to the scan; the best few are refined by a robust ICP and
-the refined pose that fits the most template samples wins.
+that normal by one of :data:`ROLLS` angles, at one of a few scales. A
+hypothesis is rarely within the reach of its score (the outward directions
+of scan and template differ by 10-20 degrees, the scale by up to 15%), so
+every hypothesis is first refined by a few iterations of a batched ICP whose
+matches are lookups in a voxel grid of nearest scan samples
+(:func:`coarse_search`; the worse half dropped after each stage). The
+refined poses are scored by the truncated point-to-plane distances of the
+template's inner-face samples, measured in template units so that poses of
+any scale compete fairly; the best distinct ones are refined by a robust ICP
+on the scan samples and the refined pose that fits the most template samples
+wins.
 
 Lengths are millimetres: the scan has been brought to about the template's
 size by the caller.
@@ -22,16 +29,16 @@ from ..geometry.alignment import Similarity
 ROLLS = 24
 """Turns about the anchor normal per candidate (15 degrees apart)."""
 
-SCALES = tuple(1.3 ** np.arange(-3, 3))
+SCALES = tuple(1.3 ** np.arange(-5, 3))
 """Scale hypotheses relative to the extent-based estimate (0.46 .. 1.69: a whole head or a
 scan with neck and shoulders is larger than a face region); the ICP refines the scale."""
 
 COARSE_TRUNCATION_MM = 12.0
-"""Distances above this count as this in the hypothesis score."""
+"""Distances above this (template mm) count as this in the hypothesis score."""
 
 FIELD_SPACING_MM = 4.0
 FIELD_MAX_VOXELS = 1_000_000
-"""Voxel size and largest voxel count of the :class:`DistanceField` that scores hypotheses."""
+"""Voxel size and largest voxel count of the :class:`NearestField` that scores hypotheses."""
 
 COARSE_STAGES = (2, 2, 2)
 """Iterations of the distance-field ICP per stage of :func:`coarse_search`."""
@@ -59,7 +66,7 @@ MIN_NORMAL_COS = 0.5
 """Least |cosine| between template and scan normals of a match (scans may be oriented
 either way)."""
 
-SCALE_RANGE = (0.35, 2.0)
+SCALE_RANGE = (0.2, 2.0)
 """Poses whose scale leaves this range (relative to the estimate) are discarded: the ICP
 could otherwise shrink the template until every sample fits anything."""
 
@@ -73,9 +80,9 @@ class PoseFit:
     transform : Similarity
         Template (mm) to normalised scan (mm).
     distance : ndarray, shape (s,)
-        Distance of each template sample to its matched scan point (inf: none).
+        Distance of each template sample to its matched scan sample, template mm (inf: none).
     inliers : ndarray, shape (s,) bool
-        Matched within :data:`INLIER_DISTANCE_MM` with agreeing normals.
+        Matched within :data:`INLIER_DISTANCE_MM` with agreeing normals (:func:`pose_fit`).
     fraction : float
         Share of inliers.
     """
@@ -117,6 +124,12 @@ class Poses:
         """Every pose's rotation applied to ``normals`` (p, 3): (h, p, 3)."""
         return np.matmul(normals, self.rotations.transpose(0, 2, 1))
 
+    @staticmethod
+    def concatenate(groups):
+        """One :class:`Poses` of all poses in the sequence ``groups``."""
+        return Poses(*(np.concatenate([getattr(group, field) for group in groups])
+                       for field in ("scales", "rotations", "translations")))
+
     def take(self, indices):
         """The poses at ``indices``."""
         return Poses(self.scales[indices], self.rotations[indices], self.translations[indices])
@@ -128,59 +141,52 @@ class Poses:
                                                       self.translations) + step.translations)
 
 
-def hypotheses(anchor, anchor_normals, candidates, candidate_normals):
-    """Similarities (template mm -> scan mm) for every candidate, scale and roll.
+def hypotheses(anchor, anchor_normal, candidates, candidate_normals, scale):
+    """Similarities (template mm -> scan mm) putting the anchor on every candidate, turned about
+    its normal by every one of :data:`ROLLS` angles, at one scale.
 
     Parameters
     ----------
-    anchor : ndarray, shape (3,)
-        Template anchor point.
-    anchor_normals : dict of float to ndarray (3,)
-        The anchor's outward unit normal at each scale hypothesis (measured on
-        the neighbourhood the scan's features see at that scale).
+    anchor, anchor_normal : ndarray, shape (3,)
+        Template anchor point and its outward unit normal.
     candidates, candidate_normals : ndarray, shape (c, 3)
         Protruding scan points and their outward unit normals.
+    scale : float
 
     Returns
     -------
     Poses
     """
-    scales, rotations, translations = [], [], []
-    for point, normal in zip(candidates, candidate_normals):
-        for scale, anchor_normal in anchor_normals.items():
-            tilt, _ = Rotation.align_vectors(normal[None], anchor_normal[None])
-            turns = Rotation.from_rotvec(np.outer(np.arange(ROLLS) * 2 * np.pi / ROLLS, normal))
-            turned = (turns * tilt).as_matrix()
-            scales.append(np.full(ROLLS, scale))
-            rotations.append(turned)
-            translations.append(point - scale * turned @ anchor)
-    return Poses(np.concatenate(scales), np.concatenate(rotations), np.concatenate(translations))
+    rolls = np.arange(ROLLS) * 2 * np.pi / ROLLS
+    rotations = []
+    for normal in candidate_normals:
+        tilt, _ = Rotation.align_vectors(normal[None], anchor_normal[None])
+        rotations.append((Rotation.from_rotvec(np.outer(rolls, normal)) * tilt).as_matrix())
+    rotations = np.concatenate(rotations)
+    translations = np.repeat(candidates, ROLLS, axis=0) - scale * rotations @ anchor
+    return Poses(np.full(len(rotations), float(scale)), rotations, translations)
 
 
 @dataclass(frozen=True)
-class DistanceField:
-    """Distance (mm) to the nearest scan sample and that sample on a voxel grid.
+class NearestField:
+    """The nearest scan sample of every cell of a voxel grid.
 
-    Distances are truncated at :data:`COARSE_TRUNCATION_MM`; thousands of
-    hypotheses are scored and refined by lookups instead of nearest-neighbour
-    queries.
+    Thousands of hypotheses are scored and refined by lookups instead of
+    nearest-neighbour queries.
 
     Attributes
     ----------
     origin : ndarray, shape (3,)
     spacing : float
         Voxel edge, mm.
-    distance : ndarray, shape (a, b, c)
-        Truncated distance of each voxel centre to the nearest sample, mm.
     nearest : ndarray, shape (a, b, c) int
-        Index of that sample.
+        Index of the sample nearest to each voxel centre.
     points, normals : ndarray, shape (m, 3)
         The scan samples and their unit normals.
     """
 
     origin: np.ndarray
     spacing: float
-    distance: np.ndarray
     nearest: np.ndarray
     points: np.ndarray
     normals: np.ndarray
@@ -199,46 +205,58 @@ class DistanceField:
         sample[cells] = np.arange(len(points))
         empty = np.ones(shape, dtype=bool)
         empty[cells] = False
-        distance, nearest = distance_transform_edt(empty, sampling=spacing, return_indices=True)
-        return cls(origin, spacing, np.minimum(distance, COARSE_TRUNCATION_MM).astype(np.float32),
-                   sample[tuple(nearest)], points, normals)
+        nearest = distance_transform_edt(empty, return_distances=False, return_indices=True)
+        return cls(origin, spacing, sample[tuple(nearest)], points, normals)
 
-    def lookup(self, points):
-        """Nearest-sample index (p,) of each of ``points`` (p, 3), -1 outside the grid."""
-        cells = np.floor((points - self.origin) / self.spacing + 0.5).astype(np.int64)
-        inside = ((cells >= 0) & (cells < np.array(self.distance.shape))).all(axis=1)
-        result = np.full(len(points), -1, dtype=np.int64)
-        result[inside] = self.nearest[tuple(cells[inside].T)]
-        return result
+    def residuals(self, poses, points, normals, reach):
+        """Matches of template ``points`` (p, 3) with unit ``normals`` (p, 3) in every pose.
 
-    def __call__(self, points, normals):
-        """Truncated distances (p,) of ``points`` (p, 3), mm; where the nearest sample's normal
-        disagrees with ``normals`` (p, 3) the distance counts as the truncation."""
-        cells = np.floor((points - self.origin) / self.spacing + 0.5).astype(np.int64)
-        inside = ((cells >= 0) & (cells < np.array(self.distance.shape))).all(axis=1)
-        result = np.full(len(points), COARSE_TRUNCATION_MM)
-        index = tuple(cells[inside].T)
-        agree = np.abs(np.einsum("ij,ij->i", self.normals[self.nearest[index]],
-                                 normals[inside])) >= MIN_NORMAL_COS
-        result[inside] = np.where(agree, self.distance[index], COARSE_TRUNCATION_MM)
-        return result
+        A point is matched to its voxel's sample when that sample is within
+        ``reach`` (h,) of it, mm, and their normals agree.
+
+        Returns
+        -------
+        moved : ndarray, shape (h, p, 3)
+            The posed template points.
+        normal : ndarray, shape (h, p, 3)
+            The matched samples' normals.
+        along : ndarray, shape (h, p)
+            Signed distance from each point to its sample's tangent plane, mm (0 where not
+            found).
+        found : ndarray, shape (h, p) bool
+        """
+        moved, turned = poses.apply(points), poses.turn(normals)
+        cells = np.floor((moved - self.origin) / self.spacing + 0.5).astype(np.int64)
+        inside = ((cells >= 0) & (cells < np.array(self.nearest.shape))).all(axis=2)
+        index = np.where(inside, self.nearest[tuple(np.where(inside[..., None], cells, 0).T)].T, 0)
+        normal = self.normals[index]
+        offset = self.points[index] - moved
+        found = inside & (np.abs((normal * turned).sum(axis=2)) >= MIN_NORMAL_COS) \
+            & ((offset * offset).sum(axis=2) < np.asarray(reach)[:, None] ** 2)
+        return moved, normal, np.where(found, (offset * normal).sum(axis=2), 0.0), found
 
 
 def coarse_scores(points, normals, poses, field):
-    """Mean truncated squared distance of template ``points`` (p, 3) with unit ``normals``
-    (p, 3) in each of the :class:`Poses`, in template mm^2 (see :class:`DistanceField`;
-    distances divided by the pose's scale, so that a smaller template does not score better;
-    poses outside :data:`SCALE_RANGE` score infinity)."""
-    moved, turned = poses.apply(points), poses.turn(normals)
-    distance = field(moved.reshape(-1, 3), turned.reshape(-1, 3)).reshape(len(poses), -1)
-    relative = np.minimum(distance / poses.scales[:, None], COARSE_TRUNCATION_MM)
+    """Mean truncated squared point-to-plane distance of template ``points`` (p, 3) with unit
+    ``normals`` (p, 3) in each of the :class:`Poses`, in template mm^2.
+
+    Distances are measured in the template's units (divided by the pose's
+    scale, so that a smaller template does not score better); a point
+    without a match within :data:`COARSE_TRUNCATION_MM` (see
+    :meth:`NearestField.residuals`) counts as that. Poses outside
+    :data:`SCALE_RANGE` score infinity.
+    """
+    _, _, along, found = field.residuals(poses, points, normals,
+                                         COARSE_TRUNCATION_MM * poses.scales)
+    relative = np.where(found, np.minimum(np.abs(along) / poses.scales[:, None],
+                                          COARSE_TRUNCATION_MM), COARSE_TRUNCATION_MM)
     scores = (relative ** 2).mean(axis=1)
     scores[(poses.scales < SCALE_RANGE[0]) | (poses.scales > SCALE_RANGE[1])] = np.inf
     return scores
 
 
 def coarse_icp(points, normals, poses, field, reaches):
-    """Every pose refined at once by a point-to-plane similarity ICP on the distance field.
+    """Every pose refined at once by a point-to-plane similarity ICP on the nearest-sample field.
 
     Like :func:`icp`, but each template point is matched to the scan sample
     its voxel of ``field`` names (no tree queries), so that thousands of
@@ -249,24 +267,19 @@ def coarse_icp(points, normals, poses, field, reaches):
     points, normals : ndarray, shape (p, 3)
         Template samples (mm) and their unit normals.
     poses : Poses
-    field : DistanceField
+    field : NearestField
     reaches : sequence of float
-        Largest match distance of each iteration, mm.
+        Largest match distance of each iteration, template mm.
 
     Returns
     -------
     Poses
     """
     for reach in reaches:
-        moved, turned = poses.apply(points), poses.turn(normals)
-        index = field.lookup(moved.reshape(-1, 3)).reshape(moved.shape[:2])
-        target, normal = field.points[index], field.normals[index]
-        offset = target - moved
-        found = (index >= 0) & (np.abs((normal * turned).sum(axis=2)) >= MIN_NORMAL_COS) \
-            & ((offset * offset).sum(axis=2) < reach ** 2)
-        along = (offset * normal).sum(axis=2)
+        moved, normal, along, found = field.residuals(poses, points, normals,
+                                                      reach * poses.scales)
         spread = (found * np.abs(along)).sum(axis=1) / np.maximum(found.sum(axis=1), 1)
-        sigma = np.maximum(1.2533 * spread, 0.3)
+        sigma = np.maximum(1.2533 * spread, 0.3 * poses.scales)
         weights = found / (1.0 + (along / sigma[:, None]) ** 2)
         poses = poses.after(plane_steps(moved, normal, along, weights))
     return poses
@@ -312,7 +325,7 @@ def search(template_points, template_normals, inner, poses, tree, scan_points, s
     list of PoseFit
         The finalists within :data:`SCALE_RANGE`, best first.
     """
-    field = DistanceField.of(scan_points, scan_normals)
+    field = NearestField.of(scan_points, scan_normals)
     points, normals = template_points[inner], template_normals[inner]
     poses, scores = coarse_search(points, normals, poses, field)
     shortlist = [icp(points, normals, poses[i], tree, scan_points, scan_normals,
@@ -390,18 +403,19 @@ def icp(points, normals, transform, tree, scan_points, scan_normals, iterations=
     """
     reach = ICP_START_DISTANCE_MM
     for _ in range(iterations):
-        distance, index, moved = match(points, normals, transform, tree, scan_normals, reach)
+        distance, index, moved = match(points, normals, transform, tree, scan_normals,
+                                       reach * transform.scale)
         found = np.isfinite(distance)
         if found.sum() < 10:
             break
         normal = scan_normals[index[found]]
         along = np.einsum("ij,ij->i", scan_points[index[found]] - moved[found], normal)
-        sigma = max(1.4826 * np.median(np.abs(along)), 0.3)
+        sigma = max(1.4826 * np.median(np.abs(along)), 0.3 * transform.scale)
         step = plane_step(moved[found], normal, along, 1.0 / (1.0 + (along / sigma) ** 2))
         transform = compose(step, transform)
         if not SCALE_RANGE[0] <= transform.scale <= SCALE_RANGE[1]:
             break
-        reach = max(ICP_MIN_DISTANCE_MM, 3.0 * sigma, 0.7 * reach)
+        reach = max(ICP_MIN_DISTANCE_MM, 3.0 * sigma / transform.scale, 0.7 * reach)
     return pose_fit(points, normals, transform, tree, scan_normals)
 
 
@@ -422,7 +436,7 @@ def plane_steps(points, normals, along, weights):
     centroid ``c``. Measuring in template units keeps the fit from shrinking
     the template (which would shrink every residual); the scale column becomes
     ``n . (q - c)`` with ``q`` the target point. A set without weight gets the
-    identity.
+    identity; a scale change is kept within +-30% per step.
 
     Returns
     -------
@@ -437,6 +451,8 @@ def plane_steps(points, normals, along, weights):
     normal_matrix = np.matmul(weighted.transpose(0, 2, 1), jacobian) + 1e-9 * np.eye(7)
     step = np.linalg.solve(normal_matrix, np.matmul(along[:, None], weighted)[:, 0, :, None])
     step = step[..., 0]
+    step[~np.isfinite(step).all(axis=1)] = 0.0
+    step[:, 6] = np.clip(step[:, 6], -0.3, 0.3)
     rotation = Rotation.from_rotvec(step[:, :3]).as_matrix()
     scale = 1.0 + step[:, 6]
     translation = centre + step[:, 3:6] - scale[:, None] * np.einsum("hij,hj->hi", rotation,
@@ -451,7 +467,11 @@ def compose(outer, inner):
 
 
 def pose_fit(points, normals, transform, tree, scan_normals):
-    """How well the template samples fit the scan in ``transform`` (:class:`PoseFit`)."""
-    distance, _, _ = match(points, normals, transform, tree, scan_normals, 4 * INLIER_DISTANCE_MM)
+    """How well the template samples fit the scan in ``transform`` (:class:`PoseFit`): a sample
+    is an inlier when its closest scan sample is within :data:`INLIER_DISTANCE_MM` (template mm:
+    scan distances divided by the transform's scale) and their normals agree."""
+    distance, _, _ = match(points, normals, transform, tree, scan_normals,
+                           4 * INLIER_DISTANCE_MM * transform.scale)
+    distance = distance / transform.scale
     inliers = distance <= INLIER_DISTANCE_MM
     return PoseFit(transform, distance, inliers, float(inliers.mean()))
