@@ -22,7 +22,9 @@ a scan succeeds when all five are within 10 mm (a refused scan fails).
 Real part: menpo3d ``james`` (68 annotated points; its 51 inner points
 18-68 and the 17 jaw-contour points apart; mm from the similarity of the
 template's landmarks onto the annotation, since the scan's units are
-unknown) and MeshMonk ``DemoFace_10K`` (5 points, mm).
+unknown) and MeshMonk ``DemoFace_10K`` (5 points, mm), and the Lee Perry-Smith head
+(the reference's five required landmarks, placed once by hand in the test fixture
+``tests/fixtures/lee_perry_smith.landmarks.json``; mm like james).
 
 Registration: the registration benchmark's first scans (its reference,
 scanner and 20-mode identity model, no bootstrapping) registered with the
@@ -39,7 +41,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import trimesh
 from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -129,6 +130,19 @@ def virtual_scans(ict, count, seed):
     return scans
 
 
+def read_obj(path):
+    """Vertices (n, 3) and fan-triangulated faces (f, 3) of an OBJ file."""
+    vertices, faces = [], []
+    for line in path.read_text().splitlines():
+        words = line.split()
+        if words[:1] == ["v"]:
+            vertices.append([float(x) for x in words[1:4]])
+        elif words[:1] == ["f"]:
+            corners = [int(word.split("/")[0]) - 1 for word in words[1:]]
+            faces.extend([corners[0], a, b] for a, b in zip(corners[1:], corners[2:]))
+    return np.array(vertices), np.array(faces)
+
+
 def detected_68(result):
     """(68, 3) detected Multi-PIE landmarks in scan coordinates."""
     return np.stack([result.positions[landmark_name(i)] for i in range(68)])
@@ -175,28 +189,55 @@ def refused_as_nan(count):
     return decorate
 
 
+REFERENCE_FIVE = {"eye_outer_right": 36, "eye_outer_left": 45, "nose_tip": 30,
+                  "mouth_corner_right": 48, "mouth_corner_left": 54}
+"""The reference's five required landmarks (Multi-PIE 68 indices, 0-based)."""
+
+LEE_PERRY_SMITH_LANDMARKS = ROOT / "tests" / "fixtures" / "lee_perry_smith.landmarks.json"
+
+
+def millimetres_per_unit(template, indices, truth):
+    """Millimetres per scan unit of a scan of unknown units: from the similarity of the
+    template's landmarks (Multi-PIE ``indices``) onto their annotated positions ``truth``
+    (k, 3)."""
+    reference = template.prepared.vertices[[template.landmarks[landmark_name(i)]
+                                            for i in indices]]
+    return 1.0 / fit_similarity(reference, truth).transform.scale
+
+
 @refused_as_nan(68)
 def james(template):
     """menpo3d james: errors (mm) of the 68 landmarks (refused: NaN)."""
-    mesh = trimesh.load(DATA / "menpo3d-james" / "james.obj", process=False, force="mesh")
+    vertices, faces = read_obj(DATA / "menpo3d-james" / "james.obj")
     ljson = json.loads((DATA / "menpo3d-james" / "james.ljson").read_text())
     truth = np.asarray(ljson["groups"]["LJSON"]["landmarks"]["points"],
                        dtype=np.float64)[JAMES_TO_IBUG]
-    result = detect_landmarks(mesh.vertices, mesh.faces, template, name="james")
-    reference = template.prepared.vertices[[template.landmarks[landmark_name(i)]
-                                            for i in range(68)]]
-    mm = 1.0 / fit_similarity(reference, truth).transform.scale
+    result = detect_landmarks(vertices, faces, template, name="james")
+    mm = millimetres_per_unit(template, range(68), truth)
     return np.linalg.norm(detected_68(result) - truth, axis=1) * mm
 
 
 @refused_as_nan(5)
 def demoface(template):
     """MeshMonk DemoFace_10K: errors (mm) of its five annotated landmarks (refused: NaN)."""
-    mesh = trimesh.load(DATA / "meshmonk" / "DemoFace_10K.obj", process=False, force="mesh")
+    vertices, faces = read_obj(DATA / "meshmonk" / "DemoFace_10K.obj")
     truth = np.loadtxt(DATA / "meshmonk" / "DemoFaceLandmarks.csv", delimiter=",")
-    result = detect_landmarks(mesh.vertices, mesh.faces, template, name="DemoFace_10K")
+    result = detect_landmarks(vertices, faces, template, name="DemoFace_10K")
     detected = np.stack([result.positions[landmark_name(i)] for i in FIVE])
     return np.linalg.norm(detected - truth, axis=1)
+
+
+@refused_as_nan(5)
+def lee_perry_smith(template):
+    """Lee Perry-Smith head: errors (mm) of the reference's five landmarks against the
+    hand-placed fixture (refused: NaN)."""
+    vertices, faces = read_obj(DATA / "lee-perry-smith" / "head_mcguire.obj")
+    marks = json.loads(LEE_PERRY_SMITH_LANDMARKS.read_text())["landmarks"]
+    truth = np.array([marks[name] for name in REFERENCE_FIVE])
+    result = detect_landmarks(vertices, faces, template, name="Lee Perry-Smith")
+    detected = np.stack([result.positions[landmark_name(i)] for i in REFERENCE_FIVE.values()])
+    mm = millimetres_per_unit(template, REFERENCE_FIVE.values(), truth)
+    return np.linalg.norm(detected - truth, axis=1) * mm
 
 
 def registrations(ict, template, count, seed):
@@ -258,14 +299,17 @@ def main():
     james_errors = james(template)
     inner, jaw = james_errors[17:], james_errors[:17]
     demo = demoface(template)
+    lee = lee_perry_smith(template)
     print(f"james: 51 inner mean {inner.mean():.2f} mm, 17 jaw mean {jaw.mean():.2f} mm; "
-          f"DemoFace 5 mean {demo.mean():.2f} mm ({np.round(demo, 1).tolist()})")
+          f"DemoFace 5 mean {demo.mean():.2f} mm ({np.round(demo, 1).tolist()}); "
+          f"Lee Perry-Smith 5 mean {lee.mean():.2f} mm ({np.round(lee, 1).tolist()})")
     with_detected, with_exact = registrations(ict, template, registered, args.seed)
     print(json.dumps({
         "five_mean_mm": five["mean"], "five_p95_mm": five["p95"],
         "all68_mean_mm": float(found.mean()), "success_rate": float(success.mean()),
         "seconds_per_scan": float(seconds.mean()), "james51_mean_mm": float(inner.mean()),
         "james_jaw_mean_mm": float(jaw.mean()), "demoface5_mean_mm": float(demo.mean()),
+        "leeperry5_mean_mm": float(lee.mean()),
         "register_detected_mean_mm": float(np.nanmean(with_detected)),
         "register_exact_mean_mm": float(np.nanmean(with_exact)),
     }))
