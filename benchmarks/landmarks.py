@@ -5,7 +5,7 @@ Run ``.venv/bin/python benchmarks/landmarks.py [--quick]``.
 Template: the ICT-FaceKit neutral face region (vertices 0..9408, cm) with its
 68 Multi-PIE landmark vertices, its first :data:`IDENTITY_MODES` identity
 modes and its 57 expression blendshapes as the shape model
-(:func:`~facemorph_addon.models.shape_import.model_from_ict`), built here from
+(:func:`facemorph_addon.landmark_detection.ict_template`), from
 ``../shared/data/ict-facekit`` as the registration benchmark builds its
 reference.
 
@@ -48,22 +48,18 @@ sys.path.insert(0, str(ROOT))
 
 from facemorph_addon.geometry.alignment import fit_similarity  # noqa: E402
 from facemorph_addon.models.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
-from facemorph_addon.landmark_detection import (LandmarkDetectionError, Template,  # noqa: E402
-                                                detect_landmarks)
-from facemorph_addon.geometry.mesh import vertex_normals  # noqa: E402
-from facemorph_addon.registration.model_fit import shape_basis  # noqa: E402
+from facemorph_addon.landmark_detection import (LandmarkDetectionError,  # noqa: E402
+                                                detect_landmarks, ict_template)
 from facemorph_addon.registration.pipeline import (Reference, RegistrationError,  # noqa: E402
                                                    prepare, register)
 from facemorph_addon.models.shape_import import model_from_ict  # noqa: E402
 from facemorph_addon.synthetic.scanner import ScannerOptions, virtual_scan  # noqa: E402
 from registration import (DATA, EXPRESSIONS, JAMES_TO_IBUG, MM_PER_CM,  # noqa: E402
                           THESIS_LANDMARKS, make_scans, scan_errors, scan_plan, summary)
+from texture import read_obj  # noqa: E402
 
 IDENTITY_MODES = 20
 """Identity modes of the template's shape model (the scans use all 100)."""
-
-FRONT_RADIUS_CM = 11.0
-"""Radius of the template's matched front face about the nose tip."""
 
 STRONG_EXPRESSIONS = {
     "open_mouth": {"jawOpen": 0.8},
@@ -82,23 +78,6 @@ SUCCESS_MM = 10.0
 def landmark_name(index):
     """Template name of Multi-PIE landmark ``index`` (0-based), as model_from_ict names it."""
     return f"multipie_{index:02d}"
-
-
-def ict_template(ict):
-    """The ICT face template with its 68 landmarks and identity + expression model (cm).
-
-    Its face mask (the part matched against scans) is the front of the face:
-    vertices within :data:`FRONT_RADIUS_CM` of the nose tip whose normal faces
-    forwards (ICT's face sub-mesh also holds the neck and the ears, which most
-    scans lack).
-    """
-    model = model_from_ict(ict, n_identity=IDENTITY_MODES, units="cm")
-    vertices, faces = ict.neutral[:FACE_VERTEX_COUNT], ict.face_faces()
-    nose_tip = vertices[ict.landmarks_multipie68[THESIS_LANDMARKS["nose_tip"]]]
-    front = ((np.linalg.norm(vertices - nose_tip, axis=1) < FRONT_RADIUS_CM)
-             & (vertex_normals(vertices, faces)[:, 2] > 0.0))
-    return Template.from_arrays(vertices, faces, model.landmarks, "cm", front,
-                                shape_basis(model), name="ICT-FaceKit face")
 
 
 def random_pose(rng):
@@ -128,19 +107,6 @@ def virtual_scans(ict, count, seed):
         scans.append((f"{number:02d}-{expression}-{scan.units}", scan.vertices @ turn.T,
                       scan.faces, truth, MM_PER_CM / scan.scale))
     return scans
-
-
-def read_obj(path):
-    """Vertices (n, 3) and fan-triangulated faces (f, 3) of an OBJ file."""
-    vertices, faces = [], []
-    for line in path.read_text().splitlines():
-        words = line.split()
-        if words[:1] == ["v"]:
-            vertices.append([float(x) for x in words[1:4]])
-        elif words[:1] == ["f"]:
-            corners = [int(word.split("/")[0]) - 1 for word in words[1:]]
-            faces.extend([corners[0], a, b] for a, b in zip(corners[1:], corners[2:]))
-    return np.array(vertices), np.array(faces)
 
 
 def detected_68(result):
@@ -282,7 +248,7 @@ def main():
     args = parser.parse_args()
     count, registered = (8, 1) if args.quick else (args.scans, args.registrations)
     ict = load_ict_facekit(DATA / "ict-facekit")
-    template = ict_template(ict)
+    template = ict_template(ict, IDENTITY_MODES)
     errors, seconds, cpu, sizes = run_virtual(template, virtual_scans(ict, count, args.seed))
     refused = np.isnan(errors).all(axis=1)
     found = errors[~refused]

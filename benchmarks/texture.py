@@ -208,6 +208,19 @@ def read_ply(path):
     return vertices.astype(np.float64), faces["i"].astype(np.int64)
 
 
+def read_obj(path):
+    """Vertices (n, 3) and fan-triangulated faces (f, 3) of an OBJ file."""
+    vertices, faces = [], []
+    for line in path.read_text().splitlines():
+        words = line.split()
+        if words[:1] == ["v"]:
+            vertices.append([float(x) for x in words[1:4]])
+        elif words[:1] == ["f"]:
+            corners = [int(word.split("/")[0]) - 1 for word in words[1:]]
+            faces.extend([corners[0], a, b] for a, b in zip(corners[1:], corners[2:]))
+    return np.array(vertices), np.array(faces)
+
+
 def read_obj_uv(path):
     """Per-vertex texture coordinates (n, 2) of an OBJ whose ``vt`` follow its ``v``."""
     return np.array([[float(x) for x in line.split()[1:3]]

@@ -20,6 +20,8 @@ from functools import cached_property
 import numpy as np
 
 from ..geometry.mesh import MeshError, check_faces, check_vertices, vertex_normals
+from ..models.ict import FACE_VERTEX_COUNT
+from ..models.shape_import import model_from_ict
 from ..registration.model_fit import ShapeBasis, shape_basis
 from ..synthetic.scanner import MILLIMETRES_PER_UNIT
 from .surface_features import local_frames, robust_extent, voxel_sample
@@ -138,6 +140,39 @@ def template_from_reference(reference, model=None, units="mm"):
         basis = shape_basis(model)
     return Template.from_arrays(reference.vertices, reference.faces, reference.landmarks, units,
                                 reference.face_mask, basis, reference.name)
+
+
+ICT_NOSE_TIP = 30
+"""Multi-PIE 68 index (0-based) of the nose tip."""
+
+
+def ict_template(ict, n_identity=20, front_radius_cm=11.0):
+    """The ICT-FaceKit face as a template: its 68 Multi-PIE landmarks (``"multipie_00"`` ...)
+    and its identity and expression modes as the shape model (cm).
+
+    Its face mask (the part matched against scans) is the front of the face:
+    vertices within ``front_radius_cm`` of the nose tip whose normal faces
+    forwards (+Z; ICT's face sub-mesh also holds the neck and the ears, which
+    most scans lack).
+
+    Parameters
+    ----------
+    ict : facemorph_addon.models.ict.IctFaceKit
+    n_identity : int
+        Identity modes of the shape model (with all 57 expression blendshapes).
+    front_radius_cm : float
+
+    Returns
+    -------
+    Template
+    """
+    model = model_from_ict(ict, n_identity=n_identity, units="cm")
+    vertices, faces = ict.neutral[:FACE_VERTEX_COUNT], ict.face_faces()
+    nose_tip = vertices[ict.landmarks_multipie68[ICT_NOSE_TIP]]
+    front = ((np.linalg.norm(vertices - nose_tip, axis=1) < front_radius_cm)
+             & (vertex_normals(vertices, faces)[:, 2] > 0.0))
+    return Template.from_arrays(vertices, faces, model.landmarks, "cm", front,
+                                shape_basis(model), name="ICT-FaceKit face")
 
 
 @dataclass(frozen=True)

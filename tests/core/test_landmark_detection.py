@@ -10,11 +10,11 @@ from scipy.spatial.transform import Rotation
 
 from conftest import PROJECT_ROOT
 from facemorph_addon.landmark_detection import (LandmarkDetectionError, Template,
-                                                detect_landmarks)
+                                                detect_landmarks, ict_template)
 from facemorph_addon.synthetic import reference_head
 
 sys.path.insert(0, str(PROJECT_ROOT / "benchmarks"))
-from texture import read_ply  # noqa: E402
+from texture import read_obj, read_ply  # noqa: E402
 
 UNIT_PER_MM = {"mm": 1.0, "cm": 0.1, "m": 0.001}
 
@@ -83,3 +83,21 @@ def test_a_mesh_that_is_not_a_face_is_refused_by_name(template, name):
     vertices, faces = _not_faces()[name]
     with pytest.raises(LandmarkDetectionError, match=f"{name}: is not a face"):
         detect_landmarks(vertices, faces, template, name=name)
+
+
+
+
+LEE_PERRY_SMITH_LANDMARKS = PROJECT_ROOT / "tests" / "fixtures" / "lee_perry_smith.landmarks.json"
+
+
+def test_the_lee_perry_smith_head_gives_the_hand_placed_landmarks(ict, shared_data):
+    vertices, faces = read_obj(shared_data / "lee-perry-smith" / "head_mcguire.obj")
+    truth = json.loads(LEE_PERRY_SMITH_LANDMARKS.read_text())["landmarks"]
+    found = detect_landmarks(vertices, faces, ict_template(ict), name="Lee Perry-Smith")
+    multipie = {"eye_outer_right": 36, "eye_outer_left": 45, "nose_tip": 30,
+                "mouth_corner_right": 48, "mouth_corner_left": 54}
+    millimetres_per_unit = 1000.0  # the head is in metres (inner eye corners 32 mm apart)
+    errors = np.array([np.linalg.norm(found.positions[f"multipie_{index:02d}"] - truth[name])
+                       for name, index in multipie.items()]) * millimetres_per_unit
+    assert errors.mean() < 6.0
+    assert errors.max() < 12.0
