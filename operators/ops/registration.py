@@ -31,6 +31,9 @@ from ..ui.panels import FacemorphPanel
 from ..ui.scan_queue import RESULT_SCAN_PROPERTY
 from . import build_model
 
+MIN_SCAN_LANDMARKS = 3
+"""A scan needs this many landmarks to be registered."""
+
 BLENDER_UP = (0.0, 0.0, 1.0)
 DISTANCE_ATTRIBUTE = "facemorph_distance"
 SMOOTHNESS_ATTRIBUTE = "facemorph_smoothness"
@@ -67,9 +70,10 @@ def scan_inputs(obj, mask_group, source=None):
     """
     source = source or obj
     placed = landmark_objects.scan_landmarks(obj)
-    if len(placed) < 3:
-        raise ValueError(f"scan '{obj.name}' has {len(placed)} landmarks, needs at least 3: "
-                         "place them with Place Landmarks")
+    if len(placed) < MIN_SCAN_LANDMARKS:
+        raise ValueError(f"scan '{obj.name}' has {len(placed)} landmarks, needs at least "
+                         f"{MIN_SCAN_LANDMARKS}: find them with Detect Landmarks (then check them) "
+                         "or place them with Place Landmarks")
     exclude = mesh_data.optional_vertex_group_mask(source, mask_group)
     return mesh_data.mesh_vertices(source.data), mesh_data.mesh_faces(source.data), placed, exclude
 
@@ -376,8 +380,23 @@ class FACEMORPH_PT_register(FacemorphPanel, bpy.types.Panel):
         texture.prop(settings, "texture_storage", expand=True)
         if settings.texture_storage == "SAVE":
             texture.prop(settings, "texture_folder")
+        draw_landmark_offer(layout, context)
         layout.operator("facemorph.register_scan").morph_target = settings.morph_target
         result_info.draw_info(layout, context.active_object)
+
+
+def draw_landmark_offer(layout, context):
+    """Above Register Scan: Detect Landmarks, when the active scan has too few landmarks."""
+    scan = context.active_object
+    if not scan_queue.is_scan(scan, context):
+        return
+    count = len(landmark_objects.landmark_empties(scan))
+    if count >= MIN_SCAN_LANDMARKS:
+        return
+    box = layout.box()
+    box.label(text=f"'{scan.name}' has {count} landmarks: detect them, check, then register",
+              icon="INFO")
+    box.operator("facemorph.detect_landmarks")
 
 
 CLASSES = (FACEMORPH_OT_register_scan, FACEMORPH_PT_register)

@@ -5,6 +5,7 @@ import shutil
 
 import bpy
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
 import facemorph_cli
@@ -77,3 +78,21 @@ def test_detect_landmarks_on_a_turned_scan_in_cm_then_register_scan(facemorph, l
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     result = bpy.data.objects[f"{scan.name}_registered"]
     assert len(result.data.vertices) == len(reference.data.vertices)
+
+
+def test_the_registration_panel_offers_detect_landmarks_for_a_scan_without_landmarks(facemorph,
+                                                                                    load_sample):
+    import recording_layout
+
+    ops = facemorph.operators
+    _, scan, _ = load_sample("anna_neutral")
+    ops.data.landmark_objects.set_scan_landmarks(scan, {})
+    panel = recording_layout.draw(ops.ops.registration.FACEMORPH_PT_register, bpy.context)
+    assert panel.operators[-2:] == ["facemorph.detect_landmarks", "facemorph.register_scan"]
+    assert f"'{scan.name}' has 0 landmarks: detect them, check, then register" in panel.labels
+    with pytest.raises(RuntimeError, match="find them with Detect Landmarks"):
+        bpy.ops.facemorph.register_scan()
+    assert bpy.ops.facemorph.detect_landmarks() == {"FINISHED"}
+    panel = recording_layout.draw(ops.ops.registration.FACEMORPH_PT_register, bpy.context)
+    assert "facemorph.detect_landmarks" not in panel.operators
+    assert panel.operators[-1] == "facemorph.register_scan"
