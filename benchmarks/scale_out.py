@@ -11,11 +11,14 @@ cluster. Each command is run a second time on its finished folder (every scan sk
 that time, Python, bpy, the extension and (``--jobs``) the workers starting, is the fixed
 start-up cost, reported apart and subtracted, so ``*_s`` are the batch's own wall times.
 
-``overhead_s_per_scan`` is Dask's dispatch and result transfer per scan: the mean round
-trip of tasks through the same two workers that carry as many bytes as a sample scan's
-job and result (:data:`TASK_BYTES` each way) but register nothing, submitted one at a
-time. ``identical`` is true when the three batches give the same
-registered vertices within 1e-9 of the heads' size.
+``bytes_out_per_scan`` and ``bytes_back_per_scan`` are what a scan's task carries to its
+worker and back, pickled, as the coordinator of the Dask run counts them (its last
+``Dask:`` line); ``bytes_once_per_worker`` is what every worker gets once per pass (the
+reference, the registration setup, the options). ``overhead_s_per_scan`` is Dask's
+dispatch and result transfer per scan: the mean round trip of tasks through the same two
+workers that carry those bytes out and back but register nothing, submitted one at a
+time. ``identical`` is true when the three batches give the same registered vertices
+within 1e-9 of the heads' size.
 
 What it cannot show: a real cluster's network and shared file system (here both are
 this machine's loopback and disk), and on a loaded machine the speed-ups (two workers
@@ -25,7 +28,7 @@ compete with everything else for the two cores).
 import argparse
 import json
 import os
-import pickle
+import re
 import shutil
 import subprocess
 import sys
@@ -43,9 +46,8 @@ from tools.dask_processes import DaskProcesses  # noqa: E402
 SAMPLES = ROOT / "samples"
 REFERENCE = SAMPLES / "reference" / "reference.json"
 ROUND_TRIPS = 20
-TASK_BYTES = 4_900_000
-"""What a sample scan's task carries each way (pickled: its job 4.3 MB, the reference and
-the registration setup; its result 5.0 MB, the registration and the scan's arrays)."""
+TRAFFIC = re.compile(r"per task (\d+) bytes out, (\d+) bytes back; (\d+) bytes to each worker once")
+"""The coordinator's count of the bytes its Dask tasks carried."""
 
 
 def batch_folder(folder, quick):
@@ -59,17 +61,27 @@ def batch_folder(folder, quick):
 
 
 def timed_register(scans, out, environment, extra=()):
-    """``(batch seconds, start-up seconds)`` of ``register`` on ``scans`` into ``out``."""
+    """``(batch seconds, start-up seconds, output of the batch)`` of ``register`` on ``scans``
+    into ``out``."""
     command = [sys.executable, "-m", "facemorph_cli", "register", str(scans), "--reference",
                str(REFERENCE), "-o", str(out), "--no-texture", *extra]
-    times = []
+    times, outputs = [], []
     for _ in range(2):
         started = time.perf_counter()
         result = subprocess.run(command, cwd=ROOT, env=environment, capture_output=True, text=True)
         times.append(time.perf_counter() - started)
+        outputs.append(result.stdout)
         if result.returncode != 0:
             raise SystemExit(f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
-    return times[0] - times[1], times[1]
+    return times[0] - times[1], times[1], outputs[0]
+
+
+def task_bytes(stdout):
+    """``{"out", "back", "once"}``: bytes per task out and back, and to each worker once."""
+    found = TRAFFIC.search(stdout)
+    if found is None:
+        raise SystemExit(f"no Dask traffic line in the output of register:\n{stdout[-3000:]}")
+    return dict(zip(("out", "back", "once"), map(int, found.groups())))
 
 
 def registered_shapes(out):
@@ -96,18 +108,18 @@ def identical(folders):
                for other in shapes[1:])
 
 
-def round_trip_seconds(address, payload):
-    """Mean seconds of one task through the scheduler that carries ``payload`` pickled both
-    ways, as ``register``'s tasks do (their envelope is ``pickle.loads`` of bytes; here the
-    unpickled envelope is the payload's bytes themselves), one task at a time."""
+def round_trip_seconds(address, out_bytes, back_bytes):
+    """Mean seconds of one task through the scheduler that carries ``out_bytes`` to its worker
+    and returns ``back_bytes``, as ``register``'s tasks do (pickled bytes both ways), one task
+    at a time."""
     from distributed import Client
 
-    envelope = pickle.dumps(pickle.dumps(payload))
+    payload = bytes(out_bytes)
     with Client(address, timeout="30s") as client:
-        client.submit(pickle.loads, envelope, pure=False).result()
+        client.submit(lambda sent, size: bytes(size), payload, back_bytes, pure=False).result()
         started = time.perf_counter()
         for _ in range(ROUND_TRIPS):
-            client.submit(pickle.loads, envelope, pure=False).result()
+            client.submit(lambda sent, size: bytes(size), payload, back_bytes, pure=False).result()
         return (time.perf_counter() - started) / ROUND_TRIPS
 
 
@@ -122,12 +134,13 @@ def main():
         scans = work / "scans"
         scans.mkdir()
         count = batch_folder(scans, args.quick)
-        serial_s, serial_start = timed_register(scans, work / "serial", environment)
-        jobs2_s, jobs2_start = timed_register(scans, work / "jobs2", environment, ["--jobs", "2"])
+        serial_s, serial_start, _ = timed_register(scans, work / "serial", environment)
+        jobs2_s, jobs2_start, _ = timed_register(scans, work / "jobs2", environment, ["--jobs", "2"])
         with DaskProcesses(workers=2, log_dir=work / "dask", environment=environment) as cluster:
-            dask2_s, dask2_start = timed_register(scans, work / "dask2", environment,
-                                                  ["--scheduler", cluster.address])
-            overhead = round_trip_seconds(cluster.address, np.zeros(TASK_BYTES // 8))
+            dask2_s, dask2_start, stdout = timed_register(scans, work / "dask2", environment,
+                                                          ["--scheduler", cluster.address])
+            sizes = task_bytes(stdout)
+            overhead = round_trip_seconds(cluster.address, sizes["out"], sizes["back"])
         same = identical([work / "serial", work / "jobs2", work / "dask2"])
         per_scan = float(np.mean(scan_seconds(work / "serial")))
     finally:
@@ -137,11 +150,14 @@ def main():
     for name, seconds, start in (("1 process", serial_s, serial_start), ("--jobs 2", jobs2_s, jobs2_start),
                                  ("Dask, 2 workers", dask2_s, dask2_start)):
         print(f"{name:<22} {seconds:>9.1f} {start:>11.1f} {serial_s / seconds:>9.2f}")
-    print(f"dispatch and result transfer: {overhead * 1000:.1f} ms per scan; identical: {same}")
+    print(f"per scan: {sizes['out']} bytes out, {sizes['back']} bytes back ({sizes['once']} bytes to each "
+          f"worker once); dispatch and result transfer: {overhead * 1000:.1f} ms per scan; identical: {same}")
     print(json.dumps({"scans": count, "serial_s": round(serial_s, 2), "jobs2_s": round(jobs2_s, 2),
                       "dask2_s": round(dask2_s, 2), "speedup_jobs2": round(serial_s / jobs2_s, 3),
                       "speedup_dask2": round(serial_s / dask2_s, 3),
                       "overhead_s_per_scan": round(overhead, 4), "identical": bool(same),
+                      "bytes_out_per_scan": sizes["out"], "bytes_back_per_scan": sizes["back"],
+                      "bytes_once_per_worker": sizes["once"],
                       "scan_s": round(per_scan, 2), "startup_s": {"serial": round(serial_start, 1),
                                                                   "jobs2": round(jobs2_start, 1),
                                                                   "dask2": round(dask2_start, 1)}}))

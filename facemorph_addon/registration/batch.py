@@ -13,7 +13,12 @@ scans are done already (resume state). Any exception of one scan becomes a faile
 
 Scans whose registrations do not depend on each other (every scan without
 ``bootstrap``, every scan of a later pass) go through ``map_scans``, a ``map``-like
-callable (default: the built-in, serial), so an executor can run them in parallel.
+callable (default: the built-in, serial), so an executor can run them in parallel. The
+function it maps (:class:`_PassRun`) holds what the scans of a pass share (the reference,
+the registration setup, the options, how to get each scan's model) and the items
+(:class:`_Job`) only what differs, so an executor that sends work over a network sends
+the function once per worker and a few hundred bytes per scan; ``returned`` says how
+much of each registration comes back.
 """
 
 import time
@@ -148,17 +153,50 @@ class BatchResult:
 
 @dataclass(frozen=True)
 class _Job:
-    """One registration to run: everything :func:`_run_job` needs (picklable)."""
+    """One scan of a pass to register: what differs from scan to scan (small, picklable)."""
 
     scan: BatchScan
+    index: int
+    bootstrap_pass: int
+
+
+def _the_model(model, index):
+    """``model``, whatever the scan (the ``model_of`` of a pass with one model)."""
+    return model
+
+
+@dataclass(frozen=True)
+class _PassRun:
+    """``run(job) -> (outcome, data)``: registers the scans of one pass (picklable).
+
+    Attributes
+    ----------
+    reference : Reference
+    setup : RegistrationSetup or None
+        Prepared for the pass's one model (None: prepared per scan, each has its own).
+    model_of : callable
+        ``model_of(index)``: the model scan ``index`` is registered with.
+    options : RegistrationOptions
+    texture_model : TextureModel or None
+    cancelled, stage_finished : callable or None
+        As for :func:`~.pipeline.register`.
+    returned : callable or None
+        ``returned(outcome, data) -> (outcome, data)``: what of a registration is given
+        back (None: everything).
+    """
+
     reference: object
-    model: object
     setup: object
+    model_of: object
     options: RegistrationOptions
     texture_model: object
-    bootstrap_pass: int
     cancelled: object = None
     stage_finished: object = None
+    returned: object = None
+
+    def __call__(self, job):
+        outcome, data = _run_job(self, job)
+        return self.returned(outcome, data) if self.returned is not None else (outcome, data)
 
 
 def model_components(model):
@@ -169,17 +207,18 @@ def model_components(model):
             model.expression.n_components if model.expression is not None else 0)
 
 
-def _run_job(job):
-    """``(outcome, data)``: the registration of one scan, or its failed outcome (any
-    exception but a cancellation) and None."""
+def _run_job(run, job):
+    """``(outcome, data)``: the registration of one scan of ``run``'s pass, or its failed
+    outcome (any exception but a cancellation) and None."""
     started, cpu = time.perf_counter(), time.process_time()
     try:
+        model = run.model_of(job.index)
         data = job.scan.load()
-        result = register(data.vertices, data.faces, data.landmarks, job.reference, job.model,
-                          scan_colors=data.colors, exclude=data.exclude, options=job.options,
-                          name=job.scan.name, setup=job.setup, cancelled=job.cancelled,
-                          stage_finished=job.stage_finished,
-                          texture_model=job.texture_model)
+        result = register(data.vertices, data.faces, data.landmarks, run.reference, model,
+                          scan_colors=data.colors, exclude=data.exclude, options=run.options,
+                          name=job.scan.name, setup=run.setup, cancelled=run.cancelled,
+                          stage_finished=run.stage_finished,
+                          texture_model=run.texture_model)
     except RegistrationCancelled:
         raise
     except Exception as error:  # any failure of one scan fails that scan only
@@ -190,7 +229,7 @@ def _run_job(job):
     outcome = ScanOutcome(job.scan.name, "ok", time.perf_counter() - started, median,
                           100.0 * float(result.no_data.mean()), bootstrap_pass=job.bootstrap_pass,
                           shape=result.model_vertices, result=result,
-                          model_components=model_components(job.model),
+                          model_components=model_components(model),
                           cpu_seconds=time.process_time() - cpu)
     return outcome, data
 
@@ -208,18 +247,23 @@ class _Batch:
     """The state of one :func:`register_batch` call."""
 
     def __init__(self, scans, reference, model, options, grow_identity, texture_model, store,
-                 progress, keep_results, accept, cancelled, stage_finished):
+                 progress, keep_results, accept, cancelled, stage_finished, returned):
         self.scans, self.reference, self.initial = scans, reference, model
         self.options, self.grow_identity, self.texture_model = options, grow_identity, texture_model
         self.store, self.progress, self.keep_results = store, progress, keep_results
-        self.accept, self.cancelled, self.stage_finished = accept, cancelled, stage_finished
+        self.accept, self.cancelled, self.returned = accept, cancelled, returned
+        self.stage_finished = stage_finished
         self.labels = [scan.label for scan in scans]
         self.shapes = [None] * len(scans)
         self.outcomes = [None] * len(scans)
 
-    def job(self, index, model, setup, bootstrap_pass):
-        return _Job(self.scans[index], self.reference, model, setup, self.options,
-                    self.texture_model, bootstrap_pass, self.cancelled, self.stage_finished)
+    def job(self, index, bootstrap_pass):
+        return _Job(self.scans[index], index, bootstrap_pass)
+
+    def run(self, model_of, setup):
+        """The :class:`_PassRun` of a pass whose scans get ``model_of(index)``."""
+        return _PassRun(self.reference, setup, model_of, self.options, self.texture_model,
+                        self.cancelled, self.stage_finished, self.returned)
 
     def finished(self, index, bootstrap_pass):
         """The store's record of scan ``index`` if it is done up to ``bootstrap_pass``."""
@@ -257,7 +301,7 @@ class _Batch:
 def register_batch(scans, reference, model=None, *, options=RegistrationOptions(), bootstrap=False,
                    grow_identity=True, passes=1, texture_model=None, setup=None, store=None,
                    progress=None, keep_results=False, accept=None, cancelled=None, stage_finished=None,
-                   map_scans=map, grow_first_pass=True):
+                   map_scans=map, grow_first_pass=True, returned=None):
     """Register a list of scans, optionally growing the model as they register.
 
     Parameters
@@ -311,6 +355,11 @@ def register_batch(scans, reference, model=None, *, options=RegistrationOptions(
         nature). False registers pass 1 with the initial model through ``map_scans``
         (the parallel form: every pass depends only on the pass before, so the results
         do not depend on how many workers ``map_scans`` uses or in which order they finish).
+    returned : callable, optional
+        ``returned(outcome, data) -> (outcome, data)``, applied where each scan is
+        registered: what comes back through ``map_scans`` (e.g.
+        :attr:`~.results_folder.ResultsFolder.written_parts`, only what the store writes,
+        for an executor whose results cross a network). Default: everything.
 
     Returns
     -------
@@ -327,17 +376,18 @@ def register_batch(scans, reference, model=None, *, options=RegistrationOptions(
         raise ValueError(f"passes must be a positive integer, got {passes!r}")
     check_options(options)
     batch = _Batch(list(scans), reference, model, options, grow_identity, texture_model, store,
-                   progress, keep_results, accept, cancelled, stage_finished)
+                   progress, keep_results, accept, cancelled, stage_finished, returned)
     setup = setup or prepare(reference, model, options)
     if bootstrap and grow_first_pass:
         _first_pass_growing(batch, setup)
     else:
-        _independent_pass(batch, range(len(batch.scans)), 1, lambda index: model, setup, map_scans)
+        _independent_pass(batch, range(len(batch.scans)), 1, batch.run(partial(_the_model, model), setup),
+                          map_scans)
     for number in range(2, passes + 1 if bootstrap else 2):
         shapes = list(batch.shapes)
+        later = partial(other_persons_model, model, reference, batch.labels, shapes, grow_identity=grow_identity)
         _independent_pass(batch, [i for i, shape in enumerate(shapes) if shape is not None], number,
-                          lambda index: other_persons_model(model, reference, batch.labels, shapes,
-                                                            index, grow_identity), None, map_scans)
+                          batch.run(later, None), map_scans)
     return BatchResult(batch.outcomes, batch.grown() if bootstrap else model)
 
 
@@ -350,15 +400,15 @@ def _first_pass_growing(batch, setup):
         if done is not None:
             batch.skip(index, done, 1)
         else:
-            batch.record(index, *_run_job(batch.job(index, grown, setup, 1)))
+            batch.record(index, *batch.run(partial(_the_model, grown), setup)(batch.job(index, 1)))
         if batch.shapes[index] is not None:
             grown = batch.grown()
             setup = prepare(batch.reference, grown, batch.options)
 
 
-def _independent_pass(batch, indices, number, model_of, setup, map_scans):
+def _independent_pass(batch, indices, number, run, map_scans):
     """Pass ``number`` over scans that do not depend on each other's results: those done
-    already are skipped, the others go through ``map_scans``."""
+    already are skipped, the others go through ``map_scans(run, jobs)``."""
     waiting = []
     for index in indices:
         done = batch.finished(index, number)
@@ -366,8 +416,8 @@ def _independent_pass(batch, indices, number, model_of, setup, map_scans):
             batch.skip(index, done, number)
         else:
             waiting.append(index)
-    jobs = (batch.job(index, model_of(index), setup, number) for index in waiting)
-    for index, (outcome, data) in zip(waiting, map_scans(_run_job, jobs)):
+    jobs = (batch.job(index, number) for index in waiting)
+    for index, (outcome, data) in zip(waiting, map_scans(run, jobs)):
         if outcome.status == "failed" and number > 1:
             outcome.shape = batch.shapes[index]
         batch.record(index, outcome, data)

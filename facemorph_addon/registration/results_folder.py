@@ -26,6 +26,8 @@ import json
 import re
 import zipfile
 from contextlib import contextmanager
+from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -144,6 +146,13 @@ class ResultsFolder:
                     f"({path.name}: {', '.join(differing)} differ); pass --redo to register them "
                     "again with these options, or choose another folder")
 
+    @property
+    def written_parts(self):
+        """``written_parts(outcome, data) -> (outcome, data)``: a registration reduced to what
+        :meth:`save` writes (:func:`written_parts`; the scan's source only for textures),
+        the ``returned`` of :func:`~.batch.register_batch`."""
+        return partial(written_parts, with_source=self.write_texture is not None)
+
     def paths(self, name):
         """``{suffix: path}`` of a scan's outputs (``.obj``, ``.npz``, ``.png``, ``.json``)."""
         stem = self.folder / f"{name}{REGISTERED_SUFFIX}"
@@ -189,6 +198,36 @@ class ResultsFolder:
                 "prior": result.prior.record(),
                 "bootstrap_pass": outcome.bootstrap_pass, "source": scan.fingerprint,
                 "options": self.options, "detected_landmarks": list(data.detected_landmarks)}
+
+
+def written_parts(outcome, data, with_source):
+    """A registered scan's outcome and data with only what :meth:`ResultsFolder.save` uses.
+
+    The result keeps its measures, registered shape, pose and summary figures; its
+    approximation and model coefficients are left out (None), and so are its vertices in
+    the scan's frame and the scan's own arrays (``data.source`` too unless
+    ``with_source``: a texture is registered from them). A failed outcome is given back
+    as it is.
+
+    Parameters
+    ----------
+    outcome : ScanOutcome
+    data : ScanData or None
+    with_source : bool
+        Keep what :func:`~facemorph_addon.texture.scan_texture.register_scan_texture`
+        reads: the scan's source and the result's ``vertices``.
+
+    Returns
+    -------
+    outcome, data
+    """
+    if outcome.result is None:
+        return outcome, data
+    result = replace(outcome.result, approximation=None, coefficients=None,
+                     vertices=outcome.result.vertices if with_source else None)
+    kept = replace(data, vertices=None, faces=None, colors=None, exclude=None,
+                   source=data.source if with_source else None)
+    return replace(outcome, result=result), kept
 
 
 def _read_summary(path):

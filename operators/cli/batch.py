@@ -36,7 +36,7 @@ from ..data.mesh_files import read_mesh_arrays, read_scan_file, scan_paths, writ
 from ..ops import prior_reference
 from ..ops.registration import BLENDER_UP, scan_colours
 from ..ui.progress import progress
-from . import cluster
+from . import cluster, main_thread
 from .arguments import positive_count
 from .detect_landmarks import file_template, scan_landmarks
 
@@ -47,9 +47,10 @@ def landmark_path(scan_path, landmark_dir):
 
 
 def load_scan(path, landmarks, template=None):
-    """The :class:`ScanData` of a scan file and its landmark file (read through Blender); with a
-    detection ``template``, a scan without a landmark file gets detected landmarks."""
-    source = read_scan_file(path)
+    """The :class:`ScanData` of a scan file and its landmark file (read through Blender, in
+    the main thread: :mod:`.main_thread`); with a detection ``template``, a scan without a
+    landmark file gets detected landmarks."""
+    source = main_thread.call(read_scan_file, path)
     placed, detected = scan_landmarks(landmarks, source, template, f"scan '{path}'")
     return ScanData(source.vertices, source.faces, placed, colors=scan_colours(source),
                     source=source, detected_landmarks=detected)
@@ -130,7 +131,8 @@ def run(args):
         result = register_batch(scans, reference, model, options=args.options,
                                 bootstrap=args.bootstrap is not None, grow_identity=args.bootstrap == "both",
                                 passes=args.bootstrap_passes, texture_model=colour_model, store=folder,
-                                progress=report, map_scans=map_scans, grow_first_pass=map_scans is map)
+                                progress=report, map_scans=map_scans, grow_first_pass=map_scans is map,
+                                returned=folder.written_parts)
     print(summary_table(result.outcomes, reference_file.units), flush=True)
     return 1 if result.failed else 0
 

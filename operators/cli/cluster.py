@@ -4,8 +4,9 @@ The coordinator submits one task per scan of a pass to Dask workers: ``--jobs N`
 a local cluster of N single-threaded worker processes on 127.0.0.1, ``--scheduler``
 connects to a running scheduler (its workers plain ``dask worker`` processes in an
 environment with the bpy wheel, ``requirements/cluster.txt``). Every worker loads Blender
-and the extension once (:class:`~operators.cli.dask_worker.LoadFacemorph`). Dask reruns
-the task of a worker that dies on another worker.
+and the extension once (:class:`~operators.cli.dask_worker.LoadFacemorph`) and each pass's
+shared work once (:class:`~operators.cli.dask_worker.SharedFunction`). Dask reruns the task
+of a worker that dies on another worker.
 
 Dask is imported only here and only when a batch asks for it: the extension works in a
 Blender without Dask.
@@ -43,9 +44,11 @@ def extension_version():
 class DaskExecutor:
     """A map-like callable that runs each call on a Dask worker.
 
-    ``executor(function, items)`` submits one task per item and yields the results in
-    the order of ``items``, each as soon as it and those before it are done, printing a
-    progress line (done, busy workers) as each task finishes.
+    ``executor(function, items)`` sends ``function`` once to every worker (a
+    :class:`~operators.cli.dask_worker.SharedFunction` plugin, removed when the map ends) and
+    submits one task per item carrying only the item, and yields the results in the order
+    of ``items``, each as soon as it and those before it are done, printing a progress line
+    (done, busy workers) as each task finishes. :attr:`traffic` counts the pickled bytes.
 
     Parameters
     ----------
@@ -54,15 +57,34 @@ class DaskExecutor:
 
     def __init__(self, client):
         self.client = client
+        self.traffic = {"tasks": 0, "out": 0, "back": 0, "maps": 0, "once_per_worker": 0}
+        """Tasks, and bytes: sent with them (``out``), their results (``back``), and each
+        map's function (``once_per_worker``, summed over the maps)."""
 
     def __call__(self, function, items):
         import cloudpickle
+
+        from .dask_worker import SharedCall, SharedFunction
+
+        pickled = [cloudpickle.dumps(item) for item in items]
+        if not pickled:
+            return
+        shared = cloudpickle.dumps(function)
+        name = f"facemorph-{hashlib.sha256(shared).hexdigest()[:16]}"
+        envelopes = [cloudpickle.dumps(SharedCall(name, item)) for item in pickled]
+        self.client.register_plugin(SharedFunction(name, shared), name=name)
+        try:
+            self.traffic.update(maps=self.traffic["maps"] + 1, tasks=self.traffic["tasks"] + len(envelopes),
+                                out=self.traffic["out"] + sum(map(len, envelopes)),
+                                once_per_worker=self.traffic["once_per_worker"] + len(shared))
+            futures = self.client.map(pickle.loads, envelopes, pure=False)
+            yield from self._in_order(futures)
+        finally:
+            self.client.unregister_worker_plugin(name)
+
+    def _in_order(self, futures):
         from distributed import as_completed
 
-        from .dask_worker import PickledCall
-
-        envelopes = [cloudpickle.dumps(PickledCall(cloudpickle.dumps((function, item)))) for item in items]
-        futures = self.client.map(pickle.loads, envelopes, pure=False)
         position = {future.key: index for index, future in enumerate(futures)}
         finished, next_index = {}, 0
         for done, future in enumerate(as_completed(futures), start=1):
@@ -70,28 +92,36 @@ class DaskExecutor:
             progress(f"[dask {done}/{len(futures)} done] {self.busy_workers()} of "
                      f"{len(self.client.scheduler_info()['workers'])} workers busy")
             while next_index in finished:
-                yield task_result(finished.pop(next_index))
+                yield self.result(finished.pop(next_index))
                 next_index += 1
+
+    def result(self, future):
+        """The result of a finished task, unpickled (its bytes counted in :attr:`traffic`).
+
+        Raises
+        ------
+        ValueError
+            If the task killed the workers Dask allows (``distributed.scheduler.allowed-failures``).
+        """
+        from distributed.scheduler import KilledWorker
+
+        try:
+            pickled = future.result()
+        except KilledWorker as error:
+            raise ValueError(f"a scan's task ended every Dask worker that ran it ({error})") from error
+        self.traffic["back"] += len(pickled)
+        return pickle.loads(pickled)
 
     def busy_workers(self):
         """How many workers are running (or holding) a task now."""
         return sum(1 for keys in self.client.processing().values() if keys)
 
-
-def task_result(future):
-    """The result of a finished task.
-
-    Raises
-    ------
-    ValueError
-        If the task killed the workers Dask allows (``distributed.scheduler.allowed-failures``).
-    """
-    from distributed.scheduler import KilledWorker
-
-    try:
-        return pickle.loads(future.result())
-    except KilledWorker as error:
-        raise ValueError(f"a scan's task ended every Dask worker that ran it ({error})") from error
+    def traffic_line(self):
+        """The bytes per task, as the progress line at the end of a batch."""
+        tasks = max(self.traffic["tasks"], 1)
+        return (f"Dask: {self.traffic['tasks']} tasks in {self.traffic['maps']} passes; per task "
+                f"{self.traffic['out'] // tasks} bytes out, {self.traffic['back'] // tasks} bytes back; "
+                f"{self.traffic['once_per_worker']} bytes to each worker once")
 
 
 @contextmanager
@@ -137,7 +167,9 @@ def dask_executor(jobs=1, scheduler=None):
                                                                user_folder(), extension_version()))
             progress(f"Dask: {len(client.scheduler_info()['workers'])} workers at "
                      f"{client.scheduler.address}")
-            yield DaskExecutor(client)
+            executor = DaskExecutor(client)
+            yield executor
+            progress(executor.traffic_line())
     finally:
         if cluster is not None:
             cluster.close()

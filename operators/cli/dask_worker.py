@@ -1,5 +1,5 @@
 """The Dask worker side of ``register --jobs`` / ``--scheduler``: Blender and facemorph once
-per worker process, and the envelope every scan's task travels in.
+per worker process, a pass's shared work once per worker, and the task every scan runs.
 
 A Dask worker is a plain ``dask worker`` process in a Python environment with the bpy wheel
 (``requirements/cluster.txt``). It knows nothing of facemorph until the coordinator registers
@@ -8,9 +8,13 @@ imports bpy with the Blender user folder that holds the installed extension and 
 extension, once, before it runs any scan. The coordinator sends this module by value
 (``cloudpickle.register_pickle_by_value``), since the extension's own modules can only be
 imported after this plugin has run; so it uses nothing but the standard library and
-``distributed``. For the same reason a task's function, argument and result cross the
-scheduler pickled (:class:`PickledCall`): the scheduler deserializes task graphs and
-knows nothing of facemorph either.
+``distributed``. For the same reason what a task carries crosses the scheduler pickled, as
+bytes: the scheduler deserializes task graphs and knows nothing of facemorph either.
+
+A pass's function (the reference, the registration setup, the options: megabytes) travels
+once to every worker as a worker plugin (:class:`SharedFunction`, which Dask also gives to
+workers that join later); each scan's task (:class:`SharedCall`) carries only the scan's
+job (its file names: a few hundred bytes) and names the plugin.
 """
 
 import importlib
@@ -18,22 +22,23 @@ import os
 import pickle
 import sys
 
-from dask.local import SynchronousExecutor
-from distributed import WorkerPlugin
+from distributed import WorkerPlugin, get_worker
 
 USER_FOLDER_VARIABLE = "FACEMORPH_BLENDER_USER"
 """A worker's own Blender user folder (with the extension installed), if it sets one."""
 
 
 class LoadFacemorph(WorkerPlugin):
-    """Import bpy and enable the facemorph extension in a Dask worker process, and run its
-    tasks in the process's main thread.
+    """Import bpy and enable the facemorph extension in a Dask worker process.
 
-    Blender's operators (the mesh importers and exporters) work only in the thread that
-    imported bpy, the worker's main thread, where its event loop runs; so the worker's
-    tasks run there one after the other (:class:`dask.local.SynchronousExecutor`), not in
-    its thread pool. The worker does not answer the scheduler while it registers a scan,
-    which Dask tolerates for ``distributed.scheduler.worker-ttl`` (5 minutes by default).
+    Both happen in the thread of the worker's event loop (its main thread). Blender's
+    operators (the mesh importers and exporters) work only there, so the extension's
+    :mod:`~operators.cli.main_thread` is pointed at that loop: a task, which runs in the
+    worker's thread pool, reads its scan file there (seconds) and registers it in its own
+    thread, while the event loop goes on answering the scheduler. So however long a scan
+    takes, the worker keeps sending its heartbeats, and the scheduler's
+    ``distributed.scheduler.worker-ttl`` (5 minutes by default) still tells a hung or lost
+    worker from a busy one.
 
     Parameters
     ----------
@@ -52,7 +57,7 @@ class LoadFacemorph(WorkerPlugin):
         self.module, self.user_folder, self.version = module, user_folder, version
 
     def setup(self, worker):
-        """Load Blender and the extension (once per process), and take over the task executor."""
+        """Load Blender and the extension (once per process), in the event loop's thread."""
         if self.module not in sys.modules:
             folder = os.environ.get(USER_FOLDER_VARIABLE, self.user_folder)
             os.environ["BLENDER_USER_RESOURCES"] = folder
@@ -64,7 +69,7 @@ class LoadFacemorph(WorkerPlugin):
             if self.module not in sys.modules:
                 raise RuntimeError(f"Dask worker {worker.address}: the facemorph extension "
                                    f"{self.module} is not installed in the Blender user folder {folder}")
-        worker.executors["default"] = SynchronousExecutor()
+        importlib.import_module(f"{self.module}.operators.cli.main_thread").use_loop(worker.loop.asyncio_loop)
         found = importlib.import_module(f"{self.module}.operators.cli.cluster").extension_version()
         if found != self.version:
             raise RuntimeError(f"Dask worker {worker.address} has facemorph {found}, "
@@ -82,29 +87,55 @@ def without_blender_modules(paths):
     return [path for path in paths if not os.path.isfile(os.path.join(path, "addon_utils.py"))]
 
 
-class PickledCall:
-    """A task in an envelope the scheduler can carry without importing facemorph.
+class SharedFunction(WorkerPlugin):
+    """A function every task of one map shares, kept on each worker (present or joining).
 
-    Dask's scheduler unpickles every task it is given, and it knows nothing of facemorph.
-    So the task Dask sees is ``pickle.loads(envelope)``, with ``envelope`` the bytes of
-    this object: unpickling it on the worker runs :func:`run_pickled` on the pickled
-    ``(function, argument)``, which returns the result pickled again (the scheduler only
-    ever handles bytes).
+    The scheduler keeps a worker plugin as bytes and hands it to every worker once; the
+    function inside stays pickled until the worker's first task needs it (the plugin
+    itself can then be unpickled before the extension is loaded).
 
     Parameters
     ----------
-    call : bytes
-        ``(function, argument)``, pickled.
+    name : str
+        The plugin's name, which the tasks give (:func:`run_shared`).
+    function : bytes
+        ``function(item)``, pickled.
     """
 
-    def __init__(self, call):
-        self.call = call
+    def __init__(self, name, function):
+        self.name, self.function, self.loaded = name, function, None
+
+    def __call__(self, item):
+        """``function(item)``; the function is unpickled at the first call."""
+        if self.loaded is None:
+            self.loaded = pickle.loads(self.function)
+        return self.loaded(item)
+
+
+class SharedCall:
+    """One item's task in an envelope the scheduler can carry without importing facemorph.
+
+    Dask's scheduler unpickles every task graph it is given, with the standard pickle, and
+    it knows nothing of facemorph. So the task Dask sees is ``pickle.loads(envelope)``, with
+    ``envelope`` the bytes of this object: unpickling it on the worker runs
+    :func:`run_shared`, which returns the result pickled again (the scheduler only ever
+    handles bytes).
+
+    Parameters
+    ----------
+    name : str
+        The :class:`SharedFunction` to call.
+    item : bytes
+        Its argument, pickled.
+    """
+
+    def __init__(self, name, item):
+        self.name, self.item = name, item
 
     def __reduce__(self):
-        return run_pickled, (self.call,)
+        return run_shared, (self.name, self.item)
 
 
-def run_pickled(call):
-    """``function(argument)`` of the pickled pair ``call``, pickled."""
-    function, argument = pickle.loads(call)
-    return pickle.dumps(function(argument), protocol=pickle.HIGHEST_PROTOCOL)
+def run_shared(name, item):
+    """This worker's :class:`SharedFunction` ``name`` on the pickled ``item``, its result pickled."""
+    return pickle.dumps(get_worker().plugins[name](pickle.loads(item)), protocol=pickle.HIGHEST_PROTOCOL)

@@ -1,9 +1,12 @@
 """`register --scheduler` and `--jobs`: a real Dask scheduler and two real `dask worker`
-processes on 127.0.0.1 register the sample scans as one process does; a worker killed by
-its PID mid-batch loses no scan and doubles none; a killed coordinator resumes."""
+processes on 127.0.0.1 register the sample scans as one process does, sending each scan's
+task small and the shared work once, with the workers answering the scheduler while they
+register (Dask's worker-ttl does not cap a scan's time); a worker killed by its PID mid-batch loses no scan and doubles none; a killed coordinator
+resumes."""
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -13,6 +16,8 @@ import time
 
 import numpy as np
 import pytest
+
+from distributed.metrics import time as scheduler_time
 
 import facemorph_cli
 from tools.dask_processes import DaskProcesses
@@ -109,21 +114,71 @@ def when_first_scan_is_done(out, action):
     return thread
 
 
+def longest_worker_silence(address, action):
+    """``(action(), seconds)``: the longest time the scheduler at ``address`` heard nothing
+    from a worker that had a task, while ``action`` ran (sampled every 0.2 s).
+
+    A worker that registered its scans in its event loop's thread sends no heartbeat for a
+    whole scan, and a scan that outlasts ``distributed.scheduler.worker-ttl`` gets it removed.
+    """
+    from distributed import Client
+
+    def silence(dask_scheduler):
+        now = scheduler_time()
+        return max((now - worker.last_seen for worker in dask_scheduler.workers.values() if worker.processing),
+                   default=0.0)
+
+    longest, done = [0.0], threading.Event()
+
+    def watch():
+        with Client(address, timeout="30s") as client:
+            while not done.is_set():
+                longest[0] = max(longest[0], client.run_on_scheduler(silence))
+                time.sleep(0.2)
+
+    thread = threading.Thread(target=watch, daemon=True)
+    thread.start()
+    try:
+        result = action()
+    finally:
+        done.set()
+        thread.join(60)
+    return result, longest[0]
+
+
+def traffic(stdout):
+    """``(bytes out, bytes back)`` per task and the bytes sent to each worker once, from the
+    coordinator's last Dask line."""
+    found = re.search(r"per task (\d+) bytes out, (\d+) bytes back; (\d+) bytes to each worker once", stdout)
+    assert found, stdout[-2000:]
+    return tuple(int(number) for number in found.groups())
+
+
 def test_two_dask_workers_register_as_one_process_does(facemorph, cluster, scans, serial_outputs,
                                                        tmp_path, capsys):
     out = tmp_path / "dask"
-    assert facemorph.operators.cli.main.main(register_command(scans, out, "--scheduler", cluster.address)) == 0
+    code, silence = longest_worker_silence(cluster.address, lambda: facemorph.operators.cli.main.main(
+        register_command(scans, out, "--scheduler", cluster.address)))
+    assert code == 0
     stdout = capsys.readouterr().out
     assert_same_registrations(out, serial_outputs)
     assert_each_scan_once(out, stdout)
     assert "of 2 workers busy" in stdout
+    scan_seconds = min(json.loads(p.read_text())["seconds"] for p in out.glob("*_registered.json"))
+    assert silence < 0.5 * scan_seconds, (silence, scan_seconds)
+    out_bytes, back_bytes, once = traffic(stdout)
+    assert out_bytes < 10_000 and once > 1_000_000
+    assert back_bytes > 3_000_000  # the scan's mesh and colours: the coordinator registers its texture
 
 
 def test_jobs_2_registers_as_one_process_does(facemorph, scans, serial_outputs, tmp_path, capsys):
     out = tmp_path / "jobs2"
-    assert facemorph.operators.cli.main.main(register_command(scans, out, "--jobs", "2")) == 0
+    assert facemorph.operators.cli.main.main(register_command(scans, out, "--jobs", "2", "--no-texture")) == 0
+    stdout = capsys.readouterr().out
     assert_same_registrations(out, serial_outputs)
-    assert_each_scan_once(out, capsys.readouterr().out)
+    assert_each_scan_once(out, stdout)
+    out_bytes, back_bytes, once = traffic(stdout)
+    assert out_bytes < 10_000 and back_bytes < 1_000_000 and once > 1_000_000
 
 
 def test_a_worker_killed_mid_batch_loses_no_scan_and_doubles_none(facemorph, cluster, scans,

@@ -4,6 +4,7 @@ checked before any work."""
 
 import json
 import os
+import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -106,6 +107,43 @@ def test_independent_scans_go_through_the_given_map(reference, stub_register):
     done = register_batch([scan(reference, "a"), scan(reference, "b")], reference, options=FAST,
                           map_scans=recording_map)
     assert calls == [2] and not done.failed
+
+
+def pickling_map(sizes):
+    """A ``map_scans`` that passes what a Dask executor sends through pickle: the function
+    once, then each item and each result; ``sizes`` collects the results' byte counts."""
+    def map_scans(function, items):
+        function = pickle.loads(pickle.dumps(function))
+        for item in items:
+            pickled = pickle.dumps(function(pickle.loads(pickle.dumps(item))))
+            sizes.append(len(pickled))
+            yield pickle.loads(pickled)
+    return map_scans
+
+
+def test_only_what_the_folder_writes_comes_back_and_it_writes_the_same(reference, stub_register, tmp_path):
+    sizes, written = {}, {}
+    for name, returned in (("everything", None), ("written_parts", True)):
+        sizes[name] = []
+        with folder_store(tmp_path / name, reference).open() as store:
+            done = register_batch([scan(reference, "s")], reference, options=FAST, store=store, keep_results=True,
+                                  map_scans=pickling_map(sizes[name]),
+                                  returned=store.written_parts if returned else None)
+        assert done.outcomes[0].status == "ok"
+        written[name] = done.outcomes[0].result
+        with np.load(tmp_path / name / "s_registered.npz") as arrays:
+            written[name + ".npz"] = dict(arrays)
+        summary = json.loads((tmp_path / name / "s_registered.json").read_text())
+        written[name + ".json"] = {key: value for key, value in summary.items() if key != "seconds"}
+        written[name + ".obj"] = np.loadtxt(tmp_path / name / "s_registered.obj")
+    assert written["everything.json"] == written["written_parts.json"]
+    np.testing.assert_array_equal(written["everything.obj"], written["written_parts.obj"])
+    assert sorted(written["everything.npz"]) == sorted(written["written_parts.npz"])
+    for key, array in written["everything.npz"].items():
+        np.testing.assert_array_equal(written["written_parts.npz"][key], array, err_msg=key)
+    assert written["written_parts"].approximation is None and written["written_parts"].vertices is None
+    assert written["everything"].approximation is not None
+    assert sizes["written_parts"][0] < 0.5 * sizes["everything"][0]
 
 
 def test_a_folder_resumes_only_the_same_source_with_the_same_options(reference, stub_register, tmp_path):
