@@ -17,7 +17,7 @@ callable (default: the built-in, serial), so an executor can run them in paralle
 function it maps (:class:`_PassRun`) holds what the scans of a pass share (the reference,
 the registration setup, the options, how to get each scan's model) and the items
 (:class:`_Job`) only what differs, so an executor that sends work over a network sends
-the function once per worker and a few hundred bytes per scan; ``returned`` says how
+the function once per worker and about 2 kB per scan; ``returned`` says how
 much of each registration comes back.
 """
 

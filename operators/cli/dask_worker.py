@@ -14,7 +14,7 @@ bytes: the scheduler deserializes task graphs and knows nothing of facemorph eit
 A pass's function (the reference, the registration setup, the options: megabytes) travels
 once to every worker as a worker plugin (:class:`SharedFunction`, which Dask also gives to
 workers that join later); each scan's task (:class:`SharedCall`) carries only the scan's
-job (its file names: a few hundred bytes) and names the plugin.
+job (its file names and fingerprints: about 2 kB) and names the plugin.
 """
 
 import importlib

@@ -67,9 +67,11 @@ def serial_outputs(facemorph, scans, tmp_path_factory):
 
 @pytest.fixture
 def cluster(facemorph, tmp_path):
-    """A ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1 (stopped after)."""
-    with DaskProcesses(workers=2, log_dir=tmp_path / "dask",
-                       environment={"OPENBLAS_NUM_THREADS": "1"}) as processes:
+    """A ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1 (stopped after), on
+    this session's installed extension (not on the one a ``$FACEMORPH_BLENDER_USER`` of the
+    shell names)."""
+    environment = {"OPENBLAS_NUM_THREADS": "1", "FACEMORPH_BLENDER_USER": os.environ["BLENDER_USER_RESOURCES"]}
+    with DaskProcesses(workers=2, log_dir=tmp_path / "dask", environment=environment) as processes:
         yield processes
 
 
