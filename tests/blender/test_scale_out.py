@@ -173,7 +173,8 @@ def test_two_dask_workers_register_as_one_process_does(facemorph, cluster, scans
     assert back_bytes > 3_000_000  # the scan's mesh and colours: the coordinator registers its texture
 
 
-def test_jobs_2_registers_as_one_process_does(facemorph, scans, serial_outputs, tmp_path, capsys):
+def test_jobs_2_registers_as_one_process_does(facemorph, scans, serial_outputs, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("FACEMORPH_BLENDER_USER", os.environ["BLENDER_USER_RESOURCES"])  # for the local workers
     out = tmp_path / "jobs2"
     assert facemorph.operators.cli.main.main(register_command(scans, out, "--jobs", "2", "--no-texture")) == 0
     stdout = capsys.readouterr().out
