@@ -32,8 +32,18 @@ def _shape_vectors(shapes, n_vertices, name):
     return shapes.reshape(len(shapes), -1)
 
 
-def _named_means(deltas, names):
-    """Mean displacement per distinct expression name, in order of first appearance."""
+def named_means(deltas, names):
+    """Mean displacement per distinct expression name, in order of first appearance.
+
+    Parameters
+    ----------
+    deltas : ndarray, shape (q, d)
+    names : sequence of str, length q
+
+    Returns
+    -------
+    dict of str to ndarray, shape (d,)
+    """
     names = list(names)
     if len(names) != len(deltas):
         raise ValueError(f"{len(names)} expression names for {len(deltas)} expressions")
@@ -85,7 +95,7 @@ def model_from_examples(identity_shapes, faces, expression_shapes=None, expressi
         expression = fit_expression_model(expression_vectors, neutral_vectors,
                                           expression_persons, sigma2=identity.sigma2)
         if len(expression_names):
-            named = _named_means(expression_deltas(expression_vectors, neutral_vectors,
+            named = named_means(expression_deltas(expression_vectors, neutral_vectors,
                                                    expression_persons), expression_names)
     model = FaceModel(identity=identity, expression=expression, faces=np.asarray(faces),
                       units=units, person_names=list(person_names),
@@ -131,7 +141,7 @@ def model_from_modes(neutral, identity_deltas, faces, expression_deltas=None, un
         deltas = _shape_vectors(expression_deltas, len(neutral), "expression_deltas")
         expression = ppca_from_components(np.zeros_like(mean), deltas.T)
         if len(expression_names):
-            named = _named_means(deltas, expression_names)
+            named = named_means(deltas, expression_names)
     model = FaceModel(identity=identity, expression=expression, faces=np.asarray(faces),
                       units=units, expression_names=list(expression_names),
                       named_expressions=named, **topology)

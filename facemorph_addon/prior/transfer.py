@@ -223,12 +223,29 @@ def _prior_modes(prior):
                                                    for _, value in fields])
 
 
-def _transferred_regions(prior, weights, matched, regions):
-    """The reference's own regions, plus the prior's regions it lacks (majority of weights)."""
+def carried_regions(prior, correspondence, regions):
+    """The reference's own regions, plus the prior's regions it lacks.
+
+    A matched reference vertex is in a prior region when most of its closest
+    point's barycentric weight is.
+
+    Parameters
+    ----------
+    prior : FaceModel
+    correspondence : PriorCorrespondence
+        From :func:`prior_correspondence`.
+    regions : dict of str to ndarray of bool (n,)
+        The reference's own regions (kept as they are).
+
+    Returns
+    -------
+    dict of str to ndarray of bool (n,)
+    """
     result = {name: np.asarray(mask, dtype=bool) for name, mask in regions.items()}
     for name, mask in prior.region_masks.items():
         if name not in result:
-            result[name] = matched & (weights @ mask.astype(np.float64) > 0.5)
+            result[name] = correspondence.matched & (
+                correspondence.weights @ mask.astype(np.float64) > 0.5)
     return result
 
 
@@ -264,6 +281,55 @@ def _place_prior(prior, prior_head, reference, landmarks, options):
     return fitted.vertices, fit_similarity(fitted.model_vertices, fitted.vertices).transform, fitted
 
 
+@dataclass(frozen=True)
+class PriorCorrespondence:
+    """Where the reference's vertices lie on the prior's surface (steps 1-2 of the module docstring).
+
+    Attributes
+    ----------
+    weights : scipy.sparse.csr_matrix, shape (n, n_prior)
+        Barycentric rows on the prior's vertices (empty rows for vertices not matched).
+    matched : ndarray, shape (n,), bool
+    similarity : Similarity
+        Prior frame and units -> the reference's.
+    ignored_landmarks : list of str
+    registration : RegistrationResult or None
+        The prior's mean registered onto the reference (None: the surfaces coincide).
+    """
+
+    weights: object
+    matched: np.ndarray
+    similarity: object
+    ignored_landmarks: list
+    registration: object
+
+
+def prior_correspondence(prior, reference, units="", options=TransferOptions()):
+    """Register the prior's mean onto ``reference`` and locate each reference vertex on it.
+
+    Parameters are those of :func:`transfer_prior`.
+
+    Returns
+    -------
+    PriorCorrespondence
+
+    Raises
+    ------
+    TransferError
+        Landmarks that do not match, a fit that fails, a size that contradicts
+        ``units``, or no reference vertex near the prior's surface.
+    """
+    landmarks, ignored = prior_landmarks(reference, prior, options.landmark_map)
+    prior_head = prior_reference(prior, name="prior")
+    placed, similarity, fitted = _place_prior(prior, prior_head, reference, landmarks, options)
+    check_scale(similarity.scale, units, prior.units, reference.name)
+    weights, matched = surface_matches(reference.vertices, reference.faces, placed,
+                                       triangulate(prior.faces), options)
+    if not matched.any():
+        raise TransferError(f"the prior's surface does not meet {reference.name} anywhere")
+    return PriorCorrespondence(weights, matched, similarity, ignored, fitted)
+
+
 def transfer_prior(prior, reference, units="", regions=None, options=TransferOptions()):
     """Transfer ``prior`` onto ``reference`` (see the module docstring).
 
@@ -293,33 +359,28 @@ def transfer_prior(prior, reference, units="", regions=None, options=TransferOpt
         off in scale) or a result that is not a valid model.
     """
     started = time.perf_counter()
-    landmarks, ignored = prior_landmarks(reference, prior, options.landmark_map)
-    prior_head = prior_reference(prior, name="prior")
-    placed, similarity, fitted = _place_prior(prior, prior_head, reference, landmarks, options)
-    check_scale(similarity.scale, units, prior.units, reference.name)
-    weights, matched = surface_matches(reference.vertices, reference.faces, placed,
-                                       triangulate(prior.faces), options)
-    if not matched.any():
-        raise TransferError(f"the prior's surface does not meet {reference.name} anywhere")
+    correspondence = prior_correspondence(prior, reference, units, options)
+    similarity, matched = correspondence.similarity, correspondence.matched
     names, modes = _prior_modes(prior)
     turned = similarity.scale * modes @ similarity.rotation.T
     filler = faded_extension(reference.vertices, reference.faces, matched,
-                                options.fade_distance * similarity.scale
-                                * bounding_box_diagonal(prior_head.vertices))
+                             options.fade_distance * similarity.scale
+                             * bounding_box_diagonal(prior.identity.mean.reshape(-1, 3)))
     n = len(reference.vertices)
     zeros = np.zeros((n, 3))
     transferred = np.empty((len(names), n, 3))
     for index, mode in enumerate(turned):
         known = np.zeros((n, 3))
-        known[matched] = weights[matched] @ mode
+        known[matched] = correspondence.weights[matched] @ mode
         transferred[index] = filler.poisson(known, zeros)
     squares = np.sum(transferred ** 2, axis=2)
     total = np.maximum(squares.sum(axis=1), np.finfo(float).tiny)
     share = dict(zip(names, (squares[:, ~matched].sum(axis=1) / total).tolist()))
     model = _model_from_fields(prior, reference, units, names, transferred,
-                               _transferred_regions(prior, weights, matched, regions or {}))
+                               carried_regions(prior, correspondence, regions or {}))
     return PriorTransfer(model, matched, share, loose_parts_without_match(reference.faces, n, matched),
-                         ignored, fitted, time.perf_counter() - started)
+                         correspondence.ignored_landmarks, correspondence.registration,
+                         time.perf_counter() - started)
 
 
 def _model_from_fields(prior, reference, units, names, fields, regions):

@@ -8,15 +8,19 @@ are registered); :func:`~.batch.register_batch` applies it while it registers a 
 of scans.
 
 Shapes are in the reference frame and units (``RegistrationResult.model_vertices``).
+A model that has named expressions (a transferred prior's ARKit blendshapes) keeps them and
+its expression names as it grows; :func:`grown_prior` is Build Model starting from such a
+prior instead of from nothing.
 """
 
 from dataclasses import replace
 
 import numpy as np
 
-from ..models.example_sets import NEUTRAL
-from ..models.model_file import FaceModel
+from ..models.example_sets import NEUTRAL, group_examples
+from ..models.model_file import FaceModel, check_face_model
 from ..models.ppca import ppca_from_components
+from ..models.shape_import import named_means
 
 
 def extend_model(model, reference, shapes):
@@ -45,7 +49,9 @@ def extend_model(model, reference, shapes):
     else:
         mean, components = model.identity.mean, model.identity.components
         topology = {"landmarks": model.landmarks, "region_masks": model.region_masks,
-                    "units": model.units, "uv": model.uv, "uv_faces": model.uv_faces}
+                    "units": model.units, "uv": model.uv, "uv_faces": model.uv_faces,
+                    "person_names": model.person_names, "expression_names": model.expression_names,
+                    "named_expressions": model.named_expressions}
         expression = model.expression
     identity = _spanning(mean.astype(np.float64), components, shapes)
     return FaceModel(identity=identity, faces=reference.faces, expression=expression, **topology)
@@ -87,6 +93,56 @@ def _spanning(mean, components, examples):
     examples = np.asarray(examples, dtype=np.float64).reshape(len(examples), len(mean))
     deviations = (examples - mean).T / np.sqrt(max(len(examples), 1))
     return ppca_from_components(mean, np.hstack([components, deviations]))
+
+
+def grown_prior(prior, shapes, labels, names=None):
+    """Build Model from a prior: the prior grown by labelled example faces, not a model from nothing.
+
+    The neutral faces join the identity model and each expression's displacement from its
+    person's neutral face the expression model, as in bootstrapping (:func:`extend_model`,
+    :func:`extend_expressions`); the prior's components, named expressions (sliders) and
+    expression names stay first, each distinct example label adds a named expression (its
+    mean displacement; a label the prior has replaces the prior's).
+
+    Parameters
+    ----------
+    prior : FaceModel
+        E.g. a prior transferred onto the reference the examples were registered with.
+    shapes : array_like, shape (m, n, 3)
+        Example faces in the prior's topology and units.
+    labels : sequence of (str, str)
+        ``(person, expression)`` of each example (see
+        :func:`~facemorph_addon.models.example_sets.group_examples`).
+    names : sequence of str, optional
+        Names of the examples, for error messages.
+
+    Returns
+    -------
+    FaceModel
+
+    Raises
+    ------
+    ValueError
+        Examples not in the prior's topology, a person without (or with two) neutral faces.
+    """
+    shapes = np.asarray(shapes, dtype=np.float64)
+    if shapes.ndim != 3 or shapes.shape[1:] != (prior.n_vertices, 3):
+        raise ValueError(f"the examples ({shapes.shape[1] if shapes.ndim == 3 else '?'} vertices) are "
+                         f"not in the prior's topology ({prior.n_vertices} vertices)")
+    persons, neutral_indices, expression_indices, expression_persons = group_examples(labels, names)
+    neutrals = shapes[neutral_indices]
+    model = replace(prior, identity=_spanning(prior.identity.mean.astype(np.float64),
+                                              prior.identity.components, neutrals),
+                    person_names=[*prior.person_names, *persons])
+    if len(expression_indices):
+        displacements = shapes[expression_indices] - neutrals[expression_persons]
+        expressions = [labels[i][1] for i in expression_indices]
+        model = replace(extend_expressions(model, displacements),
+                        expression_names=[*prior.expression_names, *expressions],
+                        named_expressions={**prior.named_expressions, **named_means(
+                            displacements.reshape(len(displacements), -1), expressions)})
+    check_face_model(model, "model grown from the prior")
+    return model
 
 
 def is_neutral(expression):

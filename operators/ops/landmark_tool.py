@@ -17,8 +17,11 @@ from ...facemorph_addon.registration.landmarks import (OPTIONAL_LANDMARKS, REQUI
 from ..data import landmark_objects, mesh_data, reference
 from ..ui import polls
 from ..ui.panels import FacemorphPanel
-from . import detect_landmarks_tool
+from . import detect_landmarks_tool, prior
 
+WITHOUT_FACE_REGION = ("without a 'face' vertex group the whole head is registered (on the samples "
+                       "about 6 mm median error instead of 1 mm)")
+"""What a reference without a ``face`` region costs, as Make Reference and the panel say it."""
 
 
 def landmark_order(context):
@@ -155,14 +158,14 @@ class FACEMORPH_OT_make_reference(bpy.types.Operator):
         reference.mark_reference(obj, stored, {}, context.scene.facemorph.units)
         context.scene.facemorph.reference = obj
         lacking = missing_required(landmark_objects.reference_landmarks(obj))
+        offer = ("Regions from Prior takes the face, eyes, lips and mouth-interior regions from the "
+                 "bundled prior (or paint a 'face' group)")
         if lacking:
-            self.report({"WARNING"}, f"reference '{obj.name}' still needs landmarks {lacking}: "
-                                     "place them with Place Landmarks")
-        elif obj.vertex_groups.get("face") is None:
-            self.report({"WARNING"}, f"'{obj.name}' is the reference but has no 'face' vertex group, "
-                                     "so the whole head is registered (on the samples about 6 mm median "
-                                     "error instead of 1 mm): paint one, or click Transfer Prior, which "
-                                     "adds the prior's face region")
+            self.report({"WARNING"}, f"reference '{obj.name}' still needs landmarks {lacking}: place them "
+                                     "with Place Landmarks"
+                        + (f"; {WITHOUT_FACE_REGION}: then {offer}" if prior.lacks_face_region(obj) else ""))
+        elif prior.lacks_face_region(obj):
+            self.report({"WARNING"}, f"'{obj.name}' is the reference, but {WITHOUT_FACE_REGION}: {offer}")
         else:
             self.report({"INFO"}, f"'{obj.name}' is the reference ({len(stored)} landmarks)")
         return {"FINISHED"}
@@ -253,6 +256,11 @@ class FACEMORPH_PT_landmarks(FacemorphPanel, bpy.types.Panel):
         lacking = missing_required(landmark_objects.reference_landmarks(obj)) if reference.is_reference(obj) else []
         if lacking:
             layout.label(text=f"Missing: {', '.join(lacking)}", icon="ERROR")
+        if obj == context.scene.facemorph.reference and prior.lacks_face_region(obj):
+            column = layout.column(align=True)
+            column.label(text="No 'face' region: the whole head is registered", icon="ERROR")
+            column.label(text="(samples: about 6 mm median error instead of 1 mm)")
+            column.operator("facemorph.regions_from_prior")
         if not reference.is_reference(obj):
             layout.prop_search(context.scene.facemorph, "mask_group", obj, "vertex_groups",
                                text="Mask")

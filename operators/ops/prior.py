@@ -6,7 +6,8 @@ ict|MODEL.npz --reference REF.json -o MODEL.npz`` transfers a prior onto a refer
 mesh (:func:`facemorph_addon.prior.transfer_prior`) and writes the model with a report
 ``<MODEL>.transfer.json``; the *Transfer Prior* operator does the same for the scene's
 reference, shows the result as a model head with sliders, and gives the reference the
-prior's regions it lacks (``face``, ``eyes`` ...) as vertex groups.
+prior's regions it lacks (``face``, ``eyes`` ...) as vertex groups. *Regions from Prior*
+gives the reference only those regions (what Make Reference on a bare mesh offers).
 """
 
 import json
@@ -19,8 +20,8 @@ import numpy as np
 from ...facemorph_addon.files import write_text_atomic
 from ...facemorph_addon.models.model_file import save_model
 from ...facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior, make_ict_prior,
-                                     transfer_prior)
-from ...facemorph_addon.registration.reference_file import read_reference_file, region_mask
+                                      transfer_prior, transfer_regions)
+from ...facemorph_addon.registration.reference_file import FACE_REGION, read_reference_file, region_mask
 from ..data import mesh_data, reference
 from ..data.mesh_files import read_mesh_arrays
 from ..ui import polls, preferences
@@ -127,6 +128,25 @@ def add_command(subparsers):
     transfer.set_defaults(run=run_transfer)
 
 
+def vertex_group_regions(obj):
+    """The regions (name -> (n,) mask) an object's vertex groups define."""
+    return {group.name: mesh_data.vertex_group_mask(obj, group.name) for group in obj.vertex_groups}
+
+
+def add_region_groups(obj, landmarks, regions, units):
+    """Make the ``regions`` (name -> (n,) mask) ``obj`` has no vertex group for into groups;
+    return their names."""
+    added = {name: np.flatnonzero(mask) for name, mask in regions.items()
+             if obj.vertex_groups.get(name) is None}
+    reference.mark_reference(obj, landmarks, added, units)
+    return sorted(added)
+
+
+def lacks_face_region(obj):
+    """Whether a reference object registers its whole mesh (no ``face`` vertex group)."""
+    return obj.vertex_groups.get(FACE_REGION) is None
+
+
 def safe_file_name(name):
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "reference"
 
@@ -151,25 +171,53 @@ class FACEMORPH_OT_transfer_prior(bpy.types.Operator):
         obj = settings.reference
         try:
             core = core_reference(obj)
-            regions = {group.name: mesh_data.vertex_group_mask(obj, group.name)
-                       for group in obj.vertex_groups}
             prior = self.prior if self.properties.is_property_set("prior") else preferences.default_prior(context)
             transfer = transfer_prior(load_prior(prior), core, units=settings.units,
-                                      regions=regions)
+                                      regions=vertex_group_regions(obj))
             path = model_folder() / f"{safe_file_name(obj.name)}_prior.npz"
             save_model(path, transfer.model, compress=True)
         except (ValueError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         settings.model_path = str(path)
-        added = {name: np.flatnonzero(mask) for name, mask in transfer.model.region_masks.items()
-                 if obj.vertex_groups.get(name) is None}
-        reference.mark_reference(obj, core.landmarks, added, settings.units)
+        added = add_region_groups(obj, core.landmarks, transfer.model.region_masks, settings.units)
         build_model.show_model_head(transfer.model, path)
         self.report({"INFO"}, f"prior transferred onto '{obj.name}' in {transfer.seconds:.1f} s "
                               f"(model {path}): {transfer_summary(transfer)}"
-                    + (f"; the prior's regions {sorted(added)} became vertex groups" if added else ""))
+                    + (f"; the prior's regions {added} became vertex groups" if added else ""))
         return {"FINISHED"}
 
 
-CLASSES = (FACEMORPH_OT_transfer_prior,)
+class FACEMORPH_OT_regions_from_prior(bpy.types.Operator):
+    """Give the reference the bundled prior's face, eyes, lips and mouth-interior regions it lacks, as vertex groups (the prior's face is registered onto it)"""
+
+    bl_idname = "facemorph.regions_from_prior"
+    bl_label = "Regions from Prior"
+    bl_options = {"REGISTER", "UNDO"}
+
+    prior: bpy.props.StringProperty(
+        name="Prior", default="ict", description="A bundled prior (ict) or a model file (.npz)")
+
+    @classmethod
+    def poll(cls, context):
+        return polls.scene_reference(cls, context) is not None
+
+    def execute(self, context):
+        settings = context.scene.facemorph
+        obj = settings.reference
+        try:
+            core = core_reference(obj)
+            taken = transfer_regions(load_prior(self.prior), core, units=settings.units,
+                                     regions=vertex_group_regions(obj))
+        except (ValueError, OSError) as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        added = add_region_groups(obj, core.landmarks, taken.regions, settings.units)
+        counts = ", ".join(f"{name} {int(taken.regions[name].sum())}" for name in added)
+        self.report({"INFO"}, f"'{obj.name}' took the prior's regions in {taken.seconds:.1f} s "
+                              f"({counts or 'none it lacked'} vertices); "
+                              f"{100 * taken.matched.mean():.0f}% of its vertices lie on the prior's face")
+        return {"FINISHED"}
+
+
+CLASSES = (FACEMORPH_OT_transfer_prior, FACEMORPH_OT_regions_from_prior)

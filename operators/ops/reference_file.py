@@ -98,7 +98,7 @@ class FACEMORPH_OT_load_reference(bpy.types.Operator, ImportHelper):
         self.report(level, f"'{obj.name}' is the reference: {len(obj.data.vertices)} vertices, "
                            f"regions {groups}" + (f"; it lacks the landmarks {lacking}" if lacking else "")
                     + ("" if "face" in groups else "; without a 'face' region the whole mesh is "
-                       "registered (Transfer Prior adds the prior's face region to the model)"))
+                       "registered (Regions from Prior takes the prior's face region)"))
         return {"FINISHED"}
 
 

@@ -5,9 +5,9 @@ head's sliders)."""
 
 import bpy
 
-OBJECT_OPERATORS = ("facemorph.make_reference", "facemorph.detect_landmarks", "facemorph.place_landmarks",
-                    "facemorph.register_scan", "facemorph.show_heatmap", "facemorph.build_model",
-                    "facemorph.fill_holes", "facemorph.identify")
+OBJECT_OPERATORS = ("facemorph.make_reference", "facemorph.regions_from_prior", "facemorph.detect_landmarks",
+                    "facemorph.place_landmarks", "facemorph.register_scan", "facemorph.show_heatmap",
+                    "facemorph.build_model", "facemorph.fill_holes", "facemorph.identify")
 SHAPE_KEY_OPERATORS = ("facemorph.random_face", "facemorph.reset_identity", "facemorph.remove_expression",
                        "facemorph.fit_to_selected", "facemorph.transfer_expression", "facemorph.pack_model")
 

@@ -1,65 +1,42 @@
 """The README's walk-through ("your first registration"), steps 1-5, as an artist does it, and
-its result against the command line's with the same reference file."""
-
-import json
+its result against the command line's with the reference file."""
 
 import bpy
 import numpy as np
 
-from test_register_scan import median_error_mm
+import recording_layout
+import walkthrough
 
-
-def error_in_scan_frame_mm(registered, reference_to_scan, sample, measured):
-    """Median error (mm) of reference-frame vertices (n, 3) placed by ``reference_to_scan`` (4, 4)."""
-    placed = registered @ reference_to_scan[:3, :3].T + reference_to_scan[:3, 3]
-    return median_error_mm(placed, sample, measured)
+SCANS = ("ben_neutral", "anna_smile")
+"""ben_neutral: 6.10 mm median error with the bare head (no regions), 1.05 mm with the file's."""
+PRIOR_REGIONS = {"face", "eyes", "lips", "mouth_interior"}
 
 
 def test_the_walk_through_matches_the_command_line(facemorph, empty_scene, cli, tmp_path):
     ops = facemorph.operators
     info = ops.cli.samples.read_reference()
-    sample = next(s for s in ops.cli.samples.read_scans() if s.name == "anna_smile")
-    # 1. File > Import > Wavefront (.obj), Forward Axis Y, Up Axis Z.
-    bpy.ops.wm.obj_import(filepath=str(info.closed_path), forward_axis="Y", up_axis="Z")
-    head = bpy.context.selected_objects[0]
-    bpy.context.view_layer.objects.active = head
-    # 2. Make Reference, then Place Landmarks: each click lands where the tool puts it, on the landmark's vertex.
-    assert bpy.ops.facemorph.make_reference() == {"FINISHED"}
-    vertices = ops.data.mesh_data.mesh_vertices(head.data)
-    for name in ops.ops.landmark_tool.landmark_order(bpy.context):
-        ops.ops.landmark_tool.place_landmark(head, name, vertices[info.landmarks[name]])
+    samples = [next(s for s in ops.cli.samples.read_scans() if s.name == name) for name in SCANS]
+    head = walkthrough.make_bare_reference(ops, info)
     assert ops.data.landmark_objects.reference_landmarks(head) == info.landmarks
-    # 3. File > Import > Stanford PLY (forward Y, up Z), then the import icon beside Place Landmarks.
-    bpy.ops.wm.ply_import(filepath=str(sample.mesh_path), forward_axis="Y", up_axis="Z")
-    scan = bpy.context.selected_objects[0]
-    bpy.context.view_layer.objects.active = scan
-    assert bpy.ops.facemorph.import_landmarks(filepath=str(sample.landmarks_path)) == {"FINISHED"}
-    # 5. Registration > Register Scan.
-    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
-    face = np.zeros(len(vertices), dtype=bool)
-    face[info.regions["face"]] = True
-    measured = face & sample.visible()
-
-    def walked_error(result_name):
-        result = bpy.data.objects[result_name]
-        to_scan = np.array(scan.matrix_world.inverted() @ result.matrix_world)
-        return error_in_scan_frame_mm(ops.data.mesh_data.mesh_vertices(result.data), to_scan, sample, measured)
-
-    as_written = walked_error("anna_smile_registered")
-    reference_file = info.closed_path.parent / "reference.json"
-    assert cli("register", "--reference", reference_file, "-o", tmp_path, sample.mesh_path) == 0
-    with np.load(tmp_path / "anna_smile_registered.npz") as data:
-        registered = data["model_vertices"]
-    summary = json.loads((tmp_path / "anna_smile_registered.json").read_text())
-    command_line = error_in_scan_frame_mm(registered, np.array(summary["reference_to_scan"]), sample, measured)
-    # Make Reference cannot know the reference file's regions (face, eyes, ...): with them as
-    # vertex groups (what loading the reference file gives) the walk-through is the command line.
-    for region, indices in info.regions.items():
-        head.vertex_groups.new(name=region).add([int(i) for i in indices], 1.0, "REPLACE")
-    bpy.context.view_layer.objects.active = scan
-    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
-    with_regions = walked_error("anna_smile_registered.001")
-    print(f"face-region median error: walk-through as written {as_written:.3f} mm, with the file's regions "
-          f"{with_regions:.3f} mm, command line {command_line:.3f} mm (scan in {sample.units})")
-    assert as_written < 2.0 and command_line < 2.0
-    assert abs(with_regions - command_line) < 0.02
+    panel = recording_layout.draw(ops.ops.landmark_tool.FACEMORPH_PT_landmarks, bpy.context)
+    assert "facemorph.regions_from_prior" in panel.operators
+    assert any("whole head is registered" in label for label in panel.labels)
+    assert bpy.ops.facemorph.regions_from_prior() == {"FINISHED"}
+    assert PRIOR_REGIONS <= {group.name for group in head.vertex_groups}
+    assert "facemorph.regions_from_prior" not in recording_layout.draw(
+        ops.ops.landmark_tool.FACEMORPH_PT_landmarks, bpy.context).operators
+    face = ops.data.mesh_data.vertex_group_mask(head, "face")
+    file_face = np.zeros(len(face), dtype=bool)
+    file_face[info.regions["face"]] = True
+    assert (face & file_face).sum() > 0.95 * file_face.sum() and face.sum() < 0.8 * len(face)
+    walked = {}
+    for sample in samples:
+        scan, result = walkthrough.register_scan(sample)
+        walked[sample.name] = walkthrough.walked_errors_mm(ops, scan, result, sample)
+    command_line = walkthrough.command_line_errors_mm(cli, info, samples, tmp_path)
+    for sample in samples:
+        measured = walkthrough.measured_vertices(info, sample)
+        ours, theirs = (float(np.median(errors[sample.name][measured])) for errors in (walked, command_line))
+        print(f"{sample.name}: face-region median error, walk-through (regions from the prior) "
+              f"{ours:.3f} mm, command line (the file's regions) {theirs:.3f} mm")
+        assert ours < 1.5 and ours < 1.1 * theirs

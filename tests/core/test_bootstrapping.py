@@ -6,8 +6,9 @@ import pytest
 
 from facemorph_addon.registration import batch
 from facemorph_addon.registration.batch import BatchScan, register_batch
+from facemorph_addon.models.shape_import import model_from_modes
 from facemorph_addon.registration.bootstrapping import (bootstrapped_model, extend_expressions, extend_model,
-                                                        neutral_first, other_persons_model)
+                                                        grown_prior, neutral_first, other_persons_model)
 from facemorph_addon.registration.pipeline import Reference, RegistrationOptions, register
 from facemorph_addon.synthetic.reference_head import reference_head
 
@@ -151,3 +152,46 @@ def test_parallel_passes_do_not_depend_on_the_order_workers_finish(reference):
         assert first.model_components == other.model_components
         np.testing.assert_allclose(other.shape, first.shape, rtol=0, atol=1e-9 * size)
     assert runs[0].model.expression.n_components == runs[1].model.expression.n_components == 2
+
+
+def small_prior(reference):
+    """A prior in the reference's topology: two identity bumps and two named blendshapes."""
+    identity = np.stack([bump(reference, "chin", 1.0), bump(reference, "nose_tip", 1.0)])
+    blendshapes = np.stack([bump(reference, "lower_lip_centre", -3.0),
+                            bump(reference, "mouth_corner_right", 2.0, width=300.0)])
+    return model_from_modes(reference.vertices, identity, reference.faces, expression_deltas=blendshapes,
+                            units="mm", expression_names=["jawOpen", "mouthSmile_R"],
+                            landmarks=dict(reference.landmarks))
+
+
+def test_build_model_from_a_prior_grows_it_and_keeps_its_sliders(reference):
+    prior = small_prior(reference)
+    scans = two_persons_smiling(reference)
+    shapes = [scan.load().vertices for scan in scans]
+    labels = [(scan.person, scan.expression) for scan in scans]
+    model = grown_prior(prior, shapes, labels)
+    assert model.identity.n_components == 2 + 2 and model.expression.n_components == 2 + 2
+    np.testing.assert_array_equal(model.identity.components[:, :2], prior.identity.components)
+    np.testing.assert_array_equal(model.expression.components[:, :2], prior.expression.components)
+    np.testing.assert_array_equal(model.identity.mean, prior.identity.mean)
+    assert list(model.named_expressions) == ["jawOpen", "mouthSmile_R", "smile"]
+    assert model.expression_names == ["jawOpen", "mouthSmile_R", "smile", "smile"]
+    assert model.person_names == ["p0", "p1"]
+    smile = bump(reference, "mouth_corner_left", 4.0, width=300.0).reshape(-1)
+    np.testing.assert_allclose(model.named_expressions["smile"], smile, atol=1e-9)
+    np.testing.assert_array_equal(model.named_expressions["jawOpen"], prior.named_expressions["jawOpen"])
+    with pytest.raises(ValueError, match="not in the prior's topology"):
+        grown_prior(prior, [shape[:-1] for shape in shapes], labels)
+    with pytest.raises(ValueError, match="no neutral face"):
+        grown_prior(prior, shapes[1:2], labels[1:2])
+
+
+def test_a_bootstrapped_batch_starts_from_the_prior_and_keeps_its_sliders(reference):
+    prior = small_prior(reference)
+    done = register_batch(two_persons_smiling(reference), reference, prior, options=FAST, bootstrap=True)
+    assert [outcome.status for outcome in done.outcomes] == ["ok"] * 4
+    assert done.outcomes[0].model_components == (2, 2)
+    assert done.model.identity.n_components == 2 + 2 and done.model.expression.n_components == 2 + 2
+    np.testing.assert_array_equal(done.model.expression.components[:, :2], prior.expression.components)
+    assert list(done.model.named_expressions) == ["jawOpen", "mouthSmile_R"]
+    assert done.model.expression_names == ["jawOpen", "mouthSmile_R"]
