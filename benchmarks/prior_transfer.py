@@ -20,6 +20,14 @@ Run ``.venv/bin/python benchmarks/prior_transfer.py [--quick]``.
    per expression; ``sample_prior_fallbacks``: scans whose expression the registration found
    outside the prior (registered with its identity part only).
 4. ``transfer_s``: seconds of the transfer onto the sample head; ``prior_mb``: the bundled file.
+5. The README's walk-through in Blender (the extension built from this checkout, installed
+   into the launcher's user folder, :mod:`facemorph_cli`): the bare ``head_closed.obj`` made
+   the reference as the walk-through says (Make Reference, the landmark clicks, Regions from
+   Prior; ``tests/blender/walkthrough.py``, the path ``tests/blender/test_walkthrough.py``
+   walks), the sample scans registered with Register Scan (``walkthrough_mean_mm``) and with
+   ``register --reference samples/reference/reference.json`` (``reference_file_mean_mm``);
+   mean over the scans of each one's mean error over the file's ``face`` region where the
+   scanner saw the truth. Target ratio at most 1.05.
 
 What it cannot show: every scan here is virtual (no hair, no real skin); the sample head's
 expressions are procedural; the remeshed face lies exactly on ICT's surface, so the
@@ -29,7 +37,9 @@ through part 3. The last line printed is one JSON object.
 
 import argparse
 import json
+import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -49,6 +59,8 @@ from facemorph_addon.synthetic.remesh import sqrt3_remesh  # noqa: E402
 from registration import make_scans, scan_plan  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"
+WALKTHROUGH_TESTS = ROOT / "tests" / "blender"
+QUICK_WALKTHROUGH_SCANS = ("ben_neutral", "anna_smile")
 MM_PER_CM = 10.0
 THREE_SIGMA = 3.0
 
@@ -149,14 +161,57 @@ def sample_head_rows(prior, persons, expressions, seed):
     return rows, transfer.seconds
 
 
+def installed_extension():
+    """The extension built from this checkout, installed and enabled in the launcher's Blender
+    user folder (as ``python -m facemorph_cli`` does); its module."""
+    import facemorph_cli
+
+    folder = facemorph_cli.user_folder()
+    folder.mkdir(parents=True, exist_ok=True)
+    os.environ["BLENDER_USER_RESOURCES"] = str(folder)
+    import bpy  # noqa: F401  (reads BLENDER_USER_RESOURCES when imported)
+
+    return facemorph_cli.ensure_extension()
+
+
+def walkthrough_errors(quick):
+    """Mean errors (mm) of the sample scans: the walk-through's reference in Blender, the reference file."""
+    ops = installed_extension().operators
+    sys.path.insert(0, str(WALKTHROUGH_TESTS))
+    import walkthrough
+
+    ops.data.scene.empty_scene()
+    info = ops.cli.samples.read_reference()
+    samples = [sample for sample in ops.cli.samples.read_scans()
+               if not quick or sample.name in QUICK_WALKTHROUGH_SCANS]
+    started = time.perf_counter()
+    walkthrough.make_reference(ops, info)
+    print(f"walk-through reference made in {time.perf_counter() - started:.1f} s", flush=True)
+    walked = {sample.name: walkthrough.walked_errors_mm(ops, *walkthrough.register_scan(sample), sample)
+              for sample in samples}
+    with tempfile.TemporaryDirectory(prefix="prior-transfer-") as folder:
+        from_file = walkthrough.command_line_errors_mm(
+            lambda *args: ops.cli.main.main([str(arg) for arg in args]), info, samples, Path(folder))
+    rows = {"walkthrough": [], "reference_file": []}
+    print(f"{'sample scan':<18} {'walk-through':>12} {'reference file':>14}", flush=True)
+    for sample in samples:
+        measured = walkthrough.measured_vertices(info, sample)
+        rows["walkthrough"].append(float(walked[sample.name][measured].mean()))
+        rows["reference_file"].append(float(from_file[sample.name][measured].mean()))
+        print(f"{sample.name:<18} {rows['walkthrough'][-1]:12.3f} {rows['reference_file'][-1]:14.3f}",
+              flush=True)
+    return {key: float(np.mean(values)) for key, values in rows.items()}, len(samples)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
-                        help="2 ICT scans, one sample person with 2 expressions")
+                        help="2 ICT scans, one sample person with 2 expressions, 2 walk-through scans")
     parser.add_argument("--seed", type=int, default=2006)
     args = parser.parse_args()
     ict_count, persons = (2, 1) if args.quick else (8, 3)
     expressions = ("smile", "surprise") if args.quick else tuple(EXPRESSIONS)
+    walked, walked_scans = walkthrough_errors(args.quick)
     prior = load_prior("ict")
     remeshed, remeshed_model, exact, rms = remeshed_transfer(prior)
     ict = ict_scans(prior, remeshed, remeshed_model, exact, ict_count, args.seed)
@@ -178,6 +233,8 @@ def main():
         "sample_prior_fallbacks": sum(row[3] is not None and row[3].fallback for row in rows),
         "transfer_s": transfer_seconds,
         "prior_mb": BUNDLED_PRIORS["ict"].stat().st_size / 1e6,
+        "walkthrough_mean_mm": walked["walkthrough"],
+        "reference_file_mean_mm": walked["reference_file"], "walkthrough_scans": walked_scans,
         "ict_scans": ict_count, "sample_scans": len(rows), "quick": args.quick,
     }
     print(json.dumps(result))

@@ -4,6 +4,8 @@ from . import landmark_objects, mesh_data
 
 REFERENCE_PROPERTY = "facemorph_reference"
 UNITS_PROPERTY = "facemorph_units"
+PRIOR_PROPERTY = "facemorph_prior"
+"""The model file of the prior transferred onto a reference (Transfer Prior, the ICT preset)."""
 
 
 def mark_reference(obj, landmark_indices, regions, units):
@@ -32,3 +34,13 @@ def import_reference(path, name, info, collection=None):
 def is_reference(obj):
     return obj is not None and obj.type == "MESH" and bool(obj.get(REFERENCE_PROPERTY))
 
+
+
+def set_reference_prior(obj, stored_path):
+    """Remember ``stored_path`` (as :func:`~.model_cache.stored_path` gives it) as ``obj``'s prior."""
+    obj[PRIOR_PROPERTY] = str(stored_path)
+
+
+def reference_prior(obj):
+    """The prior transferred onto a reference object: its model file's path, or None."""
+    return obj.get(PRIOR_PROPERTY) if obj is not None else None

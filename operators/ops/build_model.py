@@ -22,8 +22,9 @@ from ...facemorph_addon.models.example_sets import NEUTRAL, label_from_name, mod
 from ...facemorph_addon.models.ict import load_ict_facekit
 from ...facemorph_addon.models.model_file import save_model
 from ...facemorph_addon.models.shape_import import model_from_ict, model_from_modes
+from ...facemorph_addon.registration.bootstrapping import grown_prior
 from ..cli.arguments import positive_count
-from ..data import mesh_data, model_cache, model_head, model_texture, packed_model, scene
+from ..data import mesh_data, model_cache, model_head, model_texture, packed_model, reference, scene
 from ..ui import preferences
 from ..ui.panels import FacemorphPanel
 from ..ui.progress import progress
@@ -62,10 +63,15 @@ def n_identity_setting(settings):
     return None
 
 
-def build_from_objects(objects, n_identity, units, standard_names=False):
+def build_from_objects(objects, n_identity, units, standard_names=False, prior=None):
     """A FaceModel from meshes in one topology, labelled by :func:`object_label` (expressions
-    by their ARKit / FACS names with ``standard_names``)."""
+    by their ARKit / FACS names with ``standard_names``): from nothing, or ``prior`` grown by
+    them (:func:`~facemorph_addon.registration.bootstrapping.grown_prior`; ``n_identity``,
+    ``units`` and ``standard_names`` are then the prior's own)."""
     shapes, faces = same_topology_arrays(objects)
+    if prior is not None:
+        return grown_prior(prior, shapes, [object_label(obj) for obj in objects],
+                           names=[f"'{obj.name}'" for obj in objects])
     uv, uv_faces = mesh_data.mesh_uv(objects[0].data)
     topology = {} if uv is None else {"uv": uv, "uv_faces": uv_faces}
     return model_from_labelled(shapes, [object_label(obj) for obj in objects], faces, n_identity=n_identity,
@@ -91,6 +97,12 @@ def model_output_path(context):
     return preferences.default_model_path(context, settings.examples)
 
 
+def starting_prior_path(context):
+    """The prior transferred onto the scene's reference, which Build Model starts from, or None."""
+    stored = reference.reference_prior(context.scene.facemorph.reference)
+    return Path(bpy.path.abspath(stored)).resolve() if stored else None
+
+
 class FACEMORPH_OT_build_model(bpy.types.Operator):
     """Build identity and expression models from a collection's meshes, write the model file, add a model head"""
 
@@ -104,8 +116,13 @@ class FACEMORPH_OT_build_model(bpy.types.Operator):
         if settings.examples is None:
             cls.poll_message_set("Choose the collection of example meshes (Examples)")
             return False
-        if model_output_path(context) is None:
+        path = model_output_path(context)
+        if path is None:
             cls.poll_message_set("Choose where to write the model file (Model, or Model Folder in the preferences)")
+            return False
+        if path.resolve() == starting_prior_path(context):
+            cls.poll_message_set("The Model file is the reference's transferred prior, which Build Model "
+                                 "starts from: choose another Model file to write")
             return False
         return True
 
@@ -113,9 +130,11 @@ class FACEMORPH_OT_build_model(bpy.types.Operator):
         settings = context.scene.facemorph
         objects = [obj for obj in settings.examples.all_objects if obj.type == "MESH"]
         path = model_output_path(context)
+        prior_path = starting_prior_path(context)
         try:
+            prior = model_cache.load_cached(prior_path) if prior_path is not None else None
             model = build_from_objects(objects, n_identity_setting(settings), settings.units,
-                                       settings.standard_names)
+                                       settings.standard_names, prior)
             save_model(path, model)
         except (ValueError, OSError) as error:
             self.report({"ERROR"}, str(error))
@@ -127,7 +146,8 @@ class FACEMORPH_OT_build_model(bpy.types.Operator):
         context.view_layer.objects.active = head
         expression = model.expression.n_components if model.expression is not None else 0
         textured = "" if texture is None else f" and a texture model of {texture.n_components} components"
-        self.report({"INFO"}, f"model of {len(model.person_names)} persons: {model.identity.n_components} identity "
+        start = "" if prior is None else f"the reference's prior {prior_path.name} grown by "
+        self.report({"INFO"}, f"model of {start}{len(objects)} examples: {model.identity.n_components} identity "
                               f"and {expression} expression components{textured}, written to {path}; new model head '{head.name}'")
         return {"FINISHED"}
 

@@ -22,7 +22,7 @@ from ...facemorph_addon.models.model_file import save_model
 from ...facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior, make_ict_prior,
                                       transfer_prior, transfer_regions)
 from ...facemorph_addon.registration.reference_file import FACE_REGION, read_reference_file, region_mask
-from ..data import mesh_data, reference
+from ..data import mesh_data, model_cache, reference
 from ..data.mesh_files import read_mesh_arrays
 from ..ui import polls, preferences
 from ..ui.progress import progress
@@ -180,6 +180,7 @@ class FACEMORPH_OT_transfer_prior(bpy.types.Operator):
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         settings.model_path = str(path)
+        reference.set_reference_prior(obj, model_cache.stored_path(path))
         added = add_region_groups(obj, core.landmarks, transfer.model.region_masks, settings.units)
         build_model.show_model_head(transfer.model, path)
         self.report({"INFO"}, f"prior transferred onto '{obj.name}' in {transfer.seconds:.1f} s "

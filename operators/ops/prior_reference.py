@@ -14,7 +14,7 @@ import numpy as np
 from ...facemorph_addon.models.model_file import save_model
 from ...facemorph_addon.prior import load_prior, prior_path, prior_reference, transfer_prior
 from ...facemorph_addon.registration.reference_file import ReferenceFile
-from ..data import mesh_data, reference
+from ..data import mesh_data, model_cache, reference
 from ..ui.panels import FacemorphPanel
 from ..ui.progress import progress
 from .registration import core_reference
@@ -103,6 +103,7 @@ class FACEMORPH_OT_load_ict_reference(bpy.types.Operator):
             return {"CANCELLED"}
         settings = context.scene.facemorph
         settings.reference, settings.model_path, settings.units = obj, str(path), prior.units
+        reference.set_reference_prior(obj, model_cache.stored_path(path))
         for selected in context.selected_objects:
             selected.select_set(False)
         obj.select_set(True)
