@@ -151,11 +151,9 @@ def safe_file_name(name):
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "reference"
 
 
-class FACEMORPH_OT_transfer_prior(bpy.types.Operator):
-    """Transfer the bundled face prior onto the reference: identity modes and expression sliders in its topology"""
+class PriorOntoReference:
+    """What the prior operators share: the prior to use, on the scene's reference."""
 
-    bl_idname = "facemorph.transfer_prior"
-    bl_label = "Transfer Prior"
     bl_options = {"REGISTER", "UNDO"}
 
     prior: bpy.props.StringProperty(
@@ -165,6 +163,13 @@ class FACEMORPH_OT_transfer_prior(bpy.types.Operator):
     @classmethod
     def poll(cls, context):
         return polls.scene_reference(cls, context) is not None
+
+
+class FACEMORPH_OT_transfer_prior(PriorOntoReference, bpy.types.Operator):
+    """Transfer the bundled face prior onto the reference: identity modes and expression sliders in its topology"""
+
+    bl_idname = "facemorph.transfer_prior"
+    bl_label = "Transfer Prior"
 
     def execute(self, context):
         settings = context.scene.facemorph
@@ -189,19 +194,11 @@ class FACEMORPH_OT_transfer_prior(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class FACEMORPH_OT_regions_from_prior(bpy.types.Operator):
+class FACEMORPH_OT_regions_from_prior(PriorOntoReference, bpy.types.Operator):
     """Give the reference the bundled prior's face, eyes, lips and mouth-interior regions it lacks, as vertex groups (the prior's face is registered onto it)"""
 
     bl_idname = "facemorph.regions_from_prior"
     bl_label = "Regions from Prior"
-    bl_options = {"REGISTER", "UNDO"}
-
-    prior: bpy.props.StringProperty(
-        name="Prior", default="ict", description="A bundled prior (ict) or a model file (.npz)")
-
-    @classmethod
-    def poll(cls, context):
-        return polls.scene_reference(cls, context) is not None
 
     def execute(self, context):
         settings = context.scene.facemorph
