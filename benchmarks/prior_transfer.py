@@ -32,7 +32,8 @@ Run ``.venv/bin/python benchmarks/prior_transfer.py [--quick]``.
 What it cannot show: every scan here is virtual (no hair, no real skin); the sample head's
 expressions are procedural; the remeshed face lies exactly on ICT's surface, so the
 transfer onto a real artist's mesh (other proportions, a different face) is only measured
-through part 3. The last line printed is one JSON object.
+through part 3; the walk-through's landmark clicks land exactly on the reference file's
+landmark vertices (a real artist's clicks do not). The last line printed is one JSON object.
 """
 
 import argparse
