@@ -164,6 +164,11 @@ class PriorOntoReference:
     def poll(cls, context):
         return polls.scene_reference(cls, context) is not None
 
+    def chosen_prior(self, context):
+        """The prior model: the operator's ``prior`` when set, else the preferences' Default Prior."""
+        return load_prior(self.prior if self.properties.is_property_set("prior")
+                          else preferences.default_prior(context))
+
 
 class FACEMORPH_OT_transfer_prior(PriorOntoReference, bpy.types.Operator):
     """Transfer the bundled face prior onto the reference: identity modes and expression sliders in its topology"""
@@ -176,8 +181,7 @@ class FACEMORPH_OT_transfer_prior(PriorOntoReference, bpy.types.Operator):
         obj = settings.reference
         try:
             core = core_reference(obj)
-            prior = self.prior if self.properties.is_property_set("prior") else preferences.default_prior(context)
-            transfer = transfer_prior(load_prior(prior), core, units=settings.units,
+            transfer = transfer_prior(self.chosen_prior(context), core, units=settings.units,
                                       regions=vertex_group_regions(obj))
             path = model_folder() / f"{safe_file_name(obj.name)}_prior.npz"
             save_model(path, transfer.model, compress=True)
@@ -205,7 +209,7 @@ class FACEMORPH_OT_regions_from_prior(PriorOntoReference, bpy.types.Operator):
         obj = settings.reference
         try:
             core = core_reference(obj)
-            taken = transfer_regions(load_prior(self.prior), core, units=settings.units,
+            taken = transfer_regions(self.chosen_prior(context), core, units=settings.units,
                                      regions=vertex_group_regions(obj))
         except (ValueError, OSError) as error:
             self.report({"ERROR"}, str(error))
