@@ -2,6 +2,7 @@
 
 import filecmp
 import json
+import re
 
 import numpy as np
 import pytest
@@ -9,16 +10,26 @@ import pytest
 import facemorph_cli
 
 SAMPLES = facemorph_cli.ROOT / "samples"
+EXPORTER_VERSION = re.compile(rb"^(# Blender|comment Created in Blender version) [^\n]*\n", re.MULTILINE)
+"""The header line in which Blender's OBJ and PLY exporters name their Blender version."""
 
 
 def sample_files(folder):
     return sorted(p.relative_to(folder) for p in folder.rglob("*") if p.is_file())
 
 
+def without_exporter_version(path):
+    """The bytes of a mesh file without the exporter's Blender-version header line."""
+    return EXPORTER_VERSION.sub(b"", path.read_bytes(), count=1)
+
+
 def same_sample_file(expected, actual):
-    """Equal text, integer arrays and mesh files byte for byte; float arrays within a
-    tolerance tied to their scale, since the last bits differ between CPUs and BLAS
-    thread counts."""
+    """Equal text and integer arrays byte for byte, mesh files byte for byte but for the
+    Blender version their exporter names (samples made on Blender 4.2 and 5.0 compare);
+    float arrays within a tolerance tied to their scale, since the last bits differ
+    between CPUs and BLAS thread counts."""
+    if expected.suffix in (".obj", ".ply"):
+        return without_exporter_version(expected) == without_exporter_version(actual)
     if expected.suffix != ".npy":
         return filecmp.cmp(expected, actual, shallow=False)
     a, b = np.load(expected), np.load(actual)
@@ -47,6 +58,18 @@ def test_float_samples_compare_within_tolerance_only(tmp_path):
     assert same_sample_file(tmp_path / "a.npy", tmp_path / "b.npy")
     assert not same_sample_file(tmp_path / "a.npy", tmp_path / "c.npy")
     assert not same_sample_file(tmp_path / "d.npy", tmp_path / "e.npy")
+
+
+def test_mesh_samples_compare_but_for_the_exporter_version(tmp_path):
+    body = b"o head\nv 0.000000 12.000000 111.812340\n"
+    (tmp_path / "a.obj").write_bytes(b"# Blender 5.0.1\n# www.blender.org\n" + body)
+    (tmp_path / "b.obj").write_bytes(b"# Blender 4.2.23 LTS\n# www.blender.org\n" + body)
+    (tmp_path / "c.obj").write_bytes(b"# Blender 5.0.1\n# www.blender.org\n" + body.replace(b"12.0", b"12.1"))
+    (tmp_path / "a.ply").write_bytes(b"ply\ncomment Created in Blender version 5.0.1\nend_header\n\x01")
+    (tmp_path / "b.ply").write_bytes(b"ply\ncomment Created in Blender version 4.2.23\nend_header\n\x02")
+    assert same_sample_file(tmp_path / "a.obj", tmp_path / "b.obj")
+    assert not same_sample_file(tmp_path / "a.obj", tmp_path / "c.obj")
+    assert not same_sample_file(tmp_path / "a.ply", tmp_path / "b.ply")
 
 
 def test_samples_stay_small():
