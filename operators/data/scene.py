@@ -1,5 +1,8 @@
 """Scene housekeeping shared by the commands: collections, empty scenes, saving."""
 
+import shutil
+from pathlib import Path
+
 import bpy
 
 from ...facemorph_addon.files.atomic import atomic_path, incomplete_write
@@ -18,6 +21,22 @@ def ensure_collection(name, parent=None):
 def empty_scene():
     """Start from an empty factory scene (no cube, camera or light); preferences stay."""
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+
+
+LOW_SPACE_BYTES = 1024 * 1024
+"""Below this much free space a failed save is reported as the disk being full (Blender 4.2
+reports a full disk as ``No such file or directory``)."""
+
+
+def save_failure(path, error):
+    """The ``OSError`` for Blender's failure ``error`` to save ``path``, naming a full disk
+    when its device has less than :data:`LOW_SPACE_BYTES` free."""
+    message = str(error).strip()
+    folder = Path(path).parent
+    free = shutil.disk_usage(folder).free if folder.is_dir() else None
+    if free is not None and free < LOW_SPACE_BYTES:
+        message = f"No space left on its device ({free // 1024} kB free; Blender: {message})"
+    return OSError(f"cannot save '{path}': {message}")
 
 
 def save_blend(path):
@@ -39,7 +58,7 @@ def save_blend(path):
         try:
             bpy.ops.wm.save_as_mainfile(filepath=str(temporary), copy=True, compress=True)
         except RuntimeError as error:
-            raise OSError(f"cannot save '{path}': {str(error).strip()}") from error
+            raise save_failure(path, error) from error
         problem = blend_problem(temporary.read_bytes()) if temporary.is_file() else "nothing was saved"
         if problem:
             raise incomplete_write(path, problem)
