@@ -15,7 +15,10 @@ holes, noise, outlier blobs, hair, shoulders and any expression:
    robust similarity ICP and the one that fits most of the template's face
    region wins.
 3. With a shape model, its coefficients are fitted to the scan in turn with
-   the pose (point-to-plane, Gaussian prior on the coefficients).
+   the pose (point-to-plane, Gaussian prior on the coefficients, within the
+   template's bounds), from every start of the template (the mean shape and
+   its largest expression motion, the jaw opening, both ways); the start
+   whose fit fits the largest share of the template's samples wins.
 4. The landmarks are read off the fitted template and moved onto the tangent
    plane of the closest scan sample (so that they lie on the scan). Each gets
    a confidence in 0..1: the share of the template's samples within
@@ -30,6 +33,7 @@ a random blob) is refused with :class:`LandmarkDetectionError`.
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import lsq_linear
 from scipy.spatial import cKDTree
 
 from ..geometry.alignment import Similarity
@@ -220,22 +224,36 @@ def _anchor_normals(prepared):
 
 
 def _fit_shape(prepared, scan, pose):
-    """Shape coefficients and pose fitted in turn; returns (shape (n, 3) mm, PoseFit).
+    """Shape coefficients and pose fitted in turn from every start of the template
+    (:attr:`~.template.PreparedTemplate.starts`); returns (shape (n, 3) mm, PoseFit) of the
+    fit that fits the largest share of the scan, or the rigid template when none fits more
+    than it."""
+    if prepared.modes.shape[2] == 0:
+        return prepared.vertices, pose
+    best_alpha, best = None, pose
+    for start in prepared.starts:
+        alpha, fitted = _fit_coefficients(prepared, scan, pose, start)
+        if fitted.fraction > best.fraction:
+            best_alpha, best = alpha, fitted
+    if best_alpha is None:
+        return prepared.vertices, pose
+    return prepared.vertices + prepared.modes @ best_alpha, best
+
+
+def _fit_coefficients(prepared, scan, pose, alpha):
+    """Shape coefficients (k,) and pose (PoseFit) fitted in turn from the coefficients ``alpha``.
 
     Each round matches the template samples of the current shape to the scan,
     solves the coefficients ``alpha`` of
     ``sum_i w_i (n_i . (mean_i + B_i alpha - q_i))^2 / sigma^2 + |alpha|^2``
-    (``q_i`` the matched scan point and ``n_i`` its normal in the template's
-    frame, Cauchy weights ``w_i``), then refits the pose by ICP. The rigid
-    template is kept when the fitted model fits a smaller share of the scan.
+    within the template's bounds (``q_i`` the matched scan point and ``n_i``
+    its normal in the template's frame, Cauchy weights ``w_i``), then refits
+    the pose by ICP.
     """
     k = prepared.modes.shape[2]
-    if k == 0:
-        return prepared.vertices, pose
     samples = prepared.samples
     mean, modes = prepared.vertices[samples], prepared.modes[samples]
     normals = prepared.normals[samples]
-    alpha, rigid = np.zeros(k), pose
     for reach in np.geomspace(*MODEL_REACH_MM, MODEL_ROUNDS):
         shape = mean + modes @ alpha
         distance, index, _ = match(shape, normals, pose.transform, scan.tree, scan.normals, reach)
@@ -251,12 +269,26 @@ def _fit_shape(prepared, scan, pose):
         sigma = max(1.4826 * np.median(np.abs(residual)), MODEL_SIGMA_MM)
         weight = 1.0 / (1.0 + (residual / (2 * sigma)) ** 2) / MODEL_SIGMA_MM ** 2
         hessian = jacobian.T @ (weight[:, None] * jacobian) + np.eye(k)
-        alpha = np.linalg.solve(hessian, jacobian.T @ (weight * offset))
+        alpha = _bounded_minimum(hessian, jacobian.T @ (weight * offset), prepared.lower,
+                                 prepared.upper)
         pose = icp(mean + modes @ alpha, normals, pose.transform, scan.tree, scan.points,
                    scan.normals, iterations=5)
-    if pose.fraction < rigid.fraction:
-        return prepared.vertices, rigid
-    return prepared.vertices + prepared.modes @ alpha, pose
+    return alpha, pose
+
+
+def _bounded_minimum(hessian, gradient, lower, upper):
+    """The minimum (k,) of ``a^T H a / 2 - g^T a`` with ``lower <= a <= upper``.
+
+    ``hessian`` (k, k) is positive definite; ``gradient`` (k,), ``lower`` and
+    ``upper`` (k,) (infinite where unbounded). With ``H = L L^T`` and the
+    unbounded minimum ``a*`` it is the bounded least squares of
+    ``|L^T (a - a*)|``.
+    """
+    free = np.linalg.solve(hessian, gradient)
+    if np.all((free >= lower) & (free <= upper)):
+        return free
+    root = np.linalg.cholesky(hessian)
+    return lsq_linear(root.T, root.T @ free, bounds=(lower, upper), method="bvls").x
 
 
 def _anchor_fraction(prepared, shape, pose):

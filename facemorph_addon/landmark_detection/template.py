@@ -4,14 +4,20 @@ A template is plain arrays: the vertices and faces of a face (or head) mesh
 in known units, the vertex index of every landmark to detect, optionally the
 face region to match against scans and optionally a linear shape model
 (:class:`~facemorph_addon.model_fit.ShapeBasis`, mean plus modes at one prior
-standard deviation) fitted to the scan after the pose. The user's reference
+standard deviation) fitted to the scan after the pose, whose last
+``expression_modes`` components are the expression part (optionally with
+bounds on their coefficients, e.g. blendshape weights in 0..1). The user's reference
 with its model is one (:func:`template_from_reference`); any other mesh in
 the same form is another (e.g. ICT-FaceKit's neutral face with its 68
 Multi-PIE landmark vertices and its identity and expression modes).
 
 :class:`PreparedTemplate` is the template in millimetres with what detection
-needs precomputed: evenly spaced samples of the face region, its normals and
-the anchor (the most protruding landmark, the nose tip on a face).
+needs precomputed: evenly spaced samples of the face region, its normals,
+the anchor (the most protruding landmark, the nose tip on a face), the
+coefficient bounds and the starts of the model fit: the mean shape and the
+expression part's largest motion both ways (:func:`expression_starts`; on a
+face, the jaw opening: a fit started from a closed mouth explains an open
+one with closed lips on the teeth).
 """
 
 from dataclasses import dataclass
@@ -58,6 +64,10 @@ class Template:
     basis : ShapeBasis or None
         Linear shape model in ``units`` whose mean is ``vertices``.
     name : str
+    expression_modes : int
+        How many of the basis's last components are its expression part.
+    expression_bounds : tuple of float or None
+        (lowest, highest) expression coefficient (None: unbounded).
     """
 
     vertices: np.ndarray
@@ -67,10 +77,12 @@ class Template:
     face_mask: np.ndarray
     basis: ShapeBasis = None
     name: str = "template"
+    expression_modes: int = 0
+    expression_bounds: tuple = None
 
     @classmethod
     def from_arrays(cls, vertices, faces, landmarks, units="mm", face_mask=None, basis=None,
-                    name="template"):
+                    name="template", expression_modes=0, expression_bounds=None):
         """Check and build a template.
 
         Parameters
@@ -85,6 +97,10 @@ class Template:
         basis : ShapeBasis, optional
             Shape model of the same vertices; its mean replaces ``vertices``.
         name : str
+        expression_modes : int
+            How many of the basis's last components are its expression part.
+        expression_bounds : (float, float), optional
+            Lowest and highest expression coefficient (blendshape weights: (0, 1)).
 
         Raises
         ------
@@ -112,7 +128,17 @@ class Template:
                 raise TemplateError(f"{name}: the shape model has {len(basis.mean)} vertices, "
                                     f"the mesh {len(vertices)}")
             vertices = basis.mean
-        return cls(vertices, faces, landmarks, units, mask, basis, name)
+        components = 0 if basis is None else basis.n_components
+        if not 0 <= expression_modes <= components:
+            raise TemplateError(f"{name}: expression_modes must be in 0 .. {components}, got "
+                                f"{expression_modes}")
+        if expression_bounds is not None:
+            expression_bounds = tuple(float(bound) for bound in expression_bounds)
+            if len(expression_bounds) != 2 or not expression_bounds[0] < expression_bounds[1]:
+                raise TemplateError(f"{name}: expression_bounds must be (lowest, highest), got "
+                                    f"{expression_bounds}")
+        return cls(vertices, faces, landmarks, units, mask, basis, name, int(expression_modes),
+                   expression_bounds)
 
     @cached_property
     def prepared(self):
@@ -135,11 +161,12 @@ def template_from_reference(reference, model=None, units="mm"):
     -------
     Template
     """
-    basis = None
+    basis, expression_modes = None, 0
     if model is not None and model.n_vertices == len(reference.vertices):
         basis = shape_basis(model)
+        expression_modes = basis.n_components - model.identity.components.shape[1]
     return Template.from_arrays(reference.vertices, reference.faces, reference.landmarks, units,
-                                reference.face_mask, basis, reference.name)
+                                reference.face_mask, basis, reference.name, expression_modes)
 
 
 ICT_NOSE_TIP = 30
@@ -148,7 +175,11 @@ ICT_NOSE_TIP = 30
 
 def ict_template(ict, n_identity=20, front_radius_cm=11.0):
     """The ICT-FaceKit face as a template: its 68 Multi-PIE landmarks (``"multipie_00"`` ...)
-    and its identity and expression modes as the shape model (cm).
+    and its identity and expression modes as the shape model (cm). The
+    expression coefficients are blendshape weights, bounded to 0..1 (ICT's
+    and ARKit's convention: outside it the blendshapes make no face, and an
+    unbounded fit explains an open mouth with a lip pushed down by -2 and
+    closed by +1).
 
     Its face mask (the part matched against scans) is the front of the face:
     vertices within ``front_radius_cm`` of the nose tip whose normal faces
@@ -172,7 +203,9 @@ def ict_template(ict, n_identity=20, front_radius_cm=11.0):
     front = ((np.linalg.norm(vertices - nose_tip, axis=1) < front_radius_cm)
              & (vertex_normals(vertices, faces)[:, 2] > 0.0))
     return Template.from_arrays(vertices, faces, model.landmarks, "cm", front,
-                                shape_basis(model), name="ICT-FaceKit face")
+                                shape_basis(model), name="ICT-FaceKit face",
+                                expression_modes=len(ict.expression_names),
+                                expression_bounds=(0.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -194,6 +227,10 @@ class PreparedTemplate:
         Vertex of the most protruding landmark (the nose tip).
     extent : float
         :func:`robust_extent` of the face region, mm.
+    lower, upper : ndarray, shape (k,)
+        Bounds of the shape coefficients (-inf, inf where unbounded).
+    starts : list of ndarray (k,)
+        Coefficients the model fit starts from (:func:`expression_starts`).
     """
 
     vertices: np.ndarray
@@ -203,6 +240,9 @@ class PreparedTemplate:
     normals: np.ndarray
     anchor: int
     extent: float
+    lower: np.ndarray
+    upper: np.ndarray
+    starts: list
 
     @classmethod
     def of(cls, template):
@@ -219,5 +259,51 @@ class PreparedTemplate:
         anchor = int(landmark_vertices[np.argmax(protrusion)])
         close = np.linalg.norm(vertices[samples] - vertices[anchor], axis=1) < COARSE_RADIUS_MM
         coarse = np.flatnonzero(close)[voxel_sample(vertices[samples[close]], COARSE_SPACING_MM)]
+        k, identity = modes.shape[2], modes.shape[2] - template.expression_modes
+        lower, upper = np.full(k, -np.inf), np.full(k, np.inf)
+        if template.expression_bounds is not None:
+            lower[identity:], upper[identity:] = template.expression_bounds
+        starts = expression_starts(modes[samples][:, :, identity:], lower[identity:],
+                                   upper[identity:])
+        starts = [np.concatenate([np.zeros(identity), start]) for start in starts]
         return cls(vertices, modes, samples, coarse, vertex_normals(vertices, template.faces),
-                   anchor, robust_extent(vertices[samples]))
+                   anchor, robust_extent(vertices[samples]), lower, upper, starts)
+
+
+STARTS_DISTINCT = 0.1
+"""Starts whose coefficients differ by less than this (largest difference) are one."""
+
+
+def expression_starts(modes, lower, upper):
+    """Expression coefficients the model fit starts from: none, and the expression part's
+    largest motion both ways.
+
+    The largest motion is the first right singular vector of the expression
+    modes over the face samples, scaled to a largest coefficient of 1 (one
+    standard deviation of a PCA mode, a full blendshape weight) and clipped to
+    the bounds, taken both ways (a PCA mode's sign is arbitrary); on a face
+    model it opens the jaw (ICT-FaceKit: jawOpen 0.89, mouthClose -0.34 of
+    the unit vector).
+
+    Parameters
+    ----------
+    modes : ndarray, shape (s, 3, e)
+        Expression modes at the face samples (e may be 0).
+    lower, upper : ndarray, shape (e,)
+        Coefficient bounds.
+
+    Returns
+    -------
+    list of ndarray (e,)
+        Distinct starts, the zero coefficients first.
+    """
+    zero = np.clip(np.zeros(modes.shape[2]), lower, upper)
+    if modes.shape[2] == 0:
+        return [zero]
+    direction = np.linalg.svd(modes.reshape(-1, modes.shape[2]), full_matrices=False)[2][0]
+    direction /= np.abs(direction).max()
+    starts = [zero]
+    for start in (np.clip(direction, lower, upper), np.clip(-direction, lower, upper)):
+        if all(np.abs(start - other).max() >= STARTS_DISTINCT for other in starts):
+            starts.append(start)
+    return starts

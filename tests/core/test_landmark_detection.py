@@ -9,9 +9,12 @@ from scipy.spatial import ConvexHull, Delaunay
 from scipy.spatial.transform import Rotation
 
 from conftest import PROJECT_ROOT
-from facemorph_addon.landmark_detection import (LandmarkDetectionError, Template,
+from facemorph_addon.landmark_detection import (LandmarkDetectionError, Template, TemplateError,
                                                 detect_landmarks, ict_template)
+from facemorph_addon.landmark_detection.detection import _bounded_minimum
+from facemorph_addon.landmark_detection.template import expression_starts
 from facemorph_addon.synthetic import reference_head
+from facemorph_addon.synthetic.scanner import ScannerOptions, virtual_scan
 
 sys.path.insert(0, str(PROJECT_ROOT / "benchmarks"))
 from texture import read_obj, read_ply  # noqa: E402
@@ -85,8 +88,6 @@ def test_a_mesh_that_is_not_a_face_is_refused_by_name(template, name):
         detect_landmarks(vertices, faces, template, name=name)
 
 
-
-
 LEE_PERRY_SMITH_LANDMARKS = PROJECT_ROOT / "tests" / "fixtures" / "lee_perry_smith.landmarks.json"
 
 
@@ -101,3 +102,78 @@ def test_the_lee_perry_smith_head_gives_the_hand_placed_landmarks(ict, shared_da
                        for name, index in multipie.items()]) * millimetres_per_unit
     assert errors.mean() < 6.0
     assert errors.max() < 12.0
+
+
+@pytest.fixture(scope="module")
+def ict_face(ict):
+    return ict_template(ict)
+
+
+def _posed_ict_scan(ict, expression, seed):
+    """A virtual scan of a random ICT identity showing ``expression`` (blendshape weights),
+    turned up to 40 degrees about each axis: (vertices, faces, truth 68 (68, 3), mm per unit)."""
+    rng = np.random.default_rng(seed)
+    head = ict.head(rng.standard_normal(100), expression)
+    scan = virtual_scan(head, ict.scanned_faces(), None,
+                        ScannerOptions(max_rotation=0.0, crop=(0.15, 0.85)), seed=seed,
+                        source_units="cm")
+    turn = Rotation.from_euler("YXZ", rng.uniform(-40.0, 40.0, 3), degrees=True).as_matrix()
+    truth = scan.truth[ict.landmarks_multipie68] @ turn.T
+    return scan.vertices @ turn.T, scan.faces, truth, 10.0 / scan.scale
+
+
+@pytest.mark.parametrize("seed", [7, 8])
+def test_an_open_mouth_gives_its_mouth_corners_back(ict, ict_face, seed):
+    """A wide-open mouth (jawOpen 0.8): the fit started from the closed mouth alone put the
+    lips together on the teeth (these two scans: the 20 mouth landmarks 22 and 13 mm off)."""
+    vertices, faces, truth, mm = _posed_ict_scan(ict, {"jawOpen": 0.8}, seed)
+    found = detect_landmarks(vertices, faces, ict_face, name="open mouth")
+    errors = np.array([np.linalg.norm(found.positions[f"multipie_{i:02d}"] - truth[i])
+                       for i in range(68)]) * mm
+    assert errors[[48, 54]].max() < 5.0
+    assert errors[48:68].mean() < 4.0
+
+
+def test_the_ict_template_starts_its_fit_closed_and_with_the_jaw_open(ict, ict_face):
+    starts = ict_face.prepared.starts
+    expression = [start[-len(ict.expression_names):] for start in starts]
+    assert np.all(expression[0] == 0.0)
+    jaw = ict.expression_names.index("jawOpen")
+    assert any(np.argmax(weights) == jaw and weights[jaw] == pytest.approx(1.0)
+               for weights in expression[1:])
+    assert all((weights >= 0.0).all() and (weights <= 1.0).all() for weights in expression)
+    assert np.all(ict_face.prepared.lower[:-len(ict.expression_names)] == -np.inf)
+
+
+def test_expression_starts_are_both_ways_of_the_largest_motion_and_distinct():
+    modes = np.zeros((4, 3, 2))
+    modes[:, 1, 0] = 3.0  # the first mode moves most
+    modes[:, 2, 1] = 1.0
+    starts = expression_starts(modes, np.full(2, -np.inf), np.full(2, np.inf))
+    assert [start.tolist() for start in starts] == [[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0]] \
+        or [start.tolist() for start in starts] == [[0.0, 0.0], [-1.0, 0.0], [1.0, 0.0]]
+    bounded = expression_starts(modes, np.zeros(2), np.ones(2))
+    assert [start.tolist() for start in bounded] == [[0.0, 0.0], [1.0, 0.0]]
+    assert [start.tolist() for start in expression_starts(modes[:, :, :0], np.zeros(0),
+                                                           np.zeros(0))] == [[]]
+
+
+def test_the_bounded_minimum_of_a_quadratic_keeps_within_its_bounds():
+    hessian = np.array([[2.0, 1.0], [1.0, 2.0]])
+    free = np.array([2.0, -1.0])
+    gradient = hessian @ free
+    unbounded = np.full(2, np.inf)
+    assert _bounded_minimum(hessian, gradient, -unbounded, unbounded) == pytest.approx(free)
+    # with a >= 0 the second coordinate sits on its bound, the first minimises 2 a^2 - 2 * 3 a
+    bounded = _bounded_minimum(hessian, gradient, np.zeros(2), unbounded)
+    assert bounded == pytest.approx([1.5, 0.0], abs=1e-9)
+
+
+@pytest.mark.parametrize("options, message", [
+    ({"expression_modes": 1}, "expression_modes must be in 0 .. 0"),
+    ({"expression_bounds": (1.0, 0.0)}, "expression_bounds must be"),
+])
+def test_a_template_with_bad_expression_settings_is_refused_by_name(head, options, message):
+    with pytest.raises(TemplateError, match=f"reference: {message}"):
+        Template.from_arrays(head.vertices, head.faces, head.landmarks, "mm",
+                             head.regions["face"], name="reference", **options)
