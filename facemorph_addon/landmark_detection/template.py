@@ -147,7 +147,9 @@ class Template:
 
 
 def template_from_reference(reference, model=None, units="mm"):
-    """The template of a registration reference and, when given, its face model.
+    """The template of a registration reference and, when given, its face model (whose
+    expression coefficients are bounded to :data:`BLENDSHAPE_WEIGHTS` when they are
+    blendshape weights, :func:`has_blendshapes`).
 
     Parameters
     ----------
@@ -161,12 +163,45 @@ def template_from_reference(reference, model=None, units="mm"):
     -------
     Template
     """
-    basis, expression_modes = None, 0
+    basis, expression_modes, bounds = None, 0, None
     if model is not None and model.n_vertices == len(reference.vertices):
         basis = shape_basis(model)
         expression_modes = basis.n_components - model.identity.components.shape[1]
+        bounds = BLENDSHAPE_WEIGHTS if has_blendshapes(model) else None
     return Template.from_arrays(reference.vertices, reference.faces, reference.landmarks, units,
-                                reference.face_mask, basis, reference.name, expression_modes)
+                                reference.face_mask, basis, reference.name, expression_modes,
+                                bounds)
+
+
+BLENDSHAPE_WEIGHTS = (0.0, 1.0)
+"""Range of a blendshape's weight (ICT-FaceKit's and ARKit's convention)."""
+
+
+def has_blendshapes(model):
+    """Whether a face model's expression part is blendshapes: every expression component is
+    one of its named expressions (as the bundled ICT prior, its transfers and
+    :func:`~facemorph_addon.models.shape_import.model_from_ict` build them), so that its
+    coefficients are blendshape weights (:data:`BLENDSHAPE_WEIGHTS`) rather than a PCA
+    model's signed coefficients.
+
+    Parameters
+    ----------
+    model : FaceModel
+
+    Returns
+    -------
+    bool
+    """
+    if model.expression is None or not model.named_expressions:
+        return False
+    components = model.expression.components.T
+    named = np.stack([np.asarray(delta, dtype=np.float64).ravel()
+                      for delta in model.named_expressions.values()])
+    if named.shape[1] != components.shape[1]:
+        return False
+    size = np.abs(components).max(axis=1, keepdims=True)
+    return all(np.any(np.abs(named - column).max(axis=1) <= 1e-4 * scale)
+               for column, scale in zip(components, size[:, 0]))
 
 
 ICT_NOSE_TIP = 30
@@ -205,7 +240,7 @@ def ict_template(ict, n_identity=20, front_radius_cm=11.0):
     return Template.from_arrays(vertices, faces, model.landmarks, "cm", front,
                                 shape_basis(model), name="ICT-FaceKit face",
                                 expression_modes=len(ict.expression_names),
-                                expression_bounds=(0.0, 1.0))
+                                expression_bounds=BLENDSHAPE_WEIGHTS)
 
 
 @dataclass(frozen=True)

@@ -10,9 +10,12 @@ from scipy.spatial.transform import Rotation
 
 from conftest import PROJECT_ROOT
 from facemorph_addon.landmark_detection import (LandmarkDetectionError, Template, TemplateError,
-                                                detect_landmarks, ict_template)
+                                                detect_landmarks, ict_template,
+                                                template_from_reference)
 from facemorph_addon.landmark_detection.detection import _bounded_minimum
 from facemorph_addon.landmark_detection.template import expression_starts
+from facemorph_addon.models.shape_import import model_from_examples, model_from_modes
+from facemorph_addon.registration.pipeline import Reference
 from facemorph_addon.synthetic import reference_head
 from facemorph_addon.synthetic.scanner import ScannerOptions, virtual_scan
 
@@ -177,3 +180,31 @@ def test_a_template_with_bad_expression_settings_is_refused_by_name(head, option
     with pytest.raises(TemplateError, match=f"reference: {message}"):
         Template.from_arrays(head.vertices, head.faces, head.landmarks, "mm",
                              head.regions["face"], name="reference", **options)
+
+
+def _head_models(head):
+    """A blendshape model of the head (3 identity modes, 4 named blendshapes) and a PCA model
+    learnt from 6 persons' 2 named expressions each."""
+    rng = np.random.default_rng(3)
+    n = len(head.vertices)
+    deltas = rng.normal(scale=2.0, size=(4, n, 3))
+    blendshapes = model_from_modes(head.vertices, rng.normal(size=(3, n, 3)), head.faces,
+                                   deltas, units="mm", expression_names=list("abcd"))
+    persons = head.vertices + rng.normal(scale=3.0, size=(6, n, 3))
+    expressions = np.concatenate([persons + deltas[0], persons + deltas[1]])
+    pca = model_from_examples(persons, head.faces, expressions, np.tile(np.arange(6), 2),
+                              units="mm", expression_names=["a"] * 6 + ["b"] * 6)
+    return blendshapes, pca
+
+
+def test_a_reference_model_of_blendshapes_has_its_weights_bounded_and_a_pca_model_not(head):
+    reference = Reference.from_mesh(head.vertices, head.faces, head.landmarks,
+                                    head.regions["face"])
+    blendshapes, pca = _head_models(head)
+    bounded = template_from_reference(reference, blendshapes)
+    assert bounded.expression_modes == 4 and bounded.expression_bounds == (0.0, 1.0)
+    assert np.all(bounded.prepared.lower[3:] == 0.0) and np.all(bounded.prepared.upper[3:] == 1.0)
+    signed = template_from_reference(reference, pca)
+    assert signed.expression_modes == pca.expression.components.shape[1] > 0
+    assert signed.expression_bounds is None
+    assert np.all(np.isinf(signed.prepared.lower))
