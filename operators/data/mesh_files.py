@@ -12,10 +12,11 @@ from . import mesh_data, texture_data
 
 def scan_paths(inputs):
     """Scan files from files and folders (every .ply / .obj in a folder, less the registered
-    meshes a batch writes, ``*_registered.*``), in order."""
+    meshes a batch writes, ``*_registered.*``), in order, as absolute paths: a Dask worker
+    reads them from another working directory."""
     paths = []
     for item in inputs:
-        item = Path(item)
+        item = Path(item).absolute()
         if item.is_dir():
             paths += sorted(p for p in item.iterdir() if p.suffix.lower() in mesh_data.MESH_SUFFIXES
                             and not p.stem.endswith(REGISTERED_SUFFIX))

@@ -259,3 +259,15 @@ def test_a_second_bootstrap_pass_uses_the_other_persons_and_resumes(facemorph, t
     assert again["anna_smile"] == first["anna_smile"]
     assert again["ben_anger"]["bootstrap_pass"] == 2
     assert facemorph.operators.cli.main.main(command[:-1] + ["0"]) == 2
+
+
+def test_scan_paths_given_relative_reach_workers_in_another_folder_as_absolute(facemorph, tmp_path,
+                                                                              monkeypatch):
+    folder = tmp_path / "scans"
+    folder.mkdir()
+    copy_scan("anna_neutral", folder)
+    (folder / "anna_neutral_registered.obj").write_text("")
+    monkeypatch.chdir(tmp_path)
+    paths = facemorph.operators.data.mesh_files.scan_paths([Path("scans"), Path("scans/anna_neutral.ply")])
+    assert paths == [folder / "anna_neutral.ply"] * 2
+    assert all(path.is_absolute() for path in paths)
