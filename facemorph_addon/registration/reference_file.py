@@ -29,6 +29,10 @@ MAX_REFERENCE_FILE_BYTES = 1 << 26
 """A reference file larger than this is refused (its regions list at most a few 100k indices)."""
 
 
+class ReferenceLandmarksError(ValueError):
+    """A reference lacks required landmarks; the message names the reference and them."""
+
+
 @dataclass(frozen=True)
 class ReferenceFile:
     """A read reference file: the :class:`~.pipeline.Reference`, its units (text) and its
@@ -39,7 +43,7 @@ class ReferenceFile:
     eyes: np.ndarray = None
 
 
-def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0)):
+def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0), landmark_map=None):
     """Read a reference file.
 
     Parameters
@@ -50,6 +54,9 @@ def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0)):
         file (e.g. through Blender's importers); ``what`` names it in messages.
     up : array_like, shape (3,)
         The head's up direction in the mesh's frame.
+    landmark_map : dict of str to str, optional
+        The file's own landmark names as a prior knows them (``{"pronasale": "nose_tip"}``):
+        a landmark counts as the required one it maps to. The landmarks keep their names.
 
     Returns
     -------
@@ -60,7 +67,7 @@ def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0)):
     ValueError
         Naming the file, if it is not a regular UTF-8 JSON file of that form (landmark
         indices whole numbers, regions lists of vertex indices in range) or lacks a
-        required landmark.
+        required landmark (:class:`ReferenceLandmarksError`).
     """
     path = Path(path)
     try:
@@ -70,9 +77,9 @@ def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0)):
         stored = dict(info["landmarks"].items())
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
         raise ValueError(f"reference file '{path}' is not usable: {error!r}") from error
-    lacking = missing_required(stored)
+    lacking = missing_required((landmark_map or {}).get(name, name) for name in stored)
     if lacking:
-        raise ValueError(f"reference file '{path}' lacks the landmarks {lacking}")
+        raise ReferenceLandmarksError(f"reference file '{path}' lacks the landmarks {lacking}")
     vertices, faces, uv, uv_faces = read_mesh(mesh_path, "reference mesh")
     regions = info.get("regions", {})
     if not isinstance(regions, dict):

@@ -21,7 +21,8 @@ from ...facemorph_addon.files import write_text_atomic
 from ...facemorph_addon.models.model_file import save_model
 from ...facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior, make_ict_prior,
                                       transfer_prior, transfer_regions)
-from ...facemorph_addon.registration.reference_file import FACE_REGION, read_reference_file, region_mask
+from ...facemorph_addon.registration.reference_file import (FACE_REGION, ReferenceLandmarksError,
+                                                            read_reference_file, region_mask)
 from ..data import mesh_data, model_cache, reference
 from ..data.mesh_files import read_mesh_arrays
 from ..ui import polls, preferences
@@ -32,6 +33,8 @@ from .registration import BLENDER_UP, core_reference
 
 REPORTED_MODES = 5
 """Modes listed by name in the transfer's summary line (those extrapolated most)."""
+NAMED_PREFIX = "named:"
+"""How the transfer's per-mode shares name a named expression (slider)."""
 
 
 def transfer_report(transfer):
@@ -46,8 +49,12 @@ def transfer_report(transfer):
 
 
 def transfer_summary(transfer):
-    """One line: matched share, the most extrapolated modes, loose parts left out."""
-    worst = sorted(transfer.extrapolated_share.items(), key=lambda item: -item[1])[:REPORTED_MODES]
+    """One line: matched share, the most extrapolated modes (a named expression that is one of
+    the blendshapes counted once), loose parts left out."""
+    shares = transfer.extrapolated_share
+    worst = sorted(((name, share) for name, share in shares.items()
+                    if name.removeprefix(NAMED_PREFIX) == name or name.removeprefix(NAMED_PREFIX) not in shares),
+                   key=lambda item: -item[1])[:REPORTED_MODES]
     line = (f"{100 * transfer.matched.mean():.0f}% of the vertices on the prior's surface, "
             f"the rest extended smoothly; most extrapolated modes: "
             + ", ".join(f"{name} {100 * share:.0f}%" for name, share in worst))
@@ -66,15 +73,20 @@ def reference_regions(path, n_vertices):
             for name, indices in regions.items()}
 
 
-def landmark_mapping(pairs):
-    """``{"ours": "prior's"}`` from ``OURS=PRIOR`` strings."""
+def landmark_mapping(pairs, what="--landmark-map"):
+    """``{"ours": "prior's"}`` from ``OURS=PRIOR`` strings; ``what`` names them in messages."""
     mapping = {}
     for pair in pairs or ():
-        ours, _, theirs = pair.partition("=")
+        ours, _, theirs = (part.strip() for part in pair.partition("="))
         if not ours or not theirs:
-            raise ValueError(f"--landmark-map expects NAME=PRIOR_NAME, got {pair!r}")
+            raise ValueError(f"{what} expects NAME=PRIOR_NAME, got {pair!r}")
         mapping[ours] = theirs
     return mapping
+
+
+def with_map_hint(error, how):
+    """``error``'s message and how to map the reference's own landmark names (``how``)."""
+    return f"{error}; or map the reference's own landmark names onto the prior's with {how}"
 
 
 def run_make_prior(args):
@@ -87,11 +99,16 @@ def run_make_prior(args):
 
 
 def run_transfer(args):
+    mapping = landmark_mapping(args.landmark_map)
     prior = load_prior(args.prior)
-    reference_file = read_reference_file(args.reference, read_mesh_arrays, up=BLENDER_UP)
+    try:
+        reference_file = read_reference_file(args.reference, read_mesh_arrays, up=BLENDER_UP,
+                                             landmark_map=mapping)
+    except ReferenceLandmarksError as error:
+        raise ReferenceLandmarksError(with_map_hint(error, "--landmark-map NAME=PRIOR_NAME")) from None
     reference, units = reference_file.reference, reference_file.units
     regions = reference_regions(args.reference, len(reference.vertices))
-    options = TransferOptions(landmark_map=landmark_mapping(args.landmark_map))
+    options = TransferOptions(landmark_map=mapping)
     transfer = transfer_prior(prior, reference, units=units, regions=regions, options=options)
     output = args.output or transferred_prior_path(args.reference)
     save_model(output, transfer.model, compress=True)
@@ -106,7 +123,7 @@ def add_command(subparsers):
     maker = subparsers.add_parser(
         "make-prior", help="build the generic face prior from ICT-FaceKit",
         description="Build the bundled face prior from ICT-FaceKit: its face region, the identity "
-                    "modes for 98%% of its identity variance there, its 57 blendshapes, 68 "
+                    "modes for 98% of its identity variance there, its 57 blendshapes, 68 "
                     "landmarks and the face, eyes, lips and mouth interior regions.")
     maker.add_argument("--ict", type=Path, required=True,
                        help="ICT-FaceKit folder (with ict_facekit_light_float32.npz)")
@@ -169,6 +186,24 @@ class PriorOntoReference:
         return load_prior(self.prior if self.properties.is_property_set("prior")
                           else preferences.default_prior(context))
 
+    @staticmethod
+    def reference_and_map(context):
+        """The scene's reference as a core reference and the scene's Landmark Map (own name ->
+        the prior's), both checked.
+
+        Raises
+        ------
+        ValueError
+            A malformed map, or (:class:`ReferenceLandmarksError`) a reference lacking required
+        landmarks even under the map.
+        """
+        text = context.scene.facemorph.prior_landmark_map
+        mapping = landmark_mapping([pair for pair in text.split(",") if pair.strip()], "Landmark Map")
+        try:
+            return core_reference(context.scene.facemorph.reference, mapping), mapping
+        except ReferenceLandmarksError as error:
+            raise ReferenceLandmarksError(with_map_hint(error, "Landmark Map (NAME=PRIOR_NAME, ...)")) from None
+
 
 class FACEMORPH_OT_transfer_prior(PriorOntoReference, bpy.types.Operator):
     """Transfer the bundled face prior onto the reference: identity modes and expression sliders in its topology"""
@@ -180,9 +215,10 @@ class FACEMORPH_OT_transfer_prior(PriorOntoReference, bpy.types.Operator):
         settings = context.scene.facemorph
         obj = settings.reference
         try:
-            core = core_reference(obj)
+            core, mapping = self.reference_and_map(context)
             transfer = transfer_prior(self.chosen_prior(context), core, units=settings.units,
-                                      regions=vertex_group_regions(obj))
+                                      regions=vertex_group_regions(obj),
+                                      options=TransferOptions(landmark_map=mapping))
             path = model_folder() / f"{safe_file_name(obj.name)}_prior.npz"
             save_model(path, transfer.model, compress=True)
         except (ValueError, OSError) as error:
@@ -208,9 +244,10 @@ class FACEMORPH_OT_regions_from_prior(PriorOntoReference, bpy.types.Operator):
         settings = context.scene.facemorph
         obj = settings.reference
         try:
-            core = core_reference(obj)
+            core, mapping = self.reference_and_map(context)
             taken = transfer_regions(self.chosen_prior(context), core, units=settings.units,
-                                     regions=vertex_group_regions(obj))
+                                     regions=vertex_group_regions(obj),
+                                     options=TransferOptions(landmark_map=mapping))
         except (ValueError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}

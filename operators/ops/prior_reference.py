@@ -124,6 +124,7 @@ class FACEMORPH_PT_reference_presets(FacemorphPanel, bpy.types.Panel):
         row.operator("facemorph.load_reference")
         row.operator("facemorph.save_reference")
         layout.operator("facemorph.transfer_prior")
+        layout.prop(context.scene.facemorph, "prior_landmark_map")
 
 
 CLASSES = (FACEMORPH_OT_load_ict_reference, FACEMORPH_PT_reference_presets)

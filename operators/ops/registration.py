@@ -21,7 +21,7 @@ from ...facemorph_addon.registration.landmarks import missing_required
 from ...facemorph_addon.registration.options import KNOBS, RegistrationOptions, options_from_knobs
 from ...facemorph_addon.registration.cancellation import RegistrationCancelled
 from ...facemorph_addon.registration.pipeline import Reference
-from ...facemorph_addon.registration.reference_file import EYES_REGION, FACE_REGION
+from ...facemorph_addon.registration.reference_file import EYES_REGION, FACE_REGION, ReferenceLandmarksError
 from ...facemorph_addon.registration.results_folder import REGISTERED_SUFFIX
 from ...facemorph_addon.texture.scan_texture import register_scan_texture
 from ..data import (landmark_objects, mesh_data, model_cache, model_texture, reference, result_info, scan_source,
@@ -42,18 +42,21 @@ HEATMAP_EDGE_FRACTION = 0.5
 """Distance shown as full red in the heatmap, as a fraction of the reference's median edge."""
 
 
-def core_reference(obj):
+def core_reference(obj, landmark_map=None):
     """The registration :class:`Reference` of a reference object (Z up, Blender's frame).
+
+    ``landmark_map`` (own name -> a prior's name) lets a landmark count as the required
+    one it maps to; the landmarks keep their own names.
 
     Raises
     ------
-    ValueError
+    ReferenceLandmarksError
         If the object lacks any of the required landmarks.
     """
     stored = landmark_objects.reference_landmarks(obj)
-    lacking = missing_required(stored)
+    lacking = missing_required((landmark_map or {}).get(name, name) for name in stored)
     if lacking:
-        raise ValueError(f"reference '{obj.name}' lacks the landmarks {lacking}: "
+        raise ReferenceLandmarksError(f"reference '{obj.name}' lacks the landmarks {lacking}: "
                          "place them with Place Landmarks")
     vertices, faces = mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data)
     uv, uv_faces = mesh_data.mesh_uv(obj.data)

@@ -57,6 +57,10 @@ class FacemorphSceneSettings(bpy.types.PropertyGroup):
     use_modifiers: bpy.props.BoolProperty(
         name="Use Modifiers", default=True,
         description="Register what the viewport shows (the scan's modifiers applied); off: the scan's base mesh")
+    prior_landmark_map: bpy.props.StringProperty(
+        name="Landmark Map",
+        description="For Transfer Prior and Regions from Prior: the reference's own landmark names as "
+                    "the prior's, NAME=PRIOR_NAME separated by commas (pronasale=nose_tip, ...)")
     morph_target: bpy.props.BoolProperty(
         name="Morph Target", default=False,
         description="Register Scan also adds the registered shape as a shape key on the reference")

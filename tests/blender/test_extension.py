@@ -64,6 +64,16 @@ def test_help_lists_the_subcommands(cli, capsys):
         assert command in text
 
 
+def test_every_subcommand_s_help_prints_its_text_as_written(facemorph, cli, capsys):
+    parser = facemorph.operators.cli.main.build_parser()
+    commands = next(action for action in parser._actions if action.dest == "command").choices
+    assert {"register", "detect-landmarks", "transfer-model", "make-prior"} <= set(commands)
+    for command in commands:
+        assert cli(command, "--help") == 0
+        text = capsys.readouterr().out
+        assert f"blender -c facemorph {command}" in text and "%%" not in text
+
+
 def test_bad_usage_and_failures_give_non_zero_exit_codes(cli, tmp_path, capsys):
     assert cli() == 2
     assert cli("no-such-command") == 2

@@ -81,6 +81,47 @@ def test_transfer_model_with_unknown_landmarks_fails_and_writes_nothing(cli, tmp
     assert not out.exists() and not out.with_suffix(".transfer.json").exists()
 
 
+def reference_with_own_names(folder):
+    """The sample reference file with every landmark under a name of its own (``L_<name>``)
+    and the mapping of the five required ones onto the prior's names."""
+    shutil.copy(SAMPLES / "reference" / "head_closed.obj", folder / "head_closed.obj")
+    info = json.loads((SAMPLES / "reference" / "reference.json").read_text())
+    info["landmarks"] = {f"L_{name}": index for name, index in info["landmarks"].items()}
+    (folder / "own_names.json").write_text(json.dumps(info))
+    required = ("eye_outer_right", "eye_outer_left", "nose_tip", "mouth_corner_right", "mouth_corner_left")
+    return folder / "own_names.json", {f"L_{name}": name for name in required}
+
+
+def test_transfer_model_maps_a_reference_s_own_landmark_names(cli, tmp_path, capsys):
+    path, mapping = reference_with_own_names(tmp_path)
+    out = tmp_path / "out.npz"
+    assert cli("transfer-model", "--reference", path, "-o", out) == 1
+    assert "lacks the landmarks" in capsys.readouterr().err and not out.exists()
+    pairs = [argument for ours, theirs in mapping.items() for argument in ("--landmark-map", f"{ours}={theirs}")]
+    assert cli("transfer-model", "--reference", path, "-o", out, *pairs) == 0
+    line = next(line for line in capsys.readouterr().out.splitlines() if "most extrapolated modes" in line)
+    listed = line.split("most extrapolated modes: ")[1].split(";")[0].split(", ")
+    assert len(listed) == 5 and not any(mode.startswith("named:") for mode in listed)
+    report = json.loads(out.with_suffix(".transfer.json").read_text())
+    own_names = json.loads(path.read_text())["landmarks"]
+    assert report["registered"] and report["ignored_landmarks"] == sorted(set(own_names) - set(mapping))
+
+
+def test_transfer_prior_takes_the_landmark_map_of_the_panel(facemorph, empty_scene, tmp_path):
+    path, mapping = reference_with_own_names(tmp_path)
+    assert bpy.ops.facemorph.load_reference(filepath=str(path)) == {"FINISHED"}
+    with pytest.raises(RuntimeError, match="lacks the landmarks.*Landmark Map"):
+        bpy.ops.facemorph.transfer_prior()
+    empty_scene.facemorph.prior_landmark_map = "L_nose_tip=nose_tip, oops"
+    with pytest.raises(RuntimeError, match="Landmark Map expects NAME=PRIOR_NAME"):
+        bpy.ops.facemorph.transfer_prior()
+    empty_scene.facemorph.prior_landmark_map = ", ".join(f"{ours} = {theirs}" for ours, theirs in mapping.items())
+    assert bpy.ops.facemorph.transfer_prior() == {"FINISHED"}
+    model = facemorph.operators.data.model_cache.load_cached(empty_scene.facemorph.model_path)
+    assert model.n_vertices == len(empty_scene.facemorph.reference.data.vertices)
+    assert "L_nose_tip" in model.landmarks
+
+
 def test_register_with_the_ict_preset_uses_the_bundled_prior(cli, tmp_path):
     scan = SAMPLES / "scans" / "anna_neutral.ply"
     assert cli("register", scan, "--reference", "ict", "-o", tmp_path, "--no-texture") == 0
