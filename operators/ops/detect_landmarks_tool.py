@@ -2,10 +2,12 @@
 
 The detected landmarks become the same editable empties Place Landmarks makes
 (:mod:`..data.landmark_objects`); their confidences (0..1) are kept on the scan in
-``facemorph_landmark_confidence`` so the landmarks panel can mark the doubtful ones.
+``facemorph_landmark_confidence`` and where they were put in ``facemorph_detected_landmarks``,
+so the landmarks panel can mark the doubtful ones until the artist drags or places them again.
 """
 
 import bpy
+import numpy as np
 
 from ...facemorph_addon.landmark_detection import detect_landmarks, template_from_reference
 from ..data import landmark_objects, mesh_data
@@ -13,15 +15,26 @@ from ..ui import polls
 from .registration import core_reference
 
 CONFIDENCE_PROPERTY = "facemorph_landmark_confidence"
+DETECTED_PROPERTY = "facemorph_detected_landmarks"
+"""Where Detect Landmarks put each landmark (the scan's local coordinates)."""
 
 LOW_CONFIDENCE = 0.5
 """Landmarks below this confidence are marked in the panel."""
+MOVED_FRACTION = 1e-6
+"""A landmark farther than this fraction of its coordinates from where it was detected has been
+moved by the artist."""
 
 
-def low_confidence(obj):
-    """Names of the landmarks of ``obj`` detected with a confidence below :data:`LOW_CONFIDENCE`."""
+def low_confidence(obj, placed=None):
+    """Names of the landmarks of ``obj`` detected with a confidence below :data:`LOW_CONFIDENCE`
+    and still where detection put them (one dragged or placed again is the artist's);
+    ``placed``: ``obj``'s landmarks ``{name: xyz}`` if already read."""
     stored = obj.get(CONFIDENCE_PROPERTY) or {}
-    return {name for name, value in stored.items() if value < LOW_CONFIDENCE}
+    detected = obj.get(DETECTED_PROPERTY) or {}
+    placed = landmark_objects.scan_landmarks(obj) if placed is None else placed
+    return {name for name, value in stored.items()
+            if value < LOW_CONFIDENCE and name in placed and name in detected
+            and np.allclose(placed[name], detected[name], rtol=MOVED_FRACTION, atol=0.0)}
 
 
 class FACEMORPH_OT_detect_landmarks(bpy.types.Operator):
@@ -53,6 +66,8 @@ class FACEMORPH_OT_detect_landmarks(bpy.types.Operator):
             return {"CANCELLED"}
         landmark_objects.set_scan_landmarks(scan, found.positions)
         scan[CONFIDENCE_PROPERTY] = found.confidence
+        scan[DETECTED_PROPERTY] = {name: xyz.tolist()
+                                   for name, xyz in landmark_objects.scan_landmarks(scan).items()}
         doubtful = sorted(low_confidence(scan))
         self.report({"WARNING"} if doubtful else {"INFO"},
                     f"detected {len(found.positions)} landmarks on '{scan.name}'"

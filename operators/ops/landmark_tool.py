@@ -246,7 +246,7 @@ class FACEMORPH_PT_landmarks(FacemorphPanel, bpy.types.Panel):
         row.operator("facemorph.import_landmarks", text="", icon="IMPORT")
         row.operator("facemorph.export_landmarks", text="", icon="EXPORT")
         placed = landmark_positions(obj)
-        doubtful = detect_landmarks_tool.low_confidence(obj)
+        doubtful = detect_landmarks_tool.low_confidence(obj, placed)
         column = layout.column(align=True)
         for name in landmark_order(context):
             row = column.row(align=True)

@@ -2,10 +2,11 @@
 
 
 class RecordingLayout:
-    """Records operator ids, property names and label texts; every sub-layout is itself."""
+    """Records operator ids, property names, label texts and the labels' icons (``icons``:
+    text -> icon); every sub-layout is itself."""
 
     def __init__(self):
-        self.operators, self.props, self.labels = [], [], []
+        self.operators, self.props, self.labels, self.icons = [], [], [], {}
 
     def operator(self, idname, **_):
         self.operators.append(idname)
@@ -14,8 +15,9 @@ class RecordingLayout:
     def prop(self, _data, name, **_):
         self.props.append(name)
 
-    def label(self, text="", **_):
+    def label(self, text="", icon="NONE", **_):
         self.labels.append(text)
+        self.icons[text] = icon
 
     def __getattr__(self, _name):
         return lambda *args, **kwargs: self

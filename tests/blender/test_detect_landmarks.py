@@ -96,3 +96,25 @@ def test_the_registration_panel_offers_detect_landmarks_for_a_scan_without_landm
     panel = recording_layout.draw(ops.ops.registration.FACEMORPH_PT_register, bpy.context)
     assert "facemorph.detect_landmarks" not in panel.operators
     assert panel.operators[-1] == "facemorph.register_scan"
+
+
+def test_the_panel_marks_doubtful_detected_landmarks_until_they_are_moved(facemorph, load_sample):
+    import recording_layout
+
+    ops = facemorph.operators
+    _, scan, _ = load_sample("anna_neutral")
+    ops.data.landmark_objects.set_scan_landmarks(scan, {})
+    assert bpy.ops.facemorph.detect_landmarks() == {"FINISHED"}
+    confidence = dict(scan["facemorph_landmark_confidence"])
+    scan["facemorph_landmark_confidence"] = {**confidence, "nose_tip": 0.1, "chin": 0.2}
+    icons = recording_layout.draw(ops.ops.landmark_tool.FACEMORPH_PT_landmarks, bpy.context).icons
+    assert icons["nose_tip"] == icons["chin"] == "ERROR"
+    assert all(icons[name] == "CHECKMARK" for name in confidence
+               if name not in ("nose_tip", "chin") and confidence[name] >= 0.5)
+    empty = next(e for e in ops.data.landmark_objects.landmark_empties(scan)
+                 if e["facemorph_landmark"] == "chin")
+    empty.location.z += 0.2
+    placed = ops.data.landmark_objects.scan_landmarks(scan)
+    ops.ops.landmark_tool.place_landmark(scan, "nose_tip", placed["nose_tip"] + 0.1)
+    icons = recording_layout.draw(ops.ops.landmark_tool.FACEMORPH_PT_landmarks, bpy.context).icons
+    assert icons["nose_tip"] == icons["chin"] == "CHECKMARK"
