@@ -72,7 +72,8 @@ def check_keys(arrays, name, error, what, version, required, optional_groups=())
     if found is None:
         raise error(f"{name}: not a {what} (no format_version)")
     if found.shape != () or found.dtype.kind not in "iu" or int(found) != version:
-        raise error(f"{name}: format version {found!r} is not supported; this facemorph reads "
+        shown = found.item() if found.shape == () else f"of shape {found.shape}"
+        raise error(f"{name}: format version {shown!r} is not supported; this facemorph reads "
                     f"version {version}")
     keys = set(arrays)
     missing = set(required) - keys

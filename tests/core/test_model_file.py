@@ -121,7 +121,7 @@ def test_wrong_version_is_reported(tmp_path):
     path, arrays = saved_arrays(tmp_path)
     arrays["format_version"] = np.array(FORMAT_VERSION + 1)
     rewrite(path, arrays)
-    message = f"model.npz: format version .*reads version {FORMAT_VERSION}"
+    message = f"model.npz: format version {FORMAT_VERSION + 1} is not supported; .*reads version {FORMAT_VERSION}$"
     with pytest.raises(ModelFileError, match=message):
         load_model(path)
 
