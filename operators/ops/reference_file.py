@@ -5,19 +5,23 @@ or PLY relative to the file), ``"units"``, ``"landmarks"`` (name -> vertex index
 ``"regions"`` (name -> vertex indices). Load Reference imports the mesh, stores the
 landmarks, makes the regions vertex groups and sets the object as the scene's reference;
 Save Reference writes the reference object's mesh (``<stem>_mesh.obj``) and such a file beside it.
+A prior transferred onto the reference travels with it as ``<stem>.prior.npz`` beside the file
+(where ``register`` looks for it): Save Reference writes it, Load Reference makes it the model.
 """
 
 import json
+import shutil
 from pathlib import Path
 
 import bpy
 import numpy as np
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from ...facemorph_addon.files import write_text_atomic
+from ...facemorph_addon.files import atomic_path, write_text_atomic
 from ...facemorph_addon.registration.landmarks import missing_required
-from ..data import landmark_objects, mesh_data, reference
+from ..data import landmark_objects, mesh_data, model_cache, reference
 from ..ui import polls
+from .prior_reference import transferred_prior_path
 
 
 def read_reference_info(path):
@@ -57,24 +61,39 @@ def load_reference_file(path, context):
         raise ValueError(f"reference file '{path}': landmarks or regions {bad} are not vertices "
                          f"of its mesh ({count} vertices)")
     obj.name = Path(path).stem if Path(path).stem != "reference" else mesh_path.stem
-    reference.mark_reference(obj, found, regions, units or context.scene.facemorph.units)
-    context.scene.facemorph.reference = obj
+    settings = context.scene.facemorph
+    reference.mark_reference(obj, found, regions, units or settings.units)
+    settings.reference = obj
     if units:
-        context.scene.facemorph.units = units
+        settings.units = units
+    prior = transferred_prior_path(path)
+    if prior.is_file():
+        settings.model_path = model_cache.stored_path(prior)
+        reference.set_reference_prior(obj, settings.model_path)
     return obj
 
 
 def save_reference_file(obj, path, units):
-    """Write ``obj``'s mesh (``<stem>_mesh.obj`` beside ``path``) and its reference file ``path``."""
+    """Write ``obj``'s mesh (``<stem>_mesh.obj`` beside ``path``), its reference file ``path``
+    in ``obj``'s own units (else ``units``) and the prior transferred onto it, if any
+    (``<stem>.prior.npz``); returns the paths written besides ``path``."""
     path = Path(path)
     mesh_path = path.with_name(f"{path.stem}_mesh.obj")
     mesh_data.export_mesh_file(obj, mesh_path)
     regions = {group.name: np.flatnonzero(mesh_data.vertex_group_mask(obj, group.name)).tolist()
                for group in obj.vertex_groups}
-    info = {"mesh": mesh_path.name, "units": units,
+    info = {"mesh": mesh_path.name, "units": str(obj.get(reference.UNITS_PROPERTY) or units),
             "landmarks": landmark_objects.reference_landmarks(obj), "regions": regions}
     write_text_atomic(path, json.dumps(info) + "\n")
-    return mesh_path
+    stored = reference.reference_prior(obj)
+    source = Path(bpy.path.abspath(stored)) if stored else None
+    if source is None or not source.is_file():
+        return [mesh_path]
+    prior = transferred_prior_path(path)
+    if prior.resolve() != source.resolve():
+        with atomic_path(prior) as temporary:
+            shutil.copyfile(source, temporary)
+    return [mesh_path, prior]
 
 
 class FACEMORPH_OT_load_reference(bpy.types.Operator, ImportHelper):
@@ -95,8 +114,10 @@ class FACEMORPH_OT_load_reference(bpy.types.Operator, ImportHelper):
         lacking = missing_required(landmark_objects.reference_landmarks(obj))
         groups = sorted(group.name for group in obj.vertex_groups)
         level = {"WARNING"} if lacking or "face" not in groups else {"INFO"}
+        prior = reference.reference_prior(obj)
         self.report(level, f"'{obj.name}' is the reference: {len(obj.data.vertices)} vertices, "
-                           f"regions {groups}" + (f"; it lacks the landmarks {lacking}" if lacking else "")
+                           f"regions {groups}" + (f"; its prior {prior} is the model" if prior else "")
+                    + (f"; it lacks the landmarks {lacking}" if lacking else "")
                     + ("" if "face" in groups else "; without a 'face' region the whole mesh is "
                        "registered (Regions from Prior takes the prior's face region)"))
         return {"FINISHED"}
@@ -117,11 +138,11 @@ class FACEMORPH_OT_save_reference(bpy.types.Operator, ExportHelper):
     def execute(self, context):
         settings = context.scene.facemorph
         try:
-            mesh_path = save_reference_file(settings.reference, self.filepath, settings.units)
+            written = save_reference_file(settings.reference, self.filepath, settings.units)
         except (ValueError, OSError, RuntimeError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        self.report({"INFO"}, f"wrote {self.filepath} and {mesh_path.name}")
+        self.report({"INFO"}, f"wrote {self.filepath} and {', '.join(path.name for path in written)}")
         return {"FINISHED"}
 
 

@@ -159,6 +159,32 @@ def test_load_and_save_reference_round_trip_landmarks_regions_and_mesh(facemorph
                                ops.data.mesh_data.mesh_vertices(first.data), atol=1e-4)
 
 
+def test_save_reference_keeps_the_reference_s_units_and_prior_and_load_reference_takes_them(
+        facemorph, empty_scene, tmp_path):
+    ops = facemorph.operators
+    source = SAMPLES / "reference" / "reference.json"
+    info = json.loads(source.read_text())
+    in_cm = tmp_path / "head_cm.json"
+    in_cm.write_text(json.dumps({**info, "mesh": str(source.parent / info["mesh"]), "units": "cm"}))
+    assert bpy.ops.facemorph.load_reference(filepath=str(in_cm)) == {"FINISHED"}
+    assert empty_scene.facemorph.units == "cm" and empty_scene.facemorph.model_path == ""
+    prior = tmp_path / "transferred.npz"
+    shutil.copyfile(facemorph.facemorph_addon.prior.prior_path("ict"), prior)
+    ops.data.reference.set_reference_prior(empty_scene.facemorph.reference, str(prior))
+    empty_scene.facemorph.units = "mm"
+    saved = tmp_path / "saved" / "mine.json"
+    saved.parent.mkdir()
+    assert bpy.ops.facemorph.save_reference(filepath=str(saved)) == {"FINISHED"}
+    assert json.loads(saved.read_text())["units"] == "cm"
+    beside = saved.with_name("mine.prior.npz")
+    assert beside.read_bytes() == prior.read_bytes()
+    assert bpy.ops.facemorph.load_reference(filepath=str(saved)) == {"FINISHED"}
+    loaded = empty_scene.facemorph.reference
+    assert empty_scene.facemorph.units == "cm"
+    assert Path(bpy.path.abspath(empty_scene.facemorph.model_path)) == beside
+    assert ops.data.reference.reference_prior(loaded) == empty_scene.facemorph.model_path
+
+
 def test_load_reference_with_a_missing_mesh_fails_and_adds_nothing(facemorph, empty_scene,
                                                                    tmp_path):
     broken = tmp_path / "broken.json"
