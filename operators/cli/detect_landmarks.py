@@ -4,7 +4,9 @@ For every scan writes ``<stem>.landmarks.json`` (the landmark file format,
 name -> xyz in the scan's units and frame) and ``<stem>.landmark_confidence.json``
 (name -> confidence in 0..1) into DIR. The template is the reference (and its
 model with ``--model``). A scan that cannot be read or is not a face is
-reported and the others go on; the exit code is 1 when any failed.
+reported and the others go on; the exit code is 1 when any failed. A landmark file already
+in DIR that detect-landmarks did not write (no confidence file beside it: placed by hand) is
+kept, and its scan is not detected.
 """
 
 import json
@@ -47,12 +49,22 @@ def scan_landmarks(landmark_file, source, template, name):
     return found.positions, tuple(sorted(found.positions))
 
 
+def output_files(out_dir, stem):
+    """``(landmark file, confidence file)`` of scan ``stem`` in ``out_dir``."""
+    return Path(out_dir) / f"{stem}.landmarks.json", Path(out_dir) / f"{stem}{CONFIDENCE_SUFFIX}"
+
+
+def placed_by_hand(out_dir, stem):
+    """Whether ``out_dir`` holds a landmark file of ``stem`` that detect-landmarks did not write."""
+    landmark_file, confidence_file = output_files(out_dir, stem)
+    return landmark_file.exists() and not confidence_file.exists()
+
+
 def write_detected(out_dir, stem, detected):
     """Write the landmark file and the confidence file of one scan; returns the landmark path."""
-    landmark_file = Path(out_dir) / f"{stem}.landmarks.json"
+    landmark_file, confidence_file = output_files(out_dir, stem)
     write_landmarks(landmark_file, detected.positions)
-    write_text_atomic(Path(out_dir) / f"{stem}{CONFIDENCE_SUFFIX}",
-                      json.dumps(detected.confidence, indent=1) + "\n")
+    write_text_atomic(confidence_file, json.dumps(detected.confidence, indent=1) + "\n")
     return landmark_file
 
 
@@ -63,8 +75,13 @@ def run(args):
     template = file_template(read_reference_file(args.reference, read_mesh_arrays, up=BLENDER_UP),
                              model)
     paths = scan_paths(args.scans)
-    failed = 0
+    failed = kept = 0
     for path in paths:
+        if placed_by_hand(out_dir, path.stem):
+            kept += 1
+            print(f"{path.name}: kept {output_files(out_dir, path.stem)[0]} (not written by "
+                  "detect-landmarks; remove it to detect this scan's landmarks)", flush=True)
+            continue
         try:
             source = read_scan_file(path)
             detected = detect_landmarks(source.vertices, source.faces, template,
@@ -77,7 +94,8 @@ def run(args):
         low = sorted(name for name, value in detected.confidence.items() if value < 0.5)
         print(f"{path.name}: {len(detected.positions)} landmarks -> {written}"
               + (f" (low confidence: {', '.join(low)})" if low else ""), flush=True)
-    print(f"{len(paths)} scans: {len(paths) - failed} detected, {failed} failed", flush=True)
+    print(f"{len(paths)} scans: {len(paths) - failed - kept} detected, {kept} kept, {failed} failed",
+          flush=True)
     return 1 if failed or not paths else 0
 
 

@@ -118,3 +118,17 @@ def test_the_panel_marks_doubtful_detected_landmarks_until_they_are_moved(facemo
     ops.ops.landmark_tool.place_landmark(scan, "nose_tip", placed["nose_tip"] + 0.1)
     icons = recording_layout.draw(ops.ops.landmark_tool.FACEMORPH_PT_landmarks, bpy.context).icons
     assert icons["nose_tip"] == icons["chin"] == "CHECKMARK"
+
+
+def test_detect_landmarks_into_the_scan_folder_keeps_landmark_files_placed_by_hand(cli, tmp_path, capsys):
+    for name in ("anna_neutral", "ben_neutral"):
+        shutil.copy(SAMPLES / "scans" / f"{name}.ply", tmp_path / f"{name}.ply")
+    by_hand = tmp_path / "anna_neutral.landmarks.json"
+    shutil.copy(SAMPLES / "scans" / "anna_neutral.landmarks.json", by_hand)
+    before = by_hand.read_bytes()
+    for _ in range(2):
+        assert cli("detect-landmarks", tmp_path, "--reference", REFERENCE, "-o", tmp_path) == 0
+        assert by_hand.read_bytes() == before
+        assert not (tmp_path / "anna_neutral.landmark_confidence.json").exists()
+        assert "2 scans: 1 detected, 1 kept, 0 failed" in capsys.readouterr().out
+        assert (tmp_path / "ben_neutral.landmark_confidence.json").exists()
