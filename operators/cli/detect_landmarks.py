@@ -19,6 +19,7 @@ from ...facemorph_addon.registration.reference_file import read_reference_file
 from ...facemorph_addon.synthetic.scanner import MILLIMETRES_PER_UNIT
 from ..data import model_cache
 from ..data.mesh_files import read_mesh_arrays, read_scan_file, scan_paths
+from ..ops.detect_landmarks_tool import LOW_CONFIDENCE
 from ..ops.registration import BLENDER_UP
 
 CONFIDENCE_SUFFIX = ".landmark_confidence.json"
@@ -91,7 +92,7 @@ def run(args):
             print(f"{path.name}: failed: {error}", flush=True)
             continue
         written = write_detected(out_dir, path.stem, detected)
-        low = sorted(name for name, value in detected.confidence.items() if value < 0.5)
+        low = sorted(name for name, value in detected.confidence.items() if value < LOW_CONFIDENCE)
         print(f"{path.name}: {len(detected.positions)} landmarks -> {written}"
               + (f" (low confidence: {', '.join(low)})" if low else ""), flush=True)
     print(f"{len(paths)} scans: {len(paths) - failed - kept} detected, {kept} kept, {failed} failed",

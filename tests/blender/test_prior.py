@@ -58,6 +58,25 @@ def test_transfer_prior_on_the_sample_head_gives_sliders_that_move_its_face(face
     assert np.linalg.norm(opened[eye] - jaw[eye]) < 0.2 * np.linalg.norm(drop)
 
 
+def test_register_scan_uses_the_prior_transferred_onto_the_reference(facemorph, load_sample):
+    import walkthrough
+
+    ops = facemorph.operators
+    _, scan, sample = load_sample("anna_smile")
+    assert bpy.ops.facemorph.transfer_prior() == {"FINISHED"}
+    for obj in bpy.context.selected_objects:
+        obj.select_set(False)
+    scan.select_set(True)
+    bpy.context.view_layer.objects.active = scan
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    result = bpy.data.objects[f"{scan.name}_registered"]
+    prior = ops.data.result_info.stored_info(result)["prior"]
+    assert "prior (reference_prior.npz, 40 identity" in prior
+    errors = walkthrough.walked_errors_mm(ops, scan, result, sample)
+    measured = walkthrough.measured_vertices(ops.cli.samples.read_reference(), sample)
+    assert np.median(errors[measured]) < 2.0
+
+
 def test_transfer_model_command_writes_the_model_and_its_report(cli, tmp_path):
     out = tmp_path / "sample_prior.npz"
     assert cli("transfer-model", "--prior", "ict", "--reference",
