@@ -141,6 +141,24 @@ def test_transfer_prior_takes_the_landmark_map_of_the_panel(facemorph, empty_sce
     assert "L_nose_tip" in model.landmarks
 
 
+def test_transfer_model_onto_a_reference_that_is_not_a_face_fails_and_writes_nothing(cli, tmp_path,
+                                                                                   capsys):
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=100.0, segments=64, ring_count=32)
+    ball = bpy.context.active_object
+    bpy.ops.wm.obj_export(filepath=str(tmp_path / "ball.obj"), export_selected_objects=True,
+                          export_materials=False)
+    names = json.loads((SAMPLES / "reference" / "reference.json").read_text())["landmarks"]
+    step = len(ball.data.vertices) // len(names)
+    (tmp_path / "ball.json").write_text(json.dumps({
+        "mesh": "ball.obj", "units": "mm", "landmarks": {name: i * step for i, name in enumerate(names)}}))
+    bpy.data.objects.remove(ball)
+    out = tmp_path / "ball_prior.npz"
+    assert cli("transfer-model", "--reference", tmp_path / "ball.json", "-o", out) == 1
+    error = capsys.readouterr().err
+    assert "the prior does not fit reference" in error and "Traceback" not in error
+    assert not out.exists() and not out.with_suffix(".transfer.json").exists()
+
+
 def test_register_with_the_ict_preset_uses_the_bundled_prior(cli, tmp_path):
     scan = SAMPLES / "scans" / "anna_neutral.ply"
     assert cli("register", scan, "--reference", "ict", "-o", tmp_path, "--no-texture") == 0
