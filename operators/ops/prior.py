@@ -48,6 +48,15 @@ def transfer_report(transfer):
             "extrapolated_share": transfer.extrapolated_share}
 
 
+def save_transfer(path, transfer):
+    """Write the transferred model to ``path`` and its report (:func:`transfer_report`, every
+    mode's extrapolated share) beside it as ``<path>.transfer.json``; returns the report's path."""
+    save_model(path, transfer.model, compress=True)
+    report_path = Path(path).with_suffix(".transfer.json")
+    write_text_atomic(report_path, json.dumps(transfer_report(transfer), indent=1) + "\n")
+    return report_path
+
+
 def transfer_summary(transfer):
     """One line: matched share, the most extrapolated modes (a named expression that is one of
     the blendshapes counted once), loose parts left out."""
@@ -111,9 +120,7 @@ def run_transfer(args):
     options = TransferOptions(landmark_map=mapping)
     transfer = transfer_prior(prior, reference, units=units, regions=regions, options=options)
     output = args.output or transferred_prior_path(args.reference)
-    save_model(output, transfer.model, compress=True)
-    report_path = Path(output).with_suffix(".transfer.json")
-    write_text_atomic(report_path, json.dumps(transfer_report(transfer), indent=1) + "\n")
+    report_path = save_transfer(output, transfer)
     progress(f"wrote {output} and {report_path.name} in {transfer.seconds:.1f} s: "
              f"{transfer_summary(transfer)}")
     return 0
@@ -220,7 +227,7 @@ class FACEMORPH_OT_transfer_prior(PriorOntoReference, bpy.types.Operator):
                                       regions=vertex_group_regions(obj),
                                       options=TransferOptions(landmark_map=mapping))
             path = model_folder() / f"{safe_file_name(obj.name)}_prior.npz"
-            save_model(path, transfer.model, compress=True)
+            report_path = save_transfer(path, transfer)
         except (ValueError, OSError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
@@ -229,7 +236,8 @@ class FACEMORPH_OT_transfer_prior(PriorOntoReference, bpy.types.Operator):
         added = add_region_groups(obj, core.landmarks, transfer.model.region_masks, settings.units)
         build_model.show_model_head(transfer.model, path)
         self.report({"INFO"}, f"prior transferred onto '{obj.name}' in {transfer.seconds:.1f} s "
-                              f"(model {path}): {transfer_summary(transfer)}"
+                              f"(model {path}, every mode's extrapolation in {report_path.name}): "
+                              f"{transfer_summary(transfer)}"
                     + (f"; the prior's regions {added} became vertex groups" if added else ""))
         return {"FINISHED"}
 

@@ -41,6 +41,10 @@ def test_transfer_prior_on_the_sample_head_gives_sliders_that_move_its_face(face
     assert bpy.ops.facemorph.transfer_prior() == {"FINISHED"}
     model = ops.data.model_cache.load_cached(empty_scene.facemorph.model_path)
     assert model.n_vertices == len(ref.data.vertices)
+    report = json.loads(Path(empty_scene.facemorph.model_path).with_suffix(".transfer.json").read_text())
+    assert len(report["extrapolated_share"]) == model.identity.n_components + model.expression.n_components \
+        + len(model.named_expressions)
+    assert all(0.0 <= share <= 1.0 for share in report["extrapolated_share"].values())
     assert ops.data.reference.reference_prior(ref) == empty_scene.facemorph.model_path
     np.testing.assert_array_equal(ops.data.mesh_data.mesh_vertices(ref.data), before)
     face = ops.data.mesh_data.vertex_group_mask(ref, "face")
