@@ -70,13 +70,14 @@ def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0), landmark_map=None):
         required landmark (:class:`ReferenceLandmarksError`).
     """
     path = Path(path)
+    text = read_limited(path, MAX_REFERENCE_FILE_BYTES, "reference file", ValueError)
     try:
-        info = json.loads(read_limited(path, MAX_REFERENCE_FILE_BYTES, "reference file",
-                                       ValueError).decode("utf-8-sig"))
+        info = json.loads(text.decode("utf-8-sig"))
         mesh_path = path.parent / info["mesh"]
         stored = dict(info["landmarks"].items())
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
-        raise ValueError(f"reference file '{path}' is not usable: {error!r}") from error
+    except (ValueError, KeyError, TypeError, AttributeError) as error:
+        reason = f"it has no {error} entry" if isinstance(error, KeyError) else str(error)
+        raise ValueError(f"reference file '{path}' is not usable: {reason}") from error
     lacking = missing_required((landmark_map or {}).get(name, name) for name in stored)
     if lacking:
         raise ReferenceLandmarksError(f"reference file '{path}' lacks the landmarks {lacking}")

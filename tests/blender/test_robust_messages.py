@@ -56,6 +56,22 @@ def test_bad_reference_files_are_refused_with_their_name(cli, tmp_path, capsys, 
     assert str(reference) in error
 
 
+@pytest.mark.parametrize("content, message", [
+    (None, "cannot be read: No such file or directory"),
+    ("{not json", "is not usable: Expecting property name"),
+    ('{"landmarks": {}}', "is not usable: it has no 'mesh' entry"),
+])
+def test_unreadable_reference_files_are_refused_in_plain_words(cli, tmp_path, capsys, content, message):
+    reference = tmp_path / "reference.json"
+    if content is not None:
+        reference.write_text(content)
+    assert cli("detect-landmarks", SAMPLES / "scans" / "anna_smile.ply", "--reference", reference,
+               "-o", tmp_path / "out") == 1
+    error = capsys.readouterr().err
+    assert f"reference file '{reference}' {message}" in error, error
+    assert "Error(" not in error and error.count(str(reference)) == 1, error
+
+
 def two_persons(folder):
     shutil.copy(HEAD, folder / "a.obj")
     shutil.copy(SAMPLES / "reference" / "head_open.obj", folder / "b.obj")
