@@ -10,6 +10,7 @@ plus folders of identity and expression shapes in correspondence).
 import argparse
 import configparser
 import json
+from functools import partial
 from pathlib import Path
 
 import bpy
@@ -22,6 +23,7 @@ from ...facemorph_addon.models.example_sets import NEUTRAL, label_from_name, mod
 from ...facemorph_addon.models.ict import load_ict_facekit
 from ...facemorph_addon.models.model_file import save_model
 from ...facemorph_addon.models.shape_import import model_from_ict, model_from_modes
+from ...facemorph_addon.prior import load_prior
 from ...facemorph_addon.registration.bootstrapping import grown_prior
 from ..cli.arguments import positive_count
 from ..data import mesh_data, model_cache, model_head, model_texture, packed_model, reference, scene
@@ -248,12 +250,15 @@ def run_build_model(args):
         if topology_shape.shape[1] != shapes.shape[1]:
             raise ValueError(f"topology mesh '{args.topology}' has {topology_shape.shape[1]} vertices, "
                              f"the example meshes {shapes.shape[1]}: it is not their topology")
-    topology = {} if uv is None else {"uv": uv, "uv_faces": uv_faces}
-    n_identity = args.components if args.components else args.variance
-    model = model_from_labelled(shapes, [(person, expression) for _, person, expression in entries], faces,
-                                n_identity=n_identity, units=args.units,
-                                names=[f"'{file}'" for file, _, _ in entries],
-                                standard_names=args.standard_names, **topology)
+    labels, names = [(person, expression) for _, person, expression in entries], [f"'{file}'" for file, _, _ in entries]
+    if args.prior:
+        progress(f"growing the prior {args.prior}")
+        model = grown_prior(load_prior(args.prior), shapes, labels, names=names)
+    else:
+        topology = {} if uv is None else {"uv": uv, "uv_faces": uv_faces}
+        n_identity = args.components if args.components else args.variance
+        model = model_from_labelled(shapes, labels, faces, n_identity=n_identity, units=args.units, names=names,
+                                    standard_names=args.standard_names, **topology)
     save_model(args.output, model)
     progress(f"wrote {args.output}: {model.identity.n_components} identity components"
              + (f", {model.expression.n_components} expression components" if model.expression else ""))
@@ -329,8 +334,13 @@ def add_command(subparsers):
     choice.add_argument("--components", type=positive_count, help="identity components to keep")
     choice.add_argument("--variance", type=variance_fraction,
                         help="fraction of identity variance to keep, e.g. 0.98")
+    build.add_argument("--prior", metavar="MODEL",
+                       help="start from this prior instead of from nothing: a model file in the examples' "
+                            "topology (the prior transferred onto their reference, REFERENCE.prior.npz "
+                            "beside its reference.json) or 'ict' for the bundled ICT prior; the examples "
+                            "grow it, and its components, units and sliders stay")
     add_output_arguments(build)
-    build.set_defaults(run=run_build_model)
+    build.set_defaults(run=run_build_model, check=partial(check_build_model, build))
 
     fit = subparsers.add_parser("fit", help="write the model coefficients of meshes as JSON",
                                 description="Fit the identity (and expression) coefficients of meshes "
@@ -352,6 +362,19 @@ def add_command(subparsers):
     imported.add_argument("--expression-dir", type=Path, help="one expression shape per file")
     add_output_arguments(imported)
     imported.set_defaults(run=run_import_model)
+
+
+def check_build_model(parser, args):
+    """Usage errors before any work: options that a model grown from ``--prior`` cannot honour
+    (it keeps the prior's own)."""
+    if args.prior is None:
+        return
+    fixed = [flag for flag, given in (("--topology", args.topology), ("--components", args.components),
+                                      ("--variance", args.variance), ("--standard-names", args.standard_names))
+             if given]
+    if fixed:
+        parser.error(f"{', '.join(fixed)}: not with --prior (the model keeps the prior's topology, "
+                     "components and names)")
 
 
 def variance_fraction(text):

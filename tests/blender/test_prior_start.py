@@ -60,3 +60,32 @@ def test_a_bootstrap_batch_starts_from_the_prior_beside_the_reference_file(cli, 
                   for name in ("ben_neutral", "ben_anger")}
     assert components["ben_neutral"] == {"identity": 40, "expression": 57}
     assert components["ben_anger"] == {"identity": 41, "expression": 57}
+
+
+def test_the_build_model_command_grows_a_prior_given_with_prior(facemorph, empty_scene, cli, core, tmp_path):
+    ops = facemorph.operators
+    assert bpy.ops.facemorph.load_ict_reference() == {"FINISHED"}
+    settings = empty_scene.facemorph
+    reference = settings.reference
+    prior = ops.data.model_cache.load_cached(settings.model_path)
+    base = ops.data.mesh_data.mesh_vertices(reference.data)
+    rng = np.random.default_rng(8)
+    files = []
+    for person in ("p0", "p1"):
+        example = example_object(ops, reference, f"{person}_neutral", base + rng.normal(0.0, 0.5, base.shape),
+                                 empty_scene.collection)
+        files.append(tmp_path / f"{person}_neutral.ply")
+        ops.data.mesh_data.export_mesh_file(example, files[-1])
+    out = tmp_path / "grown.npz"
+    assert cli("build-model", *files, "--prior", settings.model_path, "-o", out) == 0
+    model = core("models.model_file").load_model(out)
+    assert model.identity.n_components == prior.identity.n_components + 2
+    assert model.expression.n_components == prior.expression.n_components
+    assert list(model.named_expressions) == list(prior.named_expressions)
+    np.testing.assert_allclose(model.identity.mean, prior.identity.mean, atol=1e-6)
+    np.testing.assert_array_equal(model.expression.components, prior.expression.components)
+    added = np.linalg.norm(model.identity.components[:, -2:], axis=0)
+    np.testing.assert_allclose(added, 0.5 * np.sqrt(base.size / 2), rtol=0.05)
+    assert cli("build-model", *files, "--prior", "ict", "--components", "3", "-o", out) == 2
+    assert cli("build-model", *files, "--prior", tmp_path / "missing.npz", "-o", tmp_path / "m.npz") == 1
+    assert not (tmp_path / "m.npz").exists()
