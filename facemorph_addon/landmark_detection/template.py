@@ -27,6 +27,7 @@ import numpy as np
 
 from ..geometry.mesh import MeshError, check_faces, check_vertices, vertex_normals
 from ..models.ict import FACE_VERTEX_COUNT
+from ..models.model_file import ModelFileError, check_topology
 from ..models.shape_import import model_from_ict
 from ..registration.model_fit import ShapeBasis, shape_basis
 from ..synthetic.scanner import MILLIMETRES_PER_UNIT
@@ -155,16 +156,28 @@ def template_from_reference(reference, model=None, units="mm"):
     ----------
     reference : facemorph_addon.registration.pipeline.Reference
     model : FaceModel, optional
-        Identity (and expression) model of the reference topology.
-    units : {"mm", "cm", "m"}
-        Units of the reference.
+        Identity (and expression) model of the reference topology (as
+        :func:`~facemorph_addon.registration.pipeline.register` requires it).
+    units : str
+        Units of the reference: ``"mm"``, ``"cm"`` or ``"m"``; any other text (a reference
+        file's ``"reference units"``, a missing unit) is taken as mm.
 
     Returns
     -------
     Template
+
+    Raises
+    ------
+    TemplateError
+        If the model is not in the reference's topology.
     """
+    units = units if units in MILLIMETRES_PER_UNIT else "mm"
     basis, expression_modes, bounds = None, 0, None
-    if model is not None and model.n_vertices == len(reference.vertices):
+    if model is not None:
+        try:
+            check_topology(model, len(reference.vertices), reference.faces, name=reference.name)
+        except ModelFileError as error:
+            raise TemplateError(str(error)) from error
         basis = shape_basis(model)
         expression_modes = basis.n_components - model.identity.components.shape[1]
         bounds = BLENDSHAPE_WEIGHTS if has_blendshapes(model) else None

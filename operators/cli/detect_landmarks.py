@@ -16,7 +16,6 @@ from ...facemorph_addon.files.atomic import write_text_atomic
 from ...facemorph_addon.landmark_detection import detect_landmarks, template_from_reference
 from ...facemorph_addon.registration.landmarks import read_landmarks, write_landmarks
 from ...facemorph_addon.registration.reference_file import read_reference_file
-from ...facemorph_addon.synthetic.scanner import MILLIMETRES_PER_UNIT
 from ..data import model_cache
 from ..data.mesh_files import read_mesh_arrays, read_scan_file, scan_paths
 from ..ops.detect_landmarks_tool import LOW_CONFIDENCE
@@ -26,10 +25,8 @@ CONFIDENCE_SUFFIX = ".landmark_confidence.json"
 
 
 def file_template(reference_file, model=None):
-    """The detection template of a read reference file (and its face model); references in
-    units other than mm, cm or m are taken as mm."""
-    units = reference_file.units if reference_file.units in MILLIMETRES_PER_UNIT else "mm"
-    return template_from_reference(reference_file.reference, model, units)
+    """The detection template of a read reference file (and its face model) in its units."""
+    return template_from_reference(reference_file.reference, model, reference_file.units)
 
 
 def scan_landmarks(landmark_file, source, template, name):

@@ -31,6 +31,11 @@ def import_reference(path, name, info, collection=None):
     return obj
 
 
+def reference_units(obj):
+    """The units a reference object was marked with (mm when it has none)."""
+    return str(obj.get(UNITS_PROPERTY, "mm"))
+
+
 def is_reference(obj):
     return obj is not None and obj.type == "MESH" and bool(obj.get(REFERENCE_PROPERTY))
 

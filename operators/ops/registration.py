@@ -157,7 +157,7 @@ class RegistrationJob:
         self.scan_name, self.reference_name, self.source_name = scan.name, reference_obj.name, source_name
         self.model, self.options = model, options
         self.reference = core_reference(reference_obj)
-        self.reference_units = str(reference_obj.get(reference.UNITS_PROPERTY, "mm"))
+        self.reference_units = reference.reference_units(reference_obj)
         self.eyes = mesh_data.optional_vertex_group_mask(reference_obj, EYES_REGION)
         self.inputs = scan_inputs(scan, mask_group, source)
         self.texture_size, self.texture_model, self.texture_folder = texture_size, texture_model, texture_folder

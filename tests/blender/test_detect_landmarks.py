@@ -2,6 +2,7 @@
 
 import json
 import shutil
+from pathlib import Path
 
 import bpy
 import numpy as np
@@ -14,6 +15,9 @@ SAMPLES = facemorph_cli.ROOT / "samples"
 REFERENCE = SAMPLES / "reference" / "reference.json"
 TURN = Rotation.from_rotvec(np.radians(120.0) * np.array([0.6, 0.0, 0.8])).as_matrix()
 CM_PER_MM = 0.1
+OPEN_MOUTH = {"jawOpen": 0.8}
+MOUTH_BOUND_MM = 5.0
+CORNER_BOUND_MM = 6.0
 
 
 def turned_scan_in_cm(facemorph, name, folder):
@@ -26,6 +30,45 @@ def turned_scan_in_cm(facemorph, name, folder):
     bpy.data.objects.remove(obj)
     truth = json.loads((SAMPLES / "scans" / f"{name}.landmarks.json").read_text())
     return {key: np.array(xyz) @ TURN.T * CM_PER_MM for key, xyz in truth.items()}
+
+
+def open_mouth_ict_scan(core, ict_folder, seed):
+    """A virtual scan in metres of a random ICT-FaceKit identity with its mouth wide open
+    (jawOpen 0.8), turned up to 40 degrees about each axis: (vertices, faces, the true
+    positions of the ICT face's 68 landmarks by name, mm per unit)."""
+    ict = core("models.ict").load_ict_facekit(ict_folder)
+    scanner = core("synthetic.scanner")
+    rng = np.random.default_rng(seed)
+    head = ict.head(rng.standard_normal(len(ict.identity_deltas)), OPEN_MOUTH)
+    scan = scanner.virtual_scan(head, ict.scanned_faces(), None,
+                                scanner.ScannerOptions(max_rotation=0.0, units="m"), seed=seed,
+                                source_units="cm")
+    turn = Rotation.from_euler("YXZ", rng.uniform(-40.0, 40.0, 3), degrees=True).as_matrix()
+    names = core("prior.ict_prior").MULTIPIE_NAMES
+    truth = dict(zip(names, scan.truth[ict.landmarks_multipie68] @ turn.T))
+    return scan.vertices @ turn.T, scan.faces, truth, 10.0 / scan.scale
+
+
+def test_detect_landmarks_fits_the_scene_model_to_an_open_mouth(facemorph, core, empty_scene,
+                                                                shared_data, capfd):
+    """The ICT preset sets the bundled prior as the scene's model. Measured on this scan: with
+    its fit the 20 mouth landmarks 1.2 mm off on average, the mouth corners at most 3.0 mm;
+    without it (the mean face alone, as before) 13.0 and 10.8 mm."""
+    ops = facemorph.operators
+    assert bpy.ops.facemorph.load_ict_reference() == {"FINISHED"}
+    vertices, faces, truth, mm = open_mouth_ict_scan(core, shared_data / "ict-facekit", seed=5)
+    scan = ops.data.mesh_data.new_object("open_mouth", ops.data.mesh_data.new_mesh(
+        "open_mouth", vertices, faces))
+    bpy.context.view_layer.objects.active = scan
+    capfd.readouterr()
+    assert bpy.ops.facemorph.detect_landmarks() == {"FINISHED"}
+    model_file = Path(empty_scene.facemorph.model_path).name
+    assert f"landmarks on 'open_mouth' with the shape fit of '{model_file}'" in capfd.readouterr().out
+    placed = ops.data.landmark_objects.scan_landmarks(scan)
+    errors_mm = {name: np.linalg.norm(placed[name] - truth[name]) * mm for name in truth}
+    mouth = [errors_mm[name] for name in list(truth)[48:]]
+    assert np.mean(mouth) < MOUTH_BOUND_MM
+    assert max(errors_mm["mouth_corner_left"], errors_mm["mouth_corner_right"]) < CORNER_BOUND_MM
 
 
 def test_detected_landmarks_of_a_turned_scan_in_cm_register_it(facemorph, cli, tmp_path):
@@ -62,13 +105,16 @@ def test_auto_landmarks_batch_reports_a_non_face_and_finishes(facemorph, cli, tm
     assert not (scans / "anna_smile.landmarks.json").exists()
 
 
-def test_detect_landmarks_on_a_turned_scan_in_cm_then_register_scan(facemorph, load_sample):
+def test_detect_landmarks_on_a_turned_scan_in_cm_then_register_scan(facemorph, load_sample, capfd):
     ops = facemorph.operators
     reference, scan, sample = load_sample("anna_neutral")
     ops.data.landmark_objects.set_scan_landmarks(scan, {})
     vertices = ops.data.mesh_data.mesh_vertices(scan.data)
     ops.data.mesh_data.set_vertex_coordinates(scan.data, vertices @ TURN.T * CM_PER_MM)
+    capfd.readouterr()
     assert bpy.ops.facemorph.detect_landmarks() == {"FINISHED"}
+    assert "landmarks on 'anna_neutral' without a shape fit (the scene has no face model" \
+        in capfd.readouterr().out
     placed = ops.data.landmark_objects.scan_landmarks(scan)
     truth = {name: xyz @ TURN.T * CM_PER_MM for name, xyz in sample.landmarks().items()}
     assert sorted(placed) == sorted(truth)

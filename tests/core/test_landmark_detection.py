@@ -208,3 +208,16 @@ def test_a_reference_model_of_blendshapes_has_its_weights_bounded_and_a_pca_mode
     assert signed.expression_modes == pca.expression.components.shape[1] > 0
     assert signed.expression_bounds is None
     assert np.all(np.isinf(signed.prepared.lower))
+
+
+def test_a_reference_template_takes_its_units_and_refuses_a_model_of_another_mesh(head):
+    reference = Reference.from_mesh(head.vertices, head.faces, head.landmarks,
+                                    head.regions["face"], name="reference 'head'")
+    assert template_from_reference(reference, units="cm").units == "cm"
+    assert template_from_reference(reference, units="reference units").units == "mm"
+    half = len(head.vertices) // 2
+    smaller = model_from_modes(head.vertices[:half], np.ones((2, half, 3)),
+                               head.faces[(head.faces < half).all(axis=1)], units="mm")
+    with pytest.raises(TemplateError, match=f"{half} vertices but reference 'head' has "
+                                            f"{len(head.vertices)}"):
+        template_from_reference(reference, smaller)
