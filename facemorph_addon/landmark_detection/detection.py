@@ -169,8 +169,8 @@ def detect_landmarks(vertices, faces, template, name="scan"):
     anchor_fraction = _anchor_fraction(prepared, shape, pose)
     if pose.fraction < MIN_FIT_FRACTION or anchor_fraction < MIN_ANCHOR_FRACTION:
         raise LandmarkDetectionError(
-            f"{name}: is not a face: at best {100 * pose.fraction:.0f}% of the "
-            f"template '{template.name}' fits it ({100 * anchor_fraction:.0f}% around the nose "
+            f"{name}: is not a face: at best {100 * pose.fraction:.0f}% of "
+            f"{template.label} fits it ({100 * anchor_fraction:.0f}% around the nose "
             f"tip; a face needs {100 * MIN_FIT_FRACTION:.0f}% and "
             f"{100 * MIN_ANCHOR_FRACTION:.0f}%)")
     return _read_off(template, prepared, shape, pose, scan)

@@ -65,6 +65,8 @@ class Template:
     basis : ShapeBasis or None
         Linear shape model in ``units`` whose mean is ``vertices``.
     name : str
+        What messages call it (see :attr:`label`): e.g. ``reference 'head.json'`` for the
+        user's reference (:func:`template_from_reference`), ``ICT-FaceKit face``.
     expression_modes : int
         How many of the basis's last components are its expression part.
     expression_bounds : tuple of float or None
@@ -80,6 +82,17 @@ class Template:
     name: str = "template"
     expression_modes: int = 0
     expression_bounds: tuple = None
+
+    @property
+    def label(self):
+        """The template as a sentence names it: ``name`` itself when it already says what it is
+        and quotes its own part (``reference 'head.json'``), ``the template`` or ``the reference``
+        for those bare defaults, else ``the template 'NAME'`` (``the template 'ICT-FaceKit face'``)."""
+        if "'" in self.name or '"' in self.name:
+            return self.name
+        if self.name in ("template", "reference"):
+            return f"the {self.name}"
+        return f"the template '{self.name}'"
 
     @classmethod
     def from_arrays(cls, vertices, faces, landmarks, units="mm", face_mask=None, basis=None,

@@ -91,6 +91,29 @@ def test_a_mesh_that_is_not_a_face_is_refused_by_name(template, name):
         detect_landmarks(vertices, faces, template, name=name)
 
 
+def test_the_not_a_face_message_names_a_reference_template_without_nested_quotes(head):
+    reference = Reference.from_mesh(head.vertices, head.faces, head.landmarks,
+                                    head.regions["face"],
+                                    name="reference 'samples/reference/reference.json'")
+    vertices, faces = _not_faces()["sphere"]
+    with pytest.raises(LandmarkDetectionError) as refused:
+        detect_landmarks(vertices, faces, template_from_reference(reference), name="sphere")
+    message = str(refused.value)
+    assert "% of reference 'samples/reference/reference.json' fits it (" in message
+    assert "''" not in message and "template '" not in message
+
+
+@pytest.mark.parametrize("name, label", [
+    ("reference 'samples/reference/reference.json'", "reference 'samples/reference/reference.json'"),
+    ("reference 'Bob's head'", "reference 'Bob's head'"),
+    ("ICT-FaceKit face", "the template 'ICT-FaceKit face'"),
+    ("template", "the template"),
+    ("reference", "the reference")])
+def test_a_template_is_named_once_whichever_way_its_name_is_given(head, name, label):
+    template = Template.from_arrays(head.vertices, head.faces, head.landmarks, name=name)
+    assert template.label == label
+
+
 LEE_PERRY_SMITH_LANDMARKS = PROJECT_ROOT / "tests" / "fixtures" / "lee_perry_smith.landmarks.json"
 
 
