@@ -25,6 +25,7 @@ the reference mesh itself. :attr:`PriorTransfer.extrapolated_share` says per
 mode how much of its displacement lies on extrapolated vertices.
 """
 
+import re
 import time
 from dataclasses import dataclass, field
 
@@ -277,8 +278,40 @@ def _place_prior(prior, prior_head, reference, landmarks, options):
         fitted = register(reference.vertices, reference.faces, landmarks, prior_head, prior,
                           options=options.registration, name=reference.name)
     except RegistrationError as error:
-        raise TransferError(f"the prior does not fit {reference.name}: {error}") from error
+        raise TransferError(f"the prior does not fit {reference.name}: "
+                            f"{in_transfer_terms(str(error), reference.name)}") from error
     return fitted.vertices, fit_similarity(fitted.model_vertices, fitted.vertices).transform, fitted
+
+
+REGISTRATION_ROLES = {"scan": "reference", "reference": "prior"}
+"""What the registration's words mean in the transfer: its scan is the user's reference, its
+reference the prior's mean head."""
+
+
+def in_transfer_terms(message, reference_name):
+    """A registration's refusal of the user's reference, said in the transfer's terms.
+
+    The transfer registers the prior's mean (as the registration's reference) onto the user's
+    reference (as its scan), so ``the scan is not a face like the reference`` means "the
+    reference is not a face like the prior": every whole word of :data:`REGISTRATION_ROLES`
+    takes the transfer's word, and the leading ``"<reference_name>: "`` (the caller names the
+    reference already) goes.
+
+    Parameters
+    ----------
+    message : str
+        A :class:`~facemorph_addon.registration.RegistrationError`'s text, for the registration
+        of the prior onto the reference named ``reference_name``.
+    reference_name : str
+
+    Returns
+    -------
+    str
+    """
+    prefix = f"{reference_name}: "
+    if message.startswith(prefix):
+        message = message[len(prefix):]
+    return re.sub(r"\b(scan|reference)\b", lambda word: REGISTRATION_ROLES[word.group(1)], message)
 
 
 @dataclass(frozen=True)

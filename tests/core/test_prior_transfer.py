@@ -10,7 +10,7 @@ from facemorph_addon.geometry.mesh import (boundary_edges, bounding_box_diagonal
 from facemorph_addon.models.model_file import ModelFileError, load_model, save_model
 from facemorph_addon.prior import (TransferError, TransferOptions, load_prior, prior_reference,
                                    transfer_prior)
-from facemorph_addon.registration import Reference
+from facemorph_addon.registration import Reference, RegistrationError, register
 from facemorph_addon.synthetic.remesh import sqrt3_remesh
 
 THREE_SIGMA = 3.0
@@ -139,6 +139,23 @@ def test_landmarks_the_prior_does_not_know_are_named_and_a_mapping_fixes_them(pr
     transfer = transfer_prior(prior, reference, units="mm",
                               options=TransferOptions(landmark_map=mapping))
     assert transfer.matched.all() and "my_chin" in transfer.ignored_landmarks
+
+
+def test_a_reference_the_prior_does_not_fit_is_named_in_the_prior_s_terms_not_a_scan_s(prior):
+    head = prior_reference(prior)
+    names = sorted(head.landmarks)
+    shifted = dict(zip(names, [head.landmarks[name] for name in names[3:] + names[:3]]))
+    reference = replace(head, landmarks=shifted, name="reference 'mislabelled.json'")
+    with pytest.raises(TransferError) as refused:
+        transfer_prior(prior, reference, units="mm")
+    message = str(refused.value)
+    assert message.startswith("the prior does not fit reference 'mislabelled.json': the landmarks "
+                              "do not match the prior's (RMS residual ")
+    assert "; the reference is not a face like the prior or the landmarks are mislabelled" in message
+    assert "scan" not in message and message.count("mislabelled.json") == 1
+    positions = {name: reference.vertices[index] for name, index in shifted.items()}
+    with pytest.raises(RegistrationError, match="the scan is not a face like the reference"):
+        register(reference.vertices, reference.faces, positions, prior_reference(prior), prior)
 
 
 def test_a_reference_far_off_in_scale_is_refused(prior):
