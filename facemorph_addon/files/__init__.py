@@ -1,11 +1,12 @@
 """Files the core writes and reads: atomic writes (a temporary beside the destination,
-renamed into place, refused when it came out incomplete), bounded reads of regular files,
+renamed into place, refused when it came out incomplete), files moved aside rather than
+deleted, bounded reads of regular files,
 checked ``.npz`` archives without pickles or zip bombs, PLY / OBJ files checked before an
 importer reads them, complete ``.blend`` files, vertex index lists, PNG pictures, content
 fingerprints of input files and the advisory lock on an output folder.
 """
 
-from .atomic import IncompleteWriteError, atomic_path, incomplete_write, write_text_atomic
+from .atomic import IncompleteWriteError, atomic_path, incomplete_write, move_aside, write_text_atomic
 from .blend import blend_problem
 from .fingerprint import file_fingerprint, fingerprints
 from .folder_lock import FolderLockedError, folder_lock, remove_stale_temporaries
@@ -16,6 +17,6 @@ from .vertex_indices import vertex_index_array
 
 __all__ = ["FolderLockedError", "IncompleteWriteError", "MESH_SUFFIXES", "MeshFileError", "atomic_path",
            "blend_problem", "check_mesh_file", "check_mesh_suffix", "file_fingerprint", "fingerprints",
-           "folder_lock", "incomplete_write", "read_limited", "regular_file_size",
+           "folder_lock", "incomplete_write", "move_aside", "read_limited", "regular_file_size",
            "remove_stale_temporaries", "save_picture", "stack_pictures", "vertex_index_array",
            "write_text_atomic"]

@@ -54,3 +54,25 @@ def write_text_atomic(path, text):
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     with atomic_path(path) as temporary:
         temporary.write_text(text, encoding="utf-8")
+
+
+def move_aside(path):
+    """Rename ``path`` to the first free ``<name>.old``, ``<name>.old2``, ... beside it.
+
+    For a file that no longer belongs with what is written beside it but that nothing may
+    delete: it keeps its bytes, and whoever looks for ``path`` no longer finds it. An
+    earlier ``.old`` is never overwritten.
+
+    Returns
+    -------
+    pathlib.Path
+        Where the file now is.
+    """
+    path = Path(path)
+    number = 1
+    while True:
+        aside = path.with_name(f"{path.name}.old{number if number > 1 else ''}")
+        if not os.path.lexists(aside):
+            os.rename(path, aside)
+            return aside
+        number += 1

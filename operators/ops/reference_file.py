@@ -6,10 +6,12 @@ or PLY relative to the file), ``"units"``, ``"landmarks"`` (name -> vertex index
 landmarks, makes the regions vertex groups and sets the object as the scene's reference;
 Save Reference writes the reference object's mesh (``<stem>_mesh.obj``) and such a file beside it.
 A prior transferred onto the reference travels with it as ``<stem>.prior.npz`` beside the file
-(where ``register`` looks for it): Save Reference writes it, Load Reference makes it the model.
+(where ``register`` looks for it): Save Reference writes it (or renames an older one there
+``.old`` when the reference has none), Load Reference makes it the model.
 """
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -17,7 +19,7 @@ import bpy
 import numpy as np
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from ...facemorph_addon.files import atomic_path, write_text_atomic
+from ...facemorph_addon.files import atomic_path, move_aside, write_text_atomic
 from ...facemorph_addon.registration.landmarks import missing_required
 from ..data import landmark_objects, mesh_data, model_cache, reference
 from ..ui import polls
@@ -76,8 +78,28 @@ def load_reference_file(path, context):
 def save_reference_file(obj, path, units):
     """Write ``obj``'s mesh (``<stem>_mesh.obj`` beside ``path``), its reference file ``path``
     in ``obj``'s own units (else ``units``) and the prior transferred onto it, if any
-    (``<stem>.prior.npz``); returns the paths written besides ``path``."""
+    (``<stem>.prior.npz``).
+
+    Without a prior, an older ``<stem>.prior.npz`` there belongs to whatever was saved there
+    before, yet ``register`` and Load Reference would take it as this reference's model. It is
+    renamed to ``<stem>.prior.npz.old`` (:func:`~facemorph_addon.files.move_aside`) before
+    anything is written: never deleted, as it may be the only copy of a transfer, and not
+    refused either, as saving a reference without its prior is a normal thing to do; the
+    caller reports the rename. Should the rename fail, nothing is written.
+
+    Returns
+    -------
+    written : list of pathlib.Path
+        The files written besides ``path``.
+    moved_aside : pathlib.Path or None
+        Where the older prior now is.
+    """
     path = Path(path)
+    stored = reference.reference_prior(obj)
+    source = Path(bpy.path.abspath(stored)) if stored else None
+    has_prior = source is not None and source.is_file()
+    prior = transferred_prior_path(path)
+    moved_aside = move_aside(prior) if not has_prior and os.path.lexists(prior) else None
     mesh_path = path.with_name(f"{path.stem}_mesh.obj")
     mesh_data.export_mesh_file(obj, mesh_path)
     regions = {group.name: np.flatnonzero(mesh_data.vertex_group_mask(obj, group.name)).tolist()
@@ -85,15 +107,12 @@ def save_reference_file(obj, path, units):
     info = {"mesh": mesh_path.name, "units": str(obj.get(reference.UNITS_PROPERTY) or units),
             "landmarks": landmark_objects.reference_landmarks(obj), "regions": regions}
     write_text_atomic(path, json.dumps(info) + "\n")
-    stored = reference.reference_prior(obj)
-    source = Path(bpy.path.abspath(stored)) if stored else None
-    if source is None or not source.is_file():
-        return [mesh_path]
-    prior = transferred_prior_path(path)
+    if not has_prior:
+        return [mesh_path], moved_aside
     if prior.resolve() != source.resolve():
         with atomic_path(prior) as temporary:
             shutil.copyfile(source, temporary)
-    return [mesh_path, prior]
+    return [mesh_path, prior], None
 
 
 class FACEMORPH_OT_load_reference(bpy.types.Operator, ImportHelper):
@@ -138,11 +157,18 @@ class FACEMORPH_OT_save_reference(bpy.types.Operator, ExportHelper):
     def execute(self, context):
         settings = context.scene.facemorph
         try:
-            written = save_reference_file(settings.reference, self.filepath, settings.units)
+            written, moved_aside = save_reference_file(settings.reference, self.filepath,
+                                                       settings.units)
         except (ValueError, OSError, RuntimeError) as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        self.report({"INFO"}, f"wrote {self.filepath} and {', '.join(path.name for path in written)}")
+        message = f"wrote {self.filepath} and {', '.join(path.name for path in written)}"
+        if moved_aside is None:
+            self.report({"INFO"}, message)
+        else:
+            stale = transferred_prior_path(self.filepath).name
+            self.report({"WARNING"}, f"{message}; the reference has no prior, so the {stale} "
+                                     f"already there (not its prior) is now {moved_aside.name}")
         return {"FINISHED"}
 
 

@@ -226,6 +226,29 @@ def test_save_reference_keeps_the_reference_s_units_and_prior_and_load_reference
     assert ops.data.reference.reference_prior(loaded) == empty_scene.facemorph.model_path
 
 
+def test_save_reference_without_a_prior_renames_an_older_prior_there_and_keeps_its_bytes(
+        facemorph, empty_scene, tmp_path, capfd):
+    assert bpy.ops.facemorph.load_reference(
+        filepath=str(SAMPLES / "reference" / "reference.json")) == {"FINISHED"}
+    assert not facemorph.operators.data.reference.reference_prior(empty_scene.facemorph.reference)
+    saved = tmp_path / "mine.json"
+    stale = tmp_path / "mine.prior.npz"
+    older = []
+    for content in (b"first stale prior", b"second stale prior"):
+        stale.write_bytes(content)
+        capfd.readouterr()
+        assert bpy.ops.facemorph.save_reference(filepath=str(saved)) == {"FINISHED"}
+        older.append(content)
+        report = capfd.readouterr()
+        assert "mine.prior.npz already there (not its prior) is now mine.prior.npz.old" in (
+            report.out + report.err)
+        assert not stale.exists()
+    assert (tmp_path / "mine.prior.npz.old").read_bytes() == older[0]
+    assert (tmp_path / "mine.prior.npz.old2").read_bytes() == older[1]
+    assert bpy.ops.facemorph.load_reference(filepath=str(saved)) == {"FINISHED"}
+    assert empty_scene.facemorph.model_path == ""
+
+
 def test_load_reference_with_a_missing_mesh_fails_and_adds_nothing(facemorph, empty_scene,
                                                                    tmp_path):
     broken = tmp_path / "broken.json"
