@@ -18,7 +18,12 @@ reference, the registration setup, the options). ``overhead_s_per_scan`` is Dask
 dispatch and result transfer per scan: the mean round trip of tasks through the same two
 workers that carry those bytes out and back but register nothing, submitted one at a
 time. ``identical`` is true when the three batches give the same registered vertices
-within 1e-9 of the heads' size.
+within 1e-9 of the heads' size. ``scan_cpu_s`` is the mean processor time of a scan's
+registration in each run (its worker's, for the parallel ones) and ``workers_busy`` the
+fraction of a parallel batch's wall time its two workers spent registering: unlike the
+speed-ups, a machine that other jobs load changes these little, so they tell a worker
+that does more work per scan, or waits, from one that only got less of the cores.
+``load_average`` is the machine's 1-minute load at the end.
 
 What it cannot show: a real cluster's network and shared file system (here both are
 this machine's loopback and disk), and on a loaded machine the speed-ups (two workers
@@ -93,9 +98,20 @@ def registered_shapes(out):
     return shapes
 
 
-def scan_seconds(out):
-    """The registration seconds every summary of an output folder records."""
-    return [json.loads(p.read_text())["seconds"] for p in out.glob("*_registered.json")]
+def scan_seconds(out, key="seconds"):
+    """The registration seconds (``key="cpu_seconds"``: processor seconds of the process
+    that registered it) every summary of an output folder records."""
+    return [json.loads(p.read_text())[key] for p in out.glob("*_registered.json")]
+
+
+def load_robust(folders, batch_seconds, workers=2):
+    """``(cpu, busy)``: the mean processor seconds of a scan's registration in each output
+    folder, and for the parallel ones the fraction of the batch's wall time its ``workers``
+    spent registering (1: never idle); figures that a loaded machine changes little."""
+    cpu = {name: round(float(np.mean(scan_seconds(folder, "cpu_seconds"))), 2) for name, folder in folders.items()}
+    busy = {name: round(sum(scan_seconds(folder)) / (workers * batch_seconds[name]), 3)
+            for name, folder in folders.items() if name != "serial"}
+    return cpu, busy
 
 
 def identical(folders):
@@ -143,6 +159,8 @@ def main():
             overhead = round_trip_seconds(cluster.address, sizes["out"], sizes["back"])
         same = identical([work / "serial", work / "jobs2", work / "dask2"])
         per_scan = float(np.mean(scan_seconds(work / "serial")))
+        cpu, busy = load_robust({name: work / name for name in ("serial", "jobs2", "dask2")},
+                                {"jobs2": jobs2_s, "dask2": dask2_s})
     finally:
         shutil.rmtree(work, ignore_errors=True)
     print(f"{count} scans, {os.cpu_count()} cores; registration {per_scan:.2f} s per scan (serial)")
@@ -150,6 +168,8 @@ def main():
     for name, seconds, start in (("1 process", serial_s, serial_start), ("--jobs 2", jobs2_s, jobs2_start),
                                  ("Dask, 2 workers", dask2_s, dask2_start)):
         print(f"{name:<22} {seconds:>9.1f} {start:>11.1f} {serial_s / seconds:>9.2f}")
+    print(f"processor seconds per scan: {cpu}; workers busy (fraction of the batch): {busy}; "
+          f"load average {os.getloadavg()[0]:.1f}")
     print(f"per scan: {sizes['out']} bytes out, {sizes['back']} bytes back ({sizes['once']} bytes to each "
           f"worker once); dispatch and result transfer: {overhead * 1000:.1f} ms per scan; identical: {same}")
     print(json.dumps({"scans": count, "serial_s": round(serial_s, 2), "jobs2_s": round(jobs2_s, 2),
@@ -158,7 +178,8 @@ def main():
                       "overhead_s_per_scan": round(overhead, 4), "identical": bool(same),
                       "bytes_out_per_scan": sizes["out"], "bytes_back_per_scan": sizes["back"],
                       "bytes_once_per_worker": sizes["once"],
-                      "scan_s": round(per_scan, 2), "startup_s": {"serial": round(serial_start, 1),
+                      "scan_s": round(per_scan, 2), "scan_cpu_s": cpu, "workers_busy": busy,
+                      "load_average": round(os.getloadavg()[0], 2), "startup_s": {"serial": round(serial_start, 1),
                                                                   "jobs2": round(jobs2_start, 1),
                                                                   "dask2": round(dask2_start, 1)}}))
 

@@ -16,7 +16,25 @@ def stack_pictures(paths, out_path):
         imsave(temporary, np.concatenate(pictures, axis=0), check_contrast=False)
 
 
+def eight_bit(image):
+    """The 8-bit picture :func:`save_picture` writes of an image.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, C)
+        Floats in [0, 1] (clipped), or 8-bit already (returned as it is).
+
+    Returns
+    -------
+    ndarray, shape (H, W, C), uint8
+    """
+    if image.dtype == np.uint8:
+        return image
+    return (np.clip(image, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)
+
+
 def save_picture(path, image):
-    """Write a float (H, W, C) image in [0, 1], row 0 at the top, as an 8-bit PNG, atomically."""
+    """Write an (H, W, C) image, floats in [0, 1] or 8-bit (:func:`eight_bit`), row 0 at the
+    top, as an 8-bit PNG, atomically."""
     with atomic_path(path) as temporary:
-        imsave(temporary, (np.clip(image, 0.0, 1.0) * 255 + 0.5).astype(np.uint8), check_contrast=False)
+        imsave(temporary, eight_bit(image), check_contrast=False)

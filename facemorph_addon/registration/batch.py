@@ -17,8 +17,9 @@ callable (default: the built-in, serial), so an executor can run them in paralle
 function it maps (:class:`_PassRun`) holds what the scans of a pass share (the reference,
 the registration setup, the options, how to get each scan's model) and the items
 (:class:`_Job`) only what differs, so an executor that sends work over a network sends
-the function once per worker and about 2 kB per scan; ``returned`` says how
-much of each registration comes back.
+the function once per worker and about 2 kB per scan (a ``loader`` that every scan
+needs, such as a landmark detection template, goes with the function); ``returned`` says
+how much of each registration comes back, and is applied where the scan was registered.
 """
 
 import time
@@ -47,6 +48,9 @@ class ScanData:
     source: object = None
     detected_landmarks: tuple = ()
     """Names of the landmarks detected rather than read from a file (in the summary)."""
+    texture: np.ndarray = None
+    """The scan's registered texture, (H, W, C) uint8, once registered where the scan was
+    (:func:`~.results_folder.written_parts`)."""
 
 
 @dataclass(frozen=True)
@@ -183,6 +187,8 @@ class _PassRun:
     returned : callable or None
         ``returned(outcome, data) -> (outcome, data)``: what of a registration is given
         back (None: everything).
+    loader : callable or None
+        ``loader(scan) -> ScanData`` (None: ``scan.load()``).
     """
 
     reference: object
@@ -193,10 +199,16 @@ class _PassRun:
     cancelled: object = None
     stage_finished: object = None
     returned: object = None
+    loader: object = None
 
     def __call__(self, job):
         outcome, data = _run_job(self, job)
-        return self.returned(outcome, data) if self.returned is not None else (outcome, data)
+        if self.returned is None:
+            return outcome, data
+        try:
+            return self.returned(outcome, data)
+        except Exception as error:  # e.g. its texture: fails this scan only
+            return _failed(job, error, outcome.seconds, "after registering: "), None
 
 
 def model_components(model):
@@ -213,7 +225,7 @@ def _run_job(run, job):
     started, cpu = time.perf_counter(), time.process_time()
     try:
         model = run.model_of(job.index)
-        data = job.scan.load()
+        data = run.loader(job.scan) if run.loader is not None else job.scan.load()
         result = register(data.vertices, data.faces, data.landmarks, run.reference, model,
                           scan_colors=data.colors, exclude=data.exclude, options=run.options,
                           name=job.scan.name, setup=run.setup, cancelled=run.cancelled,
@@ -234,12 +246,13 @@ def _run_job(run, job):
     return outcome, data
 
 
-def _failed(job, error, seconds=0.0):
-    """The failed outcome of ``job`` with the error's message."""
+def _failed(job, error, seconds=0.0, stage=""):
+    """The failed outcome of ``job`` with the error's message (after ``stage``, e.g.
+    ``"after registering: "``)."""
     message = str(error) if isinstance(error, (ValueError, OSError)) and str(error) \
         else f"{type(error).__name__}: {error}"
     prefix = f"bootstrap pass {job.bootstrap_pass}: " if job.bootstrap_pass > 1 else ""
-    return ScanOutcome(job.scan.name, "failed", seconds, message=prefix + message,
+    return ScanOutcome(job.scan.name, "failed", seconds, message=prefix + stage + message,
                        bootstrap_pass=job.bootstrap_pass)
 
 
@@ -247,11 +260,11 @@ class _Batch:
     """The state of one :func:`register_batch` call."""
 
     def __init__(self, scans, reference, model, options, grow_identity, texture_model, store,
-                 progress, keep_results, accept, cancelled, stage_finished, returned):
+                 progress, keep_results, accept, cancelled, stage_finished, returned, loader):
         self.scans, self.reference, self.initial = scans, reference, model
         self.options, self.grow_identity, self.texture_model = options, grow_identity, texture_model
         self.store, self.progress, self.keep_results = store, progress, keep_results
-        self.accept, self.cancelled, self.returned = accept, cancelled, returned
+        self.accept, self.cancelled, self.returned, self.loader = accept, cancelled, returned, loader
         self.stage_finished = stage_finished
         self.labels = [scan.label for scan in scans]
         self.shapes = [None] * len(scans)
@@ -263,7 +276,7 @@ class _Batch:
     def run(self, model_of, setup):
         """The :class:`_PassRun` of a pass whose scans get ``model_of(index)``."""
         return _PassRun(self.reference, setup, model_of, self.options, self.texture_model,
-                        self.cancelled, self.stage_finished, self.returned)
+                        self.cancelled, self.stage_finished, self.returned, self.loader)
 
     def finished(self, index, bootstrap_pass):
         """The store's record of scan ``index`` if it is done up to ``bootstrap_pass``."""
@@ -301,7 +314,7 @@ class _Batch:
 def register_batch(scans, reference, model=None, *, options=RegistrationOptions(), bootstrap=False,
                    grow_identity=True, passes=1, texture_model=None, setup=None, store=None,
                    progress=None, keep_results=False, accept=None, cancelled=None, stage_finished=None,
-                   map_scans=map, grow_first_pass=True, returned=None):
+                   map_scans=map, grow_first_pass=True, returned=None, loader=None):
     """Register a list of scans, optionally growing the model as they register.
 
     Parameters
@@ -360,6 +373,11 @@ def register_batch(scans, reference, model=None, *, options=RegistrationOptions(
         registered: what comes back through ``map_scans`` (e.g.
         :attr:`~.results_folder.ResultsFolder.written_parts`, only what the store writes,
         for an executor whose results cross a network). Default: everything.
+    loader : callable, optional
+        ``loader(scan) -> ScanData``: how every scan is loaded (default: ``scan.load()``).
+        It goes with what the scans of a pass share, once to each worker of an executor,
+        so what it holds (e.g. a landmark detection template) does not travel with every
+        scan's job.
 
     Returns
     -------
@@ -376,7 +394,7 @@ def register_batch(scans, reference, model=None, *, options=RegistrationOptions(
         raise ValueError(f"passes must be a positive integer, got {passes!r}")
     check_options(options)
     batch = _Batch(list(scans), reference, model, options, grow_identity, texture_model, store,
-                   progress, keep_results, accept, cancelled, stage_finished, returned)
+                   progress, keep_results, accept, cancelled, stage_finished, returned, loader)
     setup = setup or prepare(reference, model, options)
     if bootstrap and grow_first_pass:
         _first_pass_growing(batch, setup)

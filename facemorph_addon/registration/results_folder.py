@@ -34,7 +34,7 @@ import numpy as np
 
 from ..files.atomic import atomic_path, write_text_atomic
 from ..files.folder_lock import folder_lock, remove_stale_temporaries
-from ..files.pictures import save_picture
+from ..files.pictures import eight_bit, save_picture
 from .batch import Finished
 from .debug import save_debug_pictures
 
@@ -149,9 +149,9 @@ class ResultsFolder:
     @property
     def written_parts(self):
         """``written_parts(outcome, data) -> (outcome, data)``: a registration reduced to what
-        :meth:`save` writes (:func:`written_parts`; the scan's source only for textures),
-        the ``returned`` of :func:`~.batch.register_batch`."""
-        return partial(written_parts, with_source=self.write_texture is not None)
+        :meth:`save` writes, its texture registered already (:func:`written_parts`), the
+        ``returned`` of :func:`~.batch.register_batch`."""
+        return partial(written_parts, write_texture=self.write_texture)
 
     def paths(self, name):
         """``{suffix: path}`` of a scan's outputs (``.obj``, ``.npz``, ``.png``, ``.json``)."""
@@ -180,16 +180,24 @@ class ResultsFolder:
                                 smoothness=result.smoothness, caricature_lower=result.caricature_lower,
                                 caricature_upper=result.caricature_upper,
                                 model_vertices=result.model_vertices)
-        texture = self.write_texture(data, result) if self.write_texture is not None else None
+        texture = self._texture(data, result)
         if texture is not None:
             save_picture(paths[".png"], texture)
         if result.debug:
             save_debug_pictures(result.debug, self.folder / "debug", scan.name)
         write_text_atomic(paths[".json"], json.dumps(self._summary(scan, data, result, outcome), indent=1) + "\n")
 
+    def _texture(self, data, result):
+        """The registered texture of a scan: the one :func:`written_parts` registered where
+        the scan was (its source then left behind), else registered here from the scan's
+        source; None without one."""
+        if data.source is None or self.write_texture is None:
+            return data.texture
+        return self.write_texture(data, result)
+
     def _summary(self, scan, data, result, outcome):
         identity, expression = outcome.model_components
-        return {"scan": scan.name, "seconds": outcome.seconds,
+        return {"scan": scan.name, "seconds": outcome.seconds, "cpu_seconds": outcome.cpu_seconds,
                 "median_distance_reference_units": outcome.median_distance,
                 "no_data_percent": outcome.no_data_percent, "landmark_rms": float(result.alignment.rms),
                 "reference_to_scan": result.pose.matrix().tolist(),
@@ -200,22 +208,22 @@ class ResultsFolder:
                 "options": self.options, "detected_landmarks": list(data.detected_landmarks)}
 
 
-def written_parts(outcome, data, with_source):
-    """A registered scan's outcome and data with only what :meth:`ResultsFolder.save` uses.
+def written_parts(outcome, data, write_texture=None):
+    """A registered scan's outcome and data with only what :meth:`ResultsFolder.save` writes.
 
+    Applied where the scan was registered (a Dask worker), so that only this comes back.
     The result keeps its measures, registered shape, pose and summary figures; its
-    approximation and model coefficients are left out (None), and so are its vertices in
-    the scan's frame and the scan's own arrays (``data.source`` too unless
-    ``with_source``: a texture is registered from them). A failed outcome is given back
-    as it is.
+    approximation, model coefficients and vertices in the scan's frame are left out
+    (None), and so are the scan's own arrays and source: with ``write_texture`` the
+    texture is registered from them here and kept, 8-bit as the folder writes it
+    (``data.texture``). A failed outcome is given back as it is.
 
     Parameters
     ----------
     outcome : ScanOutcome
     data : ScanData or None
-    with_source : bool
-        Keep what :func:`~facemorph_addon.texture.scan_texture.register_scan_texture`
-        reads: the scan's source and the result's ``vertices``.
+    write_texture : callable, optional
+        :class:`ResultsFolder`'s ``write_texture(data, result) -> image or None``.
 
     Returns
     -------
@@ -223,10 +231,10 @@ def written_parts(outcome, data, with_source):
     """
     if outcome.result is None:
         return outcome, data
-    result = replace(outcome.result, approximation=None, coefficients=None,
-                     vertices=outcome.result.vertices if with_source else None)
-    kept = replace(data, vertices=None, faces=None, colors=None, exclude=None,
-                   source=data.source if with_source else None)
+    texture = write_texture(data, outcome.result) if write_texture is not None else None
+    result = replace(outcome.result, approximation=None, coefficients=None, vertices=None)
+    kept = replace(data, vertices=None, faces=None, colors=None, exclude=None, source=None,
+                   texture=None if texture is None else eight_bit(texture))
     return replace(outcome, result=result), kept
 
 

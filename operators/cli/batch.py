@@ -56,15 +56,26 @@ def load_scan(path, landmarks, template=None):
                     source=source, detected_landmarks=detected)
 
 
-def batch_scans(paths, names, landmark_dir, template=None):
-    """A :class:`BatchScan` per scan file: its loader, labels and source fingerprint."""
+def batch_scans(paths, names, landmark_dir):
+    """A :class:`BatchScan` per scan file: its loader (:func:`load_scan`), labels and source
+    fingerprint."""
     scans = []
     for path, name in zip(paths, names):
         landmarks = landmark_path(path, landmark_dir)
         person, expression = label_from_name(name)
-        scans.append(BatchScan(name, partial(load_scan, path, landmarks, template), person,
+        scans.append(BatchScan(name, partial(load_scan, path, landmarks), person,
                                expression, fingerprints({"scan": path, "landmarks": landmarks})))
     return scans
+
+
+def detecting_loader(template):
+    """The batch driver's ``loader`` for ``--auto-landmarks``: every scan loaded with the
+    detection ``template`` (which so travels once to each worker, not with every scan)."""
+    return partial(_load_detecting, template)
+
+
+def _load_detecting(template, scan):
+    return scan.load(template=template)
 
 
 def batch_options(args, reference_path):
@@ -121,7 +132,7 @@ def run(args):
     for note in notes:
         progress(note)
     template = file_template(reference_file, model) if args.auto_landmarks else None
-    scans = batch_scans(paths, names, args.landmarks, template)
+    scans = batch_scans(paths, names, args.landmarks)
     if args.bootstrap:
         scans = neutral_first(scans)
     texture = texture_writer(reference, args.tsize, colour_model, reference_file.eyes) if args.texture else None
@@ -132,7 +143,8 @@ def run(args):
                                 bootstrap=args.bootstrap is not None, grow_identity=args.bootstrap == "both",
                                 passes=args.bootstrap_passes, texture_model=colour_model, store=folder,
                                 progress=report, map_scans=map_scans, grow_first_pass=map_scans is map,
-                                returned=folder.written_parts)
+                                returned=folder.written_parts,
+                                loader=detecting_loader(template) if template is not None else None)
     print(summary_table(result.outcomes, reference_file.units), flush=True)
     return 1 if result.failed else 0
 

@@ -1,8 +1,10 @@
 """`register --scheduler` and `--jobs`: a real Dask scheduler and two real `dask worker`
-processes on 127.0.0.1 register the sample scans as one process does, sending each scan's
+processes on 127.0.0.1 register the sample scans as one process does (the same vertices,
+the same texture of the scan with colour, registered on its worker), sending each scan's
 task small and the shared work once, with the workers answering the scheduler while they
-register (Dask's worker-ttl does not cap a scan's time); a worker killed by its PID mid-batch loses no scan and doubles none; a killed coordinator
-resumes."""
+register (Dask's worker-ttl does not cap a scan's time); `--jobs` workers run one BLAS
+thread and glibc's own malloc tuning; a worker killed by its PID mid-batch loses no scan
+and doubles none; a killed coordinator resumes."""
 
 import json
 import os
@@ -16,6 +18,7 @@ import time
 
 import numpy as np
 import pytest
+from skimage.io import imread
 
 from distributed.metrics import time as scheduler_time
 
@@ -29,13 +32,39 @@ WAIT_SECONDS = 600
 """Upper bound of one batch of these scans on a loaded machine."""
 
 
+COLOURED = "anna_smile"
+"""The scan given vertex colours (the samples have none), so that its texture is registered."""
+
+
+def with_vertex_colours(source, target):
+    """Copy a binary PLY of float xyz vertices and triangles, adding a smooth RGB pattern."""
+    data = source.read_bytes()
+    header, body = data.split(b"end_header\n", 1)
+    lines = header.decode().splitlines()
+    count = {line.split()[1]: int(line.split()[2]) for line in lines if line.startswith("element")}
+    vertices = np.frombuffer(body, "<f4", count["vertex"] * 3).reshape(-1, 3)
+    faces = np.frombuffer(body, np.dtype([("n", "u1"), ("v", "<u4", 3)]), count["face"], offset=vertices.nbytes)
+    assert (faces["n"] == 3).all()
+    span = np.ptp(vertices, axis=0).max()
+    colours = (255 * (0.5 + 0.4 * np.sin(12 * vertices / span + np.array([0.0, 1.0, 2.0])))).astype(np.uint8)
+    vertex = np.empty(len(vertices), np.dtype([("xyz", "<f4", 3), ("rgb", "u1", 3)]))
+    vertex["xyz"], vertex["rgb"] = vertices, colours
+    new_header = "\n".join(lines[:lines.index("property float z") + 1]
+                           + ["property uchar red", "property uchar green", "property uchar blue"]
+                           + lines[lines.index("property float z") + 1:]) + "\nend_header\n"
+    target.write_bytes(new_header.encode() + vertex.tobytes() + faces.tobytes())
+
+
 @pytest.fixture(scope="module")
 def scans(tmp_path_factory):
-    """A folder with three sample scans and their landmarks."""
+    """A folder with three sample scans (one with vertex colours) and their landmarks."""
     folder = tmp_path_factory.mktemp("scans")
     for name in SCANS:
-        for suffix in (".ply", ".landmarks.json"):
-            shutil.copy(SAMPLES / "scans" / f"{name}{suffix}", folder / f"{name}{suffix}")
+        shutil.copy(SAMPLES / "scans" / f"{name}.landmarks.json", folder / f"{name}.landmarks.json")
+        if name == COLOURED:
+            with_vertex_colours(SAMPLES / "scans" / f"{name}.ply", folder / f"{name}.ply")
+        else:
+            shutil.copy(SAMPLES / "scans" / f"{name}.ply", folder / f"{name}.ply")
     return folder
 
 
@@ -92,6 +121,13 @@ def assert_same_registrations(out, expected_out):
     size = np.ptp(np.concatenate(list(expected.values())), axis=0).max()
     for name in SCANS:
         np.testing.assert_allclose(shapes[name], expected[name], rtol=0, atol=1e-9 * size, err_msg=name)
+
+
+def assert_same_texture(out, expected_out):
+    """The coloured scan's registered texture, pixel for pixel, and no other."""
+    pictures = [p.name for p in out.glob("*_registered.png")]
+    assert pictures == [p.name for p in expected_out.glob("*_registered.png")] == [f"{COLOURED}_registered.png"]
+    np.testing.assert_array_equal(imread(out / pictures[0]), imread(expected_out / pictures[0]))
 
 
 def assert_each_scan_once(out, stdout):
@@ -164,13 +200,16 @@ def test_two_dask_workers_register_as_one_process_does(facemorph, cluster, scans
     assert code == 0
     stdout = capsys.readouterr().out
     assert_same_registrations(out, serial_outputs)
+    assert_same_texture(out, serial_outputs)
     assert_each_scan_once(out, stdout)
     assert "of 2 workers busy" in stdout
     scan_seconds = min(json.loads(p.read_text())["seconds"] for p in out.glob("*_registered.json"))
     assert silence < 0.5 * scan_seconds, (silence, scan_seconds)
     out_bytes, back_bytes, once = traffic(stdout)
     assert out_bytes < 10_000 and once > 1_000_000
-    assert back_bytes > 3_000_000  # the scan's mesh and colours: the coordinator registers its texture
+    texture = imread(out / f"{COLOURED}_registered.png").nbytes
+    # the texture registered on the worker comes back (a third of the tasks), not the scans' data
+    assert texture / len(SCANS) < back_bytes < texture / len(SCANS) + 1_000_000
 
 
 def test_jobs_2_registers_as_one_process_does(facemorph, scans, serial_outputs, tmp_path, capsys, monkeypatch):
@@ -182,6 +221,20 @@ def test_jobs_2_registers_as_one_process_does(facemorph, scans, serial_outputs, 
     assert_each_scan_once(out, stdout)
     out_bytes, back_bytes, once = traffic(stdout)
     assert out_bytes < 10_000 and back_bytes < 1_000_000 and once > 1_000_000
+
+
+def test_jobs_workers_run_one_blas_thread_and_glibcs_own_malloc_tuning(facemorph, monkeypatch):
+    """Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536`` unless told
+    otherwise, which makes every large numpy array a fresh mmap (35% more CPU per scan)."""
+    monkeypatch.setenv("FACEMORPH_BLENDER_USER", os.environ["BLENDER_USER_RESOURCES"])
+    for name in ("MALLOC_TRIM_THRESHOLD_", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        monkeypatch.delenv(name, raising=False)
+    names = ("MALLOC_TRIM_THRESHOLD_", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+    with facemorph.operators.cli.cluster.dask_executor(jobs=2) as executor:
+        found = executor.client.run(lambda: {name: os.environ.get(name) for name in names})
+    assert list(found.values()) == [{"MALLOC_TRIM_THRESHOLD_": None, "OPENBLAS_NUM_THREADS": "1",
+                                     "OMP_NUM_THREADS": "1"}] * 2
+    assert "MALLOC_TRIM_THRESHOLD_" not in os.environ  # nor set in the coordinator, for its later children
 
 
 def test_a_worker_killed_mid_batch_loses_no_scan_and_doubles_none(facemorph, cluster, scans,

@@ -9,8 +9,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+from functools import partial
+
 import numpy as np
 import pytest
+from skimage.io import imread
 
 from facemorph_addon.files.folder_lock import FolderLockedError, folder_lock, remove_stale_temporaries
 from facemorph_addon.registration import batch
@@ -63,11 +66,42 @@ def failing(error):
     return load
 
 
-def folder_store(folder, reference, options=FAST, redo=False):
+def write_mesh(path, vertices, faces, uv, uv_faces):
+    np.savetxt(path, vertices)
+
+
+def folder_store(folder, reference, options=FAST, redo=False, write_texture=None):
     """A results folder writing meshes as plain text (the Blender layer writes OBJ)."""
-    def write_mesh(path, vertices, faces, uv, uv_faces):
-        np.savetxt(path, vertices)
-    return ResultsFolder(folder, reference, {"registration": options_record(options)}, write_mesh, redo=redo)
+    return ResultsFolder(folder, reference, {"registration": options_record(options)}, write_mesh,
+                         write_texture, redo=redo)
+
+
+IN_MAP = {"now": False}
+"""Whether a :func:`pickling_map` is running its function (what a worker runs)."""
+
+TEXTURE_CALLS = []
+"""Where :func:`gradient_texture` was called: True inside a map's function."""
+
+
+def gradient_texture(data, result):
+    """A ``write_texture`` stub: a float texture from the scan's source, noting where it ran."""
+    TEXTURE_CALLS.append(IN_MAP["now"])
+    if data.source == "broken":
+        raise RuntimeError("no texture")
+    return np.linspace(0.0, 1.0, 16 * 16 * 3).reshape(16, 16, 3) * data.source["brightness"]
+
+
+def scan_with_source(reference, name, source):
+    """A scan whose data has ``source`` (what a texture is registered from)."""
+    landmarks = {key: reference.vertices[index] for key, index in reference.landmarks.items()}
+    return BatchScan(name, partial(batch.ScanData, reference.vertices, reference.faces, landmarks,
+                                   source=source), fingerprint={"scan": name})
+
+
+def loaded_with(template, scan):
+    """A ``loader``: the scan's data, its landmarks from ``template`` (as detection would)."""
+    data = scan.load()
+    return batch.ScanData(data.vertices, data.faces, template["landmarks"], detected_landmarks=("all",))
 
 
 def test_any_exception_of_one_scan_fails_that_scan_only(reference, stub_register):
@@ -115,9 +149,24 @@ def pickling_map(sizes):
     def map_scans(function, items):
         function = pickle.loads(pickle.dumps(function))
         for item in items:
-            pickled = pickle.dumps(function(pickle.loads(pickle.dumps(item))))
+            IN_MAP["now"] = True
+            try:
+                pickled = pickle.dumps(function(pickle.loads(pickle.dumps(item))))
+            finally:
+                IN_MAP["now"] = False
             sizes.append(len(pickled))
             yield pickle.loads(pickled)
+    return map_scans
+
+
+def sent_sizes(sizes):
+    """A ``map_scans`` like :func:`pickling_map` that records the pickled bytes sent: the
+    function's (``sizes["function"]``) and each item's (``sizes["items"]``)."""
+    def map_scans(function, items):
+        sizes["function"] = len(pickle.dumps(function))
+        items = list(items)
+        sizes["items"] = [len(pickle.dumps(item)) for item in items]
+        return pickling_map([])(function, items)
     return map_scans
 
 
@@ -134,7 +183,8 @@ def test_only_what_the_folder_writes_comes_back_and_it_writes_the_same(reference
         with np.load(tmp_path / name / "s_registered.npz") as arrays:
             written[name + ".npz"] = dict(arrays)
         summary = json.loads((tmp_path / name / "s_registered.json").read_text())
-        written[name + ".json"] = {key: value for key, value in summary.items() if key != "seconds"}
+        written[name + ".json"] = {key: value for key, value in summary.items()
+                                   if key not in ("seconds", "cpu_seconds")}
         written[name + ".obj"] = np.loadtxt(tmp_path / name / "s_registered.obj")
     assert written["everything.json"] == written["written_parts.json"]
     np.testing.assert_array_equal(written["everything.obj"], written["written_parts.obj"])
@@ -144,6 +194,53 @@ def test_only_what_the_folder_writes_comes_back_and_it_writes_the_same(reference
     assert written["written_parts"].approximation is None and written["written_parts"].vertices is None
     assert written["everything"].approximation is not None
     assert sizes["written_parts"][0] < 0.5 * sizes["everything"][0]
+
+
+def test_textures_are_registered_where_the_scan_is_and_only_the_picture_comes_back(reference, stub_register,
+                                                                                 tmp_path):
+    source = {"brightness": 0.5, "image": np.zeros((512, 512, 3))}
+    sizes, pictures = {}, {}
+    for name, returned in (("here", False), ("there", True)):
+        TEXTURE_CALLS.clear()
+        sizes[name] = []
+        with folder_store(tmp_path / name, reference, write_texture=gradient_texture).open() as store:
+            done = register_batch([scan_with_source(reference, "s", source)], reference, options=FAST, store=store,
+                                  map_scans=pickling_map(sizes[name]),
+                                  returned=store.written_parts if returned else None)
+        assert done.outcomes[0].status == "ok"
+        assert TEXTURE_CALLS == [returned]
+        pictures[name] = imread(tmp_path / name / "s_registered.png")
+    np.testing.assert_array_equal(pictures["there"], pictures["here"])
+    assert pictures["there"].max() == 128
+    assert sizes["there"][0] < 0.25 * source["image"].nbytes < sizes["here"][0]
+
+
+def test_a_texture_that_fails_where_the_scan_is_fails_that_scan_only(reference, stub_register, tmp_path):
+    scans = [scan_with_source(reference, "broken", "broken"),
+             scan_with_source(reference, "fine", {"brightness": 1.0})]
+    with folder_store(tmp_path / "out", reference, write_texture=gradient_texture).open() as store:
+        done = register_batch(scans, reference, options=FAST, store=store, map_scans=pickling_map([]),
+                              returned=store.written_parts)
+    assert [o.status for o in done.outcomes] == ["failed", "ok"]
+    assert done.outcomes[0].message == "after registering: RuntimeError: no texture"
+    assert sorted(p.name for p in (tmp_path / "out").glob("*.png")) == ["fine_registered.png"]
+
+
+def test_the_loader_goes_with_the_pass_not_with_every_scan(reference, stub_register, tmp_path):
+    landmarks = {key: reference.vertices[index] for key, index in reference.landmarks.items()}
+    sizes = {}
+    for weights in (10, 100_000):
+        template = {"landmarks": landmarks, "weights": np.zeros(weights)}
+        sizes[weights] = {}
+        with folder_store(tmp_path / str(weights), reference).open() as store:
+            done = register_batch([scan(reference, "a"), scan(reference, "b")], reference, options=FAST,
+                                  store=store, map_scans=sent_sizes(sizes[weights]), returned=store.written_parts,
+                                  loader=partial(loaded_with, template))
+        assert [o.status for o in done.outcomes] == ["ok", "ok"]
+        summary = json.loads((tmp_path / str(weights) / "a_registered.json").read_text())
+        assert summary["detected_landmarks"] == ["all"]
+    assert sizes[100_000]["items"] == sizes[10]["items"]
+    assert sizes[100_000]["function"] - sizes[10]["function"] > 8 * 99_990
 
 
 def test_a_folder_resumes_only_the_same_source_with_the_same_options(reference, stub_register, tmp_path):
