@@ -7,9 +7,13 @@ scans twice) is registered three times with ``register``, each a coordinator pro
 its own (``python -m facemorph_cli``): in one process; with ``--jobs 2`` (a local Dask
 cluster the command starts); with ``--scheduler`` on a ``dask scheduler`` and two ``dask
 worker`` processes on 127.0.0.1 started before (``tools/dask_processes.py``), as on a
-cluster. Each command is run a second time on its finished folder (every scan skipped):
-that time, Python, bpy, the extension and (``--jobs``) the workers starting, is the fixed
-start-up cost, reported apart and subtracted, so ``*_s`` are the batch's own wall times.
+cluster. The extension is built and installed into the benchmark's Blender user folder
+before, untimed: until commit 7bbfeea the serial batch's time included it (82 s against
+14 s for a command on the installed extension, measured on this machine under load), which
+made every speed-up look larger. Each command is run a second time on its finished folder
+(every scan skipped): that time, Python, bpy, the extension and (``--jobs``) the workers
+starting, is the fixed start-up cost, reported apart and subtracted, so ``*_s`` are the
+batch's own wall times.
 
 ``bytes_out_per_scan`` and ``bytes_back_per_scan`` are what a scan's task carries to its
 worker and back, pickled, as the coordinator of the Dask run counts them (its last
@@ -63,6 +67,15 @@ def batch_folder(folder, quick):
             shutil.copy(scan, folder / f"{scan.stem}{copy}.ply")
             shutil.copy(scan.with_suffix(".landmarks.json"), folder / f"{scan.stem}{copy}.landmarks.json")
     return len(scans) * 2
+
+
+def install_extension(environment):
+    """Build and install the extension into the benchmark's Blender user folder, untimed
+    (the first ``facemorph_cli`` command does it, which would otherwise count as batch time)."""
+    command = [sys.executable, "-m", "facemorph_cli", "--help"]
+    result = subprocess.run(command, cwd=ROOT, env=environment, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise SystemExit(f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
 
 
 def timed_register(scans, out, environment, extra=()):
@@ -150,6 +163,7 @@ def main():
         scans = work / "scans"
         scans.mkdir()
         count = batch_folder(scans, args.quick)
+        install_extension(environment)
         serial_s, serial_start, _ = timed_register(scans, work / "serial", environment)
         jobs2_s, jobs2_start, _ = timed_register(scans, work / "jobs2", environment, ["--jobs", "2"])
         with DaskProcesses(workers=2, log_dir=work / "dask", environment=environment) as cluster:

@@ -11,9 +11,10 @@ imported after this plugin has run; so it uses nothing but the standard library 
 ``distributed``. For the same reason what a task carries crosses the scheduler pickled, as
 bytes: the scheduler deserializes task graphs and knows nothing of facemorph either.
 
-A pass's function (the reference, the registration setup, the options: megabytes) travels
-once to every worker as a worker plugin (:class:`SharedFunction`, which Dask also gives to
-workers that join later); each scan's task (:class:`SharedCall`) carries only the scan's
+A pass's function (the reference, the registration setup, the options, with
+``--auto-landmarks`` the detection template: megabytes) travels once to every worker as a
+worker plugin (:class:`SharedFunction`, which Dask also gives to workers that join
+later); each scan's task (:class:`SharedCall`) carries only the scan's
 job (its file names and fingerprints: about 2 kB) and names the plugin.
 """
 
