@@ -27,7 +27,10 @@ registration in each run (its worker's, for the parallel ones) and ``workers_bus
 fraction of a parallel batch's wall time its two workers spent registering: unlike the
 speed-ups, a machine that other jobs load changes these little, so they tell a worker
 that does more work per scan, or waits, from one that only got less of the cores.
-``load_average`` is the machine's 1-minute load at the end.
+``load_average`` is the machine's 1-minute load at the end. ``coordinator_s_per_scan`` is
+the serial batch's time per scan outside the scans' registrations: writing the results
+(and the pass's one preparation, shared by the scans), what a coordinator does for every
+scan, one after the other, however many workers register.
 
 What it cannot show: a real cluster's network and shared file system (here both are
 this machine's loopback and disk), and on a loaded machine the speed-ups (two workers
@@ -173,11 +176,13 @@ def main():
             overhead = round_trip_seconds(cluster.address, sizes["out"], sizes["back"])
         same = identical([work / "serial", work / "jobs2", work / "dask2"])
         per_scan = float(np.mean(scan_seconds(work / "serial")))
+        coordinator = serial_s / count - per_scan
         cpu, busy = load_robust({name: work / name for name in ("serial", "jobs2", "dask2")},
                                 {"jobs2": jobs2_s, "dask2": dask2_s})
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    print(f"{count} scans, {os.cpu_count()} cores; registration {per_scan:.2f} s per scan (serial)")
+    print(f"{count} scans, {os.cpu_count()} cores; registration {per_scan:.2f} s per scan (serial), "
+          f"and {coordinator:.2f} s writing it")
     print(f"{'':<22} {'batch s':>9} {'start-up s':>11} {'speed-up':>9}")
     for name, seconds, start in (("1 process", serial_s, serial_start), ("--jobs 2", jobs2_s, jobs2_start),
                                  ("Dask, 2 workers", dask2_s, dask2_start)):
@@ -192,7 +197,8 @@ def main():
                       "overhead_s_per_scan": round(overhead, 4), "identical": bool(same),
                       "bytes_out_per_scan": sizes["out"], "bytes_back_per_scan": sizes["back"],
                       "bytes_once_per_worker": sizes["once"],
-                      "scan_s": round(per_scan, 2), "scan_cpu_s": cpu, "workers_busy": busy,
+                      "scan_s": round(per_scan, 2), "coordinator_s_per_scan": round(coordinator, 3),
+                      "scan_cpu_s": cpu, "workers_busy": busy,
                       "load_average": round(os.getloadavg()[0], 2), "startup_s": {"serial": round(serial_start, 1),
                                                                   "jobs2": round(jobs2_start, 1),
                                                                   "dask2": round(dask2_start, 1)}}))
