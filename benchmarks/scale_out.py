@@ -160,7 +160,8 @@ def main():
     parser.add_argument("--quick", action="store_true", help="4 scans instead of 12")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="facemorph-scale-out-"))
-    environment = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    environment = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
+                       DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")  # as the README's clusters
     environment.setdefault("FACEMORPH_BLENDER_USER", str(work / "blender-user"))
     try:
         scans = work / "scans"

@@ -34,6 +34,12 @@ one of N workers for N cores. And glibc's own ``malloc`` tuning: Dask's default
 above 128 kB the registration allocates is mapped and page-faulted anew: 12 times the page
 faults and 35% more CPU time per scan, measured on a serial batch of the sample scans."""
 
+LOCAL_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ": LOCAL_WORKER_ENVIRONMENT,
+                       "distributed.worker.profile.enabled": False}
+"""The Dask configuration of ``--jobs`` workers: :data:`LOCAL_WORKER_ENVIRONMENT`, and no
+statistical profiler (it samples every thread's stack every 10 ms for the dashboard's
+profile plots, which ``--jobs`` does not serve: 10-17% of a scan's CPU time, measured)."""
+
 DASK_MISSING = ("--jobs above 1 and --scheduler need Dask: run facemorph in a Python environment "
                 "with the bpy wheel and requirements/cluster.txt (see the README, Batches on many "
                 "cores and machines)")
@@ -166,7 +172,7 @@ def dask_executor(jobs=1, scheduler=None):
 
     cluster = None
     if not scheduler:
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": LOCAL_WORKER_ENVIRONMENT}):
+        with dask.config.set(LOCAL_WORKER_CONFIG):
             cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
                                    dashboard_address=None, silence_logs=40)
     try:

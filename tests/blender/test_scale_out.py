@@ -3,8 +3,8 @@ processes on 127.0.0.1 register the sample scans as one process does (the same v
 the same texture of the scan with colour, registered on its worker), sending each scan's
 task small and the shared work once, with the workers answering the scheduler while they
 register (Dask's worker-ttl does not cap a scan's time); `--jobs` workers run one BLAS
-thread and glibc's own malloc tuning; a worker killed by its PID mid-batch loses no scan
-and doubles none; a killed coordinator resumes."""
+thread, glibc's own malloc tuning and no stack sampler; a worker killed by its PID
+mid-batch loses no scan and doubles none; a killed coordinator resumes."""
 
 import json
 import os
@@ -225,15 +225,18 @@ def test_jobs_2_registers_as_one_process_does(facemorph, scans, serial_outputs, 
 
 def test_jobs_workers_run_one_blas_thread_and_glibcs_own_malloc_tuning(facemorph, monkeypatch):
     """Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536`` unless told
-    otherwise, which makes every large numpy array a fresh mmap (35% more CPU per scan)."""
+    otherwise, which makes every large numpy array a fresh mmap (35% more CPU per scan),
+    and every worker samples its threads' stacks for the dashboard unless told otherwise."""
     monkeypatch.setenv("FACEMORPH_BLENDER_USER", os.environ["BLENDER_USER_RESOURCES"])
     for name in ("MALLOC_TRIM_THRESHOLD_", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
         monkeypatch.delenv(name, raising=False)
     names = ("MALLOC_TRIM_THRESHOLD_", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
     with facemorph.operators.cli.cluster.dask_executor(jobs=2) as executor:
         found = executor.client.run(lambda: {name: os.environ.get(name) for name in names})
+        profiling = executor.client.run(lambda dask_worker: "profile" in dask_worker.periodic_callbacks)
     assert list(found.values()) == [{"MALLOC_TRIM_THRESHOLD_": None, "OPENBLAS_NUM_THREADS": "1",
                                      "OMP_NUM_THREADS": "1"}] * 2
+    assert list(profiling.values()) == [False, False]  # Dask's stack sampler: 10-17% of a scan's CPU
     assert "MALLOC_TRIM_THRESHOLD_" not in os.environ  # nor set in the coordinator, for its later children
 
 
