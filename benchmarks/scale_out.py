@@ -8,7 +8,7 @@ its own (``python -m facemorph_cli``): in one process; with ``--jobs 2`` (a loca
 cluster the command starts); with ``--scheduler`` on a ``dask scheduler`` and two ``dask
 worker`` processes on 127.0.0.1 started before (``tools/dask_processes.py``), as on a
 cluster. The extension is built and installed into the benchmark's Blender user folder
-before, untimed: until commit 6212ad0 the serial batch's time included it (82 s against
+before, untimed: until commit 6d7beaf the serial batch's time included it (82 s against
 14 s for a command on the installed extension, measured on this machine under load), which
 made every speed-up look larger. Each command is run a second time on its finished folder
 (every scan skipped): that time, Python, bpy, the extension and (``--jobs``) the workers
