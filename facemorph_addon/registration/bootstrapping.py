@@ -17,10 +17,20 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..geometry.alignment import fit_similarity
 from ..models.example_sets import NEUTRAL, group_examples
 from ..models.model_file import FaceModel, check_face_model
 from ..models.ppca import ppca_from_components
 from ..models.shape_import import named_means
+
+PLAUSIBLE_SPREADS = 3.0
+"""An example farther (RMS over its vertices) from a prior's mean than this many times the
+prior's own spread (RMS per vertex of its identity, expression and noise variance) is not
+plausibly a face of the prior in its frame and units."""
+
+PLAUSIBLE_SIZE_FRACTION = 0.25
+"""... nor one farther than this fraction of the mean face's size (RMS distance of its vertices
+from its centroid), whatever the prior's variance: the allowance of a prior of little variance."""
 
 
 def extend_model(model, reference, shapes):
@@ -123,12 +133,14 @@ def grown_prior(prior, shapes, labels, names=None):
     Raises
     ------
     ValueError
-        Examples not in the prior's topology, a person without (or with two) neutral faces.
+        Examples not in the prior's topology or not plausibly faces of the prior in its frame
+        and units (:func:`check_plausible_examples`), a person without (or with two) neutral faces.
     """
     shapes = np.asarray(shapes, dtype=np.float64)
     if shapes.ndim != 3 or shapes.shape[1:] != (prior.n_vertices, 3):
         raise ValueError(f"the examples ({shapes.shape[1] if shapes.ndim == 3 else '?'} vertices) are "
                          f"not in the prior's topology ({prior.n_vertices} vertices)")
+    check_plausible_examples(prior, shapes, names)
     persons, neutral_indices, expression_indices, expression_persons = group_examples(labels, names)
     neutrals = shapes[neutral_indices]
     model = replace(prior, identity=_spanning(prior.identity.mean.astype(np.float64),
@@ -143,6 +155,88 @@ def grown_prior(prior, shapes, labels, names=None):
                             displacements.reshape(len(displacements), -1), expressions)})
     check_face_model(model, "model grown from the prior")
     return model
+
+
+def plausible_distance(prior):
+    """How far (RMS over the vertices) an example face may be from the prior's mean.
+
+    The larger of :data:`PLAUSIBLE_SPREADS` times the prior's spread, the square root of
+    ``trace(C C^T + C_xp C_xp^T + (sigma2 + sigma2_xp) I) / n``, and
+    :data:`PLAUSIBLE_SIZE_FRACTION` times the size of its mean face.
+
+    Parameters
+    ----------
+    prior : FaceModel
+
+    Returns
+    -------
+    float
+        In the prior's units.
+    """
+    parts = [part for part in (prior.identity, prior.expression) if part is not None]
+    variance = sum(float(np.sum(part.components ** 2)) + part.dim * part.sigma2 for part in parts)
+    mean = prior.identity.mean.reshape(-1, 3)
+    size = np.sqrt(np.mean(np.sum((mean - mean.mean(axis=0)) ** 2, axis=1)))
+    return max(PLAUSIBLE_SPREADS * np.sqrt(variance / len(mean)), PLAUSIBLE_SIZE_FRACTION * size)
+
+
+def check_plausible_examples(prior, shapes, names=None):
+    """Refuse example faces that are not plausibly faces of the prior in its frame and units.
+
+    An example is refused when its RMS distance from the prior's mean, without any
+    alignment (the examples must be in the prior's frame), exceeds
+    :func:`plausible_distance`. When a similarity fit onto the mean brings it within that
+    distance, the message says which rotation, scale or shift explains the mismatch.
+
+    Parameters
+    ----------
+    prior : FaceModel
+    shapes : ndarray, shape (m, n, 3)
+        Example faces in the prior's topology.
+    names : sequence of str, optional
+        Names of the examples, for the message; default ``example 1`` etc.
+
+    Raises
+    ------
+    ValueError
+        Naming every refused example and how far it is from the mean.
+    """
+    mean = prior.identity.mean.reshape(-1, 3).astype(np.float64)
+    allowed = plausible_distance(prior)
+    names = names or [f"example {i + 1}" for i in range(len(shapes))]
+    problems = []
+    for name, shape in zip(names, shapes):
+        distance = float(np.sqrt(np.mean(np.sum((shape - mean) ** 2, axis=1))))
+        if not distance <= allowed:
+            problems.append(f"{name} is {distance:.4g} {prior.units} RMS from the prior's mean face "
+                            f"(at most {allowed:.4g} {prior.units} is plausible)"
+                            + _mismatch_hint(shape, mean, allowed, prior.units))
+    if problems:
+        raise ValueError("example meshes not in the prior's frame and units: " + "; ".join(problems)
+                         + f". Export the meshes in the prior's frame and units ({prior.units}), "
+                         "in correspondence with it")
+
+
+def _mismatch_hint(shape, mean, allowed, units):
+    """``: it looks rotated by .. degrees, scaled by ..`` when a similarity fit of ``shape`` (n, 3)
+    onto ``mean`` (n, 3) brings it within ``allowed``; else empty."""
+    if not np.all(np.isfinite(shape)):
+        return " (it has NaN or infinite coordinates)"
+    try:
+        fit = fit_similarity(shape, mean)
+    except ValueError:
+        return ""
+    if fit.rms > allowed:
+        return ""
+    transform = fit.transform
+    angle = np.degrees(np.arccos(np.clip((np.trace(transform.rotation) - 1.0) / 2.0, -1.0, 1.0)))
+    scale = 1.0 / transform.scale
+    looks = ([f"rotated by {angle:.0f} degrees"] if angle > 10.0 else []) + \
+            ([f"scaled by {scale:.2g}"] if abs(np.log(scale)) > np.log(1.25) else [])
+    if not looks:
+        shift = np.linalg.norm(transform.apply(shape.mean(axis=0)) - shape.mean(axis=0))
+        looks = [f"moved by {shift:.4g} {units}"]
+    return ": it looks " + " and ".join(looks)
 
 
 def is_neutral(expression):

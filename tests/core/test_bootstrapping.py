@@ -7,8 +7,10 @@ import pytest
 from facemorph_addon.registration import batch
 from facemorph_addon.registration.batch import BatchScan, register_batch
 from facemorph_addon.models.shape_import import model_from_modes
+from facemorph_addon.prior import load_prior
 from facemorph_addon.registration.bootstrapping import (bootstrapped_model, extend_expressions, extend_model,
-                                                        grown_prior, neutral_first, other_persons_model)
+                                                        grown_prior, neutral_first, other_persons_model,
+                                                        plausible_distance)
 from facemorph_addon.registration.pipeline import Reference, RegistrationOptions, register
 from facemorph_addon.synthetic.reference_head import reference_head
 
@@ -184,6 +186,54 @@ def test_build_model_from_a_prior_grows_it_and_keeps_its_sliders(reference):
         grown_prior(prior, [shape[:-1] for shape in shapes], labels)
     with pytest.raises(ValueError, match="no neutral face"):
         grown_prior(prior, shapes[1:2], labels[1:2])
+
+
+@pytest.fixture(scope="module")
+def ict_prior():
+    return load_prior("ict")
+
+
+def plausible_faces(prior):
+    """The prior's mean, a face two standard deviations along every identity component, and
+    that face with its jaw opened wide (1.5 times ICT's jawOpen), each (n, 3) in mm."""
+    mean = prior.identity.mean.reshape(-1, 3).astype(np.float64)
+    signs = np.where(np.arange(prior.identity.n_components) % 2, 2.0, -2.0)
+    face = mean + (prior.identity.components @ signs).reshape(-1, 3)
+    return {"mean": mean, "face": face, "jaw": face + 1.5 * prior.named_expressions["jawOpen"].reshape(-1, 3)}
+
+
+def test_build_model_from_a_prior_accepts_plausible_faces_of_it(ict_prior):
+    faces = plausible_faces(ict_prior)
+    model = grown_prior(ict_prior, list(faces.values()), [("p0", "neutral"), ("p1", "neutral"), ("p1", "jawOpen")])
+    assert model.identity.n_components == ict_prior.identity.n_components + 2
+    assert model.expression.n_components == ict_prior.expression.n_components + 1
+
+
+Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+"""Blender's export of a Y-up mesh in Z-up: a rotation by 90 degrees about x."""
+
+
+@pytest.mark.parametrize("change, words", [(lambda face: face @ Z_UP.T, "rotated by 90 degrees"),
+                                           (lambda face: face / 10.0, "scaled by 0.1"),
+                                           (lambda face: face * 10.0, "scaled by 10"),
+                                           (lambda face: face + [0.0, 0.0, 300.0], "moved by 300 mm")])
+def test_build_model_from_a_prior_refuses_faces_in_another_frame_or_units(ict_prior, change, words):
+    mean = plausible_faces(ict_prior)["mean"]
+    shapes = [mean, change(mean)]
+    with pytest.raises(ValueError, match=rf"'p1_neutral.ply' is [0-9.]+ mm RMS from the prior's mean face "
+                                         rf"\(at most [0-9.]+ mm is plausible\): it looks {words}") as refused:
+        grown_prior(ict_prior, shapes, [("p0", "neutral"), ("p1", "neutral")],
+                    names=["'p0_neutral.ply'", "'p1_neutral.ply'"])
+    assert "p0_neutral" not in str(refused.value) and "units (mm)" in str(refused.value)
+
+
+def test_the_plausible_distance_is_generous_but_below_a_frame_change(ict_prior):
+    faces = plausible_faces(ict_prior)
+    allowed = plausible_distance(ict_prior)
+    distances = {name: np.sqrt(np.mean(np.sum((face - faces["mean"]) ** 2, axis=1))) for name, face in faces.items()}
+    assert max(distances.values()) < allowed / 2
+    rotated = faces["mean"] @ Z_UP.T
+    assert np.sqrt(np.mean(np.sum((rotated - faces["mean"]) ** 2, axis=1))) > 2 * allowed
 
 
 def test_a_bootstrapped_batch_starts_from_the_prior_and_keeps_its_sliders(reference):
