@@ -62,7 +62,8 @@ def test_a_bootstrap_batch_starts_from_the_prior_beside_the_reference_file(cli, 
     assert components["ben_anger"] == {"identity": 41, "expression": 57}
 
 
-def test_the_build_model_command_grows_a_prior_given_with_prior(facemorph, empty_scene, cli, core, tmp_path):
+def test_the_build_model_command_grows_a_prior_given_with_prior(facemorph, empty_scene, cli, core, tmp_path,
+                                                                  capsys):
     ops = facemorph.operators
     assert bpy.ops.facemorph.load_ict_reference() == {"FINISHED"}
     settings = empty_scene.facemorph
@@ -88,4 +89,14 @@ def test_the_build_model_command_grows_a_prior_given_with_prior(facemorph, empty
     np.testing.assert_allclose(added, 0.5 * np.sqrt(base.size / 2), rtol=0.05)
     assert cli("build-model", *files, "--prior", "ict", "--components", "3", "-o", out) == 2
     assert cli("build-model", *files, "--prior", tmp_path / "missing.npz", "-o", tmp_path / "m.npz") == 1
+    assert not (tmp_path / "m.npz").exists()
+    z_up = example_object(ops, reference, "p1_neutral_z_up", base @ np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]]),
+                          empty_scene.collection)
+    ops.data.mesh_data.export_mesh_file(z_up, tmp_path / "p1_neutral.ply")
+    capsys.readouterr()
+    assert cli("build-model", files[0], tmp_path / "p1_neutral.ply", "--prior", settings.model_path,
+               "-o", tmp_path / "m.npz") == 1
+    error = capsys.readouterr().err
+    assert "p1_neutral.ply' is" in error and "it looks rotated by 90 degrees" in error, error
+    assert "p0_neutral.ply' is" not in error and "Traceback" not in error
     assert not (tmp_path / "m.npz").exists()
