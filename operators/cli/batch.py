@@ -42,7 +42,9 @@ from .detect_landmarks import file_template, scan_landmarks
 
 
 def landmark_path(scan_path, landmark_dir):
-    folder = Path(landmark_dir) if landmark_dir else scan_path.parent
+    """The landmark file of ``scan_path``, absolute (a Dask worker started in another folder
+    reads it): in ``landmark_dir`` when given, else beside the scan."""
+    folder = Path(landmark_dir).absolute() if landmark_dir else scan_path.absolute().parent
     return folder / f"{scan_path.stem}.landmarks.json"
 
 
@@ -215,10 +217,11 @@ def add_command(subparsers):
                         help="with --bootstrap, register all scans N times: every pass after the first "
                              "registers each scan with the model of the other persons' results "
                              "(default %(default)s)")
-    parser.add_argument("--jobs", type=positive_count, default=1, metavar="N",
+    workers = parser.add_mutually_exclusive_group()
+    workers.add_argument("--jobs", type=positive_count, default=1, metavar="N",
                         help="register on N worker processes of this machine (Dask; default "
                              "%(default)s: this process, one scan after the other)")
-    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+    workers.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help="register on the workers of this running Dask scheduler (a cluster that "
                              "sees the scans at the same paths)")
     parser.add_argument("--redo", action="store_true",

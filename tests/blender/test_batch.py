@@ -271,3 +271,18 @@ def test_scan_paths_given_relative_reach_workers_in_another_folder_as_absolute(f
     paths = facemorph.operators.data.mesh_files.scan_paths([Path("scans"), Path("scans/anna_neutral.ply")])
     assert paths == [folder / "anna_neutral.ply"] * 2
     assert all(path.is_absolute() for path in paths)
+
+
+def test_jobs_and_a_scheduler_together_are_a_usage_error(facemorph, tmp_path, capsys):
+    out = tmp_path / "out"
+    command = register_command(SAMPLES / "scans", out, "--jobs", "2", "--scheduler", "tcp://127.0.0.1:1")
+    assert facemorph.operators.cli.main.main(command) == 2
+    assert "not allowed with argument" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_relative_landmark_folder_reaches_workers_as_an_absolute_path(facemorph, tmp_path,
+                                                                       monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    found = facemorph.operators.cli.batch.landmark_path(Path("/scans/ben_anger.ply"), Path("marks"))
+    assert found == tmp_path / "marks" / "ben_anger.landmarks.json"
