@@ -57,12 +57,16 @@ def save_transfer(path, transfer):
     return report_path
 
 
+def _blendshape_twin(name, shares):
+    """Whether ``name`` is a named expression whose blendshape ``shares`` lists as well."""
+    return name.startswith(NAMED_PREFIX) and name[len(NAMED_PREFIX):] in shares
+
+
 def transfer_summary(transfer):
     """One line: matched share, the most extrapolated modes (a named expression that is one of
     the blendshapes counted once), loose parts left out."""
     shares = transfer.extrapolated_share
-    worst = sorted(((name, share) for name, share in shares.items()
-                    if name.removeprefix(NAMED_PREFIX) == name or name.removeprefix(NAMED_PREFIX) not in shares),
+    worst = sorted(((name, share) for name, share in shares.items() if not _blendshape_twin(name, shares)),
                    key=lambda item: -item[1])[:REPORTED_MODES]
     line = (f"{100 * transfer.matched.mean():.0f}% of the vertices on the prior's surface, "
             f"the rest extended smoothly; most extrapolated modes: "
