@@ -1,40 +1,45 @@
 """Batch registration on 1 process, ``--jobs 2`` and a 2-worker Dask cluster (one machine).
 
-Run with the project's venv: ``.venv/bin/python benchmarks/scale_out.py [--quick]``.
+Run with the project's venv: ``.venv/bin/python benchmarks/scale_out.py [--quick] [--repeats N]``.
 
 The same batch (the sample scans, each twice under two names: 12 scans; ``--quick``: 2
-scans twice) is registered three times with ``register``, each a coordinator process of
-its own (``python -m facemorph_cli``): in one process; with ``--jobs 2`` (a local Dask
-cluster the command starts); with ``--scheduler`` on a ``dask scheduler`` and two ``dask
-worker`` processes on 127.0.0.1 started before (``tools/dask_processes.py``), as on a
-cluster. The extension is built and installed into the benchmark's Blender user folder
-before, untimed: until commit 6d7beaf the serial batch's time included it (82 s against
-14 s for a command on the installed extension, measured on this machine under load), which
-made every speed-up look larger. Each command is run a second time on its finished folder
-(every scan skipped): that time, Python, bpy, the extension and (``--jobs``) the workers
-starting, is the fixed start-up cost, reported apart and subtracted, so ``*_s`` are the
-batch's own wall times.
+scans twice, one round) is registered with ``register``, each a coordinator process of its
+own (``python -m facemorph_cli``): in one process; with ``--jobs 2`` (a local Dask cluster
+the command starts); with ``--scheduler`` on a ``dask scheduler`` and two ``dask worker``
+processes on 127.0.0.1 started before (``tools/dask_processes.py``), as on a cluster. And,
+as the machine's own ceiling for two workers, two serial commands side by side, each on
+half of the scans (no Dask, no shared coordinator): what two cores give two independent
+processes here. The extension is built and installed into the benchmark's Blender user
+folder before, untimed.
 
-``bytes_out_per_scan`` and ``bytes_back_per_scan`` are what a scan's task carries to its
-worker and back, pickled, as the coordinator of the Dask run counts them (its last
-``Dask:`` line); ``bytes_once_per_worker`` is what every worker gets once per pass (the
-reference, the registration setup, the options). ``overhead_s_per_scan`` is Dask's
-dispatch and result transfer per scan: the mean round trip of tasks through the same two
-workers that carry those bytes out and back but register nothing, submitted one at a
-time. ``identical`` is true when the three batches give the same registered vertices
-within 1e-9 of the heads' size. ``scan_cpu_s`` is the mean processor time of a scan's
-registration in each run (its worker's, for the parallel ones) and ``workers_busy`` the
-fraction of a parallel batch's wall time its two workers spent registering: unlike the
-speed-ups, a machine that other jobs load changes these little, so they tell a worker
-that does more work per scan, or waits, from one that only got less of the cores.
-``load_average`` is the machine's 1-minute load at the end. ``coordinator_s_per_scan`` is
-the serial batch's time per scan outside the scans' registrations: writing the results
-(and the pass's one preparation, shared by the scans), what a coordinator does for every
-scan, one after the other, however many workers register.
+Each configuration runs ``--repeats`` times (default 3), in rounds whose order rotates, so
+a slow minute of the machine falls on every configuration alike; the speed-ups are the
+medians of each round's ratios to that round's serial batch, the times medians too. One
+12-scan batch takes 15-35 s, and on this shared virtual machine the rounds of one
+configuration differ by up to 30% (measured): one round decides nothing.
 
-What it cannot show: a real cluster's network and shared file system (here both are
-this machine's loopback and disk), and on a loaded machine the speed-ups (two workers
-compete with everything else for the two cores).
+A batch's time is the one ``register`` prints (``batch X s``: from its workers being ready
+to its last result written, so the pass's preparation and every write are in it); the
+process's wall time minus it is its start-up (Python, bpy, the extension, with ``--jobs``
+the workers starting), reported apart. ``overhead_s_per_scan`` is Dask's dispatch and
+result transfer per scan: the mean round trip of tasks through the same two workers that
+carry a scan's bytes out and back but register nothing, one at a time.
+``bytes_out_per_scan`` and ``bytes_back_per_scan`` are what a scan's task carries,
+pickled, as the coordinator of the Dask run counts them; ``bytes_once_per_worker`` what
+every worker gets once per pass (the reference, the registration setup, the options).
+``identical`` is true when every batch gives the same registered vertices within 1e-9 of
+the heads' size. ``scan_cpu_s`` is the median processor time of a scan's registration in
+each configuration (its worker's, for the parallel ones) and ``workers_busy`` the fraction
+of a parallel batch's time its two workers spent registering: a scan that costs more
+processor time with two at once than alone is the machine (shared caches, memory, the
+host's other guests: the side-by-side halves show it without Dask), a worker that waits is
+the software. ``coordinator_s_per_scan`` is the serial batch's time per scan outside the
+registrations: writing the results (and the pass's one preparation), what a coordinator
+does for every scan, one after the other, however many workers register.
+
+What it cannot show: a real cluster's network and shared file system (here both are this
+machine's loopback and disk), and on a loaded machine the speed-ups (two workers compete
+with everything else for the two cores).
 """
 
 import argparse
@@ -62,14 +67,23 @@ TRAFFIC = re.compile(r"per task (\d+) bytes out, (\d+) bytes back; (\d+) bytes t
 """The coordinator's count of the bytes its Dask tasks carried."""
 
 
-def batch_folder(folder, quick):
-    """A folder of scans: the sample scans (``quick``: two of them), each twice."""
-    scans = sorted((SAMPLES / "scans").glob("*.ply"))[:2 if quick else None]
-    for copy in ("", "_copy"):
+BATCH_TIME = re.compile(r"failed; batch ([\d.]+) s")
+"""The batch time ``register`` prints in its last line."""
+CONFIGURATIONS = ("serial", "jobs2", "dask2", "halves2")
+LABELS = {"serial": "1 process", "jobs2": "--jobs 2", "dask2": "Dask, 2 workers",
+          "halves2": "2 processes, halves"}
+COPIES = ("", "_copy")
+
+
+def batch_folder(folder, scans, copies=COPIES):
+    """``folder`` filled with ``scans`` (paths) under each of ``copies``' name suffixes, with
+    their landmark files; returns ``folder``."""
+    folder.mkdir(parents=True)
+    for copy in copies:
         for scan in scans:
             shutil.copy(scan, folder / f"{scan.stem}{copy}.ply")
             shutil.copy(scan.with_suffix(".landmarks.json"), folder / f"{scan.stem}{copy}.landmarks.json")
-    return len(scans) * 2
+    return folder
 
 
 def install_extension(environment):
@@ -81,20 +95,32 @@ def install_extension(environment):
         raise SystemExit(f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
 
 
-def timed_register(scans, out, environment, extra=()):
-    """``(batch seconds, start-up seconds, output of the batch)`` of ``register`` on ``scans``
-    into ``out``."""
-    command = [sys.executable, "-m", "facemorph_cli", "register", str(scans), "--reference",
-               str(REFERENCE), "-o", str(out), "--no-texture", *extra]
-    times, outputs = [], []
-    for _ in range(2):
-        started = time.perf_counter()
-        result = subprocess.run(command, cwd=ROOT, env=environment, capture_output=True, text=True)
-        times.append(time.perf_counter() - started)
-        outputs.append(result.stdout)
-        if result.returncode != 0:
-            raise SystemExit(f"{' '.join(command)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}")
-    return times[0] - times[1], times[1], outputs[0]
+def register_command(scans, out, extra=()):
+    return [sys.executable, "-m", "facemorph_cli", "register", str(scans), "--reference",
+            str(REFERENCE), "-o", str(out), "--no-texture", *extra]
+
+
+def finished(process, command, started):
+    """``(batch seconds, start-up seconds, stdout)`` of a ``register`` process started at
+    ``started`` (``time.perf_counter()``)."""
+    stdout, stderr = process.communicate()
+    wall = time.perf_counter() - started
+    found = BATCH_TIME.search(stdout)
+    if process.returncode != 0 or found is None:
+        raise SystemExit(f"{' '.join(command)} failed:\n{stdout[-3000:]}\n{stderr[-3000:]}")
+    batch = float(found.group(1))
+    return batch, wall - batch, stdout
+
+
+def timed_register(commands, environment):
+    """``(batch seconds, start-up seconds, stdouts)`` of ``register`` ``commands`` started at
+    once: the slowest batch, and its process's start-up."""
+    started = time.perf_counter()
+    processes = [subprocess.Popen(command, cwd=ROOT, env=environment, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True) for command in commands]
+    runs = [finished(process, command, started) for process, command in zip(processes, commands)]
+    batch, start, _ = max(runs)
+    return batch, start, [stdout for _, _, stdout in runs]
 
 
 def task_bytes(stdout):
@@ -105,34 +131,26 @@ def task_bytes(stdout):
     return dict(zip(("out", "back", "once"), map(int, found.groups())))
 
 
-def registered_shapes(out):
-    """``{scan: model_vertices}`` of an output folder."""
+def registered_shapes(folders):
+    """``{scan: model_vertices}`` of output folders."""
     shapes = {}
-    for summary in sorted(out.glob("*_registered.json")):
-        with np.load(summary.with_suffix(".npz")) as data:
-            shapes[summary.stem] = data["model_vertices"]
+    for folder in folders:
+        for summary in sorted(folder.glob("*_registered.json")):
+            with np.load(summary.with_suffix(".npz")) as data:
+                shapes[summary.stem] = data["model_vertices"]
     return shapes
 
 
-def scan_seconds(out, key="seconds"):
+def scan_seconds(folders, key="seconds"):
     """The registration seconds (``key="cpu_seconds"``: processor seconds of the process
-    that registered it) every summary of an output folder records."""
-    return [json.loads(p.read_text())[key] for p in out.glob("*_registered.json")]
+    that registered it) every summary of output folders records."""
+    return [json.loads(p.read_text())[key] for folder in folders for p in folder.glob("*_registered.json")]
 
 
-def load_robust(folders, batch_seconds, workers=2):
-    """``(cpu, busy)``: the mean processor seconds of a scan's registration in each output
-    folder, and for the parallel ones the fraction of the batch's wall time its ``workers``
-    spent registering (1: never idle); figures that a loaded machine changes little."""
-    cpu = {name: round(float(np.mean(scan_seconds(folder, "cpu_seconds"))), 2) for name, folder in folders.items()}
-    busy = {name: round(sum(scan_seconds(folder)) / (workers * batch_seconds[name]), 3)
-            for name, folder in folders.items() if name != "serial"}
-    return cpu, busy
-
-
-def identical(folders):
-    """Whether all folders hold the same scans with the same vertices (within 1e-9 of the size)."""
-    shapes = [registered_shapes(folder) for folder in folders]
+def identical(runs):
+    """Whether all runs (each a list of output folders) hold the same scans with the same
+    vertices (within 1e-9 of the heads' size)."""
+    shapes = [registered_shapes(folders) for folders in runs]
     first = shapes[0]
     size = np.ptp(np.concatenate(list(first.values())), axis=0).max()
     return all(sorted(other) == sorted(first)
@@ -155,54 +173,128 @@ def round_trip_seconds(address, out_bytes, back_bytes):
         return (time.perf_counter() - started) / ROUND_TRIPS
 
 
+class Rounds:
+    """The benchmark's batches: every configuration once per round, in rotating order.
+
+    Parameters
+    ----------
+    work : Path
+        Where the scans and the output folders go.
+    scans : list of Path
+        The sample scans, each registered under every name of :data:`COPIES`.
+    environment : dict
+    address : str
+        The ``dask scheduler`` of the ``dask2`` configuration.
+    """
+
+    def __init__(self, work, scans, environment, address):
+        self.work, self.environment, self.address = work, environment, address
+        self.whole = batch_folder(work / "scans", scans)
+        self.halves = [batch_folder(work / f"half{copy or '_'}", scans, (copy,)) for copy in COPIES]
+        self.count = len(scans) * len(COPIES)
+        self.runs = {name: [] for name in CONFIGURATIONS}
+        """Per configuration, one dict per round: ``batch``, ``start``, ``folders``, ``stdout``."""
+
+    def run_round(self, number):
+        for name in CONFIGURATIONS[number % 4:] + CONFIGURATIONS[:number % 4]:
+            self.runs[name].append(self.run(name, number))
+
+    def run(self, name, number):
+        """One batch of configuration ``name`` in round ``number``."""
+        if name == "halves2":
+            folders = [self.work / f"{name}-{number}-{i}" for i in range(2)]
+            commands = [register_command(half, out) for half, out in zip(self.halves, folders)]
+        else:
+            folders = [self.work / f"{name}-{number}"]
+            extra = {"serial": [], "jobs2": ["--jobs", "2"], "dask2": ["--scheduler", self.address]}[name]
+            commands = [register_command(self.whole, folders[0], extra)]
+        batch, start, stdouts = timed_register(commands, self.environment)
+        return {"batch": batch, "start": start, "folders": folders, "stdout": stdouts[0]}
+
+    def batch_seconds(self, name):
+        return [run["batch"] for run in self.runs[name]]
+
+    def speedups(self, name):
+        """Each round's serial batch time over ``name``'s."""
+        return [serial / other for serial, other in zip(self.batch_seconds("serial"), self.batch_seconds(name))]
+
+    def median(self, name, key="batch"):
+        return float(np.median([run[key] for run in self.runs[name]]))
+
+    def cpu_per_scan(self, name):
+        """Median processor seconds of a scan's registration."""
+        return float(np.median(scan_seconds([f for run in self.runs[name] for f in run["folders"]], "cpu_seconds")))
+
+    def busy(self, name, workers=2):
+        """Median over rounds of the fraction of the batch time ``workers`` spent registering."""
+        return float(np.median([sum(scan_seconds(run["folders"])) / (workers * run["batch"])
+                                for run in self.runs[name]]))
+
+    def coordinator_per_scan(self):
+        """The serial batch's median time per scan outside the scans' registrations."""
+        return float(np.median([run["batch"] / self.count - np.mean(scan_seconds(run["folders"]))
+                                for run in self.runs["serial"]]))
+
+    def all_identical(self):
+        return identical([run["folders"] for name in CONFIGURATIONS for run in self.runs[name]])
+
+
+def print_table(rounds):
+    print(f"{'':<22} " + " ".join(f"{'round ' + str(i + 1):>9}" for i in range(len(rounds.runs['serial'])))
+          + f" {'median':>9} {'start-up':>9} {'speed-up':>9}")
+    for name in CONFIGURATIONS:
+        times = " ".join(f"{seconds:>9.1f}" for seconds in rounds.batch_seconds(name))
+        print(f"{LABELS[name]:<22} {times} {rounds.median(name):>9.1f} {rounds.median(name, 'start'):>9.1f} "
+              f"{np.median(rounds.speedups(name)):>9.2f}")
+    for name in CONFIGURATIONS[1:]:
+        print(f"speed-up of {LABELS[name]} per round: " + ", ".join(f"{s:.2f}" for s in rounds.speedups(name)))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="4 scans instead of 12")
+    parser.add_argument("--quick", action="store_true", help="4 scans instead of 12, one round")
+    parser.add_argument("--repeats", type=int, default=None, help="rounds (default 3; --quick: 1)")
     args = parser.parse_args()
+    repeats = args.repeats or (1 if args.quick else 3)
     work = Path(tempfile.mkdtemp(prefix="facemorph-scale-out-"))
     environment = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
                        DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")  # as the README's clusters
     environment.setdefault("FACEMORPH_BLENDER_USER", str(work / "blender-user"))
+    scans = sorted((SAMPLES / "scans").glob("*.ply"))[:2 if args.quick else None]
     try:
-        scans = work / "scans"
-        scans.mkdir()
-        count = batch_folder(scans, args.quick)
         install_extension(environment)
-        serial_s, serial_start, _ = timed_register(scans, work / "serial", environment)
-        jobs2_s, jobs2_start, _ = timed_register(scans, work / "jobs2", environment, ["--jobs", "2"])
         with DaskProcesses(workers=2, log_dir=work / "dask", environment=environment) as cluster:
-            dask2_s, dask2_start, stdout = timed_register(scans, work / "dask2", environment,
-                                                          ["--scheduler", cluster.address])
-            sizes = task_bytes(stdout)
+            rounds = Rounds(work, scans, environment, cluster.address)
+            for number in range(repeats):
+                rounds.run_round(number)
+            sizes = task_bytes(rounds.runs["dask2"][-1]["stdout"])
             overhead = round_trip_seconds(cluster.address, sizes["out"], sizes["back"])
-        same = identical([work / "serial", work / "jobs2", work / "dask2"])
-        per_scan = float(np.mean(scan_seconds(work / "serial")))
-        coordinator = serial_s / count - per_scan
-        cpu, busy = load_robust({name: work / name for name in ("serial", "jobs2", "dask2")},
-                                {"jobs2": jobs2_s, "dask2": dask2_s})
+        same = rounds.all_identical()
+        per_scan = float(np.median(scan_seconds([f for run in rounds.runs["serial"] for f in run["folders"]])))
+        cpu = {name: round(rounds.cpu_per_scan(name), 2) for name in CONFIGURATIONS}
+        busy = {name: round(rounds.busy(name), 3) for name in CONFIGURATIONS[1:]}
+        coordinator = rounds.coordinator_per_scan()
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    print(f"{count} scans, {os.cpu_count()} cores; registration {per_scan:.2f} s per scan (serial), "
-          f"and {coordinator:.2f} s writing it")
-    print(f"{'':<22} {'batch s':>9} {'start-up s':>11} {'speed-up':>9}")
-    for name, seconds, start in (("1 process", serial_s, serial_start), ("--jobs 2", jobs2_s, jobs2_start),
-                                 ("Dask, 2 workers", dask2_s, dask2_start)):
-        print(f"{name:<22} {seconds:>9.1f} {start:>11.1f} {serial_s / seconds:>9.2f}")
+    print(f"{rounds.count} scans, {os.cpu_count()} cores, {repeats} rounds; registration {per_scan:.2f} s per "
+          f"scan (serial), and {coordinator:.2f} s writing it")
+    print_table(rounds)
     print(f"processor seconds per scan: {cpu}; workers busy (fraction of the batch): {busy}; "
           f"load average {os.getloadavg()[0]:.1f}")
     print(f"per scan: {sizes['out']} bytes out, {sizes['back']} bytes back ({sizes['once']} bytes to each "
           f"worker once); dispatch and result transfer: {overhead * 1000:.1f} ms per scan; identical: {same}")
-    print(json.dumps({"scans": count, "serial_s": round(serial_s, 2), "jobs2_s": round(jobs2_s, 2),
-                      "dask2_s": round(dask2_s, 2), "speedup_jobs2": round(serial_s / jobs2_s, 3),
-                      "speedup_dask2": round(serial_s / dask2_s, 3),
+    speedup = {name: float(np.median(rounds.speedups(name))) for name in CONFIGURATIONS[1:]}
+    print(json.dumps({"scans": rounds.count, "repeats": repeats,
+                      **{f"{name}_s": round(rounds.median(name), 2) for name in CONFIGURATIONS},
+                      **{f"speedup_{name}": round(value, 3) for name, value in speedup.items()},
+                      **{f"speedup_{name}_rounds": [round(s, 3) for s in rounds.speedups(name)]
+                         for name in CONFIGURATIONS[1:]},
                       "overhead_s_per_scan": round(overhead, 4), "identical": bool(same),
                       "bytes_out_per_scan": sizes["out"], "bytes_back_per_scan": sizes["back"],
                       "bytes_once_per_worker": sizes["once"],
                       "scan_s": round(per_scan, 2), "coordinator_s_per_scan": round(coordinator, 3),
-                      "scan_cpu_s": cpu, "workers_busy": busy,
-                      "load_average": round(os.getloadavg()[0], 2), "startup_s": {"serial": round(serial_start, 1),
-                                                                  "jobs2": round(jobs2_start, 1),
-                                                                  "dask2": round(dask2_start, 1)}}))
+                      "scan_cpu_s": cpu, "workers_busy": busy, "load_average": round(os.getloadavg()[0], 2),
+                      "startup_s": {name: round(rounds.median(name, "start"), 1) for name in CONFIGURATIONS}}))
 
 
 if __name__ == "__main__":

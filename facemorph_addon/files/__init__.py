@@ -10,7 +10,7 @@ from .atomic import IncompleteWriteError, atomic_path, incomplete_write, move_as
 from .blend import blend_problem
 from .fingerprint import file_fingerprint, fingerprints
 from .folder_lock import FolderLockedError, folder_lock, remove_stale_temporaries
-from .meshes import MESH_SUFFIXES, MeshFileError, check_mesh_file, check_mesh_suffix
+from .meshes import MESH_SUFFIXES, MeshFileError, check_mesh_file, check_mesh_suffix, written_obj_contents
 from .pictures import save_picture, stack_pictures
 from .reads import read_limited, regular_file_size
 from .vertex_indices import vertex_index_array
@@ -19,4 +19,4 @@ __all__ = ["FolderLockedError", "IncompleteWriteError", "MESH_SUFFIXES", "MeshFi
            "blend_problem", "check_mesh_file", "check_mesh_suffix", "file_fingerprint", "fingerprints",
            "folder_lock", "incomplete_write", "move_aside", "read_limited", "regular_file_size",
            "remove_stale_temporaries", "save_picture", "stack_pictures", "vertex_index_array",
-           "write_text_atomic"]
+           "write_text_atomic", "written_obj_contents"]

@@ -241,6 +241,43 @@ def _check_obj(path):
     return np.array(nonfinite, dtype=np.int64)
 
 
+_OBJ_VERTEX_LINE = re.compile(rb"^v[ \t]", re.MULTILINE)
+_OBJ_POSITION = re.compile(rb"^v[ \t]+(\S+)[ \t]+(\S+)[ \t]+(\S+)", re.MULTILINE)
+_OBJ_FACE_LINE = re.compile(rb"^f ", re.MULTILINE)
+
+
+def written_obj_contents(path):
+    """The vertex positions and face count of an OBJ file an exporter just wrote.
+
+    For checking a written file against the mesh it should hold (a full disk truncates
+    it): a whole-file parse with numpy, some 30 ms for 11k vertices where reading it back
+    through an importer took 80-170 ms. It trusts the exporter's layout (one ``v x y z``
+    or ``f ...`` statement per line) and is not a reader of other OBJ files.
+
+    Returns
+    -------
+    vertices : (n, 3) float64 array
+    face_count : int
+
+    Raises
+    ------
+    ValueError
+        If the file does not end with a complete line or a vertex line does not start with
+        three numbers.
+    """
+    data = Path(path).read_bytes()
+    if not data.endswith(b"\n"):
+        raise ValueError("its last line is incomplete")
+    positions = _OBJ_POSITION.findall(data)
+    if len(positions) != len(_OBJ_VERTEX_LINE.findall(data)):
+        raise ValueError("a vertex line does not hold a position")
+    try:
+        vertices = np.array(positions, dtype=bytes).astype(float).reshape(-1, 3)
+    except ValueError:
+        raise ValueError("a vertex position is not three numbers") from None
+    return vertices, len(_OBJ_FACE_LINE.findall(data))
+
+
 def _finite_position(words, number):
     """Whether the ``x y z`` words of an OBJ vertex line are finite numbers."""
     try:

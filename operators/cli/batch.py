@@ -20,6 +20,7 @@ Blender's importers, writing the OBJ files with its exporter, and printing.
 
 import argparse
 import os
+import time
 from functools import partial
 from pathlib import Path
 
@@ -104,8 +105,9 @@ def report(outcome, index, count):
              + (f" in {outcome.seconds:.1f} s" if outcome.status == "ok" else f" ({outcome.message})"))
 
 
-def summary_table(outcomes, units):
-    """The batch summary as text, one row per scan; distances in the reference's ``units``."""
+def summary_table(outcomes, units, seconds):
+    """The batch summary as text, one row per scan; distances in the reference's ``units``;
+    ``seconds``: the batch's wall time, from the workers being ready to the last result written."""
     rows = [f"{'scan':<32} {'status':<8} {'seconds':>8} {'median dist':>12} {'no data %':>10}  message",
             f"{'':<32} {'':<8} {'':>8} {f'({units})':>12}"]
     for o in outcomes:
@@ -113,7 +115,8 @@ def summary_table(outcomes, units):
                     f"{o.no_data_percent:>10.1f}  {o.message}")
     counts = {status: sum(o.status == status for o in outcomes) for status in ("ok", "skipped", "failed")}
     rows.append(f"{len(outcomes)} scans: {counts['ok']} registered, {counts['skipped']} already done, "
-                f"{counts['failed']} failed")
+                f"{counts['failed']} failed; batch {seconds:.1f} s"
+                + (f" ({seconds / counts['ok']:.2f} s a registered scan)" if counts['ok'] else ""))
     return "\n".join(rows)
 
 
@@ -141,13 +144,15 @@ def run(args):
     folder = ResultsFolder(args.output, reference, batch_options(args, reference_path), write_mesh_file,
                            texture, redo=args.redo, report=progress)
     with folder.open(), cluster.scan_executor(args.jobs, args.scheduler) as map_scans:
+        started = time.perf_counter()
         result = register_batch(scans, reference, model, options=args.options,
                                 bootstrap=args.bootstrap is not None, grow_identity=args.bootstrap == "both",
                                 passes=args.bootstrap_passes, texture_model=colour_model, store=folder,
                                 progress=report, map_scans=map_scans, grow_first_pass=map_scans is map,
                                 returned=folder.written_parts,
                                 loader=detecting_loader(template) if template is not None else None)
-    print(summary_table(result.outcomes, reference_file.units), flush=True)
+        seconds = time.perf_counter() - started
+    print(summary_table(result.outcomes, reference_file.units, seconds), flush=True)
     return 1 if result.failed else 0
 
 

@@ -13,7 +13,7 @@ import numpy as np
 
 from ...facemorph_addon.files.atomic import atomic_path, incomplete_write
 from ...facemorph_addon.files.meshes import (MESH_SUFFIXES, MeshFileError, check_mesh_file,  # noqa: F401 (callers use
-                                          check_mesh_suffix)                             # mesh_data.MESH_SUFFIXES)
+                                          check_mesh_suffix, written_obj_contents)       # mesh_data.MESH_SUFFIXES)
 
 
 def mesh_vertices(mesh):
@@ -213,23 +213,33 @@ def check_written_mesh(written, mesh, path):
         If the file cannot be read back or holds another mesh.
     """
     try:
-        reread = import_mesh_file(written, "written mesh")
-    except MeshFileError as error:
+        found, faces = _written_contents(written)
+    except (MeshFileError, ValueError) as error:
         raise incomplete_write(path, f"the file cannot be read back: {error}") from error
-    try:
-        found, expected = mesh_vertices(reread.data), mesh_vertices(mesh)
-        counts = (len(reread.data.vertices), len(reread.data.polygons))
-    finally:
-        reread_mesh = reread.data
-        bpy.data.objects.remove(reread)
-        bpy.data.meshes.remove(reread_mesh)
-    if counts != (len(mesh.vertices), len(mesh.polygons)):
-        raise incomplete_write(path, f"read back {counts[0]} vertices and {counts[1]} faces of "
+    if (len(found), faces) != (len(mesh.vertices), len(mesh.polygons)):
+        raise incomplete_write(path, f"read back {len(found)} vertices and {faces} faces of "
                                      f"{len(mesh.vertices)} and {len(mesh.polygons)}")
+    expected = mesh_vertices(mesh)
     finite = np.isfinite(expected).all(axis=1)
     scale = float(np.abs(expected[finite]).max(initial=1.0))
     if not np.allclose(found[finite], expected[finite], rtol=0.0, atol=1e-5 * scale):
         raise incomplete_write(path, "the vertex positions read back differ from those written")
+
+
+def _written_contents(written):
+    """``(vertices, face count)`` of a file just written: an OBJ file parsed by
+    :func:`~facemorph_addon.files.meshes.written_obj_contents` (a third of the time of
+    Blender's importer, which a batch's coordinator spent on every scan), a PLY file read by
+    Blender's importer."""
+    if Path(written).suffix.lower() == ".obj":
+        return written_obj_contents(written)
+    reread = import_mesh_file(written, "written mesh")
+    try:
+        return mesh_vertices(reread.data), len(reread.data.polygons)
+    finally:
+        reread_mesh = reread.data
+        bpy.data.objects.remove(reread)
+        bpy.data.meshes.remove(reread_mesh)
 
 
 NO_DATA_ATTRIBUTE = "facemorph_no_data"

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -127,6 +128,12 @@ def test_resume_after_sigkill_redoes_no_finished_scan(tmp_path):
     assert result.returncode == 0, result.stdout[-2000:]
     assert "anna_neutral: skipped" in result.stdout
     assert (out / "anna_neutral_registered.obj").stat().st_mtime_ns == first
+    registered = [name for name in ("ben_neutral", "chen_neutral") if f"{name}: ok" in result.stdout]
+    batch = re.search(rf"3 scans: {len(registered)} registered, {3 - len(registered)} already done, 0 failed; "
+                      r"batch ([\d.]+) s \(([\d.]+) s a registered scan\)", result.stdout)
+    registering = sum(json.loads((out / f"{name}_registered.json").read_text())["seconds"] for name in registered)
+    assert registered and batch and float(batch.group(1)) >= registering - 0.1, result.stdout[-2000:]
+    assert float(batch.group(2)) == pytest.approx(float(batch.group(1)) / len(registered), abs=0.06)
     assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
     assert len(list(out.glob("*_registered.json"))) == 3
 

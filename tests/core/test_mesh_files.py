@@ -6,7 +6,10 @@ import struct
 
 import pytest
 
-from facemorph_addon.files.meshes import MeshFileError, check_mesh_file, ply_header, ply_minimum_data_bytes
+import numpy as np
+
+from facemorph_addon.files.meshes import (MeshFileError, check_mesh_file, ply_header, ply_minimum_data_bytes,
+                                          written_obj_contents)
 
 TRIANGLE = struct.pack("<9f", 0, 0, 0, 1, 0, 0, 0, 1, 0)
 FACE = b"\x03" + struct.pack("<3I", 0, 1, 2)
@@ -93,3 +96,17 @@ def test_non_finite_vertices_are_found_in_every_format(tmp_path):
     assert check_mesh_file(big).tolist() == [2]
     assert check_mesh_file(ascii_file).tolist() == [1]
     assert check_mesh_file(obj).tolist() == [1, 2]
+
+
+def test_a_written_obj_is_read_back_and_a_truncated_one_refused(tmp_path):
+    text = b"# exporter\no head\nv 0 0 0\nv 1.5 -2 3e-1 0.2 0.2 0.2\nv 0 nan 0\nvt 0 0\nf 1/1 2/1 3/1\nf 3 2 1\n"
+    vertices, faces = written_obj_contents(write(tmp_path, "mesh.obj", text))
+    np.testing.assert_array_equal(vertices[:2], [[0, 0, 0], [1.5, -2, 0.3]])
+    assert np.isnan(vertices[2, 1]) and faces == 2
+    for cut in (len(text) - 3, text.index(b"v 1.5") + 9):
+        with pytest.raises(ValueError, match="incomplete"):
+            written_obj_contents(write(tmp_path, "cut.obj", text[:cut]))
+    vertices, faces = written_obj_contents(write(tmp_path, "cut.obj", text[:text.index(b"v 0 nan")]))
+    assert (len(vertices), faces) == (2, 0)
+    with pytest.raises(ValueError, match="not three numbers"):
+        written_obj_contents(write(tmp_path, "bad.obj", b"v 1 x 2\n"))
