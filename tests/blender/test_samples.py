@@ -41,7 +41,8 @@ def same_sample_file(expected, actual):
     return bool(np.allclose(a, b, rtol=0.0, atol=1e-9 * scale))
 
 
-def test_samples_regenerate_identically(cli, tmp_path):
+def test_samples_regenerate_identically(cli, facemorph, tmp_path):
+    facemorph.operators.data.scene.empty_scene()  # an earlier test's object would rename an exported one
     assert cli("make-samples", "-o", tmp_path) == 0
     assert sample_files(tmp_path) == sample_files(SAMPLES)
     differing = [str(p) for p in sample_files(SAMPLES) if not same_sample_file(SAMPLES / p, tmp_path / p)]
