@@ -5,6 +5,8 @@ checking what was written before the rename: :class:`IncompleteWriteError`.
 """
 
 import os
+import re
+import socket
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -24,15 +26,16 @@ def atomic_path(path):
     """Yield a temporary path beside ``path``; move it onto ``path`` only on success.
 
     The temporary file keeps the suffix of ``path`` so that writers choosing a format
-    by suffix (numpy, Blender's exporters) still work, and the process id (``.pid<N>.``,
-    :data:`~facemorph_addon.files.folder_lock.TEMPORARY_PATTERN`), so that only a dead
-    process's leftovers are ever deleted. On an exception the temporary file is removed
-    and ``path`` is left as it was.
+    by suffix (numpy, Blender's exporters) still work, and the process id and the machine's
+    name (``.pid<N>@<host>.``, :data:`~facemorph_addon.files.folder_lock.TEMPORARY_PATTERN`),
+    so that only a dead process's leftovers are ever deleted, and only by a process of the
+    same machine (a Dask worker elsewhere writes into a shared folder too). On an exception
+    the temporary file is removed and ``path`` is left as it was.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.pid{os.getpid()}.", suffix=f".partial{path.suffix}",
-                                         dir=path.parent)
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.pid{os.getpid()}@{this_host()}.",
+                                         suffix=f".partial{path.suffix}", dir=path.parent)
     os.close(handle)
     try:
         yield Path(temporary)
@@ -41,6 +44,11 @@ def atomic_path(path):
     except BaseException:
         Path(temporary).unlink(missing_ok=True)
         raise
+
+
+def this_host():
+    """This machine's name as a temporary file name carries it: letters, digits and ``-``."""
+    return re.sub(r"[^A-Za-z0-9-]+", "-", socket.gethostname()) or "host"
 
 
 def _umask():

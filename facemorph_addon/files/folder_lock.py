@@ -4,8 +4,10 @@ The lock is an OS lock (``flock`` on POSIX, ``msvcrt.locking`` on Windows) on th
 :data:`LOCK_NAME` in the folder, which holds the owner's process id. The OS releases
 the lock when its process dies, so a lock file left by a killed batch is *stale*: the
 next batch takes it over and reports the dead process. Temporary files of
-:func:`~facemorph_addon.files.atomic.atomic_path` carry their process id, and only those
-of processes no longer running are deleted (:func:`remove_stale_temporaries`).
+:func:`~facemorph_addon.files.atomic.atomic_path` carry their process id and machine, and
+only those of this machine's processes that no longer run are deleted
+(:func:`remove_stale_temporaries`): a process id of another machine (a Dask worker writing
+into a shared folder) says nothing here.
 """
 
 import os
@@ -14,9 +16,13 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
+from .atomic import this_host
+
 LOCK_NAME = ".facemorph.lock"
-TEMPORARY_PATTERN = re.compile(r"\.pid(\d+)\.[^.]+\.partial")
-"""Matches the names :func:`~facemorph_addon.files.atomic.atomic_path` gives its temporaries."""
+TEMPORARY_PATTERN = re.compile(r"\.pid(\d+)(?:@([A-Za-z0-9-]+))?\.[^.]+\.partial")
+"""Matches the names :func:`~facemorph_addon.files.atomic.atomic_path` gives its temporaries:
+process id and machine (a name without a machine, written by an earlier version, counts as
+this machine's)."""
 
 if sys.platform == "win32":
     import msvcrt
@@ -122,11 +128,13 @@ def _read_pid(handle):
 
 
 def remove_stale_temporaries(folder):
-    """Delete the temporary files of processes that no longer run; return their names."""
-    removed = []
+    """Delete the temporary files of this machine's processes that no longer run; return
+    their names. Those of other machines' processes are left alone, whether they run or not."""
+    removed, host = [], this_host()
     for path in Path(folder).glob(".*.partial*"):
         match = TEMPORARY_PATTERN.search(path.name)
-        if match and int(match.group(1)) != os.getpid() and not process_alive(int(match.group(1))):
+        if (match and match.group(2) in (None, host) and int(match.group(1)) != os.getpid()
+                and not process_alive(int(match.group(1)))):
             path.unlink(missing_ok=True)
             removed.append(path.name)
     return removed

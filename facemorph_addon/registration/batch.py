@@ -20,10 +20,13 @@ the registration setup, the options, how to get each scan's model) and the items
 the function once per worker and about 2 kB per scan (a ``loader`` that every scan
 needs, such as a landmark detection template, goes with the function); ``returned`` says
 how much of each registration comes back, and is applied where the scan was registered.
+With ``write_where_registered`` the store goes with the function too: each scan's outputs
+are written where it was registered (a Dask worker that sees the store's folder), and only
+its outcome comes back.
 """
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 
 import numpy as np
@@ -186,9 +189,14 @@ class _PassRun:
         As for :func:`~.pipeline.register`.
     returned : callable or None
         ``returned(outcome, data) -> (outcome, data)``: what of a registration is given
-        back (None: everything).
+        back (None: everything); not applied with a ``store``.
     loader : callable or None
         ``loader(scan) -> ScanData`` (None: ``scan.load()``).
+    store : object or None
+        The batch's store, to write each result here (:func:`_saved`); only the outcome
+        comes back then, without its result (and without its shape unless ``keep_shape``).
+    keep_shape : bool
+        With a ``store``: give the registered shape back (bootstrapping grows models from it).
     """
 
     reference: object
@@ -200,9 +208,14 @@ class _PassRun:
     stage_finished: object = None
     returned: object = None
     loader: object = None
+    store: object = None
+    keep_shape: bool = True
 
     def __call__(self, job):
         outcome, data = _run_job(self, job)
+        if self.store is not None:
+            outcome = _saved(self.store, job.scan, data, outcome)
+            return replace(outcome, result=None, shape=outcome.shape if self.keep_shape else None), None
         if self.returned is None:
             return outcome, data
         try:
@@ -256,12 +269,27 @@ def _failed(job, error, seconds=0.0, stage=""):
                        bootstrap_pass=job.bootstrap_pass)
 
 
+def _saved(store, scan, data, outcome):
+    """``outcome`` once ``store`` saved it, or, when that fails, the scan's failed outcome
+    (``writing its results: ...``); a failed outcome as it is."""
+    if outcome.status != "ok" or store is None:
+        return outcome
+    try:
+        store.save(scan, data, outcome.result, outcome)
+    except Exception as error:  # a scan whose outputs cannot be written has failed
+        return ScanOutcome(outcome.name, "failed", outcome.seconds, message=f"writing its results: {error}",
+                           bootstrap_pass=outcome.bootstrap_pass)
+    return outcome
+
+
 class _Batch:
     """The state of one :func:`register_batch` call."""
 
     def __init__(self, scans, reference, model, options, grow_identity, texture_model, store,
-                 progress, keep_results, accept, cancelled, stage_finished, returned, loader):
+                 progress, keep_results, accept, cancelled, stage_finished, returned, loader,
+                 write_where_registered, bootstrap):
         self.scans, self.reference, self.initial = scans, reference, model
+        self.write_where_registered, self.bootstrap = write_where_registered, bootstrap
         self.options, self.grow_identity, self.texture_model = options, grow_identity, texture_model
         self.store, self.progress, self.keep_results = store, progress, keep_results
         self.accept, self.cancelled, self.returned, self.loader = accept, cancelled, returned, loader
@@ -276,7 +304,8 @@ class _Batch:
     def run(self, model_of, setup):
         """The :class:`_PassRun` of a pass whose scans get ``model_of(index)``."""
         return _PassRun(self.reference, setup, model_of, self.options, self.texture_model,
-                        self.cancelled, self.stage_finished, self.returned, self.loader)
+                        self.cancelled, self.stage_finished, self.returned, self.loader,
+                        self.store if self.write_where_registered else None, self.bootstrap)
 
     def finished(self, index, bootstrap_pass):
         """The store's record of scan ``index`` if it is done up to ``bootstrap_pass``."""
@@ -289,14 +318,10 @@ class _Batch:
                                        bootstrap_pass=done.bootstrap_pass, shape=done.shape), None)
 
     def record(self, index, outcome, data):
-        """Save an outcome (a store failure fails the scan), keep its shape, report it."""
-        if outcome.status == "ok" and self.store is not None:
-            try:
-                self.store.save(self.scans[index], data, outcome.result, outcome)
-            except Exception as error:  # a scan whose outputs cannot be written has failed
-                outcome = ScanOutcome(outcome.name, "failed", outcome.seconds,
-                                      message=f"writing its results: {error}",
-                                      bootstrap_pass=outcome.bootstrap_pass)
+        """Save an outcome unless it was where it was registered (a store failure fails the
+        scan), keep its shape, report it."""
+        if not self.write_where_registered:
+            outcome = _saved(self.store, self.scans[index], data, outcome)
         if outcome.shape is not None and (self.accept is None or outcome.result is None
                                           or self.accept(outcome.result)):
             self.shapes[index] = outcome.shape
@@ -314,7 +339,8 @@ class _Batch:
 def register_batch(scans, reference, model=None, *, options=RegistrationOptions(), bootstrap=False,
                    grow_identity=True, passes=1, texture_model=None, setup=None, store=None,
                    progress=None, keep_results=False, accept=None, cancelled=None, stage_finished=None,
-                   map_scans=map, grow_first_pass=True, returned=None, loader=None):
+                   map_scans=map, grow_first_pass=True, returned=None, loader=None,
+                   write_where_registered=False):
     """Register a list of scans, optionally growing the model as they register.
 
     Parameters
@@ -349,7 +375,8 @@ def register_batch(scans, reference, model=None, *, options=RegistrationOptions(
         nothing is written and nothing is skipped.
     progress : callable, optional
         ``progress(outcome, index, count)`` after each scan of each pass; the outcome
-        holds its :class:`~.pipeline.RegistrationResult` during the call.
+        holds its :class:`~.pipeline.RegistrationResult` during the call (not with
+        ``write_where_registered``).
     keep_results : bool
         Keep each result in its outcome after that (memory!).
     accept : callable, optional
@@ -378,6 +405,14 @@ def register_batch(scans, reference, model=None, *, options=RegistrationOptions(
         It goes with what the scans of a pass share, once to each worker of an executor,
         so what it holds (e.g. a landmark detection template) does not travel with every
         scan's job.
+    write_where_registered : bool
+        The ``store`` goes with what the scans of a pass share and saves each result where
+        the scan was registered (a Dask worker, into a folder it sees at the same path), so
+        that only the outcome comes back through ``map_scans`` (its registered shape only
+        with ``bootstrap``); ``returned`` is then not applied, and the outcomes hold no
+        result (``keep_results`` keeps nothing; ``accept`` is not asked, as for a skipped
+        scan), nor, without ``bootstrap``, a shape. A failure to write fails that scan
+        only, as here.
 
     Returns
     -------
@@ -394,7 +429,8 @@ def register_batch(scans, reference, model=None, *, options=RegistrationOptions(
         raise ValueError(f"passes must be a positive integer, got {passes!r}")
     check_options(options)
     batch = _Batch(list(scans), reference, model, options, grow_identity, texture_model, store,
-                   progress, keep_results, accept, cancelled, stage_finished, returned, loader)
+                   progress, keep_results, accept, cancelled, stage_finished, returned, loader,
+                   write_where_registered, bootstrap)
     setup = setup or prepare(reference, model, options)
     if bootstrap and grow_first_pass:
         _first_pass_growing(batch, setup)

@@ -17,8 +17,10 @@ For a scan named ``NAME`` the folder holds::
 A scan counts as done only when its summary records the same source fingerprint and the
 same options. The folder is locked while a batch writes into it
 (:func:`~facemorph_addon.files.folder_lock.folder_lock`), only dead processes' temporary
-files are deleted, and a folder registered with other options is refused unless
-``redo`` (then every scan is registered again).
+files are deleted (those of this machine's), and a folder registered with other options is
+refused unless ``redo`` (then every scan is registered again). The batch's process holds
+the lock; :meth:`ResultsFolder.save` may run in other processes that see the folder at the
+same path (Dask workers, ``register_batch(write_where_registered=True)``).
 """
 
 import hashlib
@@ -89,6 +91,7 @@ class ResultsFolder:
     Parameters
     ----------
     folder : path-like
+        Kept as an absolute path: a Dask worker that saves into it runs elsewhere.
     reference : Reference
         Its faces and UVs make the registered meshes.
     options : dict
@@ -108,10 +111,10 @@ class ResultsFolder:
 
     def __init__(self, folder, reference, options, write_mesh, write_texture=None, redo=False,
                  report=None):
-        self.folder, self.reference = Path(folder), reference
+        self.folder, self.reference = Path(folder).absolute(), reference
         self.options = json.loads(json.dumps(options))
         self.write_mesh, self.write_texture = write_mesh, write_texture
-        self.redo, self.report = redo, report or (lambda text: None)
+        self.redo, self.report = redo, report or _unreported
         self.names = {}
 
     @contextmanager
@@ -211,7 +214,7 @@ class ResultsFolder:
 def written_parts(outcome, data, write_texture=None):
     """A registered scan's outcome and data with only what :meth:`ResultsFolder.save` writes.
 
-    Applied where the scan was registered (a Dask worker), so that only this comes back.
+    Applied where the scan was registered, so that only this reaches the store.
     The result keeps its measures, registered shape, pose and summary figures; its
     approximation, model coefficients and vertices in the scan's frame are left out
     (None), and so are the scan's own arrays and source: with ``write_texture`` the
@@ -236,6 +239,11 @@ def written_parts(outcome, data, write_texture=None):
     kept = replace(data, vertices=None, faces=None, colors=None, exclude=None, source=None,
                    texture=None if texture is None else eight_bit(texture))
     return replace(outcome, result=result), kept
+
+
+def _unreported(text):
+    """The default ``report`` of a :class:`ResultsFolder`: nothing (picklable, so a folder
+    goes to Dask workers)."""
 
 
 def _read_summary(path):

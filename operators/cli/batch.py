@@ -10,9 +10,11 @@ and options (resume after a kill), a bad scan is reported and the batch goes on,
 exit code is 1 if any failed. Every option is checked before the first scan (exit 2).
 
 ``--jobs N`` and ``--scheduler tcp://HOST:PORT`` hand the independent scans of every pass
-to Dask workers (:mod:`.cluster`, the driver's ``map_scans``); pass 1 of a parallel
-``--bootstrap`` batch then registers every scan with the initial model (the scan-by-scan
-growth is serial), so the results do not depend on the number of workers.
+to Dask workers (:mod:`.cluster`, the driver's ``map_scans``), which write each scan's
+outputs into OUTDIR themselves (the same folder at the same path; the coordinator holds its
+lock); pass 1 of a parallel ``--bootstrap`` batch then registers every scan with the
+initial model (the scan-by-scan growth is serial), so the results do not depend on the
+number of workers.
 
 This module keeps what Blender does: reading the reference, scan and mesh files through
 Blender's importers, writing the OBJ files with its exporter, and printing.
@@ -57,6 +59,12 @@ def load_scan(path, landmarks, template=None):
     placed, detected = scan_landmarks(landmarks, source, template, f"scan '{path}'")
     return ScanData(source.vertices, source.faces, placed, colors=scan_colours(source),
                     source=source, detected_landmarks=detected)
+
+
+def write_registered_mesh(path, vertices, faces, uv, uv_faces):
+    """The results folder's ``write_mesh``: Blender's exporter (:func:`write_mesh_file`), in
+    the main thread (:mod:`.main_thread`; on a Dask worker, in its event loop's thread)."""
+    main_thread.call(write_mesh_file, path, vertices, faces, uv, uv_faces)
 
 
 def batch_scans(paths, names, landmark_dir):
@@ -141,7 +149,7 @@ def run(args):
     if args.bootstrap:
         scans = neutral_first(scans)
     texture = texture_writer(reference, args.tsize, colour_model, reference_file.eyes) if args.texture else None
-    folder = ResultsFolder(args.output, reference, batch_options(args, reference_path), write_mesh_file,
+    folder = ResultsFolder(args.output, reference, batch_options(args, reference_path), write_registered_mesh,
                            texture, redo=args.redo, report=progress)
     with folder.open(), cluster.scan_executor(args.jobs, args.scheduler) as map_scans:
         started = time.perf_counter()
@@ -149,7 +157,7 @@ def run(args):
                                 bootstrap=args.bootstrap is not None, grow_identity=args.bootstrap == "both",
                                 passes=args.bootstrap_passes, texture_model=colour_model, store=folder,
                                 progress=report, map_scans=map_scans, grow_first_pass=map_scans is map,
-                                returned=folder.written_parts,
+                                returned=folder.written_parts, write_where_registered=map_scans is not map,
                                 loader=detecting_loader(template) if template is not None else None)
         seconds = time.perf_counter() - started
     print(summary_table(result.outcomes, reference_file.units, seconds), flush=True)

@@ -11,8 +11,9 @@ imported after this plugin has run; so it uses nothing but the standard library 
 ``distributed``. For the same reason what a task carries crosses the scheduler pickled, as
 bytes: the scheduler deserializes task graphs and knows nothing of facemorph either.
 
-A pass's function (the reference, the registration setup, the options, with
-``--auto-landmarks`` the detection template: megabytes) travels once to every worker as a
+A pass's function (the reference, the registration setup, the options, the results folder
+that the worker writes each scan's outputs into, with ``--auto-landmarks`` the detection
+template: megabytes) travels once to every worker as a
 worker plugin (:class:`SharedFunction`, which Dask also gives to workers that join
 later); each scan's task (:class:`SharedCall`) carries only the scan's
 job (its file names and fingerprints: about 2 kB) and names the plugin.
@@ -35,8 +36,9 @@ class LoadFacemorph(WorkerPlugin):
     Both happen in the thread of the worker's event loop (its main thread). Blender's
     operators (the mesh importers and exporters) work only there, so the extension's
     :mod:`~operators.cli.main_thread` is pointed at that loop: a task, which runs in the
-    worker's thread pool, reads its scan file there (seconds) and registers it in its own
-    thread, while the event loop goes on answering the scheduler. So however long a scan
+    worker's thread pool, reads its scan file there (seconds), registers it in its own
+    thread, while the event loop goes on answering the scheduler, and exports the scan's
+    registered mesh there again (the other outputs it writes in its own thread). So however long a scan
     takes, the worker keeps sending its heartbeats, and the scheduler's
     ``distributed.scheduler.worker-ttl`` (5 minutes by default) still tells a hung or lost
     worker from a busy one.

@@ -4,7 +4,8 @@ Blender's operators (the mesh importers and exporters) work only in the thread t
 imported bpy. A Dask worker (:mod:`.dask_worker`) imports bpy in its main thread, where its
 event loop runs, and registers its scans in a thread of its own, so that the event loop
 goes on answering the scheduler's heartbeats while a scan registers; it reads a scan's
-file through :func:`call`, which hands the call to the event loop.
+file and exports the scan's registered mesh through :func:`call`, which hands the call to
+the event loop.
 """
 
 import threading

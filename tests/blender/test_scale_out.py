@@ -1,7 +1,8 @@
 """`register --scheduler` and `--jobs`: a real Dask scheduler and two real `dask worker`
 processes on 127.0.0.1 register the sample scans as one process does (the same vertices,
-the same texture of the scan with colour, registered on its worker), sending each scan's
-task small and the shared work once, with the workers answering the scheduler while they
+the same texture of the scan with colour, registered on its worker), the workers writing
+each scan's outputs (only the outcome comes back; a write that fails fails that scan only),
+sending each scan's task small and the shared work once, with the workers answering the scheduler while they
 register (Dask's worker-ttl does not cap a scan's time); `--jobs` workers run one BLAS
 thread, glibc's own malloc tuning and no stack sampler; a worker killed by its PID
 mid-batch loses no scan and doubles none; a killed coordinator resumes."""
@@ -123,6 +124,24 @@ def assert_same_registrations(out, expected_out):
         np.testing.assert_allclose(shapes[name], expected[name], rtol=0, atol=1e-9 * size, err_msg=name)
 
 
+def obj_vertices(path):
+    """The ``v`` lines of an OBJ file, (n, 3)."""
+    lines = [line.split()[1:4] for line in path.read_text().splitlines() if line.startswith("v ")]
+    return np.array(lines, dtype=float)
+
+
+def assert_same_meshes(out, expected_out):
+    """The same registered OBJ files (vertices within 1e-9 of the head's size, the same faces and UVs)."""
+    for name in SCANS:
+        path, expected = out / f"{name}_registered.obj", expected_out / f"{name}_registered.obj"
+        vertices, expected_vertices = obj_vertices(path), obj_vertices(expected)
+        size = np.ptp(expected_vertices, axis=0).max()
+        np.testing.assert_allclose(vertices, expected_vertices, rtol=0, atol=1e-9 * size, err_msg=name)
+        others = [[line for line in p.read_text().splitlines() if not line.startswith(("v ", "#", "o "))]
+                  for p in (path, expected)]
+        assert others[0] == others[1], name
+
+
 def assert_same_texture(out, expected_out):
     """The coloured scan's registered texture, pixel for pixel, and no other."""
     pictures = [p.name for p in out.glob("*_registered.png")]
@@ -200,6 +219,7 @@ def test_two_dask_workers_register_as_one_process_does(facemorph, cluster, scans
     assert code == 0
     stdout = capsys.readouterr().out
     assert_same_registrations(out, serial_outputs)
+    assert_same_meshes(out, serial_outputs)
     assert_same_texture(out, serial_outputs)
     assert_each_scan_once(out, stdout)
     assert "of 2 workers busy" in stdout
@@ -207,9 +227,26 @@ def test_two_dask_workers_register_as_one_process_does(facemorph, cluster, scans
     assert silence < 0.5 * scan_seconds, (silence, scan_seconds)
     out_bytes, back_bytes, once = traffic(stdout)
     assert out_bytes < 10_000 and once > 1_000_000
-    texture = imread(out / f"{COLOURED}_registered.png").nbytes
-    # the texture registered on the worker comes back (a third of the tasks), not the scans' data
-    assert texture / len(SCANS) < back_bytes < texture / len(SCANS) + 1_000_000
+    # the workers wrote the outputs: neither the texture (3 MB) nor the registered shapes came back
+    assert back_bytes < 50_000 < imread(out / f"{COLOURED}_registered.png").nbytes
+
+
+def test_a_write_that_fails_on_a_worker_fails_that_scan_only(facemorph, cluster, scans, serial_outputs,
+                                                            tmp_path, capsys):
+    out = tmp_path / "unwritable"
+    (out / "ben_neutral_registered.obj").mkdir(parents=True)  # where its mesh goes: a folder
+    code = facemorph.operators.cli.main.main(register_command(scans, out, "--scheduler", cluster.address,
+                                                              "--no-texture"))
+    assert code == 1
+    stdout = capsys.readouterr().out
+    failed = [line for line in stdout.splitlines() if line.startswith("ben_neutral ")]
+    assert len(failed) == 1 and " failed " in failed[0], stdout[-2000:]
+    assert "writing its results: " in failed[0] and "ben_neutral_registered.obj" in failed[0]
+    assert "3 scans: 2 registered, 0 already done, 1 failed" in stdout
+    assert sorted(p.name for p in out.glob("*_registered.json")) == [
+        "anna_neutral_registered.json", "anna_smile_registered.json"]
+    assert [p.name for p in out.iterdir() if ".partial" in p.name] == []
+    assert list((out / "ben_neutral_registered.obj").iterdir()) == []
 
 
 def test_jobs_2_registers_as_one_process_does(facemorph, scans, serial_outputs, tmp_path, capsys, monkeypatch):
@@ -220,7 +257,7 @@ def test_jobs_2_registers_as_one_process_does(facemorph, scans, serial_outputs, 
     assert_same_registrations(out, serial_outputs)
     assert_each_scan_once(out, stdout)
     out_bytes, back_bytes, once = traffic(stdout)
-    assert out_bytes < 10_000 and back_bytes < 1_000_000 and once > 1_000_000
+    assert out_bytes < 10_000 and back_bytes < 50_000 and once > 1_000_000
 
 
 def test_jobs_workers_run_one_blas_thread_and_glibcs_own_malloc_tuning(facemorph, monkeypatch):

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from skimage.io import imread
 
+from facemorph_addon.files.atomic import atomic_path, this_host
 from facemorph_addon.files.folder_lock import FolderLockedError, folder_lock, remove_stale_temporaries
 from facemorph_addon.registration import batch
 from facemorph_addon.registration.batch import BatchScan, register_batch
@@ -226,6 +227,53 @@ def test_a_texture_that_fails_where_the_scan_is_fails_that_scan_only(reference, 
     assert sorted(p.name for p in (tmp_path / "out").glob("*.png")) == ["fine_registered.png"]
 
 
+def test_results_written_where_registered_equal_those_written_here_and_only_the_outcome_comes_back(
+        reference, stub_register, tmp_path):
+    source = {"brightness": 0.5, "image": np.zeros((512, 512, 3))}
+    sizes, written = {}, {}
+    for name, where in (("here", False), ("there", True)):
+        TEXTURE_CALLS.clear()
+        sizes[name] = []
+        with folder_store(tmp_path / name, reference, write_texture=gradient_texture).open() as store:
+            done = register_batch([scan_with_source(reference, "s", source)], reference, options=FAST, store=store,
+                                  map_scans=pickling_map(sizes[name]), returned=store.written_parts,
+                                  write_where_registered=where)
+        outcome = done.outcomes[0]
+        assert outcome.status == "ok" and TEXTURE_CALLS == [True]
+        written[name] = {suffix: (tmp_path / name / f"s_registered{suffix}").read_bytes()
+                         for suffix in (".obj", ".png")}
+        with np.load(tmp_path / name / "s_registered.npz") as arrays:
+            written[name][".npz"] = dict(arrays)
+        summary = json.loads((tmp_path / name / "s_registered.json").read_text())
+        written[name][".json"] = {key: value for key, value in summary.items() if key not in ("seconds", "cpu_seconds")}
+        written[name]["shape"], written[name]["figures"] = outcome.shape, (outcome.median_distance,
+                                                                           outcome.no_data_percent)
+    assert written["there"][".obj"] == written["here"][".obj"] and written["there"][".png"] == written["here"][".png"]
+    assert written["there"][".json"] == written["here"][".json"]
+    for key, array in written["here"][".npz"].items():
+        np.testing.assert_array_equal(written["there"][".npz"][key], array, err_msg=key)
+    assert written["there"]["figures"] == written["here"]["figures"]
+    assert written["there"]["shape"] is None and written["here"]["shape"].shape == reference.vertices.shape
+    assert sizes["there"][0] < 2_000 < 100_000 < sizes["here"][0]
+
+
+def test_a_write_failure_where_registered_fails_that_scan_only_and_bootstrapping_gets_the_shapes(
+        reference, stub_register, tmp_path):
+    out = tmp_path / "out"
+    (out / "a_registered.obj").mkdir(parents=True)
+    scans = [BatchScan(name, scan(reference, name).load, person=name, fingerprint={"scan": name})
+             for name in ("a", "b")]
+    with folder_store(out, reference).open() as store:
+        done = register_batch(scans, reference, options=FAST, store=store, map_scans=pickling_map([]),
+                              bootstrap=True, passes=2, grow_first_pass=False, write_where_registered=True)
+    assert [(o.status, o.bootstrap_pass) for o in done.outcomes] == [("failed", 1), ("ok", 2)]
+    assert done.outcomes[0].message.startswith("writing its results: ") and "a_registered" in done.outcomes[0].message
+    assert done.outcomes[1].shape.shape == reference.vertices.shape
+    assert stub_register == ["a", "b", "b"]
+    assert sorted(p.name for p in out.iterdir()) == ["a_registered.obj"] + [f"b_registered{suffix}"
+                                                                         for suffix in (".json", ".npz", ".obj")]
+
+
 def test_the_loader_goes_with_the_pass_not_with_every_scan(reference, stub_register, tmp_path):
     landmarks = {key: reference.vertices[index] for key, index in reference.landmarks.items()}
     sizes = {}
@@ -315,13 +363,17 @@ def test_a_stale_lock_is_taken_over_and_reported(tmp_path):
     assert len(told) == 1 and "ended" in told[0]
 
 
-def test_only_dead_processes_temporaries_are_deleted(tmp_path):
-    dead, alive = dead_pid(), os.getppid()
-    for name in (f".a.pid{dead}.x1y2z3.partial.obj", f".b.pid{alive}.x1y2z3.partial.obj", ".c.x1y2z3.partial.obj"):
+def test_only_dead_processes_temporaries_of_this_machine_are_deleted(tmp_path):
+    dead, alive, host = dead_pid(), os.getppid(), this_host()
+    with atomic_path(tmp_path / "x.obj") as temporary:
+        assert f".pid{os.getpid()}@{host}." in temporary.name
+    kept = [f".b.pid{alive}@{host}.x1y2z3.partial.obj", ".c.x1y2z3.partial.obj",
+            f".d.pid{dead}@another-machine.x1y2z3.partial.obj"]  # a Dask worker's, elsewhere
+    removed = [f".a.pid{dead}@{host}.x1y2z3.partial.obj", f".e.pid{dead}.x1y2z3.partial.npz"]
+    for name in kept + removed:
         (tmp_path / name).write_text("")
-    assert remove_stale_temporaries(tmp_path) == [f".a.pid{dead}.x1y2z3.partial.obj"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == [".b.pid{}.x1y2z3.partial.obj".format(alive),
-                                                          ".c.x1y2z3.partial.obj"]
+    assert sorted(remove_stale_temporaries(tmp_path)) == removed
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(kept + ["x.obj"])
 
 
 def test_output_names_are_stable_and_never_shared(tmp_path):
