@@ -197,23 +197,33 @@ def test_only_what_the_folder_writes_comes_back_and_it_writes_the_same(reference
     assert sizes["written_parts"][0] < 0.5 * sizes["everything"][0]
 
 
+TEXTURE_SOURCE = {"brightness": 0.5, "image": np.zeros((512, 512, 3))}
+"""A scan's texture source of 512 x 512 x 3 doubles (what a task would carry)."""
+
+
+def textured_batch(reference, folder, sizes, written_parts, write_where_registered=False):
+    """The outcome of one scan with :data:`TEXTURE_SOURCE` registered into ``folder`` through
+    a pickling map that appends the bytes of each task's result to ``sizes``."""
+    TEXTURE_CALLS.clear()
+    with folder_store(folder, reference, write_texture=gradient_texture).open() as store:
+        done = register_batch([scan_with_source(reference, "s", TEXTURE_SOURCE)], reference, options=FAST,
+                              store=store, map_scans=pickling_map(sizes),
+                              returned=store.written_parts if written_parts else None,
+                              write_where_registered=write_where_registered)
+    return done.outcomes[0]
+
+
 def test_textures_are_registered_where_the_scan_is_and_only_the_picture_comes_back(reference, stub_register,
                                                                                  tmp_path):
-    source = {"brightness": 0.5, "image": np.zeros((512, 512, 3))}
     sizes, pictures = {}, {}
     for name, returned in (("here", False), ("there", True)):
-        TEXTURE_CALLS.clear()
         sizes[name] = []
-        with folder_store(tmp_path / name, reference, write_texture=gradient_texture).open() as store:
-            done = register_batch([scan_with_source(reference, "s", source)], reference, options=FAST, store=store,
-                                  map_scans=pickling_map(sizes[name]),
-                                  returned=store.written_parts if returned else None)
-        assert done.outcomes[0].status == "ok"
+        assert textured_batch(reference, tmp_path / name, sizes[name], returned).status == "ok"
         assert TEXTURE_CALLS == [returned]
         pictures[name] = imread(tmp_path / name / "s_registered.png")
     np.testing.assert_array_equal(pictures["there"], pictures["here"])
     assert pictures["there"].max() == 128
-    assert sizes["there"][0] < 0.25 * source["image"].nbytes < sizes["here"][0]
+    assert sizes["there"][0] < 0.25 * TEXTURE_SOURCE["image"].nbytes < sizes["here"][0]
 
 
 def test_a_texture_that_fails_where_the_scan_is_fails_that_scan_only(reference, stub_register, tmp_path):
@@ -229,16 +239,10 @@ def test_a_texture_that_fails_where_the_scan_is_fails_that_scan_only(reference, 
 
 def test_results_written_where_registered_equal_those_written_here_and_only_the_outcome_comes_back(
         reference, stub_register, tmp_path):
-    source = {"brightness": 0.5, "image": np.zeros((512, 512, 3))}
     sizes, written = {}, {}
     for name, where in (("here", False), ("there", True)):
-        TEXTURE_CALLS.clear()
         sizes[name] = []
-        with folder_store(tmp_path / name, reference, write_texture=gradient_texture).open() as store:
-            done = register_batch([scan_with_source(reference, "s", source)], reference, options=FAST, store=store,
-                                  map_scans=pickling_map(sizes[name]), returned=store.written_parts,
-                                  write_where_registered=where)
-        outcome = done.outcomes[0]
+        outcome = textured_batch(reference, tmp_path / name, sizes[name], True, write_where_registered=where)
         assert outcome.status == "ok" and TEXTURE_CALLS == [True]
         written[name] = {suffix: (tmp_path / name / f"s_registered{suffix}").read_bytes()
                          for suffix in (".obj", ".png")}
