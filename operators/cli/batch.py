@@ -152,12 +152,13 @@ def run(args):
     folder = ResultsFolder(args.output, reference, batch_options(args, reference_path), write_registered_mesh,
                            texture, redo=args.redo, report=progress)
     with folder.open(), cluster.scan_executor(args.jobs, args.scheduler) as map_scans:
-        started = time.perf_counter()
+        started, serial = time.perf_counter(), map_scans is map
         result = register_batch(scans, reference, model, options=args.options,
                                 bootstrap=args.bootstrap is not None, grow_identity=args.bootstrap == "both",
                                 passes=args.bootstrap_passes, texture_model=colour_model, store=folder,
-                                progress=report, map_scans=map_scans, grow_first_pass=map_scans is map,
-                                returned=folder.written_parts, write_where_registered=map_scans is not map,
+                                progress=report, map_scans=map_scans, grow_first_pass=serial,
+                                returned=folder.written_parts if serial else None,
+                                write_where_registered=not serial,
                                 loader=detecting_loader(template) if template is not None else None)
         seconds = time.perf_counter() - started
     print(summary_table(result.outcomes, reference_file.units, seconds), flush=True)
