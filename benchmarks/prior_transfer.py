@@ -19,8 +19,17 @@ Run ``.venv/bin/python benchmarks/prior_transfer.py [--quick]``.
    over the head's ``face`` region; ``*_expr_*`` over the expression scans only, and a row
    per expression; ``sample_prior_fallbacks``: scans whose expression the registration found
    outside the prior (registered with its identity part only).
-4. ``transfer_s``: seconds of the transfer onto the sample head; ``prior_mb``: the bundled file.
-5. The README's walk-through in Blender (the extension built from this checkout, installed
+4. The other way round, issue 23 item 4's case (another face model's identities and
+   expressions): the ICT face as reference with the bundled prior, the same sample scans,
+   registered with the identity part only (``foreign_identity_mean_mm``), the whole prior
+   without the fallback (``foreign_full_mean_mm``) and by default (``foreign_default_mean_mm``,
+   the fallback deciding; ``foreign_fallbacks``); ``*_expr_*`` over the expression scans.
+   Ground truth: each ICT face vertex's closest point on the samples' head (within 1 mm,
+   in its ``face`` region) after the prior's mean is registered onto the head (the
+   transfer's correspondence), carried by the generator's deformation; mean over those
+   vertices. The correspondence's own error is in every row alike; the rows compare priors.
+5. ``transfer_s``: seconds of the transfer onto the sample head; ``prior_mb``: the bundled file.
+6. The README's walk-through in Blender (the extension built from this checkout, installed
    into the launcher's user folder, :mod:`facemorph_cli`): the bare ``head_closed.obj`` made
    the reference as the walk-through says (Make Reference, the landmark clicks, Regions from
    Prior; ``tests/blender/walkthrough.py``, the path ``tests/blender/test_walkthrough.py``
@@ -50,10 +59,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from facemorph_addon.models.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
+from facemorph_addon.geometry.closest_points import closest_points  # noqa: E402
 from facemorph_addon.geometry.mesh import triangulate  # noqa: E402
 from facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior,  # noqa: E402
                                    prior_reference, transfer_prior)
+from facemorph_addon.prior.transfer import prior_correspondence  # noqa: E402
 from facemorph_addon.registration import Reference, RegistrationError, register  # noqa: E402
+from facemorph_addon.registration.options import RegistrationOptions  # noqa: E402
 from facemorph_addon.synthetic import (EXPRESSIONS, ScannerOptions, random_identity,  # noqa: E402
                                        reference_head, synthetic_head, virtual_scan)
 from facemorph_addon.synthetic.remesh import sqrt3_remesh  # noqa: E402
@@ -64,6 +76,11 @@ WALKTHROUGH_TESTS = ROOT / "tests" / "blender"
 QUICK_WALKTHROUGH_SCANS = ("ben_neutral", "anna_smile")
 MM_PER_CM = 10.0
 THREE_SIGMA = 3.0
+FOREIGN_PRIORS = {"identity": RegistrationOptions(expression_sigma=0.0),
+                  "full": RegistrationOptions(expression_min_gain=0.0),
+                  "default": RegistrationOptions()}
+"""Part 4's ways of using the ICT prior on the samples' scans."""
+TRUTH_DISTANCE_MM = 1.0
 
 
 def mode_fields(model):
@@ -132,12 +149,9 @@ def sample_scans(persons, expressions, seed):
     return head, scans
 
 
-def sample_head_rows(prior, persons, expressions, seed):
+def sample_head_rows(prior, head, scans):
     """Errors (mm) on the samples' head with no model and with the transferred ICT prior."""
-    head, scans = sample_scans(persons, expressions, seed)
-    reference = Reference.from_mesh(head.vertices, head.faces, head.landmarks,
-                                    head.regions["face"], uv=head.uv, uv_faces=head.uv_faces,
-                                    name="samples' head")
+    reference = samples_head_reference(head)
     transfer = transfer_prior(prior, reference, units="mm", regions=head.regions)
     print(f"transfer onto the samples' head ({len(head.vertices)} vertices): "
           f"{100 * transfer.matched.mean():.0f}% matched, {transfer.seconds:.1f} s", flush=True)
@@ -160,6 +174,53 @@ def sample_head_rows(prior, persons, expressions, seed):
         note = "refused" if used is None else used.kind + (" (fallback)" if used.fallback else "")
         print(f"{expression:<18} {errors[0]:7.3f} {errors[1]:7.3f}  {note}", flush=True)
     return rows, transfer.seconds
+
+
+def samples_head_reference(head):
+    """The samples' head as a :class:`Reference` with its landmarks and ``face`` region."""
+    return Reference.from_mesh(head.vertices, head.faces, head.landmarks, head.regions["face"],
+                               uv=head.uv, uv_faces=head.uv_faces, name="samples' head")
+
+
+def ict_vertices_on_head(prior, head):
+    """Where the ICT face's vertices lie on the samples' head (the transfer's correspondence):
+    the vertices with a truth (n_prior,) bool, and their head triangles (v, 3) and
+    barycentric coordinates (v, 3)."""
+    correspondence = prior_correspondence(prior, samples_head_reference(head), units="mm")
+    triangles = triangulate(head.faces)
+    triangle, barycentric, _ = closest_points(correspondence.registration.vertices, head.vertices,
+                                              triangles, max_distance=TRUTH_DISTANCE_MM)
+    on_face = head.regions["face"][triangles[np.maximum(triangle, 0)]].all(axis=1)
+    known = (triangle >= 0) & on_face & prior.region_masks["face"]
+    return known, triangles[triangle[known]], barycentric[known]
+
+
+def foreign_scan_rows(prior, head, scans):
+    """Errors (mm) of the sample scans registered with the ICT reference and prior
+    (:data:`FOREIGN_PRIORS`): rows (expression, error per way, fell back)."""
+    known, corners, barycentric = ict_vertices_on_head(prior, head)
+    reference = prior_reference(prior)
+    print(f"ICT reference on the sample scans ({known.sum()} face vertices with a truth)", flush=True)
+    print(f"{'sample scan':<18} " + " ".join(f"{name:>8}" for name in FOREIGN_PRIORS), flush=True)
+    rows = []
+    for expression, scan in scans:
+        truth = np.einsum("vk,vkc->vc", barycentric, scan.truth[corners])
+        errors, fell_back = [], False
+        for name, options in FOREIGN_PRIORS.items():
+            try:
+                result = register(scan.vertices, scan.faces, scan.landmarks, reference, prior,
+                                  options=options)
+            except RegistrationError as error:
+                print(f"{expression:<18} refused: {error}", flush=True)
+                errors.append(float("nan"))
+                continue
+            errors.append(float(np.linalg.norm(result.vertices[known] - truth, axis=1).mean()
+                                / scan.scale))
+            fell_back |= name == "default" and result.prior.fallback
+        rows.append((expression, *errors, fell_back))
+        print(f"{expression:<18} " + " ".join(f"{error:8.3f}" for error in errors)
+              + ("  (fallback)" if fell_back else ""), flush=True)
+    return rows
 
 
 def installed_extension():
@@ -204,6 +265,18 @@ def walkthrough_errors(quick):
     return {key: float(np.mean(values)) for key, values in rows.items()}, len(samples)
 
 
+def print_per_expression(rows, names):
+    """A table of the mean error per expression of ``rows`` (expression, error per name, ...)
+    and each column's change against the first."""
+    print(f"{'expression':<12} " + " ".join(f"{name:>8}" for name in names)
+          + "".join(f" {name + ' %':>10}" for name in names[1:]))
+    for expression in dict.fromkeys(row[0] for row in rows):
+        means = [np.nanmean([row[i] for row in rows if row[0] == expression])
+                 for i in range(1, len(names) + 1)]
+        print(f"{expression:<12} " + " ".join(f"{mean:8.3f}" for mean in means)
+              + "".join(f" {mean / means[0] - 1:+10.1%}" for mean in means[1:]))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
@@ -216,13 +289,13 @@ def main():
     prior = load_prior("ict")
     remeshed, remeshed_model, exact, rms = remeshed_transfer(prior)
     ict = ict_scans(prior, remeshed, remeshed_model, exact, ict_count, args.seed)
-    rows, transfer_seconds = sample_head_rows(prior, persons, expressions, args.seed)
+    head, scans = sample_scans(persons, expressions, args.seed)
+    rows, transfer_seconds = sample_head_rows(prior, head, scans)
+    print_per_expression(rows, ("none", "prior"))
+    foreign = foreign_scan_rows(prior, head, scans)
+    print_per_expression(foreign, tuple(FOREIGN_PRIORS))
     expressive = [row for row in rows if row[0] != "neutral"]
-    print(f"{'expression':<12} {'none':>7} {'prior':>7} {'change':>7}")
-    for expression in dict.fromkeys(row[0] for row in rows):
-        none, with_prior = (np.nanmean([row[i] for row in rows if row[0] == expression])
-                            for i in (1, 2))
-        print(f"{expression:<12} {none:7.3f} {with_prior:7.3f} {with_prior / none - 1:+7.1%}")
+    foreign_expressive = [row for row in foreign if row[0] != "neutral"]
     result = {
         "transfer_rms_mm": rms,
         "remeshed_mean_mm": ict["remeshed"],
@@ -232,6 +305,11 @@ def main():
         "sample_none_expr_mean_mm": float(np.nanmean([row[1] for row in expressive])),
         "sample_prior_expr_mean_mm": float(np.nanmean([row[2] for row in expressive])),
         "sample_prior_fallbacks": sum(row[3] is not None and row[3].fallback for row in rows),
+        **{f"foreign_{name}_mean_mm": float(np.nanmean([row[i] for row in foreign]))
+           for i, name in enumerate(FOREIGN_PRIORS, 1)},
+        **{f"foreign_{name}_expr_mean_mm": float(np.nanmean([row[i] for row in foreign_expressive]))
+           for i, name in enumerate(FOREIGN_PRIORS, 1)},
+        "foreign_fallbacks": sum(row[-1] for row in foreign),
         "transfer_s": transfer_seconds,
         "prior_mb": BUNDLED_PRIORS["ict"].stat().st_size / 1e6,
         "walkthrough_mean_mm": walked["walkthrough"],

@@ -114,30 +114,45 @@ def prior_use(model, identity_components, expression_coefficients, expression_si
                     *extent, fallback=bool(reason), reason=reason)
 
 
-def expression_gain(fit, identity_fit):
-    """The share of the identity-only fit's squared data residual that the expression part
-    explains: ``1 - rms^2 / rms_identity^2`` of two
-    :class:`~facemorph_addon.registration.model_fit.ModelFit` (NaN when either has no data)."""
-    if not (np.isfinite(fit.rms) and np.isfinite(identity_fit.rms)) or identity_fit.rms <= 0:
+def explained_share(residual, identity_residual):
+    """``1 - residual^2 / identity_residual^2``: the share of the identity-only fit's squared
+    residual (an RMS) that the expression part explains (NaN when either is missing or the
+    identity-only fit leaves nothing)."""
+    if not (np.isfinite(residual) and np.isfinite(identity_residual)) or identity_residual <= 0:
         return float("nan")
-    return 1.0 - (fit.rms / identity_fit.rms) ** 2
+    return 1.0 - (residual / identity_residual) ** 2
+
+
+def expression_gain(fit, identity_fit):
+    """What the expression part of ``fit`` explains that the identity-only ``identity_fit``
+    leaves (two :class:`~facemorph_addon.registration.model_fit.ModelFit`): the shares
+    (:func:`explained_share`) of the scan's surface residual and of its landmark distances,
+    ``(surface, landmarks)``."""
+    return (explained_share(fit.rms, identity_fit.rms),
+            explained_share(fit.landmark_rms, identity_fit.landmark_rms))
 
 
 def overruled(fit, identity_fit, min_gain):
     """Why the scan overrules the expression part of ``fit``, or "" when it does not.
 
     An expression the model contains leaves little of the scan unexplained once the
-    expression part is fit: most of what the identity part alone could not explain goes.
-    An expression outside the model is matched only in part, by a mixture of the model's
-    own expressions that moves the face in ways the scan does not (the later stages are
-    pulled towards it): the expression part is left out when it explains less than
-    ``min_gain`` of the identity-only fit's squared residual (:func:`expression_gain`).
-    A neutral face the identity part explains leaves nothing to gain either, and is then
-    registered with the identity part, as it would be anyway.
+    expression part is fit: most of what the identity part alone could not explain goes,
+    of the surface or of the landmarks (an open jaw, pulled mouth corners, raised brows move
+    them). An expression or a face outside the model is matched only in part, by a mixture
+    of the model's own expressions that moves the face in ways the scan does not (the later
+    stages are pulled towards it, and along the skin, where no residual sees it): the
+    expression part is left out unless it explains at least ``min_gain`` of the
+    identity-only fit's squared surface residual or of its squared landmark distances
+    (:func:`expression_gain`). A neutral face the identity part explains leaves nothing to
+    gain either, and is then registered with the identity part, as it would be anyway.
     """
-    gain = expression_gain(fit, identity_fit)
-    if not np.isfinite(gain) or gain >= min_gain:
+    surface, landmarks = expression_gain(fit, identity_fit)
+    shares = [share for share in (surface, landmarks) if np.isfinite(share)]
+    if not shares or max(shares) >= min_gain:
         return ""
-    return (f"the expression part explains {max(gain, 0.0):.0%} of what the identity part leaves of "
-            f"the scan (RMS {identity_fit.rms:.3g} -> {fit.rms:.3g}, need {min_gain:.0%}): the scan's "
-            f"expression is outside the model")
+    landmark_text = (f" and {max(landmarks, 0.0):.0%} of its landmark distances (RMS "
+                     f"{identity_fit.landmark_rms:.3g} -> {fit.landmark_rms:.3g})"
+                     if np.isfinite(landmarks) else "")
+    return (f"the expression part explains {max(surface, 0.0):.0%} of what the identity part leaves "
+            f"of the scan's surface (RMS {identity_fit.rms:.3g} -> {fit.rms:.3g}){landmark_text}, "
+            f"need {min_gain:.0%} of either: the scan's expression is outside the model")

@@ -4,6 +4,7 @@ batch summary records about the prior."""
 
 import json
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ import pytest
 from facemorph_addon.geometry.mesh import vertex_normals
 from facemorph_addon.models.model_file import FaceModel, load_model, save_model
 from facemorph_addon.models.ppca import ppca_from_components
+from facemorph_addon.registration.expression_prior import overruled
 from facemorph_addon.registration.batch import BatchScan, register_batch
 from facemorph_addon.registration.model_fit import shape_basis
 from facemorph_addon.registration.options import RegistrationOptions, options_record
@@ -102,6 +104,27 @@ def test_an_expression_outside_the_prior_falls_back_to_the_identity_part(referen
     assert "outside the model" in prior.reason and prior.expression_max_sigma > 0
     assert _error(result, truth, reference) <= _error(identity_only, truth, reference) + 0.05
     assert identity_only.prior.kind == "identity" and not identity_only.prior.fallback
+
+
+def _fit(rms, landmark_rms=float("nan")):
+    """The two residuals :func:`overruled` reads of a model fit."""
+    return SimpleNamespace(rms=rms, landmark_rms=landmark_rms)
+
+
+@pytest.mark.parametrize("surface, landmarks, kept", [
+    ((1.0, 0.6), (4.0, 3.8), True),     # surface share 0.64: an expression seen on the surface
+    ((1.0, 0.8), (4.0, 2.0), True),     # landmark share 0.75: an open jaw, pulled corners
+    ((1.0, 0.8), (4.0, 3.2), False),    # 0.36 and 0.36: a foreign face the blendshapes bend to
+    ((1.0, 0.75), (4.0, float("nan")), False),  # no landmarks: the surface share 0.44 alone
+])
+def test_the_expression_part_stays_when_it_explains_half_of_the_surface_or_of_the_landmarks(
+        surface, landmarks, kept):
+    identity_fit, fit = _fit(surface[0], landmarks[0]), _fit(surface[1], landmarks[1])
+    reason = overruled(fit, identity_fit, min_gain=0.5)
+    assert (reason == "") == kept
+    if not kept:
+        assert "need 50% of either" in reason and "outside the model" in reason
+        assert ("landmark distances" in reason) == np.isfinite(landmarks[1])
 
 
 def test_the_batch_summary_records_the_prior(tmp_path, reference, model, bumps):
