@@ -12,8 +12,8 @@ import pytest
 from facemorph_addon.geometry.mesh import vertex_normals
 from facemorph_addon.models.model_file import FaceModel, load_model, save_model
 from facemorph_addon.models.ppca import ppca_from_components
-from facemorph_addon.registration.expression_prior import overruled
 from facemorph_addon.registration.batch import BatchScan, register_batch
+from facemorph_addon.registration.expression_prior import overruled
 from facemorph_addon.registration.model_fit import shape_basis
 from facemorph_addon.registration.options import RegistrationOptions, options_record
 from facemorph_addon.registration.pipeline import Reference, register
