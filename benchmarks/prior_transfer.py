@@ -81,6 +81,7 @@ FOREIGN_PRIORS = {"identity": RegistrationOptions(expression_sigma=0.0),
                   "default": RegistrationOptions()}
 """Part 4's ways of using the ICT prior on the samples' scans."""
 TRUTH_DISTANCE_MM = 1.0
+"""Part 4: an ICT vertex has a truth when the registered prior mean lies this close to the head."""
 
 
 def mode_fields(model):
