@@ -18,7 +18,11 @@ Run ``.venv/bin/python benchmarks/prior_transfer.py [--quick]``.
    transferred onto the head (``sample_prior_*``); errors against the exact ground truth
    over the head's ``face`` region; ``*_expr_*`` over the expression scans only, and a row
    per expression; ``sample_prior_fallbacks``: scans whose expression the registration found
-   outside the prior (registered with its identity part only).
+   outside the prior (registered with its identity part only). ``sample_detected_*``: the
+   prior again, with the landmarks detected on each scan (the head and the transferred
+   prior as the detection template, as Detect Landmarks and ``--auto-landmarks`` use them)
+   instead of the simulated clicks: the raw-scan path, where the landmarks are no
+   evidence for the expression fallback.
 4. The other way round, issue 23 item 4's case (another face model's identities and
    expressions): the ICT face as reference with the bundled prior, the same sample scans,
    registered with the identity part only (``foreign_identity_mean_mm``), the whole prior
@@ -61,6 +65,8 @@ sys.path.insert(0, str(ROOT))
 from facemorph_addon.models.ict import FACE_VERTEX_COUNT, load_ict_facekit  # noqa: E402
 from facemorph_addon.geometry.closest_points import closest_points  # noqa: E402
 from facemorph_addon.geometry.mesh import triangulate  # noqa: E402
+from facemorph_addon.landmark_detection import (LandmarkDetectionError, detect_landmarks,  # noqa: E402
+                                                template_from_reference)
 from facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior,  # noqa: E402
                                    prior_reference, transfer_prior)
 from facemorph_addon.prior.transfer import prior_correspondence  # noqa: E402
@@ -80,6 +86,8 @@ FOREIGN_PRIORS = {"identity": RegistrationOptions(expression_sigma=0.0),
                   "full": RegistrationOptions(expression_min_gain=0.0),
                   "default": RegistrationOptions()}
 """Part 4's ways of using the ICT prior on the samples' scans."""
+SAMPLE_WAYS = ("none", "prior", "detected")
+"""Part 3's registrations: no model, the transferred prior, the prior with detected landmarks."""
 TRUTH_DISTANCE_MM = 1.0
 """Part 4: an ICT vertex has a truth when the registered prior mean lies this close to the head."""
 
@@ -151,29 +159,39 @@ def sample_scans(persons, expressions, seed):
 
 
 def sample_head_rows(prior, head, scans):
-    """Errors (mm) on the samples' head with no model and with the transferred ICT prior."""
+    """Errors (mm) on the samples' head with no model, with the transferred ICT prior and
+    with the prior and detected landmarks: rows (expression, error per way, PriorUse of the
+    prior's registration or None)."""
     reference = samples_head_reference(head)
     transfer = transfer_prior(prior, reference, units="mm", regions=head.regions)
     print(f"transfer onto the samples' head ({len(head.vertices)} vertices): "
           f"{100 * transfer.matched.mean():.0f}% matched, {transfer.seconds:.1f} s", flush=True)
+    template = template_from_reference(reference, transfer.model, units="mm")
     face = head.regions["face"]
     rows = []
-    print(f"{'sample scan':<18} {'none':>7} {'prior':>7}  prior used", flush=True)
+    print(f"{'sample scan':<18} {'none':>7} {'prior':>7} {'detected':>8}  prior used", flush=True)
     for expression, scan in scans:
-        errors, used = [], None
-        for model in (None, transfer.model):
+        ways = {"none": (None, scan.landmarks, ()), "prior": (transfer.model, scan.landmarks, ())}
+        try:
+            detected = detect_landmarks(scan.vertices, scan.faces, template).positions
+            ways["detected"] = (transfer.model, detected, tuple(detected))
+        except LandmarkDetectionError as error:
+            print(f"{expression:<18} detection refused: {error}", flush=True)
+        errors, used = {}, None
+        for way, (model, landmarks, detected_names) in ways.items():
             try:
-                result = register(scan.vertices, scan.faces, scan.landmarks, reference, model)
+                result = register(scan.vertices, scan.faces, landmarks, reference, model,
+                                  detected_landmarks=detected_names)
             except RegistrationError as error:
-                print(f"{expression:<18} refused: {error}", flush=True)
-                errors.append(float("nan"))
+                print(f"{expression:<18} {way} refused: {error}", flush=True)
                 continue
             distance = np.linalg.norm(result.vertices - scan.truth, axis=1) / scan.scale
-            errors.append(float(distance[face].mean()))
-            used = result.prior if model is not None else used
+            errors[way] = float(distance[face].mean())
+            used = result.prior if way == "prior" else used
+        errors = [errors.get(way, float("nan")) for way in SAMPLE_WAYS]
         rows.append((expression, *errors, used))
         note = "refused" if used is None else used.kind + (" (fallback)" if used.fallback else "")
-        print(f"{expression:<18} {errors[0]:7.3f} {errors[1]:7.3f}  {note}", flush=True)
+        print(f"{expression:<18} {errors[0]:7.3f} {errors[1]:7.3f} {errors[2]:8.3f}  {note}", flush=True)
     return rows, transfer.seconds
 
 
@@ -292,7 +310,7 @@ def main():
     ict = ict_scans(prior, remeshed, remeshed_model, exact, ict_count, args.seed)
     head, scans = sample_scans(persons, expressions, args.seed)
     rows, transfer_seconds = sample_head_rows(prior, head, scans)
-    print_per_expression(rows, ("none", "prior"))
+    print_per_expression(rows, SAMPLE_WAYS)
     foreign = foreign_scan_rows(prior, head, scans)
     print_per_expression(foreign, tuple(FOREIGN_PRIORS))
     expressive = [row for row in rows if row[0] != "neutral"]
@@ -305,7 +323,9 @@ def main():
         "sample_prior_mean_mm": float(np.nanmean([row[2] for row in rows])),
         "sample_none_expr_mean_mm": float(np.nanmean([row[1] for row in expressive])),
         "sample_prior_expr_mean_mm": float(np.nanmean([row[2] for row in expressive])),
-        "sample_prior_fallbacks": sum(row[3] is not None and row[3].fallback for row in rows),
+        "sample_detected_mean_mm": float(np.nanmean([row[3] for row in rows])),
+        "sample_detected_expr_mean_mm": float(np.nanmean([row[3] for row in expressive])),
+        "sample_prior_fallbacks": sum(row[-1] is not None and row[-1].fallback for row in rows),
         **{f"foreign_{name}_mean_mm": float(np.nanmean([row[i] for row in foreign]))
            for i, name in enumerate(FOREIGN_PRIORS, 1)},
         **{f"foreign_{name}_expr_mean_mm": float(np.nanmean([row[i] for row in foreign_expressive]))

@@ -50,7 +50,8 @@ class ScanData:
     exclude: np.ndarray = None
     source: object = None
     detected_landmarks: tuple = ()
-    """Names of the landmarks detected rather than read from a file (in the summary)."""
+    """Names of the landmarks detected rather than placed by the user (in the summary; no
+    evidence for the expression fallback, :func:`~.pipeline.register`)."""
     texture: np.ndarray = None
     """The scan's registered texture, (H, W, C) uint8, once registered where the scan was
     (:func:`~.results_folder.written_parts`)."""
@@ -90,10 +91,10 @@ class BatchScan:
 
     @classmethod
     def from_arrays(cls, vertices, faces, landmarks, *, colors=None, exclude=None, name="scan",
-                    person=None, expression=None):
+                    person=None, expression=None, detected_landmarks=()):
         """A scan already in memory (its loader returns the arrays given)."""
-        return cls(name, partial(ScanData, vertices, faces, landmarks, colors, exclude),
-                   person, expression)
+        return cls(name, partial(ScanData, vertices, faces, landmarks, colors, exclude,
+                                 detected_landmarks=tuple(detected_landmarks)), person, expression)
 
 
 @dataclass
@@ -243,7 +244,7 @@ def _run_job(run, job):
                           scan_colors=data.colors, exclude=data.exclude, options=run.options,
                           name=job.scan.name, setup=run.setup, cancelled=run.cancelled,
                           stage_finished=run.stage_finished,
-                          texture_model=run.texture_model)
+                          texture_model=run.texture_model, detected_landmarks=data.detected_landmarks)
     except RegistrationCancelled:
         raise
     except Exception as error:  # any failure of one scan fails that scan only

@@ -123,36 +123,49 @@ def explained_share(residual, identity_residual):
     return 1.0 - (residual / identity_residual) ** 2
 
 
-def expression_gain(fit, identity_fit):
+def expression_gain(fit, identity_fit, placed=None):
     """What the expression part of ``fit`` explains that the identity-only ``identity_fit``
     leaves (two :class:`~facemorph_addon.registration.model_fit.ModelFit`): the shares
-    (:func:`explained_share`) of the scan's surface residual and of its landmark distances,
+    (:func:`explained_share`) of the scan's surface residual and of the distances of the
+    landmarks ``placed`` (bool (L,), those the user placed; all by default),
     ``(surface, landmarks)``."""
     return (explained_share(fit.rms, identity_fit.rms),
-            explained_share(fit.landmark_rms, identity_fit.landmark_rms))
+            explained_share(fit.landmark_rms(placed), identity_fit.landmark_rms(placed)))
 
 
-def overruled(fit, identity_fit, min_gain):
+def overruled(fit, identity_fit, min_gain, min_landmark_gain, placed=None):
     """Why the scan overrules the expression part of ``fit``, or "" when it does not.
 
     An expression the model contains leaves little of the scan unexplained once the
-    expression part is fit: most of what the identity part alone could not explain goes,
+    expression part is fit: much of what the identity part alone could not explain goes,
     of the surface or of the landmarks (an open jaw, pulled mouth corners, raised brows move
     them). An expression or a face outside the model is matched only in part, by a mixture
     of the model's own expressions that moves the face in ways the scan does not (the later
     stages are pulled towards it, and along the skin, where no residual sees it): the
     expression part is left out unless it explains at least ``min_gain`` of the
-    identity-only fit's squared surface residual or of its squared landmark distances
-    (:func:`expression_gain`). A neutral face the identity part explains leaves nothing to
-    gain either, and is then registered with the identity part, as it would be anyway.
+    identity-only fit's squared surface residual or ``min_landmark_gain`` of its squared
+    distances to the landmarks ``placed`` (bool (L,); all by default) (:func:`expression_gain`).
+    Only landmarks the user placed (clicked, or read from their file) are evidence: detected
+    ones come from a detector's own model fit, which an expression part reproduces whether
+    or not the scan shows that expression. A neutral face the identity part explains leaves
+    nothing to gain either, and is then registered with the identity part, as it would be
+    anyway.
     """
-    surface, landmarks = expression_gain(fit, identity_fit)
-    shares = [share for share in (surface, landmarks) if np.isfinite(share)]
-    if not shares or max(shares) >= min_gain:
+    surface, landmarks = expression_gain(fit, identity_fit, placed)
+    if not np.isfinite(surface) and not np.isfinite(landmarks):
         return ""
-    landmark_text = (f" and {max(landmarks, 0.0):.0%} of its landmark distances (RMS "
-                     f"{identity_fit.landmark_rms:.3g} -> {fit.landmark_rms:.3g})"
-                     if np.isfinite(landmarks) else "")
+    if surface >= min_gain or landmarks >= min_landmark_gain:
+        return ""
+    counted = len(fit.landmark_distances) if placed is None else int(np.count_nonzero(placed))
+    if np.isfinite(landmarks):
+        landmark_text = (f" and {max(landmarks, 0.0):.0%} of its distances to the {counted} placed "
+                         f"landmarks (RMS {identity_fit.landmark_rms(placed):.3g} -> "
+                         f"{fit.landmark_rms(placed):.3g}); need {min_gain:.0%} of the surface or "
+                         f"{min_landmark_gain:.0%} of the landmarks")
+    else:
+        detected = len(fit.landmark_distances) - counted
+        landmark_text = ((f" ({detected} detected landmarks do not count)" if detected else "")
+                         + f"; need {min_gain:.0%} of the surface")
     return (f"the expression part explains {max(surface, 0.0):.0%} of what the identity part leaves "
-            f"of the scan's surface (RMS {identity_fit.rms:.3g} -> {fit.rms:.3g}){landmark_text}, "
-            f"need {min_gain:.0%} of either: the scan's expression is outside the model")
+            f"of the scan's surface (RMS {identity_fit.rms:.3g} -> {fit.rms:.3g}){landmark_text}: "
+            f"the scan's expression is outside the model")

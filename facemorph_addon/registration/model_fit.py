@@ -164,8 +164,9 @@ class ModelFit:
         Vertices in the data term at the last iteration.
     rms : float
         RMS point-to-plane residual of the used vertices, reference units.
-    landmark_rms : float
-        RMS landmark distance, reference units (NaN without landmarks).
+    landmark_distances : ndarray, shape (L,)
+        Distance of each landmark vertex from its scan landmark, reference units (in the
+        order of ``landmark_vertices``; empty without landmarks).
     residual_p90 : float
         90th percentile of the absolute point-to-plane residual over every
         vertex of the region that sees scan data, trimmed or not, reference
@@ -181,8 +182,14 @@ class ModelFit:
     vertices: np.ndarray
     used: np.ndarray
     rms: float
-    landmark_rms: float
+    landmark_distances: np.ndarray
     residual_p90: float
+
+    def landmark_rms(self, counted=None):
+        """RMS of :attr:`landmark_distances`, reference units, over the landmarks
+        ``counted`` (bool (L,); all by default); NaN when none is counted."""
+        distances = self.landmark_distances if counted is None else self.landmark_distances[counted]
+        return float(np.sqrt(np.mean(distances ** 2))) if len(distances) else float("nan")
 
     def to_model(self, points):
         """Bring points (m, 3) posed like ``vertices`` back to the frame of ``approximation``."""
@@ -247,11 +254,10 @@ def fit_model(scan, basis, faces, frame, spacing, *, mask=None, landmark_vertice
         pose = _Pose.of(pose.state.updated(_gauss_newton_step(problem, pose, data)), problem)
     residual, state, posed = data.residual, pose.state, pose.posed
     rms = float(np.sqrt(np.mean(residual ** 2))) if len(residual) else np.nan
-    landmark_rms = (float(np.sqrt(np.mean(np.sum((posed[landmark_vertices] - landmarks) ** 2, 1))))
-                    if len(landmarks) else np.nan)
+    landmark_distances = np.linalg.norm(posed[landmark_vertices] - landmarks, axis=1)
     p90 = float(np.percentile(np.abs(seen), 90)) if len(seen) else np.inf
     return ModelFit(state.alpha, state.scale, state.rotation, state.translation, problem.centre,
-                    pose.scaled, posed, data.used, rms, landmark_rms, p90)
+                    pose.scaled, posed, data.used, rms, landmark_distances, p90)
 
 
 @dataclass(frozen=True)

@@ -41,9 +41,14 @@ class RegistrationOptions:
     expression_min_gain : float
         The expression fallback: the identity part alone is fit too, and the registration
         goes on with it when the expression part explains less than this share of what
-        the identity part leaves unexplained, of the scan's surface and of its landmark
-        distances alike (:func:`~.expression_prior.overruled`: the scan's expression is
-        outside the model); 0 never falls back.
+        the identity part leaves of the scan's surface and less than
+        ``expression_min_landmark_gain`` of its distances to the placed landmarks
+        (:func:`~.expression_prior.overruled`: the scan's expression is outside the
+        model); 0 never falls back.
+    expression_min_landmark_gain : float
+        The fallback's share of the landmark distances (landmarks the user placed or read
+        from a file; detected ones are not evidence, :func:`~.pipeline.register`'s
+        ``detected_landmarks``).
     iterations : int
         Correspondence / energy rounds.
     color_rounds : int
@@ -101,7 +106,8 @@ class RegistrationOptions:
     no_rec: bool = False
     use_expression: bool = True
     expression_sigma: float = 1.0
-    expression_min_gain: float = 0.5
+    expression_min_gain: float = 0.4
+    expression_min_landmark_gain: float = 0.5
     iterations: int = 1
     color_rounds: int = 2
     refine_flow: FlowOptions = FlowOptions(levels=2, iterations=1)
@@ -217,9 +223,14 @@ KNOBS = (
          "--expression-sigma", "expression_sigma"),
     Knob("expression_min_gain", float, _DEFAULTS.expression_min_gain, 0.0, 1.0, "Expression Fallback",
          "Register with the identity part alone when the expression part explains less than this "
-         "share of what the identity part leaves of the scan's surface and of its landmarks (an "
-         "expression outside the model; 0: never)", "4.3",
+         "share of what the identity part leaves of the scan's surface (and too little of its "
+         "placed landmarks: an expression outside the model; 0: never)", "4.3",
          "--expression-fallback", "expression_min_gain"),
+    Knob("expression_min_landmark_gain", float, _DEFAULTS.expression_min_landmark_gain, 0.0, 1.0,
+         "Fallback Landmarks",
+         "... and less than this share of what it leaves of the distances to the landmarks placed "
+         "by hand or read from a file (detected landmarks do not count)", "4.3",
+         "--expression-fallback-landmarks", "expression_min_landmark_gain"),
     Knob("fill_with_expression", bool, _DEFAULTS.fill_with_expression, label="Fill with Expression",
          help="Fill the parts the scan lacks from the expression model too; right for a model built "
               "from complete shapes, not for one built from registrations, which knows only its own "

@@ -372,7 +372,8 @@ def align_scan(scan, scan_landmarks, reference, options=RegistrationOptions(), n
 
 def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *,
              scan_colors=None, exclude=None, options=RegistrationOptions(), name="scan",
-             setup=None, cancelled=None, stage_finished=None, texture_model=None):
+             setup=None, cancelled=None, stage_finished=None, texture_model=None,
+             detected_landmarks=()):
     """Register a scan: deform the reference to fit it (thesis chapter 4).
 
     Parameters
@@ -412,6 +413,10 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         In the reference's topology or UV layout: with ``scan_colors`` its
         coefficients and the colour transform are fit at the model fit
         (thesis 4.3), and the fitted colours join the flow's features.
+    detected_landmarks : collection of str, optional
+        Names of the ``scan_landmarks`` a detector found rather than the user placed
+        (:mod:`~facemorph_addon.landmark_detection`): they align the scan like any, but are no
+        evidence for the expression fallback (:func:`~.expression_prior.overruled`).
 
     Returns
     -------
@@ -428,7 +433,8 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         setup = setup or prepare(reference, model, options)
         state = stages.run("alignment", _aligned_scan, setup, scan_vertices, scan_faces, scan_colors, exclude,
                            scan_landmarks, options, name)
-        state, approximation = stages.run("model_fit", _approximate, state, scan_landmarks, texture_model)
+        state, approximation = stages.run("model_fit", _approximate, state, scan_landmarks, texture_model,
+                                          frozenset(detected_landmarks))
         registered = stages.run("correspondence_energy", _correspond, state, approximation)
         current, no_data = stages.run("surface_fit", _pull_to_surface, state, registered)
         result = stages.run("measures", _finish, state, current, no_data, registered, approximation.fit,
@@ -505,13 +511,13 @@ def _aligned_scan(setup, scan_vertices, scan_faces, scan_colors, exclude, scan_l
     return _ScanState(setup, scan, alignment, alignment.transform.apply(scan.vertices), options, name)
 
 
-def _approximate(state, scan_landmarks, texture_model=None):
+def _approximate(state, scan_landmarks, texture_model=None, detected=frozenset()):
     """Stage 3 of :func:`register`: the scan's projection on the reference's cylinder and the
     model fit to it (pose-only without a model, identity with no_rec), refused when it fails.
 
     Returns the state (with the projection; its setup's basis the identity part when the
-    scan overruled the expression part, :func:`_overrule_expression`) and the
-    :class:`_Approximation`.
+    scan overruled the expression part, :func:`_overrule_expression`, which counts the landmarks
+    not ``detected`` (names)) and the :class:`_Approximation`.
     """
     state = replace(state, image=project(state.setup.frame, state.aligned, state.scan.triangles,
                                          colors=state.scan.colors))
@@ -523,7 +529,8 @@ def _approximate(state, scan_landmarks, texture_model=None):
             f"{name}: the model fit failed: 10% of the face region is more than "
             f"{fit.residual_p90 / setup.spacing:.1f} reference edge lengths from the scan "
             f"(limit {options.max_fit_residual}); the scan does not look like the reference's face")
-    state, fit, prior = _overrule_expression(state, fit, fit_with)
+    placed = np.array([name not in detected for name in state.alignment.names], dtype=bool)
+    state, fit, prior = _overrule_expression(state, fit, fit_with, placed)
     pose = Similarity(1.0, fit.rotation, fit.centre + fit.translation - fit.rotation @ fit.centre)
     return state, _Approximation(fit, _fit_colors(setup, texture_model, state.image, fit, name), pose, prior)
 
@@ -553,13 +560,14 @@ def _fit_options(options):
     return options.fit if not options.no_rec else replace(options.fit, iterations=0)
 
 
-def _overrule_expression(state, fit, fit_with):
+def _overrule_expression(state, fit, fit_with, placed):
     """The fit's expression part kept, or left out when the scan overrules it.
 
     With ``options.expression_min_gain`` and an expression part in the fit, the identity
     part alone is fit too (``fit_with(basis)``: the model fit on another basis); when
     :func:`~.expression_prior.overruled` finds that the expression part does not explain
-    the scan, the identity-only fit and basis are used for the rest of the registration.
+    the scan (its surface, or the landmarks ``placed``, bool (L,) in the alignment's order),
+    the identity-only fit and basis are used for the rest of the registration.
     Returns the state, the fit and the
     :class:`~facemorph_addon.registration.expression_prior.PriorUse`.
     """
@@ -571,7 +579,8 @@ def _overrule_expression(state, fit, fit_with):
         return state, fit, prior_use(model, k_identity, expression, options.expression_sigma)
     identity_basis = shape_basis(model, include_expression=False)
     identity_fit = fit_with(identity_basis)
-    reason = overruled(fit, identity_fit, options.expression_min_gain)
+    reason = overruled(fit, identity_fit, options.expression_min_gain,
+                       options.expression_min_landmark_gain, placed)
     if not reason:
         return state, fit, prior_use(model, k_identity, expression, options.expression_sigma)
     chosen = replace(setup, basis=identity_basis, fill_basis=identity_basis)

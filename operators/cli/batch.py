@@ -41,14 +41,14 @@ from ..ops.registration import BLENDER_UP, scan_colours
 from ..ui.progress import progress
 from . import cluster, main_thread
 from .arguments import positive_count
-from .detect_landmarks import file_template, scan_landmarks
+from .detect_landmarks import LANDMARK_SUFFIX, confidence_path, file_template, scan_landmarks
 
 
 def landmark_path(scan_path, landmark_dir):
     """The landmark file of ``scan_path``, absolute (a Dask worker started in another folder
     reads it): in ``landmark_dir`` when given, else beside the scan."""
     folder = Path(landmark_dir).absolute() if landmark_dir else scan_path.absolute().parent
-    return folder / f"{scan_path.stem}.landmarks.json"
+    return folder / f"{scan_path.stem}{LANDMARK_SUFFIX}"
 
 
 def load_scan(path, landmarks, template=None):
@@ -74,8 +74,9 @@ def batch_scans(paths, names, landmark_dir):
     for path, name in zip(paths, names):
         landmarks = landmark_path(path, landmark_dir)
         person, expression = label_from_name(name)
-        scans.append(BatchScan(name, partial(load_scan, path, landmarks), person,
-                               expression, fingerprints({"scan": path, "landmarks": landmarks})))
+        scans.append(BatchScan(name, partial(load_scan, path, landmarks), person, expression,
+                               fingerprints({"scan": path, "landmarks": landmarks,
+                                             "landmark_confidence": confidence_path(landmarks)})))
     return scans
 
 

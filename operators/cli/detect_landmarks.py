@@ -21,6 +21,7 @@ from ..data.mesh_files import read_mesh_arrays, read_scan_file, scan_paths
 from ..ops.detect_landmarks_tool import LOW_CONFIDENCE
 from ..ops.registration import BLENDER_UP
 
+LANDMARK_SUFFIX = ".landmarks.json"
 CONFIDENCE_SUFFIX = ".landmark_confidence.json"
 
 
@@ -39,17 +40,32 @@ def scan_landmarks(landmark_file, source, template, name):
     -------
     landmarks : dict of str to ndarray (3,)
     detected : tuple of str
-        Names of the detected landmarks (empty when read from the file).
+        Names of the detected landmarks: all of them when detected here or read from a file
+        detect-landmarks wrote (its confidence file beside it), else empty.
     """
     if template is None or Path(landmark_file).exists():
-        return read_landmarks(landmark_file), ()
+        landmarks = read_landmarks(landmark_file)
+        return landmarks, tuple(sorted(landmarks)) if written_by_detection(landmark_file) else ()
     found = detect_landmarks(source.vertices, source.faces, template, name=name)
     return found.positions, tuple(sorted(found.positions))
 
 
 def output_files(out_dir, stem):
     """``(landmark file, confidence file)`` of scan ``stem`` in ``out_dir``."""
-    return Path(out_dir) / f"{stem}.landmarks.json", Path(out_dir) / f"{stem}{CONFIDENCE_SUFFIX}"
+    return Path(out_dir) / f"{stem}{LANDMARK_SUFFIX}", Path(out_dir) / f"{stem}{CONFIDENCE_SUFFIX}"
+
+
+def confidence_path(landmark_file):
+    """The confidence file detect-landmarks writes beside ``landmark_file``
+    (``<stem>.landmarks.json``); while it exists, the landmarks count as detected (delete it
+    to count them as placed by hand)."""
+    landmark_file = Path(landmark_file)
+    return output_files(landmark_file.parent, landmark_file.name.removesuffix(LANDMARK_SUFFIX))[1]
+
+
+def written_by_detection(landmark_file):
+    """Whether detect-landmarks wrote ``landmark_file`` (:func:`confidence_path` exists)."""
+    return confidence_path(landmark_file).exists()
 
 
 def placed_by_hand(out_dir, stem):

@@ -3,6 +3,9 @@
 On a scan, each landmark is an empty parented to the scan object, named
 ``<scan>.<landmark>``, with the custom property ``facemorph_landmark`` holding the
 landmark name; its location is in the scan's local coordinates (the scan's units).
+Detect Landmarks records on the scan where it put each landmark (``facemorph_detected_landmarks``)
+and how confident it was (``facemorph_landmark_confidence``): a landmark still there counts as
+detected, one the artist dragged or placed again as placed.
 On a reference, landmarks are vertex indices in the object property ``facemorph_landmarks``.
 """
 
@@ -11,6 +14,12 @@ import numpy as np
 
 LANDMARK_PROPERTY = "facemorph_landmark"
 REFERENCE_LANDMARKS_PROPERTY = "facemorph_landmarks"
+CONFIDENCE_PROPERTY = "facemorph_landmark_confidence"
+DETECTED_PROPERTY = "facemorph_detected_landmarks"
+"""Where Detect Landmarks put each landmark (the scan's local coordinates)."""
+MOVED_FRACTION = 1e-6
+"""A landmark farther than this fraction of its coordinates from where it was detected has been
+moved by the artist."""
 
 
 def landmark_empties(scan):
@@ -39,6 +48,26 @@ def scan_landmarks(scan):
     """``{name: ndarray (3,)}`` from the landmark empties of ``scan`` (local coordinates)."""
     return {empty[LANDMARK_PROPERTY]: np.array(empty.location, dtype=np.float64)
             for empty in landmark_empties(scan)}
+
+
+def record_detection(scan, confidence):
+    """Record the landmarks of ``scan`` as detected, with their ``confidence`` ({name: 0..1})."""
+    scan[CONFIDENCE_PROPERTY] = confidence
+    scan[DETECTED_PROPERTY] = {name: xyz.tolist() for name, xyz in scan_landmarks(scan).items()}
+
+
+def still_detected(scan, placed=None):
+    """Names of the landmarks of ``scan`` still where Detect Landmarks put them; ``placed``:
+    ``scan``'s landmarks ``{name: xyz}`` if already read."""
+    detected = scan.get(DETECTED_PROPERTY) or {}
+    placed = scan_landmarks(scan) if placed is None else placed
+    return {name for name, xyz in placed.items() if name in detected
+            and np.allclose(xyz, detected[name], rtol=MOVED_FRACTION, atol=0.0)}
+
+
+def detection_confidence(scan):
+    """``{name: confidence}`` recorded by Detect Landmarks on ``scan`` (empty if none)."""
+    return dict(scan.get(CONFIDENCE_PROPERTY) or {})
 
 
 def set_reference_landmarks(obj, landmarks):

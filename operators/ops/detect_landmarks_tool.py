@@ -4,10 +4,10 @@ The template is the scene's reference in its units with the scene's face model, 
 Register Scan uses (:func:`..data.model_cache.scene_model`: Transfer Prior, the ICT
 preset); with a model, its identity and expression are fitted to the scan while
 detecting, as ``detect-landmarks --model`` does. The detected landmarks become the same
-editable empties Place Landmarks makes (:mod:`..data.landmark_objects`); their confidences
-(0..1) are kept on the scan in ``facemorph_landmark_confidence`` and where they were put in
-``facemorph_detected_landmarks``, so the landmarks panel can mark the doubtful ones until the
-artist drags or places them again.
+editable empties Place Landmarks makes (:mod:`..data.landmark_objects`), recorded as detected
+with their confidences (0..1), so the landmarks panel can mark the doubtful ones until the
+artist drags or places them again, and Register Scan does not take a detected landmark as
+evidence for the expression fallback.
 """
 
 from pathlib import Path
@@ -20,16 +20,8 @@ from ..data import landmark_objects, mesh_data, model_cache, reference
 from ..ui import polls
 from .registration import core_reference
 
-CONFIDENCE_PROPERTY = "facemorph_landmark_confidence"
-DETECTED_PROPERTY = "facemorph_detected_landmarks"
-"""Where Detect Landmarks put each landmark (the scan's local coordinates)."""
-
 LOW_CONFIDENCE = 0.5
 """Landmarks below this confidence are marked in the panel."""
-MOVED_FRACTION = 1e-6
-"""A landmark farther than this fraction of its coordinates from where it was detected has been
-moved by the artist."""
-
 
 def scene_template(context):
     """The detection template of the scene's reference (in its units) and the scene's model.
@@ -58,12 +50,9 @@ def low_confidence(obj, placed=None):
     """Names of the landmarks of ``obj`` detected with a confidence below :data:`LOW_CONFIDENCE`
     and still where detection put them (one dragged or placed again is the artist's);
     ``placed``: ``obj``'s landmarks ``{name: xyz}`` if already read."""
-    stored = obj.get(CONFIDENCE_PROPERTY) or {}
-    detected = obj.get(DETECTED_PROPERTY) or {}
-    placed = landmark_objects.scan_landmarks(obj) if placed is None else placed
-    return {name for name, value in stored.items()
-            if value < LOW_CONFIDENCE and name in placed and name in detected
-            and np.allclose(placed[name], detected[name], rtol=MOVED_FRACTION, atol=0.0)}
+    confidence = landmark_objects.detection_confidence(obj)
+    return {name for name in landmark_objects.still_detected(obj, placed)
+            if confidence.get(name, 1.0) < LOW_CONFIDENCE}
 
 
 class FACEMORPH_OT_detect_landmarks(bpy.types.Operator):
@@ -94,9 +83,7 @@ class FACEMORPH_OT_detect_landmarks(bpy.types.Operator):
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
         landmark_objects.set_scan_landmarks(scan, found.positions)
-        scan[CONFIDENCE_PROPERTY] = found.confidence
-        scan[DETECTED_PROPERTY] = {name: xyz.tolist()
-                                   for name, xyz in landmark_objects.scan_landmarks(scan).items()}
+        landmark_objects.record_detection(scan, found.confidence)
         doubtful = sorted(low_confidence(scan))
         self.report({"WARNING"} if doubtful else {"INFO"},
                     f"detected {len(found.positions)} landmarks on '{scan.name}' "

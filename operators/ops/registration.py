@@ -66,10 +66,12 @@ def core_reference(obj, landmark_map=None):
 
 
 def scan_inputs(obj, mask_group, source=None):
-    """``(vertices, faces, landmarks, exclude)`` of a scan object, in its local coordinates.
+    """``(vertices, faces, landmarks, exclude, detected)`` of a scan object, in its local
+    coordinates.
 
-    The landmarks are those of ``obj``; the mesh and the mask are read from ``source``
-    (default ``obj``; e.g. its evaluated mesh, see :mod:`..data.scan_source`).
+    The landmarks are those of ``obj`` (``detected``: the names still where Detect Landmarks
+    put them); the mesh and the mask are read from ``source`` (default ``obj``; e.g. its
+    evaluated mesh, see :mod:`..data.scan_source`).
     """
     source = source or obj
     placed = landmark_objects.scan_landmarks(obj)
@@ -78,7 +80,8 @@ def scan_inputs(obj, mask_group, source=None):
                          f"{MIN_SCAN_LANDMARKS}: find them with Detect Landmarks (then check them) "
                          "or place them with Place Landmarks")
     exclude = mesh_data.optional_vertex_group_mask(source, mask_group)
-    return mesh_data.mesh_vertices(source.data), mesh_data.mesh_faces(source.data), placed, exclude
+    return (mesh_data.mesh_vertices(source.data), mesh_data.mesh_faces(source.data), placed, exclude,
+            landmark_objects.still_detected(obj, placed))
 
 
 
@@ -187,9 +190,9 @@ class RegistrationJob:
 
     def run(self):
         """Register the scan through the core's batch driver (one scan) and its texture."""
-        vertices, faces, placed, exclude = self.inputs
+        vertices, faces, placed, exclude, detected = self.inputs
         scan = BatchScan.from_arrays(vertices, faces, placed, colors=scan_colours(self.colour), exclude=exclude,
-                                     name=f"scan '{self.scan_name}'")
+                                     name=f"scan '{self.scan_name}'", detected_landmarks=sorted(detected))
         try:
             outcome = register_batch([scan], self.reference, self.model, options=self.options,
                                      texture_model=self.texture_model, keep_results=True,

@@ -84,7 +84,10 @@ def test_detected_landmarks_of_a_turned_scan_in_cm_register_it(facemorph, cli, t
     assert cli("register", scans, "--reference", REFERENCE, "--landmarks", marks, "-o", out) == 0
     summary = json.loads((out / "anna_neutral_registered.json").read_text())
     assert summary["median_distance_reference_units"] < 0.5
-    assert summary["detected_landmarks"] == []
+    assert sorted(summary["detected_landmarks"]) == sorted(detected)
+    (marks / "anna_neutral.landmark_confidence.json").unlink()  # checked: now the user's own
+    assert cli("register", scans, "--reference", REFERENCE, "--landmarks", marks, "-o", out) == 0
+    assert json.loads((out / "anna_neutral_registered.json").read_text())["detected_landmarks"] == []
 
 
 def test_auto_landmarks_batch_reports_a_non_face_and_finishes(facemorph, cli, tmp_path, capsys):
@@ -121,6 +124,7 @@ def test_detect_landmarks_on_a_turned_scan_in_cm_then_register_scan(facemorph, l
     errors_mm = [np.linalg.norm(placed[name] - truth[name]) / CM_PER_MM for name in truth]
     assert np.mean(errors_mm) < 4.0
     assert sorted(scan["facemorph_landmark_confidence"].keys()) == sorted(placed)
+    assert ops.ops.registration.scan_inputs(scan, "")[-1] == set(placed)
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     result = bpy.data.objects[f"{scan.name}_registered"]
     assert len(result.data.vertices) == len(reference.data.vertices)
@@ -164,6 +168,8 @@ def test_the_panel_marks_doubtful_detected_landmarks_until_they_are_moved(facemo
     ops.ops.landmark_tool.place_landmark(scan, "nose_tip", placed["nose_tip"] + 0.1)
     icons = recording_layout.draw(ops.ops.landmark_tool.FACEMORPH_PT_landmarks, bpy.context).icons
     assert icons["nose_tip"] == icons["chin"] == "CHECKMARK"
+    detected = ops.ops.registration.scan_inputs(scan, "")[-1]
+    assert detected == set(confidence) - {"nose_tip", "chin"}
 
 
 def test_detect_landmarks_into_the_scan_folder_keeps_landmark_files_placed_by_hand(cli, tmp_path, capsys):

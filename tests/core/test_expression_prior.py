@@ -4,7 +4,6 @@ batch summary records about the prior."""
 
 import json
 from dataclasses import replace
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -14,7 +13,7 @@ from facemorph_addon.models.model_file import FaceModel, load_model, save_model
 from facemorph_addon.models.ppca import ppca_from_components
 from facemorph_addon.registration.batch import BatchScan, register_batch
 from facemorph_addon.registration.expression_prior import overruled
-from facemorph_addon.registration.model_fit import shape_basis
+from facemorph_addon.registration.model_fit import ModelFit, shape_basis
 from facemorph_addon.registration.options import RegistrationOptions, options_record
 from facemorph_addon.registration.pipeline import Reference, register
 from facemorph_addon.registration.results_folder import ResultsFolder
@@ -106,25 +105,54 @@ def test_an_expression_outside_the_prior_falls_back_to_the_identity_part(referen
     assert identity_only.prior.kind == "identity" and not identity_only.prior.fallback
 
 
-def _fit(rms, landmark_rms=float("nan")):
-    """The two residuals :func:`overruled` reads of a model fit."""
-    return SimpleNamespace(rms=rms, landmark_rms=landmark_rms)
+def _fit(rms, landmark_distances=()):
+    """A model fit with the surface residual and landmark distances :func:`overruled` reads."""
+    return ModelFit(*(None,) * 8, rms, np.asarray(landmark_distances, dtype=np.float64), 0.0)
 
 
 @pytest.mark.parametrize("surface, landmarks, kept", [
-    ((1.0, 0.6), (4.0, 3.8), True),     # surface share 0.64: an expression seen on the surface
+    ((1.0, 0.7), (4.0, 3.8), True),     # surface share 0.51: an expression seen on the surface
     ((1.0, 0.8), (4.0, 2.0), True),     # landmark share 0.75: an open jaw, pulled corners
     ((1.0, 0.8), (4.0, 3.2), False),    # 0.36 and 0.36: a foreign face the blendshapes bend to
-    ((1.0, 0.75), (4.0, float("nan")), False),  # no landmarks: the surface share 0.44 alone
+    ((1.0, 0.8), (4.0, 3.0), False),    # 0.36 and 0.44: the landmarks' threshold is the higher
+    ((1.0, 0.8), (None, None), False),  # no landmarks: the surface share 0.36 alone
 ])
-def test_the_expression_part_stays_when_it_explains_half_of_the_surface_or_of_the_landmarks(
+def test_the_expression_part_stays_when_it_explains_enough_of_the_surface_or_of_the_landmarks(
         surface, landmarks, kept):
-    identity_fit, fit = _fit(surface[0], landmarks[0]), _fit(surface[1], landmarks[1])
-    reason = overruled(fit, identity_fit, min_gain=0.5)
+    distances = [[] if value is None else [value] * 3 for value in landmarks]
+    identity_fit, fit = _fit(surface[0], distances[0]), _fit(surface[1], distances[1])
+    reason = overruled(fit, identity_fit, min_gain=0.4, min_landmark_gain=0.5)
     assert (reason == "") == kept
     if not kept:
-        assert "need 50% of either" in reason and "outside the model" in reason
-        assert ("landmark distances" in reason) == np.isfinite(landmarks[1])
+        assert "need 40% of the surface" in reason and "outside the model" in reason
+        assert ("50% of the landmarks" in reason) == (landmarks[0] is not None)
+
+
+def test_detected_landmarks_are_no_evidence_for_the_expression_part():
+    """Landmark share 0.75 over the placed landmarks keeps the expression part; the same
+    distances on detected landmarks do not, and the reason says they did not count."""
+    identity_fit, fit = _fit(1.0, [4.0, 4.0, 4.0]), _fit(0.9, [2.0, 2.0, 2.0])
+    assert overruled(fit, identity_fit, 0.4, 0.5) == ""
+    assert overruled(fit, identity_fit, 0.4, 0.5, placed=np.array([True, False, True])) == ""
+    reason = overruled(fit, identity_fit, 0.4, 0.5, placed=np.zeros(3, dtype=bool))
+    assert "3 detected landmarks do not count" in reason and "need 40% of the surface" in reason
+
+
+def test_register_counts_only_the_landmarks_not_detected(reference, model, bumps):
+    """The forehead scan falls back either way (its landmarks do not move); with every landmark
+    detected, the fallback's reason names them as not counted and the result is the same."""
+    truth = reference.vertices + bumps["forehead"] + 0.3 * bumps["left"]
+    landmarks = {name: truth[index] for name, index in reference.landmarks.items()}
+    placed = register(truth, reference.faces, landmarks, reference, model, options=FAST)
+    detected = register(truth, reference.faces, landmarks, reference, model, options=FAST,
+                        detected_landmarks=set(landmarks))
+    assert placed.prior.fallback and detected.prior.fallback
+    assert "placed landmarks" in placed.prior.reason
+    assert f"{len(landmarks)} detected landmarks do not count" in detected.prior.reason
+    assert np.allclose(placed.vertices, detected.vertices, atol=1e-9)
+    scan = BatchScan.from_arrays(truth, reference.faces, landmarks, detected_landmarks=["chin"])
+    batched = register_batch([scan], reference, model, options=FAST, keep_results=True).outcomes[0]
+    assert f"{len(landmarks) - 1} placed landmarks" in batched.result.prior.reason
 
 
 def test_the_batch_summary_records_the_prior(tmp_path, reference, model, bumps):
