@@ -18,7 +18,8 @@ Run ``.venv/bin/python benchmarks/prior_transfer.py [--quick]``.
    transferred onto the head (``sample_prior_*``); errors against the exact ground truth
    over the head's ``face`` region; ``*_expr_*`` over the expression scans only, and a row
    per expression; ``sample_prior_fallbacks``: scans whose expression the registration found
-   outside the prior (registered with its identity part only). ``sample_detected_*``: the
+   outside the prior (registered with its identity part only; ``sample_detected_fallbacks``
+   with detected landmarks). ``sample_detected_*``: the
    prior again, with the landmarks detected on each scan (the head and the transferred
    prior as the detection template, as Detect Landmarks and ``--auto-landmarks`` use them)
    instead of the simulated clicks: the raw-scan path, where the landmarks are no
@@ -160,8 +161,8 @@ def sample_scans(persons, expressions, seed):
 
 def sample_head_rows(prior, head, scans):
     """Errors (mm) on the samples' head with no model, with the transferred ICT prior and
-    with the prior and detected landmarks: rows (expression, error per way, PriorUse of the
-    prior's registration or None)."""
+    with the prior and detected landmarks: rows (expression, error per way of
+    :data:`SAMPLE_WAYS`, {way: PriorUse} of the registrations with the prior)."""
     reference = samples_head_reference(head)
     transfer = transfer_prior(prior, reference, units="mm", regions=head.regions)
     print(f"transfer onto the samples' head ({len(head.vertices)} vertices): "
@@ -169,7 +170,8 @@ def sample_head_rows(prior, head, scans):
     template = template_from_reference(reference, transfer.model, units="mm")
     face = head.regions["face"]
     rows = []
-    print(f"{'sample scan':<18} {'none':>7} {'prior':>7} {'detected':>8}  prior used", flush=True)
+    print(f"{'sample scan':<18} {'none':>7} {'prior':>7} {'detected':>8}  prior used (clicks; detected)",
+          flush=True)
     for expression, scan in scans:
         ways = {"none": (None, scan.landmarks, ()), "prior": (transfer.model, scan.landmarks, ())}
         try:
@@ -177,7 +179,7 @@ def sample_head_rows(prior, head, scans):
             ways["detected"] = (transfer.model, detected, tuple(detected))
         except LandmarkDetectionError as error:
             print(f"{expression:<18} detection refused: {error}", flush=True)
-        errors, used = {}, None
+        errors, used = {}, {}
         for way, (model, landmarks, detected_names) in ways.items():
             try:
                 result = register(scan.vertices, scan.faces, landmarks, reference, model,
@@ -187,11 +189,14 @@ def sample_head_rows(prior, head, scans):
                 continue
             distance = np.linalg.norm(result.vertices - scan.truth, axis=1) / scan.scale
             errors[way] = float(distance[face].mean())
-            used = result.prior if way == "prior" else used
+            if model is not None:
+                used[way] = result.prior
         errors = [errors.get(way, float("nan")) for way in SAMPLE_WAYS]
         rows.append((expression, *errors, used))
-        note = "refused" if used is None else used.kind + (" (fallback)" if used.fallback else "")
-        print(f"{expression:<18} {errors[0]:7.3f} {errors[1]:7.3f} {errors[2]:8.3f}  {note}", flush=True)
+        notes = [used[way].kind + (" (fallback)" if used[way].fallback else "") if way in used
+                 else "refused" for way in SAMPLE_WAYS[1:]]
+        print(f"{expression:<18} {errors[0]:7.3f} {errors[1]:7.3f} {errors[2]:8.3f}  {'; '.join(notes)}",
+              flush=True)
     return rows, transfer.seconds
 
 
@@ -325,7 +330,8 @@ def main():
         "sample_prior_expr_mean_mm": float(np.nanmean([row[2] for row in expressive])),
         "sample_detected_mean_mm": float(np.nanmean([row[3] for row in rows])),
         "sample_detected_expr_mean_mm": float(np.nanmean([row[3] for row in expressive])),
-        "sample_prior_fallbacks": sum(row[-1] is not None and row[-1].fallback for row in rows),
+        **{f"sample_{way}_fallbacks": sum(way in row[-1] and row[-1][way].fallback for row in rows)
+           for way in SAMPLE_WAYS[1:]},
         **{f"foreign_{name}_mean_mm": float(np.nanmean([row[i] for row in foreign]))
            for i, name in enumerate(FOREIGN_PRIORS, 1)},
         **{f"foreign_{name}_expr_mean_mm": float(np.nanmean([row[i] for row in foreign_expressive]))
