@@ -47,6 +47,11 @@ class PriorUse:
         The expression part was offered but left out because the scan overruled it.
     reason : str
         Why the fallback fired ("" when it did not).
+    surface_share, landmark_share : float or None
+        The fallback's evidence (:func:`expression_gain`): the share of what the identity
+        part leaves of the scan's surface, and of its distances to the placed landmarks,
+        that the expression part explains; None where it was not measured (no fallback
+        test, no placed landmarks).
     """
 
     kind: str
@@ -58,6 +63,8 @@ class PriorUse:
     expression_mahalanobis: float = 0.0
     fallback: bool = False
     reason: str = ""
+    surface_share: float = None
+    landmark_share: float = None
 
     def record(self):
         """The fields as a JSON-ready dict (a batch summary's ``prior``)."""
@@ -73,7 +80,13 @@ class PriorUse:
         if self.expression_components or self.fallback:
             line += (f"; expression coefficients at most {self.expression_max_sigma:.2g} sigma, "
                      f"Mahalanobis norm {self.expression_mahalanobis:.2g}")
-        return line + (f"; expression fallback: {self.reason}" if self.fallback else "")
+        if self.fallback:
+            return line + f"; expression fallback: {self.reason}"
+        if self.surface_share is None:
+            return line
+        evidence = [f"{self.surface_share:.0%} of the surface"] + (
+            [] if self.landmark_share is None else [f"{self.landmark_share:.0%} of the placed landmarks"])
+        return line + f"; expression part kept: of what the identity part leaves it explains {', '.join(evidence)}"
 
 
 def model_name(model):
@@ -83,7 +96,8 @@ def model_name(model):
     return Path(model.source).name if model.source else "(in memory)"
 
 
-def prior_use(model, identity_components, expression_coefficients, expression_sigma, reason=""):
+def prior_use(model, identity_components, expression_coefficients, expression_sigma, reason="",
+              shares=(float("nan"), float("nan"))):
     """The :class:`PriorUse` of a model fit.
 
     Parameters
@@ -98,6 +112,9 @@ def prior_use(model, identity_components, expression_coefficients, expression_si
     expression_sigma : float
     reason : str
         Why the expression part was left out by the fallback ("": it was not).
+    shares : (float, float)
+        The fallback test's ``(surface, landmarks)`` shares (:func:`expression_gain`; NaN
+        where not measured).
 
     Returns
     -------
@@ -111,7 +128,9 @@ def prior_use(model, identity_components, expression_coefficients, expression_si
     kept = len(coefficients) > 0 and not reason
     return PriorUse(IDENTITY_EXPRESSION if kept else IDENTITY, model_name(model), identity_components,
                     len(coefficients) if kept else 0, float(expression_sigma) if kept else 0.0,
-                    *extent, fallback=bool(reason), reason=reason)
+                    *extent, fallback=bool(reason), reason=reason,
+                    **{name: float(share) if np.isfinite(share) else None
+                       for name, share in zip(("surface_share", "landmark_share"), shares)})
 
 
 def explained_share(residual, identity_residual):

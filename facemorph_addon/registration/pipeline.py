@@ -52,7 +52,7 @@ from ..texture.approximation import fit_scan_colors, vertex_texture_model
 from .cancellation import cancellable, check_cancelled
 from .correspondence import estimate_correspondence
 from .energy import RegistrationEnergy, adaptive_weights, model_examples, residual_rigid_motion, stiffness_matrix
-from .expression_prior import overruled, prior_use
+from .expression_prior import expression_gain, overruled, prior_use
 from .model_fit import fit_coefficients, fit_model, robust_sigma, shape_basis
 from .options import RegistrationOptions
 from .quality import caricature_bounds, displacement_smoothness, surface_distances
@@ -579,13 +579,14 @@ def _overrule_expression(state, fit, fit_with, placed):
         return state, fit, prior_use(model, k_identity, expression, options.expression_sigma)
     identity_basis = shape_basis(model, include_expression=False)
     identity_fit = fit_with(identity_basis)
+    shares = expression_gain(fit, identity_fit, placed)
     reason = overruled(fit, identity_fit, options.expression_min_gain,
                        options.expression_min_landmark_gain, placed)
+    use = prior_use(model, k_identity, expression, options.expression_sigma, reason, shares)
     if not reason:
-        return state, fit, prior_use(model, k_identity, expression, options.expression_sigma)
+        return state, fit, use
     chosen = replace(setup, basis=identity_basis, fill_basis=identity_basis)
-    return (replace(state, setup=chosen), identity_fit,
-            prior_use(model, k_identity, expression, options.expression_sigma, reason))
+    return replace(state, setup=chosen), identity_fit, use
 
 
 def _fit_colors(setup, texture_model, scan_image, fit, name):

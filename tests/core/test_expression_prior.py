@@ -85,6 +85,8 @@ def test_an_expression_in_the_prior_is_fitted_as_before(reference, model, bumps)
     without_fallback = _register(reference, model, truth, replace(FAST, expression_min_gain=0.0))
     prior = result.prior
     assert (prior.kind, prior.fallback, prior.expression_components) == ("identity+expression", False, 3)
+    assert f"explains {prior.surface_share:.0%} of the surface" in prior.text()
+    assert without_fallback.prior.surface_share is None  # no fallback test
     assert 0.6 < prior.expression_max_sigma <= 1.05  # the MAP estimate shrinks towards 0
     assert prior.expression_mahalanobis / prior.expression_max_sigma == pytest.approx(np.hypot(1.0, 0.5),
                                                                                        abs=0.1)
@@ -101,6 +103,8 @@ def test_an_expression_outside_the_prior_falls_back_to_the_identity_part(referen
     prior = result.prior
     assert (prior.kind, prior.fallback, prior.expression_components) == ("identity", True, 0)
     assert "outside the model" in prior.reason and prior.expression_max_sigma > 0
+    assert prior.surface_share < FAST.expression_min_gain
+    assert prior.landmark_share < FAST.expression_min_landmark_gain
     assert _error(result, truth, reference) <= _error(identity_only, truth, reference) + 0.05
     assert identity_only.prior.kind == "identity" and not identity_only.prior.fallback
 
@@ -147,6 +151,7 @@ def test_register_counts_only_the_landmarks_not_detected(reference, model, bumps
     detected = register(truth, reference.faces, landmarks, reference, model, options=FAST,
                         detected_landmarks=set(landmarks))
     assert placed.prior.fallback and detected.prior.fallback
+    assert detected.prior.landmark_share is None and placed.prior.landmark_share is not None
     assert "placed landmarks" in placed.prior.reason
     assert f"{len(landmarks)} detected landmarks do not count" in detected.prior.reason
     assert np.allclose(placed.vertices, detected.vertices, atol=1e-9)
@@ -172,6 +177,8 @@ def test_the_batch_summary_records_the_prior(tmp_path, reference, model, bumps):
     assert (prior["identity_components"], prior["expression_components"]) == (0, 3)
     assert prior["fallback"] is False and prior["reason"] == ""
     assert 0.6 < prior["expression_max_sigma"] <= 1.05
+    assert prior["surface_share"] >= FAST.expression_min_gain or \
+        prior["landmark_share"] >= FAST.expression_min_landmark_gain
 
 
 def test_no_model_and_no_model_fit_record_no_prior(reference, model):
