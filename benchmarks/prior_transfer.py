@@ -116,9 +116,16 @@ def remeshed_transfer(prior):
     return reference, transfer.model, (corners, barycentric), rms
 
 
-def registration_error(result, truth, to_mm):
-    """Mean distance (mm) of registered vertices (scan coordinates) to the truth."""
-    return float(np.linalg.norm(result.vertices - truth, axis=1).mean() * to_mm)
+def registration_error(result, truth, to_mm, vertices=slice(None)):
+    """Mean distance (mm) of the registered ``vertices`` (scan coordinates; all by default)
+    to their ``truth``."""
+    return float(np.linalg.norm(result.vertices[vertices] - truth, axis=1).mean() * to_mm)
+
+
+def carried_truth(truth, corners, barycentric):
+    """Truth positions (v, 3) at points given by triangle ``corners`` (v, 3) and
+    ``barycentric`` coordinates (v, 3) on a mesh whose vertices' truth is ``truth`` (n, 3)."""
+    return np.einsum("vk,vkc->vc", barycentric, truth[corners])
 
 
 def ict_scans(prior, remeshed, remeshed_model, exact, count, seed):
@@ -131,7 +138,7 @@ def ict_scans(prior, remeshed, remeshed_model, exact, count, seed):
     for label, _, scan, _ in make_scans(ict, scan_plan(count, max(1, count // 2)), seed):
         to_mm = MM_PER_CM / scan.scale
         truth = scan.truth[:FACE_VERTEX_COUNT]
-        remeshed_truth = np.einsum("vk,vkc->vc", barycentric, truth[corners])
+        remeshed_truth = carried_truth(truth, corners, barycentric)
         try:
             first = register(scan.vertices, scan.faces, scan.landmarks, original, prior)
             second = register(scan.vertices, scan.faces, scan.landmarks, remeshed, remeshed_model)
@@ -187,8 +194,7 @@ def sample_head_rows(prior, head, scans):
             except RegistrationError as error:
                 print(f"{expression:<18} {way} refused: {error}", flush=True)
                 continue
-            distance = np.linalg.norm(result.vertices - scan.truth, axis=1) / scan.scale
-            errors[way] = float(distance[face].mean())
+            errors[way] = registration_error(result, scan.truth[face], 1.0 / scan.scale, face)
             if model is not None:
                 used[way] = result.prior
         errors = [errors.get(way, float("nan")) for way in SAMPLE_WAYS]
@@ -228,7 +234,7 @@ def foreign_scan_rows(prior, head, scans):
     print(f"{'sample scan':<18} " + " ".join(f"{name:>8}" for name in FOREIGN_PRIORS), flush=True)
     rows = []
     for expression, scan in scans:
-        truth = np.einsum("vk,vkc->vc", barycentric, scan.truth[corners])
+        truth = carried_truth(scan.truth, corners, barycentric)
         errors, fell_back = [], False
         for name, options in FOREIGN_PRIORS.items():
             try:
@@ -238,8 +244,7 @@ def foreign_scan_rows(prior, head, scans):
                 print(f"{expression:<18} refused: {error}", flush=True)
                 errors.append(float("nan"))
                 continue
-            errors.append(float(np.linalg.norm(result.vertices[known] - truth, axis=1).mean()
-                                / scan.scale))
+            errors.append(registration_error(result, truth, 1.0 / scan.scale, known))
             fell_back |= name == "default" and result.prior.fallback
         rows.append((expression, *errors, fell_back))
         print(f"{expression:<18} " + " ".join(f"{error:8.3f}" for error in errors)

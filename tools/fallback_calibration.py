@@ -44,8 +44,8 @@ from facemorph_addon.prior import load_prior, prior_reference, transfer_prior  #
 from facemorph_addon.registration import RegistrationError, register  # noqa: E402
 from facemorph_addon.registration.options import RegistrationOptions  # noqa: E402
 from facemorph_addon.synthetic import EXPRESSIONS  # noqa: E402
-from prior_transfer import (DATA, MM_PER_CM, ict_vertices_on_head, sample_scans,  # noqa: E402
-                            samples_head_reference)
+from prior_transfer import (DATA, MM_PER_CM, carried_truth, ict_vertices_on_head,  # noqa: E402
+                            registration_error, sample_scans, samples_head_reference)
 from registration import make_scans, scan_plan  # noqa: E402
 
 WHOLE_PRIOR = RegistrationOptions(expression_min_gain=0.0)
@@ -68,8 +68,8 @@ def setting(regime):
                 yield expression, scan
 
         def ict_error(result, scan):
-            distance = result.vertices[:FACE_VERTEX_COUNT] - scan.truth[:FACE_VERTEX_COUNT]
-            return float(np.linalg.norm(distance, axis=1).mean() * MM_PER_CM / scan.scale)
+            return registration_error(result, scan.truth[:FACE_VERTEX_COUNT], MM_PER_CM / scan.scale,
+                                      slice(FACE_VERTEX_COUNT))
         return prior_reference(prior), prior, ict_scans, ict_error
     head, _ = sample_scans(0, (), 0)
 
@@ -81,14 +81,13 @@ def setting(regime):
         face = head.regions["face"]
 
         def head_error(result, scan):
-            return float(np.linalg.norm(result.vertices[face] - scan.truth[face], axis=1).mean()
-                         / scan.scale)
+            return registration_error(result, scan.truth[face], 1.0 / scan.scale, face)
         return reference, model, samples, head_error
     known, corners, barycentric = ict_vertices_on_head(prior, head)
 
     def foreign_error(result, scan):
-        truth = np.einsum("vk,vkc->vc", barycentric, scan.truth[corners])
-        return float(np.linalg.norm(result.vertices[known] - truth, axis=1).mean() / scan.scale)
+        truth = carried_truth(scan.truth, corners, barycentric)
+        return registration_error(result, truth, 1.0 / scan.scale, known)
     return prior_reference(prior), prior, samples, foreign_error
 
 
