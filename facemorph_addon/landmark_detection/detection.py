@@ -166,14 +166,26 @@ def detect_landmarks(vertices, faces, template, name="scan"):
     scan = _normalised(vertices, normals, prepared.extent, name)
     pose = _search_pose(prepared, scan, name)
     shape, pose = _fit_shape(prepared, scan, pose)
-    anchor_fraction = _anchor_fraction(prepared, shape, pose)
-    if pose.fraction < MIN_FIT_FRACTION or anchor_fraction < MIN_ANCHOR_FRACTION:
-        raise LandmarkDetectionError(
-            f"{name}: is not a face: at best {100 * pose.fraction:.0f}% of "
-            f"{template.label} fits it ({100 * anchor_fraction:.0f}% around the nose "
-            f"tip; a face needs {100 * MIN_FIT_FRACTION:.0f}% and "
-            f"{100 * MIN_ANCHOR_FRACTION:.0f}%)")
+    _check_face(template, name, pose.fraction, _anchor_fraction(prepared, shape, pose))
     return _read_off(template, prepared, shape, pose, scan)
+
+
+def _check_face(template, name, fraction, anchor_fraction):
+    """Refuse a scan that ``fraction`` of the template's face samples fit, ``anchor_fraction``
+    of those around its nose tip: as not a face, or, when the face as a whole fits, as a face
+    unlike the template around the nose (a sculpted or procedural head) whose landmarks the
+    user has to give."""
+    if fraction >= MIN_FIT_FRACTION and anchor_fraction >= MIN_ANCHOR_FRACTION:
+        return
+    fits = (f"{100 * fraction:.0f}% of {template.label} fits it, {100 * anchor_fraction:.0f}% "
+            f"around the nose tip; a face needs {100 * MIN_FIT_FRACTION:.0f}% and "
+            f"{100 * MIN_ANCHOR_FRACTION:.0f}%")
+    if fraction < MIN_FIT_FRACTION:
+        raise LandmarkDetectionError(f"{name}: is not a face: at best {fits}")
+    raise LandmarkDetectionError(
+        f"{name}: is not a face like {template.label} around the nose tip ({fits}); if it is a "
+        f"face whose nose is unlike the template's (a sculpted or procedural head), place or "
+        f"import its landmarks instead of detecting them")
 
 
 def _normalised(vertices, normals, template_extent, name):

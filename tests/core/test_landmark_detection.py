@@ -1,6 +1,7 @@
 """Automatic landmarks: known answers on the reference, a sample scan, and refused non-faces."""
 
 import json
+import re
 import sys
 
 import numpy as np
@@ -12,9 +13,11 @@ from conftest import PROJECT_ROOT
 from facemorph_addon.landmark_detection import (LandmarkDetectionError, Template, TemplateError,
                                                 detect_landmarks, ict_template,
                                                 template_from_reference)
-from facemorph_addon.landmark_detection.detection import _bounded_minimum
+from facemorph_addon.landmark_detection.detection import (MIN_ANCHOR_FRACTION, MIN_FIT_FRACTION,
+                                                          _bounded_minimum)
 from facemorph_addon.landmark_detection.template import expression_starts
 from facemorph_addon.models.shape_import import model_from_examples, model_from_modes
+from facemorph_addon.prior import load_prior, prior_reference
 from facemorph_addon.registration.pipeline import Reference
 from facemorph_addon.synthetic import reference_head
 from facemorph_addon.synthetic.scanner import ScannerOptions, virtual_scan
@@ -99,8 +102,23 @@ def test_the_not_a_face_message_names_a_reference_template_without_nested_quotes
     with pytest.raises(LandmarkDetectionError) as refused:
         detect_landmarks(vertices, faces, template_from_reference(reference), name="sphere")
     message = str(refused.value)
-    assert "% of reference 'samples/reference/reference.json' fits it (" in message
+    assert "% of reference 'samples/reference/reference.json' fits it, " in message
     assert "''" not in message and "template '" not in message
+
+
+def test_a_face_unlike_the_template_around_the_nose_is_refused_with_what_to_do_instead():
+    """The samples' procedural heads fit the ICT face as a whole but not around its nose."""
+    prior = load_prior("ict")
+    template = template_from_reference(prior_reference(prior), prior, units=prior.units)
+    vertices, faces = read_ply(PROJECT_ROOT / "samples" / "scans" / "anna_smile.ply")
+    with pytest.raises(LandmarkDetectionError) as refused:
+        detect_landmarks(vertices, faces, template, name="anna_smile")
+    message = str(refused.value)
+    shares = re.search(r"is not a face like the template 'ICT face' around the nose tip \((\d+)% of "
+                       r"the template 'ICT face' fits it, (\d+)% around the nose tip", message)
+    assert shares is not None, message
+    assert int(shares[1]) >= 100 * MIN_FIT_FRACTION and int(shares[2]) < 100 * MIN_ANCHOR_FRACTION
+    assert message.endswith("place or import its landmarks instead of detecting them")
 
 
 @pytest.mark.parametrize("name, label", [
