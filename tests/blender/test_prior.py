@@ -81,6 +81,27 @@ def test_register_scan_uses_the_prior_transferred_onto_the_reference(facemorph, 
     assert np.median(errors[measured]) < 2.0
 
 
+def test_the_ict_preset_registers_a_sample_scan_by_its_landmark_file_and_refuses_to_detect_it(
+        facemorph, empty_scene):
+    """The README's ICT path: the preset, step 3 with the sample's landmark file (detection
+    refuses the procedural head around its nose and says what to do), Register Scan."""
+    assert bpy.ops.facemorph.load_ict_reference() == {"FINISHED"}
+    bpy.ops.wm.ply_import(filepath=str(SAMPLES / "scans" / "anna_smile.ply"), forward_axis="Y",
+                          up_axis="Z")
+    scan = bpy.context.selected_objects[0]
+    bpy.context.view_layer.objects.active = scan
+    with pytest.raises(RuntimeError, match="around the nose tip.*place or import its landmarks"):
+        bpy.ops.facemorph.detect_landmarks()
+    landmarks = SAMPLES / "scans" / "anna_smile.landmarks.json"
+    assert bpy.ops.facemorph.import_landmarks(filepath=str(landmarks)) == {"FINISHED"}
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    result = bpy.data.objects[f"{scan.name}_registered"]
+    assert len(result.data.vertices) == 9409
+    info = facemorph.operators.data.result_info.stored_info(result)
+    assert "prior (ict_face" in info["prior"]
+    assert info["median_distance"] < 0.1
+
+
 def test_transfer_model_command_writes_the_model_and_its_report(cli, tmp_path):
     out = tmp_path / "sample_prior.npz"
     assert cli("transfer-model", "--prior", "ict", "--reference",
