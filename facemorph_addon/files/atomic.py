@@ -1,7 +1,9 @@
 """Atomic file writes: a reader never sees a half-written file.
 
 A writer that reports success on a full disk (Blender's OBJ exporter does) is caught by
-checking what was written before the rename: :class:`IncompleteWriteError`.
+checking what was written before the rename: :class:`IncompleteWriteError`. Any other
+failure to write is a :class:`WriteError` that names the file asked for, never its
+temporary, and says why in words.
 """
 
 import os
@@ -14,6 +16,24 @@ from pathlib import Path
 
 class IncompleteWriteError(OSError):
     """A written file is shorter or other than what was written (usually a full disk)."""
+
+
+class WriteError(OSError):
+    """A file cannot be written: ``cannot write 'PATH': REASON`` (``errno`` kept)."""
+
+
+def reason_in_words(error):
+    """Why an OSError happened, in lower-case words: ``'read-only file system'``."""
+    if not error.strerror:
+        return str(error)
+    return error.strerror[:1].lower() + error.strerror[1:]
+
+
+def write_error(path, error):
+    """The :class:`WriteError` for ``path`` from the OSError ``error``."""
+    failure = WriteError(f"cannot write '{path}': {reason_in_words(error)}")
+    failure.errno = error.errno
+    return failure
 
 
 def incomplete_write(path, reason):
@@ -31,18 +51,28 @@ def atomic_path(path):
     so that only a dead process's leftovers are ever deleted, and only by a process of the
     same machine (a Dask worker elsewhere writes into a shared folder too). On an exception
     the temporary file is removed and ``path`` is left as it was.
+
+    Raises
+    ------
+    WriteError
+        For an OSError while creating, writing or renaming the temporary: it names ``path``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.pid{os.getpid()}@{this_host()}.",
-                                         suffix=f".partial{path.suffix}", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.pid{os.getpid()}@{this_host()}.",
+                                             suffix=f".partial{path.suffix}", dir=path.parent)
+    except OSError as error:
+        raise write_error(path, error) from error
     os.close(handle)
     try:
         yield Path(temporary)
         os.chmod(temporary, 0o666 & ~_umask())
         os.replace(temporary, path)
-    except BaseException:
+    except BaseException as error:
         Path(temporary).unlink(missing_ok=True)
+        if isinstance(error, OSError) and not isinstance(error, (WriteError, IncompleteWriteError)):
+            raise write_error(path, error) from error
         raise
 
 
