@@ -140,10 +140,13 @@ class ScanOutcome:
 
 @dataclass(frozen=True)
 class Finished:
-    """A store's record of a scan done already: its pass and registered shape (or None)."""
+    """A store's record of a scan done already: its pass, registered shape (or None) and the
+    figures its summary recorded (NaN when it recorded none)."""
 
     bootstrap_pass: int
     shape: np.ndarray = None
+    median_distance: float = float("nan")
+    no_data_percent: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -316,7 +319,9 @@ class _Batch:
     def skip(self, index, done, bootstrap_pass):
         message = "already registered" if bootstrap_pass == 1 else f"bootstrap pass {bootstrap_pass} already done"
         self.record(index, ScanOutcome(self.scans[index].name, "skipped", message=message,
-                                       bootstrap_pass=done.bootstrap_pass, shape=done.shape), None)
+                                       bootstrap_pass=done.bootstrap_pass, shape=done.shape,
+                                       median_distance=done.median_distance,
+                                       no_data_percent=done.no_data_percent), None)
 
     def record(self, index, outcome, data):
         """Save an outcome unless it was where it was registered (a store failure fails the

@@ -44,6 +44,10 @@ REGISTERED_SUFFIX = "_registered"
 SUMMARY_GLOB = f"*{REGISTERED_SUFFIX}.json"
 
 
+MAX_LISTED_DIFFERENCES = 4
+"""Differing options a refused folder's message lists by name."""
+
+
 class ResultsFolderError(ValueError):
     """The output folder cannot take this batch; the message says why and what to do."""
 
@@ -99,7 +103,9 @@ class ResultsFolder:
         :func:`~.options.options_record` plus the texture settings and the model's
         fingerprint); recorded in every summary.
     write_mesh : callable
-        ``write_mesh(path, vertices, faces, uv, uv_faces)`` writes a mesh file.
+        ``write_mesh(path, vertices, faces, uv, uv_faces)`` writes a mesh file atomically
+        (as :func:`~facemorph_addon.files.atomic.atomic_path` does; Blender's exporter in the
+        Blender layer writes through it): the folder does not wrap it again.
     write_texture : callable, optional
         ``write_texture(data, result) -> image or None``: the registered texture
         (H, W, C) in [0, 1] of a scan (:class:`~.batch.ScanData`), None without one.
@@ -142,11 +148,13 @@ class ResultsFolder:
         for path in sorted(self.folder.glob(SUMMARY_GLOB)):
             recorded = _read_summary(path).get("options")
             if recorded is not None and recorded != self.options:
-                differing = sorted(key for key in set(recorded) | set(self.options)
-                                   if recorded.get(key) != self.options.get(key))
+                differing = option_differences(recorded, self.options)
+                shown = ", ".join(differing[:MAX_LISTED_DIFFERENCES]) + (
+                    f" and {len(differing) - MAX_LISTED_DIFFERENCES} more"
+                    if len(differing) > MAX_LISTED_DIFFERENCES else "")
                 raise ResultsFolderError(
                     f"output folder '{self.folder}' holds scans registered with other options "
-                    f"({path.name}: {', '.join(differing)} differ); pass --redo to register them "
+                    f"({path.name}: {shown}); pass --redo to register them "
                     "again with these options, or choose another folder")
 
     @property
@@ -170,14 +178,14 @@ class ResultsFolder:
         summary = _read_summary(paths[".json"])
         if not summary or summary.get("source") != scan.fingerprint or summary.get("options") != self.options:
             return None
-        return Finished(int(summary.get("bootstrap_pass", 1)), _registered_shape(paths[".npz"]))
+        return Finished(int(summary.get("bootstrap_pass", 1)), _registered_shape(paths[".npz"]),
+                        _recorded_figure(summary, "median_distance_reference_units"),
+                        _recorded_figure(summary, "no_data_percent"))
 
     def save(self, scan, data, result, outcome):
         """Write a registered scan's mesh, measures, texture and (last) its summary, atomically."""
         paths, reference = self.paths(scan.name), self.reference
-        with atomic_path(paths[".obj"]) as temporary:
-            self.write_mesh(temporary, result.model_vertices, reference.faces, reference.uv,
-                            reference.uv_faces)
+        self.write_mesh(paths[".obj"], result.model_vertices, reference.faces, reference.uv, reference.uv_faces)
         with atomic_path(paths[".npz"]) as temporary:
             np.savez_compressed(temporary, no_data=result.no_data, distance=result.distance,
                                 smoothness=result.smoothness, caricature_lower=result.caricature_lower,
@@ -241,6 +249,33 @@ def written_parts(outcome, data, write_texture=None):
     return replace(outcome, result=result), kept
 
 
+def option_differences(recorded, wanted, key=""):
+    """``"KEY: RECORDED -> WANTED"`` for each option that differs between two options records:
+    nested records by dotted keys (``registration.energy.wsmooth: 0.5 -> 0.3``), an input
+    file's fingerprint (:func:`~facemorph_addon.files.fingerprint.file_fingerprint`) by its
+    path (``model: '/a.npz' changed`` when only its content did)."""
+    if recorded == wanted:
+        return []
+    if isinstance(recorded, dict) and isinstance(wanted, dict) and not _is_fingerprint(recorded):
+        return [line for name in sorted(set(recorded) | set(wanted))
+                for line in option_differences(recorded.get(name), wanted.get(name),
+                                               f"{key}.{name}" if key else name)]
+    if _is_fingerprint(recorded) and _is_fingerprint(wanted) and recorded["path"] == wanted["path"]:
+        return [f"{key}: '{recorded['path']}' changed"]
+    return [f"{key}: {_option_text(recorded)} -> {_option_text(wanted)}"]
+
+
+def _is_fingerprint(value):
+    return isinstance(value, dict) and {"path", "sha256"} <= set(value)
+
+
+def _option_text(value):
+    """An option's value in a message: a file by its path, None as ``none``, else JSON."""
+    if _is_fingerprint(value):
+        return f"'{value['path']}'"
+    return "none" if value is None else json.dumps(value)
+
+
 def _unreported(text):
     """The default ``report`` of a :class:`ResultsFolder`: nothing (picklable, so a folder
     goes to Dask workers)."""
@@ -253,6 +288,12 @@ def _read_summary(path):
     except (OSError, ValueError):
         return {}
     return summary if isinstance(summary, dict) else {}
+
+
+def _recorded_figure(summary, key):
+    """A number a summary recorded, or NaN (missing, or not a number)."""
+    value = summary.get(key)
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else float("nan")
 
 
 def _registered_shape(path):

@@ -311,7 +311,8 @@ def test_a_folder_resumes_only_the_same_source_with_the_same_options(reference, 
     assert changed.outcomes[0].status == "ok"
     assert stub_register == ["s", "s"]
     other = RegistrationOptions(no_rec=True, color_rounds=0, energy=EnergyOptions(wsmooth=0.3))
-    with pytest.raises(ResultsFolderError, match="other options.*--redo"):
+    with pytest.raises(ResultsFolderError, match=r"other options \(s_registered.json: "
+                                                  r"registration.energy.wsmooth: 0.5 -> 0.3\); pass --redo"):
         with folder_store(out, reference, other).open():
             pass
     with folder_store(out, reference, other, redo=True).open() as store:
