@@ -152,6 +152,8 @@ class Knob:
     field : str
         Its field of :class:`RegistrationOptions`, dotted for a nested one
         (``"energy.wsmooth"``); empty for ``texture_size``, which is the batch's.
+    metavar : str
+        What the command-line option's value is, for ``--help`` (``SHARE``); empty for a bool.
     """
 
     name: str
@@ -164,6 +166,7 @@ class Knob:
     section: str = ""
     flag: str = ""
     field: str = ""
+    metavar: str = ""
 
     def value_in(self, options):
         """The knob's value in ``options`` (a :class:`RegistrationOptions`)."""
@@ -209,28 +212,30 @@ _DEFAULTS = RegistrationOptions()
 KNOBS = (
     Knob("fsm_low", float, _DEFAULTS.energy.fsm_low, 0.0, None, "Smoothness Low",
          "Displacement smoothness below which a vertex follows the scan fully", "4.5.2", "--fsm-low",
-         "energy.fsm_low"),
+         "energy.fsm_low", "SMOOTHNESS"),
     Knob("wsmooth", float, _DEFAULTS.energy.wsmooth, 0.0, None, "Smooth Weight",
-         "Data weight of vertices of medium smoothness", "4.5.2", "--wsmooth", "energy.wsmooth"),
+         "Data weight of vertices of medium smoothness", "4.5.2", "--wsmooth", "energy.wsmooth",
+         "WEIGHT"),
     Knob("norm_cos", float, _DEFAULTS.norm_cos, 0.0, 1.0, "Grazing Cosine",
-         "Ignore scan areas seen at a cosine below this (0: keep all)", "B.4.2", "--norm-cos", "norm_cos"),
+         "Ignore scan areas seen at a cosine below this (0: keep all)", "B.4.2", "--norm-cos", "norm_cos",
+         "COSINE"),
     Knob("no_rec", bool, _DEFAULTS.no_rec, label="No Model Fit",
          help="Skip the model fit: start from the reference itself", section="4.3", flag="--no-rec",
          field="no_rec"),
     Knob("expression_sigma", float, _DEFAULTS.expression_sigma, 0.0, 4.0, "Expression Prior",
          "Strength of the model's expression part, its prior standard deviation in the model's own "
          "(1: as built; smaller follows the scan's expression less; 0: identity only)", "2.1.1, 4.3",
-         "--expression-sigma", "expression_sigma"),
+         "--expression-sigma", "expression_sigma", "SIGMA"),
     Knob("expression_min_gain", float, _DEFAULTS.expression_min_gain, 0.0, 1.0, "Expression Fallback",
          "Register with the identity part alone when the expression part explains less than this "
          "share of what the identity part leaves of the scan's surface (and too little of its "
          "placed landmarks: an expression outside the model; 0: never)", "4.3",
-         "--expression-fallback", "expression_min_gain"),
+         "--expression-fallback", "expression_min_gain", "SHARE"),
     Knob("expression_min_landmark_gain", float, _DEFAULTS.expression_min_landmark_gain, 0.0, 1.0,
          "Fallback Landmarks",
          "... and less than this share of what it leaves of the distances to the landmarks placed "
          "by hand or read from a file (detected landmarks do not count)", "4.3",
-         "--expression-fallback-landmarks", "expression_min_landmark_gain"),
+         "--expression-fallback-landmarks", "expression_min_landmark_gain", "SHARE"),
     Knob("fill_with_expression", bool, _DEFAULTS.fill_with_expression, label="Fill with Expression",
          help="Fill the parts the scan lacks from the expression model too; right for a model built "
               "from complete shapes, not for one built from registrations, which knows only its own "
@@ -240,7 +245,7 @@ KNOBS = (
 """The registration knobs, in the panel's order."""
 
 TEXTURE_SIZE = Knob("texture_size", int, DEFAULT_TEXTURE_SIZE, 64, 8192, "Texture Size",
-                    "Side of the registered texture in pixels", "4.6", "--tsize")
+                    "Side of the registered texture in pixels", "4.6", "--tsize", metavar="PIXELS")
 """The side of a registered texture (the batch's and Register Scan's, not an option of
 :func:`~facemorph_addon.registration.pipeline.register`)."""
 

@@ -21,7 +21,7 @@ Blender's importers, writing the OBJ files with its exporter, and printing.
 """
 
 import argparse
-import os
+import math
 import time
 from functools import partial
 from pathlib import Path
@@ -31,17 +31,17 @@ from ...facemorph_addon.models.example_sets import label_from_name
 from ...facemorph_addon.registration.batch import BatchScan, ScanData, register_batch
 from ...facemorph_addon.registration.bootstrapping import neutral_first
 from ...facemorph_addon.registration.options import KNOBS, TEXTURE_SIZE, options_from_knobs, options_record
-from ...facemorph_addon.registration.reference_file import read_reference_file
 from ...facemorph_addon.registration.results_folder import ResultsFolder, output_names
 from ...facemorph_addon.texture.scan_texture import register_scan_texture
 from ..data import model_cache, model_texture
-from ..data.mesh_files import read_mesh_arrays, read_scan_file, scan_paths, write_mesh_file
+from ..data.mesh_files import read_scan_file, scan_files, write_mesh_file
 from ..ops import prior_reference
-from ..ops.registration import BLENDER_UP, scan_colours
+from ..ops.registration import scan_colours
 from ..ui.progress import progress
 from . import cluster, main_thread
-from .arguments import positive_count
-from .detect_landmarks import LANDMARK_SUFFIX, confidence_path, file_template, scan_landmarks
+from .arguments import existing_path, output_folder, positive_count
+from .detect_landmarks import (LANDMARK_SUFFIX, add_reference_arguments, confidence_path, file_template,
+                               scan_landmarks)
 
 
 def landmark_path(scan_path, landmark_dir):
@@ -62,8 +62,8 @@ def load_scan(path, landmarks, template=None):
 
 
 def write_registered_mesh(path, vertices, faces, uv, uv_faces):
-    """The results folder's ``write_mesh``: Blender's exporter (:func:`write_mesh_file`), in
-    the main thread (:mod:`.main_thread`; on a Dask worker, in its event loop's thread)."""
+    """The results folder's ``write_mesh``: Blender's exporter (:func:`write_mesh_file`,
+    atomic), in the main thread (:mod:`.main_thread`; on a Dask worker, in its event loop's thread)."""
     main_thread.call(write_mesh_file, path, vertices, faces, uv, uv_faces)
 
 
@@ -120,8 +120,8 @@ def summary_table(outcomes, units, seconds):
     rows = [f"{'scan':<32} {'status':<8} {'seconds':>8} {'median dist':>12} {'no data %':>10}  message",
             f"{'':<32} {'':<8} {'':>8} {f'({units})':>12}"]
     for o in outcomes:
-        rows.append(f"{o.name:<32} {o.status:<8} {o.seconds:>8.1f} {o.median_distance:>12.4g} "
-                    f"{o.no_data_percent:>10.1f}  {o.message}")
+        rows.append(f"{o.name:<32} {o.status:<8} {o.seconds:>8.1f} {_figure(o.median_distance, '.4g'):>12} "
+                    f"{_figure(o.no_data_percent, '.1f'):>10}  {o.message}")
     counts = {status: sum(o.status == status for o in outcomes) for status in ("ok", "skipped", "failed")}
     rows.append(f"{len(outcomes)} scans: {counts['ok']} registered, {counts['skipped']} already done, "
                 f"{counts['failed']} failed; batch {seconds:.1f} s"
@@ -129,19 +129,19 @@ def summary_table(outcomes, units, seconds):
     return "\n".join(rows)
 
 
+def _figure(value, spec):
+    """A figure of the summary table; ``-`` for one not known (NaN: a failed scan, or a done
+    one whose summary lacks it)."""
+    return "-" if math.isnan(value) else format(value, spec)
+
+
 def run(args):
-    if prior_reference.is_preset(args.reference):
-        reference_file, reference_path = prior_reference.preset_reference(), prior_reference.preset_path()
-    else:
-        reference_file = read_reference_file(args.reference, read_mesh_arrays, up=BLENDER_UP)
-        reference_path = args.reference
-    args.model = args.model or prior_reference.default_model_path(args.reference)
+    paths = scan_files(args.scans)
+    reference_file, reference_path = prior_reference.read_reference_argument(args.reference)
+    args.model = prior_reference.chosen_model_path(args.reference, args.model)
     reference = reference_file.reference
     model = model_cache.load_cached(args.model) if args.model else None
     colour_model = model_texture.texture_model_beside(args.model) if args.model else None
-    paths = scan_paths(args.scans)
-    if not paths:
-        raise ValueError(f"no .ply or .obj scan files in {', '.join(repr(str(i)) for i in args.scans)}")
     names, notes = output_names(paths)
     for note in notes:
         progress(note)
@@ -178,28 +178,53 @@ def knob_type(knob):
 
 
 def add_knob_arguments(parser):
-    """One option per registration knob (:data:`KNOBS`) and ``--tsize``."""
+    """One option per registration knob (:data:`KNOBS`) and ``--tsize``; the numbers default to
+    None, so that :func:`finish_arguments` sees which were given, and get their defaults there."""
     for knob in KNOBS:
         dest = knob.name
         if knob.kind is bool:
             parser.add_argument(knob.flag, dest=dest, action="store_true", help=knob.help)
         else:
-            parser.add_argument(knob.flag, dest=dest, type=knob_type(knob), default=knob.default,
-                                help=f"{knob.help} (thesis {knob.section}; default %(default)s)")
-    parser.add_argument(TEXTURE_SIZE.flag, dest="tsize", type=knob_type(TEXTURE_SIZE),
-                        default=TEXTURE_SIZE.default, help=f"{TEXTURE_SIZE.help} (default %(default)s)")
+            parser.add_argument(knob.flag, dest=dest, type=knob_type(knob), metavar=knob.metavar,
+                                help=f"{knob.help} (thesis {knob.section}; default {knob.default:g})")
+    parser.add_argument(TEXTURE_SIZE.flag, dest="tsize", type=knob_type(TEXTURE_SIZE), metavar=TEXTURE_SIZE.metavar,
+                        help=f"{TEXTURE_SIZE.help} (default {TEXTURE_SIZE.default})")
 
 
-def check_output(parser, args):
-    """Usage errors found before any work: an output folder that cannot be written."""
-    output = Path(args.output)
-    existing = next((folder for folder in (output, *output.parents) if folder.exists()), None)
-    if existing is not None and (not existing.is_dir() or not _writable(existing)):
-        parser.error(f"output folder '{output}' cannot be written ('{existing}' is not a writable folder)")
+EXPRESSION_KNOBS = ("expression_sigma", "expression_min_gain", "expression_min_landmark_gain",
+                    "fill_with_expression")
+"""Knobs of the model fit's expression part."""
+FALLBACK_KNOBS = ("expression_min_gain", "expression_min_landmark_gain")
+"""Knobs of the expression fallback."""
 
 
-def _writable(folder):
-    return os.access(folder, os.W_OK | os.X_OK)
+def ignored_combinations(args):
+    """``(options, why)`` for each group of given options that the other options given make
+    ``register`` ignore (options not given are None or False)."""
+    flags = {knob.name: knob.flag for knob in KNOBS} | {"tsize": TEXTURE_SIZE.flag,
+                                                         "bootstrap_passes": "--bootstrap-passes"}
+
+    def given(*names):
+        return [flags[name] for name in names if getattr(args, name) not in (None, False)]
+
+    rules = ((args.bootstrap is None, given("bootstrap_passes"),
+              "only with --bootstrap (without it every scan is registered once)"),
+             (not args.texture, given("tsize"), "not with --no-texture (no texture is registered)"),
+             (args.no_rec, given(*EXPRESSION_KNOBS), "not with --no-rec (no model is fitted)"),
+             (args.expression_sigma == 0, given(*FALLBACK_KNOBS),
+              "not with --expression-sigma 0 (the identity part alone is fitted)"),
+             (args.expression_min_gain == 0, given("expression_min_landmark_gain"),
+              "not with --expression-fallback 0 (it never falls back)"))
+    return [(ignored, why) for applies, ignored, why in rules if applies and ignored]
+
+
+def fill_defaults(args):
+    """The defaults of the options :func:`add_knob_arguments` left None."""
+    for knob in KNOBS:
+        if getattr(args, knob.name) is None:
+            setattr(args, knob.name, knob.default)
+    args.tsize = TEXTURE_SIZE.default if args.tsize is None else args.tsize
+    args.bootstrap_passes = args.bootstrap_passes or 1
 
 
 def add_command(subparsers):
@@ -209,17 +234,13 @@ def add_command(subparsers):
                     "per scan in OUTDIR. Done scans are skipped; bad scans are reported and the batch "
                     "goes on; the exit code is 1 if any scan failed.")
     parser.add_argument("scans", nargs="+", type=Path, help="scan files or folders of them")
-    parser.add_argument("--reference", type=Path, required=True,
-                        help="reference JSON (mesh, landmarks, regions), e.g. samples/reference/reference.json, "
-                             "or 'ict' for the bundled ICT face (its prior is then the default --model)")
-    parser.add_argument("--model", type=Path, help="face model (.npz) in the reference's topology; a texture model "
-                                                   "beside it (<model>.texture.npz) fills the textures (default: "
-                                                   "the prior transferred onto the reference, <reference>.prior.npz, "
-                                                   "if there is one)")
-    parser.add_argument("--landmarks", type=Path, help="folder of <scan>.landmarks.json (default: beside each scan)")
+    add_reference_arguments(parser, "which the scans are registered with; a texture model beside it "
+                                    "(<model>.texture.npz) fills the textures")
+    parser.add_argument("--landmarks", type=existing_path("landmark folder"), metavar="DIR",
+                        help="folder of <scan>.landmarks.json (default: beside each scan)")
     parser.add_argument("--auto-landmarks", action="store_true",
                         help="detect the landmarks of scans that have no landmark file")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+    parser.add_argument("-o", "--output", type=output_folder, required=True, metavar="OUTDIR", help="output folder")
     add_knob_arguments(parser)
     parser.add_argument("--debug", action="store_true", help="save the intermediate images into OUTDIR/debug")
     parser.add_argument("--no-texture", dest="texture", action="store_false",
@@ -228,10 +249,10 @@ def add_command(subparsers):
                         help="grow the model from each registered scan before the next (thesis 4.2): "
                              "<person>_<expression> names, neutral faces first; 'expressions' grows "
                              "the expression model, 'both' the identity model too")
-    parser.add_argument("--bootstrap-passes", type=positive_count, default=1, metavar="N",
+    parser.add_argument("--bootstrap-passes", type=positive_count, metavar="N",
                         help="with --bootstrap, register all scans N times: every pass after the first "
                              "registers each scan with the model of the other persons' results "
-                             "(default %(default)s)")
+                             "(default 1)")
     workers = parser.add_mutually_exclusive_group()
     workers.add_argument("--jobs", type=positive_count, default=1, metavar="N",
                         help="register on N worker processes of this machine (Dask; default "
@@ -245,6 +266,11 @@ def add_command(subparsers):
 
 
 def finish_arguments(parser, args):
-    """After parsing: the registration options from the knobs, and the output checked."""
+    """After parsing: options that would be ignored refused, the defaults, the registration
+    options from the knobs."""
+    refused = ignored_combinations(args)
+    if refused:
+        ignored, why = refused[0]
+        parser.error(f"{', '.join(ignored)}: {why}")
+    fill_defaults(args)
     args.options = options_from_knobs(args, debug=args.debug)
-    check_output(parser, args)

@@ -25,6 +25,7 @@ from ..ops import build_model
 from ..ops.registration import RegistrationJob
 from ..ui.progress import progress
 from . import samples
+from .arguments import existing_path, output_folder
 
 BLEND_NAME = "facemorph_demo.blend"
 PREVIEW_NAME = "facemorph_demo.png"
@@ -142,7 +143,8 @@ def add_command(subparsers):
         "demo", help="run the main job on the bundled samples",
         description="Load the sample scans, register them, build a model with sliders, save a .blend "
                     "and render a preview PNG.")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
-    parser.add_argument("--samples", type=Path, default=samples.BUNDLED_SAMPLES,
+    parser.add_argument("-o", "--output", type=output_folder, required=True, metavar="OUT", help="output folder")
+    parser.add_argument("--samples", type=existing_path("sample folder"), default=samples.BUNDLED_SAMPLES,
+                        metavar="DIR",
                         help="sample folder (default: the samples bundled with the extension)")
     parser.set_defaults(run=run)

@@ -2,8 +2,9 @@
 
 For every scan writes ``<stem>.landmarks.json`` (the landmark file format,
 name -> xyz in the scan's units and frame) and ``<stem>.landmark_confidence.json``
-(name -> confidence in 0..1) into DIR. The template is the reference (and its
-model with ``--model``). A scan that cannot be read or is not a face is
+(name -> confidence in 0..1) into DIR. The template is the reference (a file or the
+``ict`` preset) and its model, which ``register``'s default is here too (the reference's
+prior, :func:`~..ops.prior_reference.chosen_model_path`). A scan that cannot be read or is not a face is
 reported and the others go on; the exit code is 1 when any failed. A landmark file already
 in DIR that detect-landmarks did not write (no confidence file beside it: placed by hand) is
 kept, and its scan is not detected.
@@ -14,12 +15,12 @@ from pathlib import Path
 
 from ...facemorph_addon.files.atomic import write_text_atomic
 from ...facemorph_addon.landmark_detection import detect_landmarks, template_from_reference
-from ...facemorph_addon.registration.landmarks import read_landmarks, write_landmarks
-from ...facemorph_addon.registration.reference_file import read_reference_file
+from ...facemorph_addon.registration.landmarks import LandmarkFileError, read_landmarks, write_landmarks
 from ..data import model_cache
-from ..data.mesh_files import read_mesh_arrays, read_scan_file, scan_paths
+from ..data.mesh_files import read_scan_file, scan_files
+from ..ops import prior_reference
 from ..ops.detect_landmarks_tool import LOW_CONFIDENCE
-from ..ops.registration import BLENDER_UP
+from .arguments import existing_path, output_folder
 
 LANDMARK_SUFFIX = ".landmarks.json"
 CONFIDENCE_SUFFIX = ".landmark_confidence.json"
@@ -36,6 +37,12 @@ def scan_landmarks(landmark_file, source, template, name):
     The scan's landmark file; with a ``template`` (``--auto-landmarks``) and no
     such file, the landmarks detected on ``source``.
 
+    Raises
+    ------
+    LandmarkFileError
+        If the landmark file cannot be read; when it does not exist and there is no
+        ``template``, the message offers ``--auto-landmarks`` and ``detect-landmarks``.
+
     Returns
     -------
     landmarks : dict of str to ndarray (3,)
@@ -43,9 +50,13 @@ def scan_landmarks(landmark_file, source, template, name):
         Names of the detected landmarks: all of them when detected here or read from a file
         detect-landmarks wrote (its confidence file beside it), else empty.
     """
-    if template is None or Path(landmark_file).exists():
+    if Path(landmark_file).exists():
         landmarks = read_landmarks(landmark_file)
         return landmarks, tuple(sorted(landmarks)) if written_by_detection(landmark_file) else ()
+    if template is None:
+        raise LandmarkFileError(f"landmark file '{landmark_file}' does not exist: pass --auto-landmarks to "
+                                "detect the landmarks of scans without one, or write them first with "
+                                "detect-landmarks (or place them in Blender)")
     found = detect_landmarks(source.vertices, source.faces, template, name=name)
     return found.positions, tuple(sorted(found.positions))
 
@@ -83,12 +94,12 @@ def write_detected(out_dir, stem, detected):
 
 
 def run(args):
+    paths = scan_files(args.scans)
+    reference_file, _ = prior_reference.read_reference_argument(args.reference)
+    model_path = prior_reference.chosen_model_path(args.reference, args.model)
+    template = file_template(reference_file, model_cache.load_cached(model_path) if model_path else None)
     out_dir = Path(args.output)
     out_dir.mkdir(parents=True, exist_ok=True)
-    model = model_cache.load_cached(args.model) if args.model else None
-    template = file_template(read_reference_file(args.reference, read_mesh_arrays, up=BLENDER_UP),
-                             model)
-    paths = scan_paths(args.scans)
     failed = kept = 0
     for path in paths:
         if placed_by_hand(out_dir, path.stem):
@@ -110,7 +121,7 @@ def run(args):
               + (f" (low confidence: {', '.join(low)})" if low else ""), flush=True)
     print(f"{len(paths)} scans: {len(paths) - failed - kept} detected, {kept} kept, {failed} failed",
           flush=True)
-    return 1 if failed or not paths else 0
+    return 1 if failed else 0
 
 
 def add_command(subparsers):
@@ -119,10 +130,22 @@ def add_command(subparsers):
         description="Detect the reference's landmarks on scans in any pose and units; writes "
                     "<stem>.landmarks.json and <stem>.landmark_confidence.json per scan.")
     parser.add_argument("scans", nargs="+", type=Path, help="scan files or folders of them")
-    parser.add_argument("--reference", type=Path, required=True,
-                        help="reference JSON (mesh, landmarks, regions), e.g. "
-                             "samples/reference/reference.json")
-    parser.add_argument("--model", type=Path,
-                        help="face model (.npz) in the reference's topology, fitted while detecting")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+    add_reference_arguments(parser, "fitted while detecting")
+    parser.add_argument("-o", "--output", type=output_folder, required=True, metavar="DIR",
+                        help="output folder (may be the scans' own)")
     parser.set_defaults(run=run)
+
+
+def add_reference_arguments(parser, model_use):
+    """``--reference`` (a file or the ``ict`` preset) and ``--model`` (default the reference's
+    prior, :func:`~..ops.prior_reference.chosen_model_path`) of ``detect-landmarks`` and
+    ``register``; ``model_use`` says what the command does with the model."""
+    preset = prior_reference.PRESET_NAME
+    parser.add_argument("--reference", type=existing_path("reference file", (preset,)), required=True,
+                        metavar="REFERENCE",
+                        help="reference JSON (mesh, landmarks, regions), e.g. samples/reference/reference.json, "
+                             f"or '{preset}' for the bundled ICT face")
+    parser.add_argument("--model", type=existing_path("model file"), metavar="MODEL",
+                        help=f"face model (.npz) in the reference's topology, {model_use} (default: the "
+                             "reference's prior, <reference>.prior.npz beside it, which transfer-model "
+                             f"writes, if there is one; the bundled prior with --reference {preset})")

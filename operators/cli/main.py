@@ -3,14 +3,22 @@
 Every subcommand parses its arguments with argparse, prints progress for long work
 and returns a non-zero exit code on failure. ``main(argv)`` is what Blender calls;
 tests and the bpy-wheel launcher call it directly.
+
+Exit codes: 0 done; 2 bad usage, found before any work (an unknown option, a malformed or
+out-of-range value, options that would be ignored together, an input named on the
+command line that does not exist, an output that cannot be written); 1 the work failed
+(an input file whose content is unusable, a scan that could not be registered, a write
+that failed late).
 """
 
 import argparse
 import sys
 import traceback
 
+from ...facemorph_addon.files.atomic import reason_in_words
 from ..ops import build_model, fill_holes, identify, prior
 from . import batch, demo, detect_landmarks, samples
+from .arguments import refuse_unknown
 
 COMMANDS = (demo, batch, detect_landmarks, build_model, fill_holes, identify, samples, prior)
 """Modules that each add one subcommand with ``add_command(subparsers)``."""
@@ -21,7 +29,8 @@ EXIT_USAGE = 2
 
 
 def build_parser():
-    """The argument parser of ``blender -c facemorph``."""
+    """The argument parser of ``blender -c facemorph``; ``parser.commands`` maps each
+    subcommand's name to its parser."""
     parser = argparse.ArgumentParser(
         prog="blender -c facemorph",
         description="facemorph: register 3D face scans and build identity/expression models.",
@@ -29,14 +38,24 @@ def build_parser():
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module in COMMANDS:
         module.add_command(subparsers)
+    parser.commands = subparsers.choices
     return parser
+
+
+def error_text(error):
+    """The message of an error of the work: an OSError with a file as ``'FILE': reason in words``."""
+    if isinstance(error, OSError) and error.filename and error.strerror:
+        return f"'{error.filename}': {reason_in_words(error)}"
+    return str(error)
 
 
 def main(argv):
     """Run one subcommand; return its exit code (0 success, 1 failure, 2 usage)."""
     parser = build_parser()
     try:
-        args = parser.parse_args(list(argv))
+        args, unknown = parser.parse_known_args(list(argv))
+        if unknown:
+            refuse_unknown(parser.commands.get(args.command, parser), unknown)
         if getattr(args, "check", None) is not None:
             args.check(args)
     except SystemExit as exit_request:
@@ -47,7 +66,7 @@ def main(argv):
     try:
         return args.run(args)
     except (ValueError, OSError) as error:
-        print(f"facemorph {args.command}: error: {error}", file=sys.stderr, flush=True)
+        print(f"facemorph {args.command}: error: {error_text(error)}", file=sys.stderr, flush=True)
         return EXIT_FAILED
     except Exception:
         traceback.print_exc()

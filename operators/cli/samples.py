@@ -26,6 +26,7 @@ from ...facemorph_addon.registration.landmarks import read_landmarks, write_land
 from ...facemorph_addon.synthetic import ScannerOptions, random_identity, reference_head, synthetic_head, virtual_scan
 from ..data.mesh_files import write_mesh_file
 from ..ui.progress import progress
+from .arguments import output_folder
 
 BUNDLED_SAMPLES = Path(__file__).resolve().parents[2] / "samples"
 DEFAULT_SEED = 2006
@@ -179,6 +180,6 @@ def add_command(subparsers):
         "make-samples", help="generate the reference head and virtual sample scans",
         description="Generate the bundled samples (reference heads, virtual scans, landmarks, "
                     "ground truth) deterministically from a seed.")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="output folder")
+    parser.add_argument("-o", "--output", type=output_folder, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help="random seed (default %(default)s)")
     parser.set_defaults(run=run)

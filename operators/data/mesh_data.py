@@ -2,9 +2,14 @@
 
 Only ``foreach_get`` / ``foreach_set``: a 27k-vertex head round-trips in milliseconds.
 Files are read and written with Blender's own importers and exporters, with no axis
-conversion, so a file's coordinates are the mesh's coordinates.
+conversion, so a file's coordinates are the mesh's coordinates; their progress lines
+("Writing to ...", "OBJ export of ... took ...") are discarded (:func:`importer_output_discarded`).
 """
 
+import ctypes
+import os
+import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import bmesh
@@ -125,11 +130,12 @@ def import_mesh_file(path, what="mesh file"):
     before = set(bpy.data.objects)
     axes = {"forward_axis": "Y", "up_axis": "Z"}
     try:
-        if suffix == ".ply":
-            bpy.ops.wm.ply_import(filepath=str(path), **axes)
-        else:
-            bpy.ops.wm.obj_import(filepath=str(path), use_split_objects=False,
-                                  use_split_groups=False, **axes)
+        with importer_output_discarded():
+            if suffix == ".ply":
+                bpy.ops.wm.ply_import(filepath=str(path), **axes)
+            else:
+                bpy.ops.wm.obj_import(filepath=str(path), use_split_objects=False,
+                                      use_split_groups=False, **axes)
     except RuntimeError as error:
         raise MeshFileError(f"{what} '{path}' could not be read: {error}") from error
     added = [obj for obj in bpy.data.objects if obj not in before]
@@ -141,6 +147,33 @@ def import_mesh_file(path, what="mesh file"):
     triangulate_ngons(meshes[0].data)
     restore_nonfinite(meshes[0].data, nonfinite)
     return meshes[0]
+
+
+@contextmanager
+def importer_output_discarded():
+    """Discard what Blender's importers and exporters print for the block (progress lines
+    written by C code to the process's standard output, file descriptor 1).
+
+    Python's and C's buffers are flushed at both ends, so no line of anyone else's moves
+    into the block or out of it. Only on POSIX systems (C's ``fflush`` of the process's own
+    C library); elsewhere the lines stay. Call it on the main thread only, where every
+    Blender call of facemorph runs.
+    """
+    if os.name != "posix":
+        yield
+        return
+    flush_c = ctypes.CDLL(None).fflush
+    sys.stdout.flush()
+    flush_c(None)
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        flush_c(None)
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def restore_nonfinite(mesh, rows):
@@ -191,7 +224,7 @@ def export_mesh_file(obj, path):
     obj.select_set(True)
     bpy.context.view_layer.objects.active = obj
     axes = {"forward_axis": "Y", "up_axis": "Z"}
-    with atomic_path(path) as temporary:
+    with atomic_path(path) as temporary, importer_output_discarded():
         if path.suffix.lower() == ".ply":
             bpy.ops.wm.ply_export(filepath=str(temporary), export_selected_objects=True, ascii_format=False,
                                   export_normals=False, export_colors="NONE", export_uv=False,

@@ -25,6 +25,20 @@ def scan_paths(inputs):
     return paths
 
 
+def scan_files(inputs):
+    """:func:`scan_paths` of a command's scan arguments, at least one.
+
+    Raises
+    ------
+    ValueError
+        If the files and folders ``inputs`` name no scan file.
+    """
+    paths = scan_paths(inputs)
+    if not paths:
+        raise ValueError(f"no .ply or .obj scan files in {', '.join(repr(str(item)) for item in inputs)}")
+    return paths
+
+
 def read_scan_file(path, what="scan file"):
     """A mesh file as a :class:`~facemorph_addon.texture.scan_texture.ScanColour` (arrays, colour if
     any); ``what`` names the file in messages."""

@@ -10,6 +10,7 @@ plus folders of identity and expression shapes in correspondence).
 import argparse
 import configparser
 import json
+import re
 from functools import partial
 from pathlib import Path
 
@@ -23,9 +24,9 @@ from ...facemorph_addon.models.example_sets import NEUTRAL, label_from_name, mod
 from ...facemorph_addon.models.ict import load_ict_facekit
 from ...facemorph_addon.models.model_file import save_model
 from ...facemorph_addon.models.shape_import import model_from_ict, model_from_modes
-from ...facemorph_addon.prior import load_prior
+from ...facemorph_addon.prior import BUNDLED_PRIORS, load_prior
 from ...facemorph_addon.registration.bootstrapping import grown_prior
-from ..cli.arguments import positive_count
+from ..cli.arguments import existing_path, output_file, positive_count
 from ..data import mesh_data, model_cache, model_head, model_texture, packed_model, reference, scene
 from ..ui import preferences
 from ..ui.panels import FacemorphPanel
@@ -35,6 +36,8 @@ MODEL_COLLECTION = "Model"
 
 MAX_CONFIG_BYTES = 1 << 20
 """An expression config larger than this is refused."""
+ICT_COMPONENTS = 100
+"""Identity modes ``import-model --ict`` keeps by default."""
 
 
 def object_label(obj):
@@ -212,9 +215,9 @@ def read_expression_config(path):
     """Per person a neutral mesh and expression meshes, from the thesis's INI config.
 
     Each section is a person: ``neutral = FILE`` and ``xps = DIR`` (every .ply/.obj in
-    it) or a list of files; paths are relative to the config file. Returns a list of
-    ``(file, person, expression)``; an expression is named by its file's stem, less a
-    leading ``<person>_``.
+    it) or a list of files and folders separated by commas and/or whitespace; paths are
+    relative to the config file. Returns a list of ``(file, person, expression)``; an
+    expression is named by its file's stem, less a leading ``<person>_``.
     """
     parser = configparser.ConfigParser(interpolation=None)
     try:
@@ -229,12 +232,17 @@ def read_expression_config(path):
         if "neutral" not in section or "xps" not in section:
             raise ValueError(f"expression config '{path}': section [{person}] needs 'neutral' and 'xps'")
         entries.append((base / section["neutral"], person, NEUTRAL))
-        for item in section["xps"].split():
+        for item in config_list(section["xps"]):
             target = base / item
             files = sorted(p for p in target.iterdir() if p.suffix.lower() in mesh_data.MESH_SUFFIXES) \
                 if target.is_dir() else [target]
             entries += [(file, person, file.stem.removeprefix(f"{person}_")) for file in files]
     return entries
+
+
+def config_list(value):
+    """The items of a config list: separated by commas and/or whitespace."""
+    return [item for item in re.split(r"[\s,]+", value) if item]
 
 
 def run_build_model(args):
@@ -292,11 +300,9 @@ def run_fit(args):
 
 def run_import_model(args):
     if args.ict:
-        model = model_from_ict(load_ict_facekit(args.ict), n_identity=args.components or 100,
+        model = model_from_ict(load_ict_facekit(args.ict), n_identity=args.components or ICT_COMPONENTS,
                                face_only=not args.whole_head, units=args.units)
     else:
-        if not (args.neutral and args.identity_dir):
-            raise ValueError("import-model needs --ict, or --neutral with --identity-dir")
         identity, faces, uv, uv_faces = read_shapes([args.neutral, *mesh_files(args.identity_dir)])
         neutral = identity[0]
         expression_files = mesh_files(args.expression_dir) if args.expression_dir else []
@@ -324,17 +330,23 @@ def add_command(subparsers):
         description="Build a face model (thesis appendix B.4.4): identity meshes (neutral faces, one "
                     "per person) and an expression config listing per person a neutral and "
                     "expression meshes.")
-    build.add_argument("identity", nargs="*", type=Path, help="neutral meshes of further persons")
-    build.add_argument("--xp", type=Path, help="expression config (INI: [person] neutral = FILE, xps = DIR)")
-    build.add_argument("--topology", type=Path, help="reference mesh whose faces and UVs the model gets")
+    build.add_argument("identity", nargs="*", type=existing_path("mesh file"),
+                       help="neutral meshes of further persons")
+    build.add_argument("--xp", type=existing_path("expression config"), metavar="CONFIG",
+                       help="expression config, INI: a section [person] each with neutral = FILE and "
+                            "xps = DIR or FILE... (separated by commas and/or spaces); paths are relative "
+                            "to the config file")
+    build.add_argument("--topology", type=existing_path("topology mesh"), metavar="MESH",
+                       help="reference mesh whose faces and UVs the model gets (default: the first mesh's)")
     build.add_argument("--standard-names", action="store_true",
                        help="name the expressions (sliders) by their ARKit names and the six basic "
                             "expressions by their FACS action units (smile -> AU6+AU12)")
     choice = build.add_mutually_exclusive_group()
-    choice.add_argument("--components", type=positive_count, help="identity components to keep")
-    choice.add_argument("--variance", type=variance_fraction,
-                        help="fraction of identity variance to keep, e.g. 0.98")
-    build.add_argument("--prior", metavar="MODEL",
+    choice.add_argument("--components", type=positive_count, metavar="N",
+                        help="identity components to keep (default: all)")
+    choice.add_argument("--variance", type=variance_fraction, metavar="SHARE",
+                        help="fraction of identity variance to keep, e.g. 0.98 (default: all)")
+    build.add_argument("--prior", metavar="MODEL", type=existing_path("prior", tuple(BUNDLED_PRIORS)),
                        help="start from this prior instead of from nothing: a model file in the examples' "
                             "topology (the prior transferred onto their reference, REFERENCE.prior.npz "
                             "beside its reference.json) or 'ict' for the bundled ICT prior; the examples "
@@ -345,23 +357,31 @@ def add_command(subparsers):
     fit = subparsers.add_parser("fit", help="write the model coefficients of meshes as JSON",
                                 description="Fit the identity (and expression) coefficients of meshes "
                                             "in the model's topology.")
-    fit.add_argument("meshes", nargs="+", type=Path)
-    fit.add_argument("--model", type=Path, required=True)
-    fit.add_argument("-o", "--output", type=Path, required=True, help="JSON file")
+    fit.add_argument("meshes", nargs="+", type=existing_path("mesh file"),
+                     help="meshes (.ply or .obj) in the model's topology")
+    fit.add_argument("--model", type=existing_path("model file"), required=True, metavar="MODEL",
+                     help="face model (.npz) to fit")
+    fit.add_argument("-o", "--output", type=output_file, required=True, metavar="JSON",
+                     help="JSON file: per mesh its identity and expression coefficients and residual")
     fit.set_defaults(run=run_fit)
 
     imported = subparsers.add_parser(
         "import-model", help="a model from ICT-FaceKit or from shapes in correspondence",
         description="Import a face model: ICT-FaceKit's npz (--ict), or a neutral mesh with folders "
                     "of identity shapes and expression shapes in its topology.")
-    imported.add_argument("--ict", type=Path, help="ICT-FaceKit npz file or its folder")
+    imported.add_argument("--ict", type=existing_path("ICT-FaceKit file"), metavar="PATH",
+                          help="ICT-FaceKit npz file or its folder")
     imported.add_argument("--whole-head", action="store_true", help="ICT: keep the whole head, not the face")
-    imported.add_argument("--components", type=positive_count, help="ICT: identity modes to keep (default 100)")
-    imported.add_argument("--neutral", type=Path)
-    imported.add_argument("--identity-dir", type=Path, help="one identity shape (+1 sigma) per file")
-    imported.add_argument("--expression-dir", type=Path, help="one expression shape per file")
+    imported.add_argument("--components", type=positive_count, metavar="N",
+                          help=f"ICT: identity modes to keep (default {ICT_COMPONENTS})")
+    imported.add_argument("--neutral", type=existing_path("neutral mesh"), metavar="MESH",
+                          help="the neutral face (.ply or .obj) whose topology the shapes share")
+    imported.add_argument("--identity-dir", type=existing_path("identity folder"), metavar="DIR",
+                          help="with --neutral: one identity shape (+1 sigma) per file")
+    imported.add_argument("--expression-dir", type=existing_path("expression folder"), metavar="DIR",
+                          help="with --neutral: one expression shape per file (default: none)")
     add_output_arguments(imported)
-    imported.set_defaults(run=run_import_model)
+    imported.set_defaults(run=run_import_model, check=partial(check_import_model, imported))
 
 
 def check_build_model(parser, args):
@@ -377,6 +397,20 @@ def check_build_model(parser, args):
                      "components and names)")
 
 
+def check_import_model(parser, args):
+    """Usage errors before any work: neither source, or options of the source not chosen."""
+    ict_only = [flag for flag, given in (("--whole-head", args.whole_head), ("--components", args.components))
+                if given]
+    shape_only = [flag for flag, given in (("--neutral", args.neutral), ("--identity-dir", args.identity_dir),
+                                           ("--expression-dir", args.expression_dir)) if given]
+    if args.ict and shape_only:
+        parser.error(f"{', '.join(shape_only)}: not with --ict (the model is ICT-FaceKit's)")
+    if not args.ict and ict_only:
+        parser.error(f"{', '.join(ict_only)}: only with --ict")
+    if not args.ict and not (args.neutral and args.identity_dir):
+        parser.error("give --ict, or --neutral with --identity-dir")
+
+
 def variance_fraction(text):
     """An argparse type: a fraction of the variance, above 0 and at most 1."""
     try:
@@ -389,6 +423,9 @@ def variance_fraction(text):
 
 
 def add_output_arguments(parser):
+    """``--units``, ``-o`` (the model file) and ``--blend`` of the commands that write a model."""
     parser.add_argument("--units", default="mm", help="length unit of the meshes (default %(default)s)")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="model file (.npz)")
-    parser.add_argument("--blend", type=Path, help="also save a .blend with the model head")
+    parser.add_argument("-o", "--output", type=output_file, required=True, metavar="MODEL",
+                        help="model file (.npz)")
+    parser.add_argument("--blend", type=output_file, metavar="BLEND",
+                        help="also save a .blend with the model head (default: none)")

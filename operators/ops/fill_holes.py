@@ -6,6 +6,7 @@ original vertex positions are never changed.
 """
 
 import json
+from functools import partial
 from pathlib import Path
 
 import bpy
@@ -16,6 +17,7 @@ from ...facemorph_addon.files.reads import read_limited, regular_file_size
 from ...facemorph_addon.files.vertex_indices import vertex_index_array
 from ...facemorph_addon.holes.fill import FILL_METHODS, fill_holes
 from ...facemorph_addon.models.model_file import check_topology
+from ..cli.arguments import existing_path, output_file
 from ..data import mesh_data, model_cache
 from ..ui import polls
 from ..ui.panels import FacemorphPanel
@@ -28,6 +30,9 @@ METHOD_ITEMS = [
     ("poisson_mean", "Poisson (model mean)", "The model's mean shape as the guide"),
     ("laplace", "Laplace", "A smooth membrane over the hole; needs no model"),
 ]
+
+MODEL_FREE_METHOD = "laplace"
+"""The method that needs no face model."""
 
 NO_DATA_SOURCE = "NO_DATA"
 OUTPUT_ITEMS = [("SHAPE_KEY", "Shape Key", "Add the result as a new shape key of the mesh"),
@@ -86,7 +91,7 @@ class FACEMORPH_OT_fill_holes(bpy.types.Operator):
     def execute(self, context):
         obj = context.active_object
         try:
-            needs_model = self.method != "laplace"
+            needs_model = self.method != MODEL_FREE_METHOD
             model = model_cache.scene_model(context, required=needs_model)
             missing = missing_vertices(obj, self.missing)
             result = filled_vertices(obj, missing, self.method, model)
@@ -157,10 +162,23 @@ def read_missing(path, n_vertices):
     return mask
 
 
-def run(args):
-    check_mesh_suffix(args.output, "output mesh")
+def check_arguments(parser, args):
+    """Usage errors before any work: the output is no mesh file or is the input, ``--model`` is
+    missing for a method that needs one or given to the one that needs none."""
+    try:
+        check_mesh_suffix(args.output, "output mesh")
+    except ValueError as error:
+        parser.error(f"argument -o/--output: {error}")
     if Path(args.output).resolve() == Path(args.mesh).resolve():
-        raise ValueError(f"the output '{args.output}' is the input mesh: choose another file")
+        parser.error(f"argument -o/--output: '{args.output}' is the input mesh: choose another file")
+    if args.method != MODEL_FREE_METHOD and args.model is None:
+        parser.error(f"--method {args.method} needs --model MODEL (a face model in the mesh's topology); "
+                     f"--method {MODEL_FREE_METHOD} needs none")
+    if args.method == MODEL_FREE_METHOD and args.model is not None:
+        parser.error(f"--model: not with --method {MODEL_FREE_METHOD}, which uses no model")
+
+
+def run(args):
     model = model_cache.load_cached(args.model) if args.model else None
     obj = mesh_data.import_mesh_file(args.mesh)
     missing = read_missing(args.missing, len(obj.data.vertices))
@@ -177,10 +195,15 @@ def add_command(subparsers):
         "fill-holes", help="rebuild missing vertices of a mesh in a model's topology",
         description="Fill the missing vertices of a mesh (PLY/OBJ in the model's topology) "
                     "with a statistical, Poisson or Laplace reconstruction (thesis ch. 3).")
-    parser.add_argument("mesh", type=Path, help="input mesh (.ply or .obj), not modified")
-    parser.add_argument("--missing", type=Path, required=True,
+    parser.add_argument("mesh", type=existing_path("mesh file"), help="input mesh (.ply or .obj), not modified")
+    parser.add_argument("--missing", type=existing_path("missing-vertex file"), required=True, metavar="FILE",
                         help="missing vertices: a .npy bool mask or a JSON list of vertex indices")
-    parser.add_argument("--model", type=Path, help="face model (.npz); needed by all methods but laplace")
-    parser.add_argument("--method", choices=FILL_METHODS, default="poisson")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="output mesh (.ply or .obj)")
-    parser.set_defaults(run=run)
+    parser.add_argument("--model", type=existing_path("model file"), metavar="MODEL",
+                        help=f"face model (.npz) in the mesh's topology; needed by every method but "
+                             f"{MODEL_FREE_METHOD}")
+    parser.add_argument("--method", choices=FILL_METHODS, default="poisson",
+                        help=f"how the missing vertices are rebuilt: {', '.join(FILL_METHODS)} "
+                             f"(default %(default)s; {MODEL_FREE_METHOD}: a smooth membrane, no model)")
+    parser.add_argument("-o", "--output", type=output_file, required=True, metavar="MESH",
+                        help="output mesh (.ply or .obj)")
+    parser.set_defaults(run=run, check=partial(check_arguments, parser))

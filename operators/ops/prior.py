@@ -10,8 +10,10 @@ prior's regions it lacks (``face``, ``eyes`` ...) as vertex groups. *Regions fro
 gives the reference only those regions (what Make Reference on a bare mesh offers).
 """
 
+import argparse
 import json
 import re
+from functools import partial
 from pathlib import Path
 
 import bpy
@@ -23,6 +25,7 @@ from ...facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prio
                                       transfer_prior, transfer_regions)
 from ...facemorph_addon.registration.reference_file import (FACE_REGION, ReferenceLandmarksError,
                                                             read_reference_file, region_mask)
+from ..cli.arguments import existing_path, output_file
 from ..data import mesh_data, model_cache, reference
 from ..data.mesh_files import read_mesh_arrays
 from ..ui import polls, preferences
@@ -97,6 +100,15 @@ def landmark_mapping(pairs, what="--landmark-map"):
     return mapping
 
 
+def landmark_pair(text):
+    """An argparse type: one ``NAME=PRIOR_NAME`` of ``--landmark-map`` (:func:`landmark_mapping`)."""
+    try:
+        landmark_mapping([text])
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error).removeprefix("--landmark-map ")) from None
+    return text
+
+
 def with_map_hint(error, how):
     """``error``'s message and how to map the reference's own landmark names (``how``)."""
     return f"{error}; or map the reference's own landmark names onto the prior's with {how}"
@@ -123,9 +135,8 @@ def run_transfer(args):
     regions = reference_regions(args.reference, len(reference.vertices))
     options = TransferOptions(landmark_map=mapping)
     transfer = transfer_prior(prior, reference, units=units, regions=regions, options=options)
-    output = args.output or transferred_prior_path(args.reference)
-    report_path = save_transfer(output, transfer)
-    progress(f"wrote {output} and {report_path.name} in {transfer.seconds:.1f} s: "
+    report_path = save_transfer(args.output, transfer)
+    progress(f"wrote {args.output} and {report_path.name} in {transfer.seconds:.1f} s: "
              f"{transfer_summary(transfer)}")
     return 0
 
@@ -136,24 +147,38 @@ def add_command(subparsers):
         description="Build the bundled face prior from ICT-FaceKit: its face region, the identity "
                     "modes for 98% of its identity variance there, its 57 blendshapes, 68 "
                     "landmarks and the face, eyes, lips and mouth interior regions.")
-    maker.add_argument("--ict", type=Path, required=True,
+    maker.add_argument("--ict", type=existing_path("ICT-FaceKit folder"), required=True, metavar="DIR",
                        help="ICT-FaceKit folder (with ict_facekit_light_float32.npz)")
-    maker.add_argument("-o", "--output", type=Path, required=True, help="model file to write")
+    maker.add_argument("-o", "--output", type=output_file, required=True, metavar="MODEL",
+                       help="model file (.npz) to write")
     maker.set_defaults(run=run_make_prior)
     transfer = subparsers.add_parser(
         "transfer-model", help="transfer a face prior onto a reference mesh of any topology",
         description="Register the prior's mean face onto the reference's mesh and carry its identity "
                     "modes and expressions over; the rest of the mesh gets smooth displacements that "
                     "fade to zero. Writes the model and a report <OUTPUT>.transfer.json.")
-    transfer.add_argument("--prior", default="ict",
-                          help=f"a bundled prior ({', '.join(BUNDLED_PRIORS)}) or a model file (.npz)")
-    transfer.add_argument("--reference", type=Path, required=True, help="reference JSON (mesh, landmarks, regions)")
-    transfer.add_argument("--landmark-map", action="append", metavar="NAME=PRIOR_NAME",
-                          help="use the reference landmark NAME as the prior's PRIOR_NAME (repeatable)")
-    transfer.add_argument("-o", "--output", type=Path,
+    transfer.add_argument("--prior", default="ict", type=existing_path("prior", tuple(BUNDLED_PRIORS)),
+                          metavar="PRIOR",
+                          help=f"a bundled prior ({', '.join(BUNDLED_PRIORS)}) or a model file (.npz) "
+                               "(default %(default)s)")
+    transfer.add_argument("--reference", type=existing_path("reference file"), required=True, metavar="REFERENCE",
+                          help="reference JSON (mesh, landmarks, regions)")
+    transfer.add_argument("--landmark-map", action="append", metavar="NAME=PRIOR_NAME", type=landmark_pair,
+                          help="use the reference landmark NAME as the prior's PRIOR_NAME (repeatable; "
+                               "default: the names as they are)")
+    transfer.add_argument("-o", "--output", type=output_file, metavar="MODEL",
                           help="model file to write (default <reference>.prior.npz beside the "
-                               "reference, which register then uses by default)")
-    transfer.set_defaults(run=run_transfer)
+                               "reference, which register and detect-landmarks then use by default)")
+    transfer.set_defaults(run=run_transfer, check=partial(check_transfer, transfer))
+
+
+def check_transfer(parser, args):
+    """Before any work: the default output (beside the reference) checked as ``-o`` is."""
+    if args.output is None:
+        try:
+            args.output = output_file(transferred_prior_path(args.reference))
+        except argparse.ArgumentTypeError as error:
+            parser.error(f"the default output (no -o): {error}")
 
 
 def vertex_group_regions(obj):

@@ -1,4 +1,5 @@
-"""The "ICT face" reference preset: in one click in Blender, and as ``register --reference ict``.
+"""The "ICT face" reference preset: in one click in Blender, and as ``--reference ict`` of
+``register`` and ``detect-landmarks``, with the model those commands use by default.
 
 The preset is the bundled prior's mean face (:mod:`facemorph_addon.prior`) with its UVs,
 landmarks and regions (as vertex groups). In Blender it is turned into Blender's frame
@@ -13,11 +14,12 @@ import numpy as np
 
 from ...facemorph_addon.models.model_file import save_model
 from ...facemorph_addon.prior import load_prior, prior_path, prior_reference, transfer_prior
-from ...facemorph_addon.registration.reference_file import ReferenceFile
+from ...facemorph_addon.registration.reference_file import ReferenceFile, read_reference_file
 from ..data import mesh_data, model_cache, reference
+from ..data.mesh_files import read_mesh_arrays
 from ..ui.panels import FacemorphPanel
 from ..ui.progress import progress
-from .registration import core_reference
+from .registration import BLENDER_UP, core_reference
 
 PRESET_NAME = "ict"
 """The value of ``register --reference`` that selects the preset."""
@@ -50,17 +52,44 @@ def transferred_prior_path(reference_path):
     return Path(reference_path).with_suffix(".prior.npz")
 
 
+def read_reference_argument(argument):
+    """The reference of a ``--reference`` argument and the file it comes from: the preset
+    (:func:`preset_reference`, from :func:`preset_path`) or a reference file read through
+    Blender's importers.
+
+    Returns
+    -------
+    reference_file : ReferenceFile
+    path : pathlib.Path
+    """
+    if is_preset(argument):
+        return preset_reference(), preset_path()
+    return read_reference_file(argument, read_mesh_arrays, up=BLENDER_UP), Path(argument)
+
+
 def default_model_path(reference_argument):
-    """The model ``register`` uses without ``--model``: the bundled prior for the preset, the
-    prior transferred beside a reference file (:func:`transferred_prior_path`) if there is one,
-    else None."""
+    """The model a command with ``--reference`` uses without ``--model``: the bundled prior
+    for the preset, the prior transferred beside a reference file
+    (:func:`transferred_prior_path`) if there is one, else None."""
     if is_preset(reference_argument):
-        path = preset_path()
+        return preset_path()
+    path = transferred_prior_path(reference_argument)
+    return path if path.is_file() else None
+
+
+def chosen_model_path(reference_argument, model_argument):
+    """The model file of a command with ``--reference`` and ``--model`` (``register``,
+    ``detect-landmarks``): ``--model``, else :func:`default_model_path`; prints which, or
+    that there is none."""
+    if model_argument:
+        progress(f"model: {model_argument}")
+        return model_argument
+    path = default_model_path(reference_argument)
+    if path is None:
+        progress(f"model: none (no {transferred_prior_path(reference_argument).name} beside the "
+                 "reference: transfer-model makes it; --model names another)")
     else:
-        path = transferred_prior_path(reference_argument)
-        if not path.is_file():
-            return None
-    progress(f"model: {path}")
+        progress(f"model: {path} (the reference's prior; --model names another)")
     return path
 
 

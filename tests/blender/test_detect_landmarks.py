@@ -71,6 +71,21 @@ def test_detect_landmarks_fits_the_scene_model_to_an_open_mouth(facemorph, core,
     assert max(errors_mm["mouth_corner_left"], errors_mm["mouth_corner_right"]) < CORNER_BOUND_MM
 
 
+def test_detect_landmarks_with_the_ict_preset_fits_its_prior_to_an_open_mouth(facemorph, core, cli, tmp_path,
+                                                                           shared_data, capsys):
+    """``--reference ict`` as ``register`` takes it: the bundled prior is the default model."""
+    vertices, faces, truth, mm = open_mouth_ict_scan(core, shared_data / "ict-facekit", seed=5)
+    scans = tmp_path / "scans"
+    facemorph.operators.data.mesh_files.write_mesh_file(scans / "open_mouth.ply", vertices, faces)
+    assert cli("detect-landmarks", scans, "--reference", "ict", "-o", tmp_path / "marks") == 0
+    prior = facemorph.operators.ops.prior_reference.preset_path()
+    assert f"model: {prior} (the reference's prior" in capsys.readouterr().out
+    placed = json.loads((tmp_path / "marks" / "open_mouth.landmarks.json").read_text())
+    errors_mm = {name: np.linalg.norm(np.array(placed[name]) - truth[name]) * mm for name in truth}
+    assert np.mean([errors_mm[name] for name in list(truth)[48:]]) < MOUTH_BOUND_MM
+    assert max(errors_mm["mouth_corner_left"], errors_mm["mouth_corner_right"]) < CORNER_BOUND_MM
+
+
 def test_detected_landmarks_of_a_turned_scan_in_cm_register_it(facemorph, cli, tmp_path):
     scans, marks, out = tmp_path / "scans", tmp_path / "marks", tmp_path / "out"
     scans.mkdir()

@@ -78,5 +78,5 @@ def test_bad_usage_and_failures_give_non_zero_exit_codes(cli, tmp_path, capsys):
     assert cli() == 2
     assert cli("no-such-command") == 2
     assert cli("demo") == 2
-    assert cli("demo", "-o", tmp_path / "out", "--samples", tmp_path / "missing") == 1
+    assert cli("demo", "-o", tmp_path / "out", "--samples", tmp_path / "missing") == 2
     assert "missing" in capsys.readouterr().err

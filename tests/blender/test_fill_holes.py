@@ -95,4 +95,4 @@ def test_fill_holes_command_line(grid, facemorph, cli, tmp_path):
     assert mesh_path.read_bytes() == before
     result = mesh_data.import_mesh_file(out)
     np.testing.assert_allclose(mesh_data.mesh_vertices(result.data), vertices, atol=1e-5)
-    assert cli("fill-holes", mesh_path, "--missing", missing_path, "--method", "poisson", "-o", out) == 1
+    assert cli("fill-holes", mesh_path, "--missing", missing_path, "--method", "poisson", "-o", out) == 2

@@ -171,7 +171,7 @@ def test_build_model_and_fit_commands(facemorph, core, examples, cli, tmp_path):
     assert cli("fit", "--model", model_path, folder / "p3_smile.ply", "-o", coefficients) == 0
     fit = json.loads(coefficients.read_text())[str(folder / "p3_smile.ply")]
     assert len(fit["identity"]) == PERSONS - 1 and fit["rms"] < 1e-4
-    assert cli("fit", "--model", tmp_path / "missing.npz", folder / "p3_smile.ply", "-o", coefficients) == 1
+    assert cli("fit", "--model", tmp_path / "missing.npz", folder / "p3_smile.ply", "-o", coefficients) == 2
     named = tmp_path / "named.npz"
     assert cli("build-model", "--xp", tmp_path / "xp.ini", "-o", named, "--standard-names") == 0
     assert set(core("models.model_file").load_model(named).named_expressions) == {"AU6+AU12", "frown"}

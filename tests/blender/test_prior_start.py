@@ -88,7 +88,7 @@ def test_the_build_model_command_grows_a_prior_given_with_prior(facemorph, empty
     added = np.linalg.norm(model.identity.components[:, -2:], axis=0)
     np.testing.assert_allclose(added, 0.5 * np.sqrt(base.size / 2), rtol=0.05)
     assert cli("build-model", *files, "--prior", "ict", "--components", "3", "-o", out) == 2
-    assert cli("build-model", *files, "--prior", tmp_path / "missing.npz", "-o", tmp_path / "m.npz") == 1
+    assert cli("build-model", *files, "--prior", tmp_path / "missing.npz", "-o", tmp_path / "m.npz") == 2
     assert not (tmp_path / "m.npz").exists()
     z_up = example_object(ops, reference, "p1_neutral_z_up", base @ np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]]),
                           empty_scene.collection)

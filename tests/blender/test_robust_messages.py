@@ -1,5 +1,6 @@
 """Bad arguments and bad files give a message naming the file, never a traceback, and
-are never coerced silently into something else (exit 1, or 2 for usage errors)."""
+are never coerced silently into something else (exit 1 for a file whose content is unusable,
+2 for bad usage: a missing input, an output that cannot be written)."""
 
 import json
 import shutil
@@ -57,14 +58,12 @@ def test_bad_reference_files_are_refused_with_their_name(cli, tmp_path, capsys, 
 
 
 @pytest.mark.parametrize("content, message", [
-    (None, "cannot be read: No such file or directory"),
     ("{not json", "is not usable: Expecting property name"),
     ('{"landmarks": {}}', "is not usable: it has no 'mesh' entry"),
 ])
 def test_unreadable_reference_files_are_refused_in_plain_words(cli, tmp_path, capsys, content, message):
     reference = tmp_path / "reference.json"
-    if content is not None:
-        reference.write_text(content)
+    reference.write_text(content)
     assert cli("detect-landmarks", SAMPLES / "scans" / "anna_smile.ply", "--reference", reference,
                "-o", tmp_path / "out") == 1
     error = capsys.readouterr().err
@@ -146,7 +145,7 @@ def test_fill_holes_writes_only_mesh_formats_and_never_its_input(cli, tmp_path, 
     for output, message in ((tmp_path / "x.stl", "unsupported mesh format '.stl'"),
                             (tmp_path / "head.obj", "is the input mesh")):
         assert cli("fill-holes", tmp_path / "head.obj", "--missing", tmp_path / "missing.json",
-                   "--method", "laplace", "-o", output) == 1
+                   "--method", "laplace", "-o", output) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "x.stl").exists() and (tmp_path / "head.obj").read_bytes() == before
 
