@@ -30,6 +30,9 @@ from .reads import regular_file_size
 MESH_SUFFIXES = (".ply", ".obj")
 """The mesh file formats facemorph reads."""
 
+REGISTERED_SUFFIX = "_registered"
+"""How the stem of every file ``register`` writes for a scan ends (``NAME_registered.obj``)."""
+
 MAX_HEADER_BYTES = 1 << 16
 """A PLY header longer than this is refused (real headers are a few hundred bytes)."""
 
@@ -47,6 +50,42 @@ PLY_FORMATS = ("ascii", "binary_little_endian", "binary_big_endian")
 
 _OBJ_FACE_KEYS = (b"f", b"l", b"p")
 """OBJ statements whose corners index vertices (``v/vt/vn``)."""
+
+
+def without_registered_suffix(stem):
+    """``stem`` less a trailing :data:`REGISTERED_SUFFIX` (``anna_smile_registered`` -> ``anna_smile``)."""
+    return stem.removesuffix(REGISTERED_SUFFIX)
+
+
+def mesh_paths(inputs, *, registered):
+    """The mesh files of files and folders, in order, as absolute paths.
+
+    A file is taken as given; a folder gives its .ply / .obj files (:data:`MESH_SUFFIXES`;
+    not its subfolders) sorted by name.
+
+    Parameters
+    ----------
+    inputs : iterable of path-like
+    registered : bool
+        Whether a folder's meshes named like ``register``'s outputs (``*_registered.*``)
+        are taken: True for the inputs of commands that want meshes in the reference's
+        topology (identify, fit, build-model), False for raw scans (register and
+        detect-landmarks skip their own outputs in a scan folder).
+
+    Returns
+    -------
+    list of Path
+    """
+    paths = []
+    for item in inputs:
+        item = Path(item).absolute()
+        if not item.is_dir():
+            paths.append(item)
+            continue
+        paths += sorted(path for path in item.iterdir() if path.suffix.lower() in MESH_SUFFIXES
+                        and not path.is_dir()
+                        and (registered or without_registered_suffix(path.stem) == path.stem))
+    return paths
 
 
 class MeshFileError(ValueError):

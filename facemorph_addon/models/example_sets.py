@@ -8,11 +8,11 @@ its person's neutral trains the expression model (section 2.1.1).
 
 import numpy as np
 
+from ..files.meshes import without_registered_suffix
 from .expression_names import standard_name
 from .shape_import import model_from_examples
 
 NEUTRAL = "neutral"
-REGISTERED_SUFFIX = "_registered"
 
 
 def label_from_name(name):
@@ -21,9 +21,7 @@ def label_from_name(name):
     A trailing ``_registered`` (the name registration gives its results) is ignored;
     a name without ``_`` is that person's neutral.
     """
-    if name.endswith(REGISTERED_SUFFIX):
-        name = name[:-len(REGISTERED_SUFFIX)]
-    person, _, expression = name.partition("_")
+    person, _, expression = without_registered_suffix(name).partition("_")
     return person, expression or NEUTRAL
 
 

@@ -36,11 +36,11 @@ import numpy as np
 
 from ..files.atomic import atomic_path, write_text_atomic
 from ..files.folder_lock import folder_lock, remove_stale_temporaries
+from ..files.meshes import REGISTERED_SUFFIX
 from ..files.pictures import eight_bit, save_picture
 from .batch import Finished
 from .debug import save_debug_pictures
 
-REGISTERED_SUFFIX = "_registered"
 SUMMARY_GLOB = f"*{REGISTERED_SUFFIX}.json"
 
 

@@ -1,39 +1,26 @@
-"""Mesh files read through Blender's importers: the scan files of a command line, and a
-mesh file as arrays (the importer's temporary object is removed again)."""
+"""Mesh files read through Blender's importers: a mesh file as arrays or as a scan with its
+colour (the importer's temporary object is removed again), and arrays written as a mesh file.
+Which files of a folder a command reads is :func:`~facemorph_addon.files.meshes.mesh_paths`."""
 
 from pathlib import Path
 
 import bpy
 
-from ...facemorph_addon.registration.results_folder import REGISTERED_SUFFIX
+from ...facemorph_addon.files.meshes import mesh_paths
 from ...facemorph_addon.texture.scan_texture import ScanColour
 from . import mesh_data, texture_data
 
 
-def scan_paths(inputs):
-    """Scan files from files and folders (every .ply / .obj in a folder, less the registered
-    meshes a batch writes, ``*_registered.*``), in order, as absolute paths: a Dask worker
-    reads them from another working directory."""
-    paths = []
-    for item in inputs:
-        item = Path(item).absolute()
-        if item.is_dir():
-            paths += sorted(p for p in item.iterdir() if p.suffix.lower() in mesh_data.MESH_SUFFIXES
-                            and not p.stem.endswith(REGISTERED_SUFFIX))
-        else:
-            paths.append(item)
-    return paths
-
-
 def scan_files(inputs):
-    """:func:`scan_paths` of a command's scan arguments, at least one.
+    """The scan files of a command's scan arguments (files and folders;
+    :func:`~facemorph_addon.files.meshes.mesh_paths` without register's outputs), at least one.
 
     Raises
     ------
     ValueError
         If the files and folders ``inputs`` name no scan file.
     """
-    paths = scan_paths(inputs)
+    paths = mesh_paths(inputs, registered=False)
     if not paths:
         raise ValueError(f"no .ply or .obj scan files in {', '.join(repr(str(item)) for item in inputs)}")
     return paths

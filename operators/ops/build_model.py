@@ -18,6 +18,7 @@ import bpy
 import numpy as np
 
 from ...facemorph_addon.files.atomic import write_text_atomic
+from ...facemorph_addon.files.meshes import mesh_paths, without_registered_suffix
 from ...facemorph_addon.files.reads import read_limited
 from ...facemorph_addon.models.coefficients import fit_coefficients
 from ...facemorph_addon.models.example_sets import NEUTRAL, label_from_name, model_from_labelled
@@ -215,9 +216,10 @@ def read_expression_config(path):
     """Per person a neutral mesh and expression meshes, from the thesis's INI config.
 
     Each section is a person: ``neutral = FILE`` and ``xps = DIR`` (every .ply/.obj in
-    it) or a list of files and folders separated by commas and/or whitespace; paths are
-    relative to the config file. Returns a list of ``(file, person, expression)``; an
-    expression is named by its file's stem, less a leading ``<person>_``.
+    it, ``register``'s outputs ``*_registered.*`` included) or a list of files and folders
+    separated by commas and/or whitespace; paths are relative to the config file. Returns a
+    list of ``(file, person, expression)``; an expression is named by its file's stem, less a
+    leading ``<person>_`` and a trailing ``_registered``.
     """
     parser = configparser.ConfigParser(interpolation=None)
     try:
@@ -232,11 +234,9 @@ def read_expression_config(path):
         if "neutral" not in section or "xps" not in section:
             raise ValueError(f"expression config '{path}': section [{person}] needs 'neutral' and 'xps'")
         entries.append((base / section["neutral"], person, NEUTRAL))
-        for item in config_list(section["xps"]):
-            target = base / item
-            files = sorted(p for p in target.iterdir() if p.suffix.lower() in mesh_data.MESH_SUFFIXES) \
-                if target.is_dir() else [target]
-            entries += [(file, person, file.stem.removeprefix(f"{person}_")) for file in files]
+        files = mesh_paths([base / item for item in config_list(section["xps"])], registered=True)
+        entries += [(file, person, without_registered_suffix(file.stem).removeprefix(f"{person}_"))
+                    for file in files]
     return entries
 
 
@@ -285,8 +285,11 @@ def write_model_blend(model, args):
 
 def run_fit(args):
     model = model_cache.load_cached(args.model)
+    paths = mesh_paths(args.meshes, registered=True)
+    if not paths:
+        raise ValueError(f"no .ply or .obj meshes in {', '.join(repr(str(item)) for item in args.meshes)}")
     results = {}
-    for path in args.meshes:
+    for path in paths:
         shapes, _, _, _ = read_shapes([path])
         fit = fit_coefficients(model, shapes[0], name=f"'{path}'")
         results[str(path)] = {"identity": fit.identity.tolist(),
@@ -309,7 +312,8 @@ def run_import_model(args):
         expression = read_shapes([args.neutral, *expression_files])[0][1:] - neutral if expression_files else None
         topology = {} if uv is None else {"uv": uv, "uv_faces": uv_faces}
         model = model_from_modes(neutral, identity[1:] - neutral, faces, expression_deltas=expression,
-                                 units=args.units, expression_names=[p.stem for p in expression_files], **topology)
+                                 units=args.units, expression_names=[without_registered_suffix(p.stem)
+                                                                     for p in expression_files], **topology)
     save_model(args.output, model)
     progress(f"wrote {args.output}: {model.identity.n_components} identity modes, "
              f"{0 if model.expression is None else model.expression.n_components} expression shapes")
@@ -317,8 +321,8 @@ def run_import_model(args):
 
 
 def mesh_files(folder):
-    """The .ply / .obj files of ``folder``, sorted by name."""
-    files = sorted(p for p in Path(folder).iterdir() if p.suffix.lower() in mesh_data.MESH_SUFFIXES)
+    """The .ply / .obj files of ``folder`` (``register``'s outputs included), sorted by name."""
+    files = mesh_paths([folder], registered=True)
     if not files:
         raise ValueError(f"no .ply or .obj files in '{folder}'")
     return files
@@ -358,7 +362,8 @@ def add_command(subparsers):
                                 description="Fit the identity (and expression) coefficients of meshes "
                                             "in the model's topology.")
     fit.add_argument("meshes", nargs="+", type=existing_path("mesh file"),
-                     help="meshes (.ply or .obj) in the model's topology")
+                     help="meshes (.ply or .obj) in the model's topology, or folders of them "
+                          "(register's *_registered outputs included)")
     fit.add_argument("--model", type=existing_path("model file"), required=True, metavar="MODEL",
                      help="face model (.npz) to fit")
     fit.add_argument("-o", "--output", type=output_file, required=True, metavar="JSON",

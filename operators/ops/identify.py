@@ -19,12 +19,13 @@ import bpy
 import numpy as np
 
 from ...facemorph_addon.files.atomic import write_text_atomic
+from ...facemorph_addon.files.meshes import mesh_paths
 from ...facemorph_addon.models.example_sets import label_from_name
 from ...facemorph_addon.models.model_file import check_topology
 from ...facemorph_addon.recognition.identification import (NORMS, identification_from_distances, model_features,
                                                            pairwise_distances)
 from ..data import mesh_data, model_cache
-from ..data.mesh_files import read_mesh_arrays, scan_paths
+from ..data.mesh_files import read_mesh_arrays
 from ..ui.panels import FacemorphPanel
 from ..ui.progress import progress
 from .build_model import object_label
@@ -273,7 +274,7 @@ def file_meshes(paths):
 
 def read_folder(model, inputs, what):
     """Paths, person labels and checked vertices (m, n, 3) of the mesh files of ``inputs``."""
-    paths = scan_paths(inputs)
+    paths = mesh_paths(inputs, registered=True)
     if not paths:
         raise ValueError(f"no .ply or .obj meshes in the {what} {[str(item) for item in inputs]}")
     progress(f"reading {len(paths)} {what} meshes")

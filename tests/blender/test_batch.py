@@ -268,14 +268,13 @@ def test_a_second_bootstrap_pass_uses_the_other_persons_and_resumes(facemorph, t
     assert facemorph.operators.cli.main.main(command[:-1] + ["0"]) == 2
 
 
-def test_scan_paths_given_relative_reach_workers_in_another_folder_as_absolute(facemorph, tmp_path,
-                                                                              monkeypatch):
+def test_scan_paths_given_relative_reach_workers_in_another_folder_as_absolute(core, tmp_path, monkeypatch):
     folder = tmp_path / "scans"
     folder.mkdir()
     copy_scan("anna_neutral", folder)
     (folder / "anna_neutral_registered.obj").write_text("")
     monkeypatch.chdir(tmp_path)
-    paths = facemorph.operators.data.mesh_files.scan_paths([Path("scans"), Path("scans/anna_neutral.ply")])
+    paths = core("files.meshes").mesh_paths([Path("scans"), Path("scans/anna_neutral.ply")], registered=False)
     assert paths == [folder / "anna_neutral.ply"] * 2
     assert all(path.is_absolute() for path in paths)
 

@@ -134,3 +134,19 @@ def test_identify_command_fails_on_a_bad_model_an_empty_gallery_or_another_topol
     export(facemorph, ["odd"], tmp_path / "odd")
     assert cli("identify", "--model", model, "--gallery", tmp_path / "odd", *probes) == 1
     assert "odd.ply" in capsys.readouterr().err
+
+
+def test_identify_command_takes_folders_of_register_s_outputs(facemorph, gallery, probes, cli, tmp_path, capsys):
+    mesh_data = facemorph.operators.data.mesh_data
+    for folder, names in (("gallery", [obj.name for obj in gallery.objects]), ("probes", probes)):
+        (tmp_path / folder).mkdir()
+        for name in names:
+            mesh_data.export_mesh_file(bpy.data.objects[name], tmp_path / folder / f"{name}_registered.obj")
+            (tmp_path / folder / f"{name}_registered.json").write_text("{}")
+    out = tmp_path / "ranking.csv"
+    assert cli("identify", "--model", bpy.context.scene.facemorph.model_path, "--gallery", tmp_path / "gallery",
+               "--probes", tmp_path / "probes", "-o", out) == 0
+    rows = list(csv.DictReader(out.open()))
+    assert [row["probe"] for row in rows] == [f"{name}_registered" for name in probes]
+    assert all(row["person"] == row["match"] == row["probe"].split("_")[0] for row in rows)
+    assert f"rank-1 rate {len(probes)}/{len(probes)} = 100.0 %" in capsys.readouterr().out

@@ -157,7 +157,7 @@ def test_build_model_and_fit_commands(facemorph, core, examples, cli, tmp_path):
     (folder / "p0").mkdir(parents=True)
     for obj in examples.objects:
         person = obj.name.split("_")[0]
-        target = folder / "p0" / f"{obj.name}.ply" if person == "p0" and "neutral" not in obj.name \
+        target = folder / "p0" / f"{obj.name}_registered.obj" if person == "p0" and "neutral" not in obj.name \
             else folder / f"{obj.name}.ply"
         mesh_data.export_mesh_file(obj, target)
     for person in range(1, PERSONS):
@@ -167,10 +167,14 @@ def test_build_model_and_fit_commands(facemorph, core, examples, cli, tmp_path):
     model_path, blend = tmp_path / "cli_model.npz", tmp_path / "model.blend"
     assert cli("build-model", "--xp", tmp_path / "xp.ini", "-o", model_path, "--blend", blend) == 0
     assert model_path.is_file() and blend.is_file()
+    assert set(core("models.model_file").load_model(model_path).named_expressions) == set(EXPRESSIONS)
     coefficients = tmp_path / "fit.json"
     assert cli("fit", "--model", model_path, folder / "p3_smile.ply", "-o", coefficients) == 0
     fit = json.loads(coefficients.read_text())[str(folder / "p3_smile.ply")]
     assert len(fit["identity"]) == PERSONS - 1 and fit["rms"] < 1e-4
+    assert cli("fit", "--model", model_path, folder / "p0", "-o", coefficients) == 0
+    assert sorted(json.loads(coefficients.read_text())) == [str(folder / "p0" / f"p0_{e}_registered.obj")
+                                                           for e in sorted(EXPRESSIONS)]
     assert cli("fit", "--model", tmp_path / "missing.npz", folder / "p3_smile.ply", "-o", coefficients) == 2
     named = tmp_path / "named.npz"
     assert cli("build-model", "--xp", tmp_path / "xp.ini", "-o", named, "--standard-names") == 0

@@ -8,8 +8,8 @@ import pytest
 
 import numpy as np
 
-from facemorph_addon.files.meshes import (MeshFileError, check_mesh_file, ply_header, ply_minimum_data_bytes,
-                                          written_obj_contents)
+from facemorph_addon.files.meshes import (MeshFileError, check_mesh_file, mesh_paths, ply_header,
+                                          ply_minimum_data_bytes, without_registered_suffix, written_obj_contents)
 
 TRIANGLE = struct.pack("<9f", 0, 0, 0, 1, 0, 0, 0, 1, 0)
 FACE = b"\x03" + struct.pack("<3I", 0, 1, 2)
@@ -110,3 +110,26 @@ def test_a_written_obj_is_read_back_and_a_truncated_one_refused(tmp_path):
     assert (len(vertices), faces) == (2, 0)
     with pytest.raises(ValueError, match="not three numbers"):
         written_obj_contents(write(tmp_path, "bad.obj", b"v 1 x 2\n"))
+
+
+def test_a_scan_folder_skips_register_s_outputs_and_a_registered_folder_takes_them(tmp_path):
+    for name in ("b_smile.ply", "a_neutral.OBJ", "a_neutral_registered.obj", "a_neutral_registered.json",
+                 "notes.txt"):
+        (tmp_path / name).write_text("")
+    (tmp_path / "sub.ply").mkdir()
+    scans = mesh_paths([tmp_path], registered=False)
+    registered = mesh_paths([tmp_path], registered=True)
+    assert [path.name for path in scans] == ["a_neutral.OBJ", "b_smile.ply"]
+    assert [path.name for path in registered] == ["a_neutral.OBJ", "a_neutral_registered.obj", "b_smile.ply"]
+
+
+def test_a_file_given_by_name_is_taken_either_way_as_an_absolute_path(tmp_path, monkeypatch):
+    (tmp_path / "a_registered.obj").write_text("")
+    monkeypatch.chdir(tmp_path)
+    for registered in (False, True):
+        assert mesh_paths(["a_registered.obj"], registered=registered) == [tmp_path / "a_registered.obj"]
+
+
+def test_a_name_loses_register_s_suffix_only_at_its_end():
+    assert without_registered_suffix("anna_smile_registered") == "anna_smile"
+    assert without_registered_suffix("anna_registered_smile") == "anna_registered_smile"
