@@ -53,4 +53,4 @@ def prior_reference(model, name="ICT face", up=PRIOR_UP):
     vertices = model.identity.mean.reshape(-1, 3)
     return Reference.from_mesh(vertices, model.faces, model.landmarks,
                                model.region_masks.get("face"), uv=model.uv,
-                               uv_faces=model.uv_faces, up=up, name=name)
+                               uv_faces=model.uv_faces, up=up, name=name, units=model.units)

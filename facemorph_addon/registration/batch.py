@@ -52,6 +52,9 @@ class ScanData:
     detected_landmarks: tuple = ()
     """Names of the landmarks detected rather than placed by the user (in the summary; no
     evidence for the expression fallback, :func:`~.pipeline.register`)."""
+    landmark_source: str = ""
+    """Where the landmarks came from, named in messages about them
+    (``"landmarks from 'anna.landmarks.json'"``; :func:`~.pipeline.register`)."""
     texture: np.ndarray = None
     """The scan's registered texture, (H, W, C) uint8, once registered where the scan was
     (:func:`~.results_folder.written_parts`)."""
@@ -123,6 +126,9 @@ class ScanOutcome:
     model_components : tuple of int
         ``(identity, expression)`` components of the model it was registered with.
     cpu_seconds : float
+    warnings : tuple of str
+        What a registered scan's user should know (``RegistrationResult.warnings``: repaired
+        input problems, landmark names that do not match the reference's).
     """
 
     name: str
@@ -136,6 +142,7 @@ class ScanOutcome:
     result: object = None
     model_components: tuple = (0, 0)
     cpu_seconds: float = 0.0
+    warnings: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -247,7 +254,8 @@ def _run_job(run, job):
                           scan_colors=data.colors, exclude=data.exclude, options=run.options,
                           name=job.scan.name, setup=run.setup, cancelled=run.cancelled,
                           stage_finished=run.stage_finished,
-                          texture_model=run.texture_model, detected_landmarks=data.detected_landmarks)
+                          texture_model=run.texture_model, detected_landmarks=data.detected_landmarks,
+                          landmark_source=data.landmark_source)
     except RegistrationCancelled:
         raise
     except Exception as error:  # any failure of one scan fails that scan only
@@ -259,7 +267,7 @@ def _run_job(run, job):
                           100.0 * float(result.no_data.mean()), bootstrap_pass=job.bootstrap_pass,
                           shape=result.model_vertices, result=result,
                           model_components=model_components(model),
-                          cpu_seconds=time.process_time() - cpu)
+                          cpu_seconds=time.process_time() - cpu, warnings=tuple(result.warnings))
     return outcome, data
 
 

@@ -3,8 +3,10 @@
 Positions are in the scan's units. Example: ``{"nose_tip": [1.5, -80.2, 20.0], ...}``.
 """
 
+import difflib
 import json
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -26,6 +28,79 @@ def missing_required(names):
     """The :data:`REQUIRED_LANDMARKS` absent from ``names`` (any iterable of str), in order."""
     present = set(names)
     return [name for name in REQUIRED_LANDMARKS if name not in present]
+
+
+MIN_MATCHING_LANDMARKS = 3
+"""A scan needs this many landmarks of its reference's names to be aligned onto it."""
+
+
+@dataclass(frozen=True)
+class LandmarkNames:
+    """How the landmark names of a scan meet its reference's (:func:`match_landmark_names`).
+
+    Attributes
+    ----------
+    common : list of str
+        The names both have, in the scan's order.
+    unknown : list of str
+        The scan's names the reference does not have (ignored by the alignment), in the
+        scan's order.
+    missing : list of str
+        The reference's names the scan lacks, in the reference's order.
+    suggestions : dict of str to str
+        For an unknown name, the reference name closest to it, where one is close (a typo).
+    """
+
+    common: list
+    unknown: list
+    missing: list
+    suggestions: dict
+
+    def unknown_text(self):
+        """The unknown names with their suggestions: ``"nose_tpi (did you mean nose_tip?), x"``."""
+        return ", ".join(f"{name} (did you mean {self.suggestions[name]}?)" if name in self.suggestions else name
+                         for name in self.unknown)
+
+    def warning(self):
+        """What a user should know about names that do not match, or None when all do."""
+        parts = ([f"landmarks the reference does not have, ignored: {self.unknown_text()}"] if self.unknown else []) \
+            + ([f"the reference's landmarks it lacks: {', '.join(self.missing)}"] if self.missing else [])
+        return "; ".join(parts) or None
+
+    def too_few(self):
+        """Whether too few names match to align the scan (fewer than :data:`MIN_MATCHING_LANDMARKS`)."""
+        return len(self.common) < MIN_MATCHING_LANDMARKS
+
+    def too_few_text(self):
+        """Why the scan cannot be aligned, for a message that names the scan before it."""
+        text = (f"only {len(self.common)} of its landmarks are the reference's "
+                f"({', '.join(self.common) or 'none'}); at least {MIN_MATCHING_LANDMARKS} are needed")
+        if self.unknown:
+            text += f"; unknown: {self.unknown_text()}"
+        return text + (f"; missing: {', '.join(self.missing)}" if self.missing else "")
+
+
+def match_landmark_names(names, reference_names):
+    """Compare a scan's landmark names with its reference's.
+
+    Parameters
+    ----------
+    names : iterable of str
+        The scan's landmark names.
+    reference_names : iterable of str
+        The reference's landmark names.
+
+    Returns
+    -------
+    LandmarkNames
+    """
+    names, reference_names = list(names), list(reference_names)
+    known, given = set(reference_names), set(names)
+    unknown = [name for name in names if name not in known]
+    missing = [name for name in reference_names if name not in given]
+    suggestions = {name: close[0] for name in unknown
+                   if (close := difflib.get_close_matches(name, missing or reference_names, n=1))}
+    return LandmarkNames([name for name in names if name in known], unknown, missing, suggestions)
 
 
 class LandmarkFileError(ValueError):

@@ -53,6 +53,7 @@ from .cancellation import cancellable, check_cancelled
 from .correspondence import estimate_correspondence
 from .energy import RegistrationEnergy, adaptive_weights, model_examples, residual_rigid_motion, stiffness_matrix
 from .expression_prior import expression_gain, overruled, prior_use
+from .landmarks import match_landmark_names
 from .model_fit import fit_coefficients, fit_model, robust_sigma, shape_basis
 from .options import RegistrationOptions
 from .quality import caricature_bounds, displacement_smoothness, surface_distances
@@ -81,6 +82,8 @@ class Reference:
     up : ndarray, shape (3,)
         The head's up direction (the cylinder axis).
     name : str
+    units : str
+        The length unit of ``vertices`` (``"mm"``), or ``""`` when not known.
     """
 
     vertices: np.ndarray
@@ -91,10 +94,11 @@ class Reference:
     uv_faces: np.ndarray = None
     up: np.ndarray = field(default_factory=lambda: np.array([0.0, 1.0, 0.0]))
     name: str = "reference"
+    units: str = ""
 
     @classmethod
     def from_mesh(cls, vertices, faces, landmarks, face_mask=None, *, uv=None, uv_faces=None,
-                  up=(0.0, 1.0, 0.0), name="reference"):
+                  up=(0.0, 1.0, 0.0), name="reference", units=""):
         """Build and check a reference from any mesh.
 
         Parameters
@@ -108,6 +112,8 @@ class Reference:
         uv, uv_faces : array_like, optional
         up : array_like, shape (3,)
         name : str
+        units : str
+            The length unit of ``vertices``, ``""`` when not known.
 
         Raises
         ------
@@ -127,7 +133,7 @@ class Reference:
                                     f"({len(vertices)},)")
         landmarks = {key: int(value) for key, value in dict(landmarks).items()}
         return cls(vertices, faces, landmarks, mask, uv, uv_faces,
-                   np.asarray(up, dtype=np.float64), name)
+                   np.asarray(up, dtype=np.float64), name, units)
 
 
 @dataclass(frozen=True)
@@ -160,7 +166,8 @@ class RegistrationResult:
     timings : dict of str to float
         Seconds per stage.
     warnings : list of str
-        Repaired input problems (dropped triangles, non-manifold edges).
+        Repaired input problems (dropped triangles, non-manifold edges) and landmark names
+        that do not match the reference's (:func:`align_scan`).
     debug : dict or None
         Intermediate images when ``options.debug``.
     texture_fit : TextureFit or None
@@ -332,18 +339,26 @@ def align_scan(scan, scan_landmarks, reference, options=RegistrationOptions(), n
     reference : Reference
     options : RegistrationOptions
     name : str
+        The scan (and where its landmarks came from) in messages.
 
     Returns
     -------
-    LandmarkFit
+    fit : LandmarkFit
+    warning : str or None
+        Names the scan's landmarks that the reference does not have (with the closest
+        reference name) and the reference's it lacks (:class:`~.landmarks.LandmarkNames`);
+        None when the names match.
 
     Raises
     ------
     RegistrationError
-        Fewer than 3 common landmarks, duplicated names, collinear
+        Fewer than 3 landmarks of the reference's names, duplicated names, collinear
         landmarks, landmarks far from the scan surface, or landmarks that no
         similarity maps onto the reference's (not a face, or mislabelled).
     """
+    names = match_landmark_names(dict(scan_landmarks), reference.landmarks)
+    if names.too_few():
+        raise RegistrationError(f"{name}: {names.too_few_text()}")
     reference_points = landmark_positions(reference.landmarks, reference.vertices)
     try:
         fit = align_landmarks(scan_landmarks, reference_points)
@@ -353,13 +368,15 @@ def align_scan(scan, scan_landmarks, reference, options=RegistrationOptions(), n
                        for key in fit.names])
     spread = float(np.sqrt(np.mean(np.sum((source - source.mean(axis=0)) ** 2, axis=1))))
     off = surface_distances(source, scan.vertices, scan.triangles)
-    far = off > options.landmark_surface_tolerance * spread
+    tolerance = options.landmark_surface_tolerance * spread
+    far = off > tolerance
     if far.any():
         worst = int(np.argmax(off))
+        scale, units = fit.transform.scale, reference.units
         raise RegistrationError(
-            f"{name}: landmark {fit.names[worst]!r} is {off[worst]:.3g} scan units from the scan "
-            f"surface (tolerance {options.landmark_surface_tolerance * spread:.3g}); "
-            f"{int(far.sum())} landmarks are off the surface")
+            f"{name}: landmark {fit.names[worst]!r} is {_scan_length(off[worst], scale, units)} from the "
+            f"scan surface (tolerance {_scan_length(tolerance, scale, units)}); {int(far.sum())} landmarks "
+            "are off the surface")
     target_spread = spread * fit.transform.scale
     if fit.rms > options.max_landmark_error * target_spread:
         raise RegistrationError(
@@ -367,13 +384,19 @@ def align_scan(scan, scan_landmarks, reference, options=RegistrationOptions(), n
             f"{fit.rms / target_spread:.0%} of their spread after the best similarity); "
             f"the scan is not a face like the reference or the landmarks are mislabelled: "
             f"{ {k: round(v, 3) for k, v in fit.residual_by_name.items()} }")
-    return fit
+    return fit, names.warning()
+
+
+def _scan_length(length, scale, units):
+    """A length on the scan for a message: in the reference's ``units`` at the landmark fit's
+    ``scale`` (scan to reference) when those are known, else in scan units."""
+    return f"{length * scale:.3g} {units}" if units else f"{length:.3g} scan units"
 
 
 def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *,
              scan_colors=None, exclude=None, options=RegistrationOptions(), name="scan",
              setup=None, cancelled=None, stage_finished=None, texture_model=None,
-             detected_landmarks=()):
+             detected_landmarks=(), landmark_source=""):
     """Register a scan: deform the reference to fit it (thesis chapter 4).
 
     Parameters
@@ -417,6 +440,9 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
         Names of the ``scan_landmarks`` a detector found rather than the user placed
         (:mod:`~facemorph_addon.landmark_detection`): they align the scan like any, but are no
         evidence for the expression fallback (:func:`~.expression_prior.overruled`).
+    landmark_source : str, optional
+        Where ``scan_landmarks`` came from, named after the scan in messages about them
+        (``"landmarks from 'anna.landmarks.json'"``).
 
     Returns
     -------
@@ -432,7 +458,7 @@ def register(scan_vertices, scan_faces, scan_landmarks, reference, model=None, *
     with cancellable(cancelled, name):
         setup = setup or prepare(reference, model, options)
         state = stages.run("alignment", _aligned_scan, setup, scan_vertices, scan_faces, scan_colors, exclude,
-                           scan_landmarks, options, name)
+                           scan_landmarks, options, name, landmark_source)
         state, approximation = stages.run("model_fit", _approximate, state, scan_landmarks, texture_model,
                                           frozenset(detected_landmarks))
         registered = stages.run("correspondence_energy", _correspond, state, approximation)
@@ -504,10 +530,15 @@ class _Round:
     debug: dict
 
 
-def _aligned_scan(setup, scan_vertices, scan_faces, scan_colors, exclude, scan_landmarks, options, name):
-    """Stage 1-2 of :func:`register`: the checked scan and its landmark alignment, as a :class:`_ScanState`."""
+def _aligned_scan(setup, scan_vertices, scan_faces, scan_colors, exclude, scan_landmarks, options, name,
+                  landmark_source):
+    """Stage 1-2 of :func:`register`: the checked scan and its landmark alignment, as a :class:`_ScanState`
+    (the scan's warnings with the alignment's)."""
     scan = check_scan(scan_vertices, scan_faces, scan_colors, exclude, name)
-    alignment = align_scan(scan, scan_landmarks, setup.reference, options, name)
+    with_source = f"{name} ({landmark_source})" if landmark_source else name
+    alignment, warning = align_scan(scan, scan_landmarks, setup.reference, options, with_source)
+    if warning is not None:
+        scan = replace(scan, warnings=[*scan.warnings, f"{with_source}: {warning}"])
     return _ScanState(setup, scan, alignment, alignment.transform.apply(scan.vertices), options, name)
 
 

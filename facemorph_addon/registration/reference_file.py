@@ -88,7 +88,7 @@ def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0), landmark_map=None):
     face_mask, eyes = (region_mask(regions.get(name), len(vertices), f"reference file '{path}': region '{name}'")
                        for name in (FACE_REGION, EYES_REGION))
     reference = Reference.from_mesh(vertices, faces, stored, face_mask, uv=uv, uv_faces=uv_faces,
-                                    up=up, name=f"reference '{path}'")
+                                    up=up, name=f"reference '{path}'", units=str(info.get("units", "")))
     return ReferenceFile(reference, str(info.get("units", "reference units")), eyes)
 
 

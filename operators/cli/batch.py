@@ -56,9 +56,9 @@ def load_scan(path, landmarks, template=None):
     the main thread: :mod:`.main_thread`); with a detection ``template``, a scan without a
     landmark file gets detected landmarks."""
     source = main_thread.call(read_scan_file, path)
-    placed, detected = scan_landmarks(landmarks, source, template, f"scan '{path}'")
+    placed, detected, landmark_source = scan_landmarks(landmarks, source, template, f"scan '{path}'")
     return ScanData(source.vertices, source.faces, placed, colors=scan_colours(source),
-                    source=source, detected_landmarks=detected)
+                    source=source, detected_landmarks=detected, landmark_source=landmark_source)
 
 
 def write_registered_mesh(path, vertices, faces, uv, uv_faces):
@@ -111,7 +111,8 @@ def report(outcome, index, count):
     """The progress line of one scan of the batch (``index`` from 0)."""
     prefix = f"pass {outcome.bootstrap_pass}, " if outcome.bootstrap_pass > 1 else ""
     progress(f"[{prefix}{index + 1}/{count}] {outcome.name}: {outcome.status}"
-             + (f" in {outcome.seconds:.1f} s" if outcome.status == "ok" else f" ({outcome.message})"))
+             + (f" in {outcome.seconds:.1f} s" if outcome.status == "ok" else f" ({outcome.message})")
+             + "".join(f"; warning: {warning}" for warning in outcome.warnings))
 
 
 def summary_table(outcomes, units, seconds):
@@ -121,7 +122,7 @@ def summary_table(outcomes, units, seconds):
             f"{'':<32} {'':<8} {'':>8} {f'({units})':>12}"]
     for o in outcomes:
         rows.append(f"{o.name:<32} {o.status:<8} {o.seconds:>8.1f} {_figure(o.median_distance, '.4g'):>12} "
-                    f"{_figure(o.no_data_percent, '.1f'):>10}  {o.message}")
+                    f"{_figure(o.no_data_percent, '.1f'):>10}  {'; '.join(filter(None, (o.message, *o.warnings)))}")
     counts = {status: sum(o.status == status for o in outcomes) for status in ("ok", "skipped", "failed")}
     rows.append(f"{len(outcomes)} scans: {counts['ok']} registered, {counts['skipped']} already done, "
                 f"{counts['failed']} failed; batch {seconds:.1f} s"

@@ -32,7 +32,7 @@ def file_template(reference_file, model=None):
 
 
 def scan_landmarks(landmark_file, source, template, name):
-    """The landmarks ``register`` uses for a read scan and the names it detected.
+    """The landmarks ``register`` uses for a read scan, the names it detected and where they came from.
 
     The scan's landmark file; with a ``template`` (``--auto-landmarks``) and no
     such file, the landmarks detected on ``source``.
@@ -49,16 +49,19 @@ def scan_landmarks(landmark_file, source, template, name):
     detected : tuple of str
         Names of the detected landmarks: all of them when detected here or read from a file
         detect-landmarks wrote (its confidence file beside it), else empty.
+    landmark_source : str
+        ``"landmarks from '<file>'"`` or ``"landmarks detected on it"``, for messages.
     """
     if Path(landmark_file).exists():
         landmarks = read_landmarks(landmark_file)
-        return landmarks, tuple(sorted(landmarks)) if written_by_detection(landmark_file) else ()
+        return (landmarks, tuple(sorted(landmarks)) if written_by_detection(landmark_file) else (),
+                f"landmarks from '{landmark_file}'")
     if template is None:
         raise LandmarkFileError(f"landmark file '{landmark_file}' does not exist: pass --auto-landmarks to "
                                 "detect the landmarks of scans without one, or write them first with "
                                 "detect-landmarks (or place them in Blender)")
     found = detect_landmarks(source.vertices, source.faces, template, name=name)
-    return found.positions, tuple(sorted(found.positions))
+    return found.positions, tuple(sorted(found.positions)), "landmarks detected on it"
 
 
 def output_files(out_dir, stem):

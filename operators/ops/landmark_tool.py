@@ -12,8 +12,8 @@ from bpy_extras import view3d_utils
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 from mathutils import Vector
 
-from ...facemorph_addon.registration.landmarks import (OPTIONAL_LANDMARKS, REQUIRED_LANDMARKS, missing_required,
-                                                      read_landmarks, write_landmarks)
+from ...facemorph_addon.registration.landmarks import (OPTIONAL_LANDMARKS, REQUIRED_LANDMARKS, match_landmark_names,
+                                                      missing_required, read_landmarks, write_landmarks)
 from ..data import landmark_objects, mesh_data, reference
 from ..ui import polls
 from ..ui.panels import FacemorphPanel
@@ -193,7 +193,9 @@ class FACEMORPH_OT_import_landmarks(bpy.types.Operator, ImportHelper):
             return {"CANCELLED"}
         for name, point in read.items():
             place_landmark(obj, name, point)
-        self.report({"INFO"}, f"read {len(read)} landmarks onto '{obj.name}'")
+        warning = None if reference.is_reference(obj) else match_landmark_names(read, landmark_order(context)).warning()
+        self.report({"WARNING"} if warning else {"INFO"}, f"read {len(read)} landmarks onto '{obj.name}'"
+                    + (f"; {warning}" if warning else ""))
         return {"FINISHED"}
 
 

@@ -17,7 +17,7 @@ from mathutils import Matrix
 from ...facemorph_addon.geometry.heatmap import heatmap_colors
 from ...facemorph_addon.geometry.mesh import median_edge_length
 from ...facemorph_addon.registration.batch import BatchScan, register_batch
-from ...facemorph_addon.registration.landmarks import missing_required
+from ...facemorph_addon.registration.landmarks import MIN_MATCHING_LANDMARKS, missing_required
 from ...facemorph_addon.registration.options import KNOBS, RegistrationOptions, options_from_knobs
 from ...facemorph_addon.registration.cancellation import RegistrationCancelled
 from ...facemorph_addon.registration.pipeline import Reference
@@ -30,9 +30,6 @@ from ..ui import polls, preferences, scan_queue
 from ..ui.panels import FacemorphPanel
 from ..ui.scan_queue import RESULT_SCAN_PROPERTY
 from . import build_model
-
-MIN_SCAN_LANDMARKS = 3
-"""A scan needs this many landmarks to be registered."""
 
 BLENDER_UP = (0.0, 0.0, 1.0)
 DISTANCE_ATTRIBUTE = "facemorph_distance"
@@ -62,7 +59,7 @@ def core_reference(obj, landmark_map=None):
     uv, uv_faces = mesh_data.mesh_uv(obj.data)
     face_mask = mesh_data.optional_vertex_group_mask(obj, FACE_REGION)
     return Reference.from_mesh(vertices, faces, stored, face_mask, uv=uv, uv_faces=uv_faces,
-                               up=BLENDER_UP, name=f"reference '{obj.name}'")
+                               up=BLENDER_UP, name=f"reference '{obj.name}'", units=reference.reference_units(obj))
 
 
 def scan_inputs(obj, mask_group, source=None):
@@ -75,9 +72,9 @@ def scan_inputs(obj, mask_group, source=None):
     """
     source = source or obj
     placed = landmark_objects.scan_landmarks(obj)
-    if len(placed) < MIN_SCAN_LANDMARKS:
+    if len(placed) < MIN_MATCHING_LANDMARKS:
         raise ValueError(f"scan '{obj.name}' has {len(placed)} landmarks, needs at least "
-                         f"{MIN_SCAN_LANDMARKS}: find them with Detect Landmarks (then check them) "
+                         f"{MIN_MATCHING_LANDMARKS}: find them with Detect Landmarks (then check them) "
                          "or place them with Place Landmarks")
     exclude = mesh_data.optional_vertex_group_mask(source, mask_group)
     return (mesh_data.mesh_vertices(source.data), mesh_data.mesh_faces(source.data), placed, exclude,
@@ -331,7 +328,7 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
         if job.error is not None:
             self.report({"ERROR"}, str(job.error))
             return 0
-        self.report({"INFO"}, line)
+        self.report({"WARNING"} if job.result.warnings else {"INFO"}, line)
         return 1
 
     def invoke(self, context, event):
@@ -397,7 +394,7 @@ def draw_landmark_offer(layout, context):
     if not scan_queue.is_scan(scan, context):
         return
     count = len(landmark_objects.landmark_empties(scan))
-    if count >= MIN_SCAN_LANDMARKS:
+    if count >= MIN_MATCHING_LANDMARKS:
         return
     box = layout.box()
     box.label(text=f"'{scan.name}' has {count} landmarks: detect them, check, then register",

@@ -279,6 +279,30 @@ def test_scan_paths_given_relative_reach_workers_in_another_folder_as_absolute(c
     assert all(path.is_absolute() for path in paths)
 
 
+def test_a_misspelled_landmark_is_a_warning_and_too_few_matching_an_error_naming_the_file(
+        facemorph, tmp_path, capsys):
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    copy_scan("anna_neutral", scans, landmarks=False)
+    copy_scan("ben_neutral", scans, landmarks=False)
+    landmarks = json.loads((SAMPLES / "scans" / "anna_neutral.landmarks.json").read_text())
+    landmarks["nose_tpi"] = landmarks.pop("nose_tip")
+    (scans / "anna_neutral.landmarks.json").write_text(json.dumps(landmarks))
+    few = {name: landmarks[name] for name in ("nose_tpi", "chin", "nasion")}
+    (scans / "ben_neutral.landmarks.json").write_text(json.dumps(few))
+    out = tmp_path / "out"
+    assert facemorph.operators.cli.main.main(["register", "--reference", str(REFERENCE), "-o", str(out),
+                                              str(scans)]) == 1
+    warning = (f"anna_neutral (landmarks from '{scans / 'anna_neutral.landmarks.json'}'): landmarks the reference "
+               "does not have, ignored: nose_tpi (did you mean nose_tip?); the reference's landmarks it lacks: nose_tip")
+    assert json.loads((out / "anna_neutral_registered.json").read_text())["warnings"] == [warning]
+    captured = capsys.readouterr()
+    text = captured.err + captured.out
+    assert "anna_neutral: ok in" in text and f"; warning: {warning}" in text
+    assert (f"ben_neutral (landmarks from '{scans / 'ben_neutral.landmarks.json'}'): only 2 of its landmarks are "
+            "the reference's (chin, nasion); at least 3 are needed; unknown: nose_tpi (did you mean nose_tip?)") in text
+
+
 def test_jobs_and_a_scheduler_together_are_a_usage_error(facemorph, tmp_path, capsys):
     out = tmp_path / "out"
     command = register_command(SAMPLES / "scans", out, "--jobs", "2", "--scheduler", "tcp://127.0.0.1:1")

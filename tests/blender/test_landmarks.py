@@ -74,3 +74,20 @@ def test_landmarks_imported_before_make_reference_are_kept(tools, facemorph, sph
     assert facemorph.operators.data.landmark_objects.landmark_empties(sphere) == []
     assert bpy.ops.facemorph.export_landmarks(filepath=str(tmp_path / "out.json")) == {"FINISHED"}
     assert f"wrote 3 landmarks of 'scan' to {tmp_path / 'out.json'}" in capfd.readouterr().out
+
+
+def test_import_landmarks_names_what_the_reference_lacks_and_suggests_the_closest(
+        tools, facemorph, load_sample, tmp_path, capfd):
+    _, scan, sample = load_sample("anna_smile")
+    landmarks = dict(sample.landmarks())
+    landmarks["nose_tpi"] = landmarks.pop("nose_tip")
+    path = tmp_path / "typo.landmarks.json"
+    facemorph.facemorph_addon.registration.landmarks.write_landmarks(path, landmarks)
+    capfd.readouterr()
+    assert bpy.ops.facemorph.import_landmarks(filepath=str(path)) == {"FINISHED"}
+    report = capfd.readouterr().out
+    assert f"read {len(landmarks)} landmarks onto '{scan.name}'; landmarks the reference does not have, ignored: " \
+           "nose_tpi (did you mean nose_tip?); the reference's landmarks it lacks: nose_tip" in report
+    facemorph.facemorph_addon.registration.landmarks.write_landmarks(path, sample.landmarks())
+    assert bpy.ops.facemorph.import_landmarks(filepath=str(path)) == {"FINISHED"}
+    assert "the reference" not in capfd.readouterr().out

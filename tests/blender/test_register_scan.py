@@ -167,6 +167,26 @@ def test_a_second_registration_keeps_the_label_and_the_report_names_units_rms_an
     assert all(slot.link == "DATA" for slot in second.material_slots)
 
 
+def test_register_scan_reports_a_misspelled_landmark_and_refuses_too_few_matching(facemorph, sample_scene, capfd):
+    _, scan, sample = sample_scene
+    landmark_objects = facemorph.operators.data.landmark_objects
+    landmarks = dict(sample.landmarks())
+    landmarks["nose_tpi"] = landmarks.pop("nose_tip")
+    landmark_objects.set_scan_landmarks(scan, landmarks)
+    capfd.readouterr()
+    assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
+    warning = ("scan 'anna_smile': landmarks the reference does not have, ignored: nose_tpi (did you mean "
+               "nose_tip?); the reference's landmarks it lacks: nose_tip")
+    assert warning in capfd.readouterr().out
+    result = bpy.data.objects["anna_smile_registered"]
+    assert facemorph.operators.data.result_info.stored_info(result)["warnings"] == warning
+    landmark_objects.set_scan_landmarks(scan, {name: landmarks[name] for name in ("nose_tpi", "chin", "nasion")})
+    with pytest.raises(RuntimeError, match=r"scan 'anna_smile': only 2 of its landmarks are the reference's "
+                                           r"\(chin, nasion\); at least 3 are needed; unknown: nose_tpi "
+                                           r"\(did you mean nose_tip\?\)"):
+        bpy.ops.facemorph.register_scan()
+
+
 def displaced_error_mm(facemorph, scan, sample):
     """Face-region median error (mm) of the newest registration of ``scan`` against the truth."""
     result = max((obj for obj in bpy.data.objects if obj.name.startswith(f"{scan.name}_registered")),
