@@ -41,7 +41,7 @@ def read_arrays(path, error, what, limit=MAX_ARRAY_BYTES):
                 raise ValueError("it holds a single array, not a zip of named arrays")
             return {key: data[key] for key in data.files}
     except Exception as failure:  # a damaged zip fails in many ways: report them all alike
-        raise error(f"{path}: not a readable {what} ({type(failure).__name__}: {failure})") from failure
+        raise _unreadable(path, what, failure, error) from failure
 
 
 def loaded_bytes(path, error, what):
@@ -50,7 +50,14 @@ def loaded_bytes(path, error, what):
         with zipfile.ZipFile(path) as archive:
             return sum(_member_bytes(archive, info) for info in archive.infolist())
     except Exception as failure:  # a damaged zip fails in many ways: report them all alike
-        raise error(f"{path}: not a readable {what} ({type(failure).__name__}: {failure})") from failure
+        raise _unreadable(path, what, failure, error) from failure
+
+
+def _unreadable(path, what, failure, error):
+    """The ``error`` saying that ``path`` is not a readable ``what``, with the reader's reason
+    in its own words (no exception class names)."""
+    reason = str(failure).strip() or "the file is damaged"
+    return error(f"{path}: not a readable {what} ({reason[0].lower()}{reason[1:]})")
 
 
 def _member_bytes(archive, info):

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..files.atomic import write_text_atomic
-from ..files.reads import read_limited
+from ..files.reads import read_json
 
 MAX_LANDMARK_FILE_BYTES = 1 << 20
 """A landmark file larger than this (a few hundred bytes per landmark) is refused."""
@@ -119,16 +119,7 @@ def read_landmarks(path):
         :data:`MAX_LANDMARK_FILE_BYTES`, not UTF-8 JSON, not an object of names to three
         finite numbers, or repeats a name.
     """
-    data = read_limited(path, MAX_LANDMARK_FILE_BYTES, "landmark file", LandmarkFileError)
-    try:
-        text = data.decode("utf-8-sig")
-    except UnicodeDecodeError as error:
-        raise LandmarkFileError(f"landmark file '{path}' is not UTF-8 text (byte {error.start}; "
-                                "save it as UTF-8)") from None
-    try:
-        pairs = json.loads(text, object_pairs_hook=list)
-    except json.JSONDecodeError as error:
-        raise LandmarkFileError(f"landmark file '{path}' is not valid JSON: {error}") from error
+    pairs = read_json(path, MAX_LANDMARK_FILE_BYTES, "landmark file", LandmarkFileError, object_pairs_hook=list)
     if not isinstance(pairs, list) or not all(isinstance(p, tuple) for p in pairs):
         raise LandmarkFileError(f"landmark file '{path}' must hold a JSON object of name -> [x, y, z]")
     landmarks = {}

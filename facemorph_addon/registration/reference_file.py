@@ -11,13 +11,12 @@ Example (``samples/reference/reference.json``)::
 without it) and the ``eyes`` region's texture coordinates are reconstructed.
 """
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..files.reads import read_limited
+from ..files.reads import read_json
 from ..files.vertex_indices import vertex_index_array
 from .landmarks import missing_required
 from .pipeline import Reference
@@ -31,6 +30,57 @@ MAX_REFERENCE_FILE_BYTES = 1 << 26
 
 class ReferenceLandmarksError(ValueError):
     """A reference lacks required landmarks; the message names the reference and them."""
+
+
+@dataclass(frozen=True)
+class ReferenceInfo:
+    """What a reference file says, checked in form but not against its mesh (not read yet).
+
+    Attributes
+    ----------
+    mesh_path : Path
+        The reference mesh, relative paths resolved against the file's folder.
+    units : str
+        The mesh's length unit, ``""`` when the file names none.
+    landmarks : dict of str to object
+        Landmark name -> vertex index as the file gives it (checked once the mesh is read).
+    regions : dict of str to object
+        Region name -> vertex index list as the file gives it.
+    """
+
+    mesh_path: Path
+    units: str
+    landmarks: dict
+    regions: dict
+
+
+def read_reference_info(path):
+    """Read a reference file's JSON and check its form.
+
+    Raises
+    ------
+    ValueError
+        Naming the file, in words: not a regular UTF-8 JSON file, not an object, no
+        ``mesh`` (text) or ``landmarks`` (an object) entry, a mesh that does not exist, or
+        ``regions`` not an object.
+    """
+    path = Path(path)
+    info = read_json(path, MAX_REFERENCE_FILE_BYTES, "reference file", ValueError)
+    if not isinstance(info, dict):
+        raise ValueError(f"reference file '{path}' must hold a JSON object with 'mesh' and 'landmarks'")
+    entries = (("mesh", str, "the mesh file's name"), ("landmarks", dict, "an object of name -> vertex index"))
+    for key, kind, form in entries:
+        if key not in info:
+            raise ValueError(f"reference file '{path}' has no '{key}' entry ({form})")
+        if not isinstance(info[key], kind):
+            raise ValueError(f"reference file '{path}' needs '{key}' to be {form}")
+    mesh_path = path.parent / info["mesh"]
+    if not mesh_path.exists():
+        raise ValueError(f"reference file '{path}' names the mesh '{mesh_path}', which does not exist")
+    regions = info.get("regions", {})
+    if not isinstance(regions, dict):
+        raise ValueError(f"reference file '{path}': 'regions' must be an object of name -> vertex indices")
+    return ReferenceInfo(mesh_path, str(info.get("units", "")), dict(info["landmarks"]), regions)
 
 
 @dataclass(frozen=True)
@@ -69,27 +119,16 @@ def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0), landmark_map=None):
         indices whole numbers, regions lists of vertex indices in range) or lacks a
         required landmark (:class:`ReferenceLandmarksError`).
     """
-    path = Path(path)
-    text = read_limited(path, MAX_REFERENCE_FILE_BYTES, "reference file", ValueError)
-    try:
-        info = json.loads(text.decode("utf-8-sig"))
-        mesh_path = path.parent / info["mesh"]
-        stored = dict(info["landmarks"].items())
-    except (ValueError, KeyError, TypeError, AttributeError) as error:
-        reason = f"it has no {error} entry" if isinstance(error, KeyError) else str(error)
-        raise ValueError(f"reference file '{path}' is not usable: {reason}") from error
-    lacking = missing_required((landmark_map or {}).get(name, name) for name in stored)
+    info = read_reference_info(path)
+    lacking = missing_required((landmark_map or {}).get(name, name) for name in info.landmarks)
     if lacking:
         raise ReferenceLandmarksError(f"reference file '{path}' lacks the landmarks {lacking}")
-    vertices, faces, uv, uv_faces = read_mesh(mesh_path, "reference mesh")
-    regions = info.get("regions", {})
-    if not isinstance(regions, dict):
-        raise ValueError(f"reference file '{path}': 'regions' must be an object of name -> vertex indices")
-    face_mask, eyes = (region_mask(regions.get(name), len(vertices), f"reference file '{path}': region '{name}'")
+    vertices, faces, uv, uv_faces = read_mesh(info.mesh_path, "reference mesh")
+    face_mask, eyes = (region_mask(info.regions.get(name), len(vertices), f"reference file '{path}': region '{name}'")
                        for name in (FACE_REGION, EYES_REGION))
-    reference = Reference.from_mesh(vertices, faces, stored, face_mask, uv=uv, uv_faces=uv_faces,
-                                    up=up, name=f"reference '{path}'", units=str(info.get("units", "")))
-    return ReferenceFile(reference, str(info.get("units", "reference units")), eyes)
+    reference = Reference.from_mesh(vertices, faces, info.landmarks, face_mask, uv=uv, uv_faces=uv_faces,
+                                    up=up, name=f"reference '{path}'", units=info.units)
+    return ReferenceFile(reference, info.units or "reference units", eyes)
 
 
 def region_mask(indices, count, what):

@@ -15,7 +15,7 @@ import argparse
 import sys
 import traceback
 
-from ...facemorph_addon.files.atomic import reason_in_words
+from ...facemorph_addon.files.reads import error_text
 from ..ops import build_model, fill_holes, identify, prior
 from . import batch, demo, detect_landmarks, samples
 from .arguments import refuse_unknown
@@ -40,13 +40,6 @@ def build_parser():
         module.add_command(subparsers)
     parser.commands = subparsers.choices
     return parser
-
-
-def error_text(error):
-    """The message of an error of the work: an OSError with a file as ``'FILE': reason in words``."""
-    if isinstance(error, OSError) and error.filename and error.strerror:
-        return f"'{error.filename}': {reason_in_words(error)}"
-    return str(error)
 
 
 def main(argv):

@@ -19,6 +19,7 @@ import numpy as np
 
 from ...facemorph_addon.files.atomic import write_text_atomic
 from ...facemorph_addon.files.meshes import mesh_paths, without_registered_suffix
+from ...facemorph_addon.files.reads import error_text
 from ...facemorph_addon.files.reads import read_limited
 from ...facemorph_addon.models.coefficients import fit_coefficients
 from ...facemorph_addon.models.example_sets import NEUTRAL, label_from_name, model_from_labelled
@@ -143,7 +144,7 @@ class FACEMORPH_OT_build_model(bpy.types.Operator):
                                        settings.standard_names, prior)
             save_model(path, model)
         except (ValueError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return {"CANCELLED"}
         texture = model_texture.build_texture_model(objects, model.uv, model.uv_faces, path)
         head = show_model_head(model, path)

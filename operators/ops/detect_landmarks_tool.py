@@ -15,6 +15,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from ...facemorph_addon.files.reads import error_text
 from ...facemorph_addon.landmark_detection import detect_landmarks, template_from_reference
 from ..data import landmark_objects, mesh_data, model_cache, reference
 from ..ui import polls
@@ -80,7 +81,7 @@ class FACEMORPH_OT_detect_landmarks(bpy.types.Operator):
                                      mesh_data.mesh_faces(scan.data), template,
                                      name=f"scan '{scan.name}'")
         except (ValueError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return {"CANCELLED"}
         landmark_objects.set_scan_landmarks(scan, found.positions)
         landmark_objects.record_detection(scan, found.confidence)

@@ -5,7 +5,6 @@ that registration writes. The result goes into a new shape key or a new object; 
 original vertex positions are never changed.
 """
 
-import json
 from functools import partial
 from pathlib import Path
 
@@ -13,7 +12,7 @@ import bpy
 import numpy as np
 
 from ...facemorph_addon.files.meshes import check_mesh_suffix
-from ...facemorph_addon.files.reads import read_limited, regular_file_size
+from ...facemorph_addon.files.reads import error_text, read_json, regular_file_size
 from ...facemorph_addon.files.vertex_indices import vertex_index_array
 from ...facemorph_addon.holes.fill import FILL_METHODS, fill_holes
 from ...facemorph_addon.models.model_file import check_topology
@@ -96,7 +95,7 @@ class FACEMORPH_OT_fill_holes(bpy.types.Operator):
             missing = missing_vertices(obj, self.missing)
             result = filled_vertices(obj, missing, self.method, model)
         except (ValueError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return {"CANCELLED"}
         name = f"filled_{self.method}"
         if self.output == "SHAPE_KEY":
@@ -153,11 +152,7 @@ def read_missing(path, n_vertices):
             raise ValueError(f"'{path}': expected a bool mask of shape ({n_vertices},), got {mask.dtype} {mask.shape}")
         return mask
     mask = np.zeros(n_vertices, dtype=bool)
-    text = read_limited(path, MAX_INDEX_FILE_BYTES, "missing-vertex list", ValueError).decode("utf-8-sig")
-    try:
-        indices = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise ValueError(f"missing-vertex list '{path}' is not valid JSON: {error}") from None
+    indices = read_json(path, MAX_INDEX_FILE_BYTES, "missing-vertex list", ValueError)
     mask[vertex_index_array(indices, n_vertices, f"missing-vertex list '{path}'")] = True
     return mask
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from ...facemorph_addon.files.atomic import write_text_atomic
 from ...facemorph_addon.files.meshes import mesh_paths
+from ...facemorph_addon.files.reads import error_text
 from ...facemorph_addon.models.example_sets import label_from_name
 from ...facemorph_addon.models.model_file import check_topology
 from ...facemorph_addon.recognition.identification import (NORMS, identification_from_distances, model_features,
@@ -216,7 +217,7 @@ class FACEMORPH_OT_identify(bpy.types.Operator):
             ranking = identify_objects(model_cache.scene_model(context), gallery,
                                        probe_objects(context, gallery), self.norm)
         except (ValueError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return {"CANCELLED"}
         setattr(context.scene, RESULT_PROPERTY, json.dumps(asdict(ranking)))
         self.report({"INFO"}, "; ".join(filter(None, [*ranking.lines(), ranking.rate_text()])))

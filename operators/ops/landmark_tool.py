@@ -12,6 +12,7 @@ from bpy_extras import view3d_utils
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 from mathutils import Vector
 
+from ...facemorph_addon.files.reads import error_text
 from ...facemorph_addon.registration.landmarks import (OPTIONAL_LANDMARKS, REQUIRED_LANDMARKS, match_landmark_names,
                                                       missing_required, read_landmarks, write_landmarks)
 from ..data import landmark_objects, mesh_data, reference
@@ -189,7 +190,7 @@ class FACEMORPH_OT_import_landmarks(bpy.types.Operator, ImportHelper):
         try:
             read = read_landmarks(self.filepath)
         except ValueError as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return {"CANCELLED"}
         for name, point in read.items():
             place_landmark(obj, name, point)
@@ -217,7 +218,7 @@ class FACEMORPH_OT_export_landmarks(bpy.types.Operator, ExportHelper):
         try:
             write_landmarks(self.filepath, positions)
         except OSError as error:
-            self.report({"ERROR"}, f"cannot write '{self.filepath}': {error}")
+            self.report({"ERROR"}, f"cannot write '{self.filepath}': {error.strerror or error}")
             return {"CANCELLED"}
         self.report({"INFO"}, f"wrote {len(positions)} landmarks of '{obj.name}' to {self.filepath}")
         return {"FINISHED"}

@@ -20,11 +20,13 @@ import bpy
 import numpy as np
 
 from ...facemorph_addon.files import write_text_atomic
+from ...facemorph_addon.files.reads import error_text
 from ...facemorph_addon.models.model_file import save_model
 from ...facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prior, make_ict_prior,
                                       transfer_prior, transfer_regions)
 from ...facemorph_addon.registration.reference_file import (FACE_REGION, ReferenceLandmarksError,
-                                                            read_reference_file, region_mask)
+                                                            read_reference_file,
+                                                            read_reference_info, region_mask)
 from ..cli.arguments import existing_path, output_file
 from ..data import mesh_data, model_cache, reference
 from ..data.mesh_files import read_mesh_arrays
@@ -84,9 +86,8 @@ def transfer_summary(transfer):
 
 def reference_regions(path, n_vertices):
     """The regions (name -> (n,) mask) of a reference JSON file."""
-    regions = json.loads(Path(path).read_text(encoding="utf-8")).get("regions", {})
     return {name: region_mask(indices, n_vertices, f"reference file '{path}': region '{name}'")
-            for name, indices in regions.items()}
+            for name, indices in read_reference_info(path).regions.items()}
 
 
 def landmark_mapping(pairs, what="--landmark-map"):
@@ -258,7 +259,7 @@ class FACEMORPH_OT_transfer_prior(PriorOntoReference, bpy.types.Operator):
             path = model_folder() / f"{safe_file_name(obj.name)}_prior.npz"
             report_path = save_transfer(path, transfer)
         except (ValueError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return {"CANCELLED"}
         settings.model_path = str(path)
         reference.set_reference_prior(obj, model_cache.stored_path(path))
@@ -286,7 +287,7 @@ class FACEMORPH_OT_regions_from_prior(PriorOntoReference, bpy.types.Operator):
                                      regions=vertex_group_regions(obj),
                                      options=TransferOptions(landmark_map=mapping))
         except (ValueError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return {"CANCELLED"}
         added = add_region_groups(obj, core.landmarks, taken.regions, settings.units)
         counts = ", ".join(f"{name} {int(taken.regions[name].sum())}" for name in added)

@@ -12,6 +12,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 
+from ...facemorph_addon.files.reads import error_text
 from ...facemorph_addon.models.model_file import save_model
 from ...facemorph_addon.prior import load_prior, prior_path, prior_reference, transfer_prior
 from ...facemorph_addon.registration.reference_file import ReferenceFile, read_reference_file
@@ -128,7 +129,7 @@ class FACEMORPH_OT_load_ict_reference(bpy.types.Operator):
             path = model_folder() / "ict_face_blender.npz"
             save_model(path, transfer.model, compress=True)
         except (ValueError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return {"CANCELLED"}
         settings = context.scene.facemorph
         settings.reference, settings.model_path, settings.units = obj, str(path), prior.units

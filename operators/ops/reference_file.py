@@ -19,50 +19,40 @@ import bpy
 import numpy as np
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from ...facemorph_addon.files import atomic_path, move_aside, write_text_atomic
+from ...facemorph_addon.files import atomic_path, move_aside, vertex_index_array, write_text_atomic
+from ...facemorph_addon.files.reads import error_text
 from ...facemorph_addon.registration.landmarks import missing_required
+from ...facemorph_addon.registration.reference_file import read_reference_info
 from ..data import landmark_objects, mesh_data, model_cache, reference
 from ..ui import polls
 from .prior_reference import transferred_prior_path
 
 
-def read_reference_info(path):
-    """``(mesh path, units, landmarks, regions)`` of a reference file, checked.
-
-    Raises
-    ------
-    ValueError
-        Unreadable JSON, a missing mesh or entries of the wrong kind; the message names the file.
-    """
-    path = Path(path)
-    try:
-        info = json.loads(path.read_text(encoding="utf-8"))
-        found = {name: int(index) for name, index in info["landmarks"].items()}
-        regions = {name: np.asarray(indices, dtype=np.int64)
-                   for name, indices in info.get("regions", {}).items()}
-        mesh_path, units = path.parent / info["mesh"], str(info.get("units", ""))
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as error:
-        raise ValueError(f"reference file '{path}' is not usable: {error!r}") from error
-    if not mesh_path.is_file():
-        raise ValueError(f"reference file '{path}' names the mesh '{mesh_path}', which does not exist")
-    return mesh_path, units, found, regions
+def vertex_indices(info, path, count):
+    """The landmarks (name -> index) and regions (name -> (k,) int64) of a reference file's
+    :class:`~facemorph_addon.registration.reference_file.ReferenceInfo`, checked as vertex
+    indices of a mesh of ``count`` vertices (a ``ValueError`` naming the file otherwise)."""
+    what = f"reference file '{path}'"
+    names = list(info.landmarks)
+    indices = vertex_index_array(list(info.landmarks.values()), count, f"{what}: landmarks {names}")
+    regions = {name: vertex_index_array(value, count, f"{what}: region '{name}'")
+               for name, value in info.regions.items()}
+    return dict(zip(names, indices.tolist())), regions
 
 
 def load_reference_file(path, context):
     """Import a reference file as a new object, marked as the scene's reference; return it."""
-    mesh_path, units, found, regions = read_reference_info(path)
-    obj = mesh_data.import_mesh_file(mesh_path)
-    count = len(obj.data.vertices)
-    bad = {name: index for name, index in found.items() if not 0 <= index < count}
-    bad.update({name: "out of range" for name, indices in regions.items()
-                if len(indices) and not (0 <= indices.min() and indices.max() < count)})
-    if bad:
+    info = read_reference_info(path)
+    obj = mesh_data.import_mesh_file(info.mesh_path, "reference mesh")
+    try:
+        found, regions = vertex_indices(info, path, len(obj.data.vertices))
+    except ValueError:
         mesh = obj.data
         bpy.data.objects.remove(obj)
         bpy.data.meshes.remove(mesh)
-        raise ValueError(f"reference file '{path}': landmarks or regions {bad} are not vertices "
-                         f"of its mesh ({count} vertices)")
-    obj.name = Path(path).stem if Path(path).stem != "reference" else mesh_path.stem
+        raise
+    units = info.units
+    obj.name = Path(path).stem if Path(path).stem != "reference" else info.mesh_path.stem
     settings = context.scene.facemorph
     reference.mark_reference(obj, found, regions, units or settings.units)
     settings.reference = obj
@@ -128,7 +118,7 @@ class FACEMORPH_OT_load_reference(bpy.types.Operator, ImportHelper):
         try:
             obj = load_reference_file(self.filepath, context)
         except (ValueError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return {"CANCELLED"}
         lacking = missing_required(landmark_objects.reference_landmarks(obj))
         groups = sorted(group.name for group in obj.vertex_groups)
@@ -160,7 +150,7 @@ class FACEMORPH_OT_save_reference(bpy.types.Operator, ExportHelper):
             written, moved_aside = save_reference_file(settings.reference, self.filepath,
                                                        settings.units)
         except (ValueError, OSError, RuntimeError) as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return {"CANCELLED"}
         message = f"wrote {self.filepath} and {', '.join(path.name for path in written)}"
         if moved_aside is None:

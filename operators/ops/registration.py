@@ -14,6 +14,7 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
+from ...facemorph_addon.files.reads import error_text
 from ...facemorph_addon.geometry.heatmap import heatmap_colors
 from ...facemorph_addon.geometry.mesh import median_edge_length
 from ...facemorph_addon.registration.batch import BatchScan, register_batch
@@ -293,7 +294,7 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
         try:
             return RegistrationJob.from_context(context, bpy.data.objects[name])
         except (ValueError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return None
 
     def reference_ready(self, context):
@@ -301,7 +302,7 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
         try:
             loaded = load_default_reference(context)
         except ValueError as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return False
         if loaded:
             self.report({"INFO"}, loaded)
@@ -326,7 +327,7 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
             except ValueError as error:
                 job.error = error
         if job.error is not None:
-            self.report({"ERROR"}, str(job.error))
+            self.report({"ERROR"}, error_text(job.error))
             return 0
         self.report({"WARNING"} if job.result.warnings else {"INFO"}, line)
         return 1

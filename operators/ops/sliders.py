@@ -4,6 +4,7 @@ transfer expression."""
 import bpy
 import numpy as np
 
+from ...facemorph_addon.files.reads import error_text
 from ...facemorph_addon.models.coefficients import fit_coefficients
 from ..data import mesh_data, model_head, model_texture, packed_model
 from ..ui.panels import FacemorphPanel
@@ -34,7 +35,7 @@ class ModelHeadOperator:
         try:
             return model_head.head_model(context.active_object)
         except (ValueError, OSError) as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return None
 
 
@@ -114,7 +115,7 @@ class FACEMORPH_OT_fit_to_selected(ModelHeadOperator, bpy.types.Operator):
         try:
             fit = fit_coefficients(model, mesh_data.mesh_vertices(target.data), name=f"'{target.name}'")
         except ValueError as error:
-            self.report({"ERROR"}, str(error))
+            self.report({"ERROR"}, error_text(error))
             return {"CANCELLED"}
         model_head.apply_fit(obj, fit)
         texture = model_texture.head_texture_model(obj, model_head.MODEL_PATH_PROPERTY)
@@ -162,7 +163,7 @@ class FACEMORPH_OT_pack_model(ModelHeadOperator, bpy.types.Operator):
         try:
             size = packed_model.pack_model_file(obj, path)
         except OSError as error:
-            self.report({"ERROR"}, f"'{obj.name}': {error}")
+            self.report({"ERROR"}, f"'{obj.name}': {error_text(error)}")
             return {"CANCELLED"}
         self.report({"INFO"}, f"'{obj.name}': model file {path} ({size / 1e6:.1f} MB) packed into the .blend "
                               "(saved with it; the head no longer needs the file)")

@@ -5,6 +5,7 @@ are never coerced silently into something else (exit 1 for a file whose content 
 import json
 import shutil
 
+import bpy
 import numpy as np
 import pytest
 
@@ -58,8 +59,10 @@ def test_bad_reference_files_are_refused_with_their_name(cli, tmp_path, capsys, 
 
 
 @pytest.mark.parametrize("content, message", [
-    ("{not json", "is not usable: Expecting property name"),
-    ('{"landmarks": {}}', "is not usable: it has no 'mesh' entry"),
+    ("{not json", "is not valid JSON: expecting property name enclosed in double quotes at line 1, column 2"),
+    ('{"landmarks": {}}', "has no 'mesh' entry (the mesh file's name)"),
+    ('{"mesh": "head.obj", "landmarks": []}', "needs 'landmarks' to be an object of name -> vertex index"),
+    ('[1, 2]', "must hold a JSON object with 'mesh' and 'landmarks'"),
 ])
 def test_unreadable_reference_files_are_refused_in_plain_words(cli, tmp_path, capsys, content, message):
     reference = tmp_path / "reference.json"
@@ -155,3 +158,22 @@ def test_n_gons_are_triangulated_on_import(facemorph, tmp_path):
     mesh_data = facemorph.operators.data.mesh_data
     faces = mesh_data.mesh_faces(mesh_data.import_mesh_file(tmp_path / "ngon.obj").data)
     assert faces.shape == (4, 3)
+
+
+@pytest.mark.parametrize("content, message", [
+    (None, "cannot be read: No such file or directory"),
+    ("{not json", "is not valid JSON: expecting property name enclosed in double quotes at line 1, column 2"),
+    ('{"mesh": "head_closed.obj"}', "has no 'landmarks' entry (an object of name -> vertex index)"),
+    ('{"mesh": "gone.obj", "landmarks": {}}', "names the mesh"),
+    ('{"mesh": "head_closed.obj", "landmarks": {"nose_tip": "7"}}', "vertex indices must be whole numbers, got '7'"),
+])
+def test_load_reference_says_what_is_wrong_in_words_naming_the_file(empty_scene, tmp_path, content, message):
+    reference = tmp_path / "reference.json"
+    shutil.copy(HEAD, tmp_path / "head_closed.obj")
+    if content is not None:
+        reference.write_text(content)
+    with pytest.raises(RuntimeError) as raised:
+        bpy.ops.facemorph.load_reference(filepath=str(reference))
+    assert f"reference file '{reference}'" in str(raised.value) and message in str(raised.value), raised.value
+    assert "Error(" not in str(raised.value) and "Errno" not in str(raised.value)
+    assert [obj.name for obj in bpy.data.objects] == []

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from facemorph_addon.files.npz import loaded_bytes, read_arrays
+from facemorph_addon.files.reads import error_text, read_json
 from facemorph_addon.files.vertex_indices import vertex_index_array
 from facemorph_addon.geometry.alignment import LandmarkError, match_landmarks
 from facemorph_addon.models.model_file import ModelFileError, load_model
@@ -95,3 +96,25 @@ def test_vertex_index_lists_refuse_what_would_be_coerced(value, message):
     with pytest.raises(ValueError, match=message):
         vertex_index_array(value, 10, "region 'face'")
     assert vertex_index_array([0, 9, 3], 10, "region").tolist() == [0, 9, 3]
+
+
+def test_an_os_error_is_told_with_its_file_and_reason_but_no_errno(tmp_path):
+    try:
+        open(tmp_path / "gone.json")
+    except OSError as error:
+        text = error_text(error)
+    assert text == f"'{tmp_path / 'gone.json'}': No such file or directory"
+    assert error_text(ValueError("reference file 'r.json' is not usable")) == "reference file 'r.json' is not usable"
+    assert error_text(KeyError()) == "KeyError"
+
+
+@pytest.mark.parametrize("data, message", [
+    (b"\xff{}", "is not UTF-8 text (byte 0; save it as UTF-8)"),
+    (b'{"a" 1}', "is not valid JSON: expecting ':' delimiter at line 1, column 6"),
+])
+def test_a_json_file_that_is_not_utf8_json_is_refused_in_words(tmp_path, data, message):
+    path = tmp_path / "a.json"
+    path.write_bytes(data)
+    with pytest.raises(ValueError) as raised:
+        read_json(path, 100, "index file", ValueError)
+    assert str(raised.value) == f"index file '{path}' {message}"
