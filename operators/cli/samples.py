@@ -1,8 +1,10 @@
 """The bundled samples: a generated reference head and virtual scans of sample heads.
 
 ``blender -c facemorph make-samples -o samples`` writes them deterministically from
-a seed (the same seed gives the same files; float arrays may differ in their last
-bits between CPUs). Layout of a sample folder::
+a seed (the same seed gives the same files, but for the Blender version the mesh
+exporter names in the header and the last bits of float arrays, which differ between CPUs
+and BLAS builds: the ``*.truth.npy`` files are equal within float tolerance, not byte for
+byte). Layout of a sample folder::
 
     reference/head_closed.obj, reference/head_open.obj   reference heads, same topology
     reference/reference.json    units, landmarks (name -> vertex index), regions
