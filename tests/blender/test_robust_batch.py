@@ -115,4 +115,5 @@ def test_the_reference_mesh_is_named_as_such(cli, tmp_path, capsys):
     (tmp_path / "reference.json").write_text(json.dumps(info))
     shutil.copy(SAMPLES / "scans" / "anna_smile.ply", tmp_path / "anna.ply")
     assert cli("register", tmp_path / "anna.ply", "--reference", tmp_path / "reference.json", "-o", tmp_path) == 1
-    assert f"reference mesh '{tmp_path / 'missing.obj'}' does not exist" in capsys.readouterr().err
+    assert (f"reference file '{tmp_path / 'reference.json'}' names the mesh '{tmp_path / 'missing.obj'}', "
+            "which does not exist") in capsys.readouterr().err

@@ -103,7 +103,7 @@ def test_an_os_error_is_told_with_its_file_and_reason_but_no_errno(tmp_path):
         open(tmp_path / "gone.json")
     except OSError as error:
         text = error_text(error)
-    assert text == f"'{tmp_path / 'gone.json'}': No such file or directory"
+    assert text == f"'{tmp_path / 'gone.json'}': no such file or directory"
     assert error_text(ValueError("reference file 'r.json' is not usable")) == "reference file 'r.json' is not usable"
     assert error_text(KeyError()) == "KeyError"
 
