@@ -13,7 +13,6 @@ import csv
 import io
 import json
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import bpy
 import numpy as np
@@ -25,6 +24,7 @@ from ...facemorph_addon.models.example_sets import label_from_name
 from ...facemorph_addon.models.model_file import check_topology
 from ...facemorph_addon.recognition.identification import (NORMS, identification_from_distances, model_features,
                                                            pairwise_distances)
+from ..cli.arguments import existing_path, output_file
 from ..data import mesh_data, model_cache
 from ..data.mesh_files import read_mesh_arrays
 from ..ui.panels import FacemorphPanel
@@ -328,11 +328,14 @@ def add_command(subparsers):
         description="Rank the gallery persons (one neutral mesh per person, named <person>[_...]) for "
                     "each probe mesh by the distance of their identity coefficients under the model; "
                     "meshes must be in the model's topology.")
-    parser.add_argument("--model", type=Path, required=True, help="face model (.npz)")
-    parser.add_argument("--gallery", type=Path, nargs="+", required=True,
-                        help="folder(s) or files of gallery meshes (.ply / .obj)")
-    parser.add_argument("--probes", type=Path, nargs="+", required=True,
-                        help="folder(s) or files of probe meshes (.ply / .obj)")
-    parser.add_argument("-o", "--output", type=Path, help="CSV file of the ranking")
+    parser.add_argument("--model", type=existing_path("model file"), required=True, metavar="MODEL",
+                        help="face model (.npz)")
+    parser.add_argument("--gallery", type=existing_path("gallery mesh"), nargs="+", required=True,
+                        metavar="MESH", help="folder(s) or files of gallery meshes (.ply / .obj; "
+                                             "register's *_registered outputs included)")
+    parser.add_argument("--probes", type=existing_path("probe mesh"), nargs="+", required=True,
+                        metavar="MESH", help="folder(s) or files of probe meshes (.ply / .obj)")
+    parser.add_argument("-o", "--output", type=output_file, metavar="CSV",
+                        help="CSV file of the ranking (default: printed only)")
     parser.add_argument("--norm", choices=NORMS, default="angle", help="distance (default %(default)s)")
     parser.set_defaults(run=run)

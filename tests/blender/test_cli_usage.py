@@ -50,7 +50,7 @@ def test_dev_cli_resolves_relative_paths_in_the_callers_directory(tmp_path):
 
 
 def outputs(tmp_path):
-    """A command per subcommand (but identify) whose output is ``{OUT}``, all else valid."""
+    """A command per subcommand whose output is ``{OUT}``, all else valid."""
     (tmp_path / "missing.json").write_text("[0]")
     return {"register": ["register", SCAN, "--reference", REFERENCE, "-o", "{OUT}"],
             "detect-landmarks": ["detect-landmarks", SCAN, "--reference", REFERENCE, "-o", "{OUT}"],
@@ -63,6 +63,7 @@ def outputs(tmp_path):
             "fill-holes": ["fill-holes", HEAD, "--missing", tmp_path / "missing.json", "--method", "laplace",
                            "-o", "{FILE}"],
             "make-prior": ["make-prior", "--ict", tmp_path, "-o", "{FILE}"],
+            "identify": ["identify", "--model", HEAD, "--gallery", HEAD, "--probes", HEAD_OPEN, "-o", "{FILE}"],
             "transfer-model": ["transfer-model", "--reference", REFERENCE, "-o", "{FILE}"]}
 
 
@@ -70,7 +71,7 @@ FOLDER_COMMANDS = ("register", "detect-landmarks", "demo", "make-samples")
 
 
 FILE_COMMANDS = ("build-model", "build-model --blend", "fit", "import-model", "fill-holes", "make-prior",
-                 "transfer-model")
+                 "transfer-model", "identify")
 
 
 @pytest.mark.parametrize("command, target", [
@@ -212,8 +213,6 @@ def test_fill_holes_names_the_model_it_needs_and_the_method_that_needs_none(cli,
 def test_every_argument_has_help_and_states_its_default(facemorph):
     parser = facemorph.operators.cli.main.build_parser()
     for name, command in parser.commands.items():
-        if name == "identify":
-            continue  # its options are being reworded on another branch
         for action in command._actions:
             if isinstance(action, argparse._HelpAction):
                 continue

@@ -125,7 +125,8 @@ def test_identify_command_fails_on_a_bad_model_an_empty_gallery_or_another_topol
     export(facemorph, ["p0_smile"], tmp_path / "probes")
     model = bpy.context.scene.facemorph.model_path
     probes = ("--probes", tmp_path / "probes")
-    assert cli("identify", "--model", tmp_path / "missing.npz", "--gallery", tmp_path / "probes", *probes) == 1
+    assert cli("identify", "--model", tmp_path / "missing.npz", "--gallery", tmp_path / "probes", *probes) == 2
+    assert f"model file '{tmp_path / 'missing.npz'}' does not exist" in capsys.readouterr().err
     (tmp_path / "empty").mkdir()
     assert cli("identify", "--model", model, "--gallery", tmp_path / "empty", *probes) == 1
     assert "no .ply or .obj meshes" in capsys.readouterr().err
