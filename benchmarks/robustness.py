@@ -187,10 +187,10 @@ def reference_cases():
         "landmark_float": (setting("landmarks", "nose_tip", 2.5), "must be an integer"),
         "landmark_huge": (setting("landmarks", "nose_tip", 10 ** 9), "out of range"),
         "landmark_negative": (setting("landmarks", "nose_tip", -1), "out of range"),
-        "landmarks_list": (setting("landmarks", [1, 2]), "not usable"),
-        "no_landmarks": (removing("landmarks"), "not usable"),
-        "no_mesh": (removing("mesh"), "not usable"),
-        "mesh_missing": (setting("mesh", "missing.obj"), "reference mesh"),
+        "landmarks_list": (setting("landmarks", [1, 2]), "needs 'landmarks' to be an object"),
+        "no_landmarks": (removing("landmarks"), "has no 'landmarks' entry"),
+        "no_mesh": (removing("mesh"), "has no 'mesh' entry"),
+        "mesh_missing": (setting("mesh", "missing.obj"), "names the mesh"),
         "mesh_crafted": (setting("mesh", "crafted.ply"), "reference mesh"),
         "eyes_index_huge": (setting("regions", "eyes", [10 ** 9]), "out of range"),
     }
@@ -288,7 +288,7 @@ class Battery:
                 ("lying_header_bomb", bomb, "bytes once loaded"), ("zeros_bomb", real_bomb, "bytes once loaded"),
                 ("pickled", pickled, "pickled.npz"), ("fifo", fifo, "fifo.npz"))):
             yield Case("model file", name, self.register([scan], f"model_{name}", "--model", path), mention=mention,
-                       quick=index == 2)
+                       expect="usage" if name == "missing" else "fail", quick=index == 2)
 
     def option_cases(self):
         scan = self.good_scan("for_options", landmarks=False)
@@ -333,22 +333,25 @@ class Battery:
         os.mkfifo(fifo)
         good = folder / "good.json"
         good.write_text("[0, 1, 2]")
-        for name, args, mention in (
-                ("mask_wrong_dtype", ["--missing", str(mask)], "mask.npy"),
-                ("missing_fifo", ["--missing", str(fifo)], "is not a regular file"),
-                ("missing_absent", ["--missing", str(folder / "absent.json")], "absent.json")):
+        for name, args, expect, mention in (
+                ("mask_wrong_dtype", ["--missing", str(mask)], "fail", "mask.npy"),
+                ("missing_fifo", ["--missing", str(fifo)], "fail", "is not a regular file"),
+                ("missing_absent", ["--missing", str(folder / "absent.json")], "usage", "absent.json")):
             yield Case("fill-holes", name, ["fill-holes", str(head), *args, "--method", "laplace", "-o",
-                                            str(existing)], mention=mention, keep=[existing])
+                                            str(existing)], expect=expect, mention=mention, keep=[existing])
         yield Case("fill-holes", "stl_output", ["fill-holes", str(head), "--missing", str(good), "--method", "laplace",
-                                                "-o", str(folder / "x.stl")], mention="'.stl'", quick=True)
+                                                "-o", str(folder / "x.stl")], expect="usage", mention="'.stl'",
+                   quick=True)
         yield Case("fill-holes", "output_is_input", ["fill-holes", str(head), "--missing", str(good), "--method",
-                                                     "laplace", "-o", str(head)], mention="is the input mesh")
+                                                     "laplace", "-o", str(head)], expect="usage",
+                   mention="is the input mesh")
         crafted = folder / "crafted.ply"
         crafted.write_bytes(CRAFTED_SCANS["vertex_2e31.ply"])
         yield Case("fill-holes", "crafted_mesh", ["fill-holes", str(crafted), "--missing", str(good), "--method",
                                                   "laplace", "-o", str(folder / "out.obj")], mention=str(crafted))
         yield Case("fill-holes", "no_model", ["fill-holes", str(head), "--missing", str(good), "--method",
-                                              "statistical", "-o", str(folder / "out.obj")], mention="model")
+                                              "statistical", "-o", str(folder / "out.obj")], expect="usage",
+                   mention="model")
         yield Case("fill-holes", "bad_method", ["fill-holes", str(head), "--missing", str(good), "--method", "magic",
                                                 "-o", str(folder / "out.obj")], expect="usage")
 
@@ -385,13 +388,13 @@ class Battery:
                        keep=[existing])
         not_ict = folder / "not_ict.npz"
         np.savez(not_ict, something=np.zeros(3))
-        for name, path, mention in (("not_ict", not_ict, "not an ICT-FaceKit npz"),
-                                    ("ict_missing", folder / "nothing.npz", "nothing.npz")):
-            yield Case("build-model", f"import_{name}", ["import-model", "--ict", str(path), *out], mention=mention,
-                       keep=[existing])
-        yield Case("build-model", "import_no_inputs", ["import-model", *out], mention="needs --ict")
+        for name, path, expect, mention in (("not_ict", not_ict, "fail", "not an ICT-FaceKit npz"),
+                                            ("ict_missing", folder / "nothing.npz", "usage", "nothing.npz")):
+            yield Case("build-model", f"import_{name}", ["import-model", "--ict", str(path), *out], expect=expect,
+                       mention=mention, keep=[existing])
+        yield Case("build-model", "import_no_inputs", ["import-model", *out], expect="usage", mention="give --ict")
         yield Case("build-model", "fit_missing_model", ["fit", str(a), "--model", str(folder / "none.npz"), "-o",
-                                                        str(folder / "fit.json")], mention="none.npz")
+                                                        str(folder / "fit.json")], expect="usage", mention="none.npz")
 
     def disk_full_cases(self):
         if not self.quick and self.mount_small_disk():

@@ -57,14 +57,22 @@ class LandmarkNames:
     suggestions: dict
 
     def unknown_text(self):
-        """The unknown names with their suggestions: ``"nose_tpi (did you mean nose_tip?), x"``."""
-        return ", ".join(f"{name} (did you mean {self.suggestions[name]}?)" if name in self.suggestions else name
-                         for name in self.unknown)
+        """The unknown names with their suggestions: ``"nose_tpi (did you mean nose_tip?), x"``
+        (at most :data:`LISTED_NAMES` of them)."""
+        return listed_names([f"{name} (did you mean {self.suggestions[name]}?)" if name in self.suggestions
+                             else name for name in self.unknown])
+
+    def lacking_required(self):
+        """The :data:`REQUIRED_LANDMARKS` of the reference that the scan lacks (the others are
+        optional: a scan may well have fewer landmarks than its reference)."""
+        return [name for name in self.missing if name in REQUIRED_LANDMARKS]
 
     def warning(self):
-        """What a user should know about names that do not match, or None when all do."""
+        """What a user should know about names that do not match, or None: the unknown names,
+        and the required landmarks the scan lacks."""
+        lacking = self.lacking_required()
         parts = ([f"landmarks the reference does not have, ignored: {self.unknown_text()}"] if self.unknown else []) \
-            + ([f"the reference's landmarks it lacks: {', '.join(self.missing)}"] if self.missing else [])
+            + ([f"the reference's required landmarks it lacks: {', '.join(lacking)}"] if lacking else [])
         return "; ".join(parts) or None
 
     def too_few(self):
@@ -74,10 +82,20 @@ class LandmarkNames:
     def too_few_text(self):
         """Why the scan cannot be aligned, for a message that names the scan before it."""
         text = (f"only {len(self.common)} of its landmarks are the reference's "
-                f"({', '.join(self.common) or 'none'}); at least {MIN_MATCHING_LANDMARKS} are needed")
+                f"({listed_names(self.common) or 'none'}); at least {MIN_MATCHING_LANDMARKS} are needed")
         if self.unknown:
             text += f"; unknown: {self.unknown_text()}"
-        return text + (f"; missing: {', '.join(self.missing)}" if self.missing else "")
+        return text + (f"; missing: {listed_names(self.missing)}" if self.missing else "")
+
+
+LISTED_NAMES = 10
+"""A message lists at most this many landmark names, then how many more there are."""
+
+
+def listed_names(names):
+    """``names`` (list of str) for a message: the first :data:`LISTED_NAMES`, then a count of the rest."""
+    shown = ", ".join(names[:LISTED_NAMES])
+    return shown + (f" and {len(names) - LISTED_NAMES} more" if len(names) > LISTED_NAMES else "")
 
 
 def match_landmark_names(names, reference_names):

@@ -294,7 +294,7 @@ def test_a_misspelled_landmark_is_a_warning_and_too_few_matching_an_error_naming
     assert facemorph.operators.cli.main.main(["register", "--reference", str(REFERENCE), "-o", str(out),
                                               str(scans)]) == 1
     warning = (f"anna_neutral (landmarks from '{scans / 'anna_neutral.landmarks.json'}'): landmarks the reference "
-               "does not have, ignored: nose_tpi (did you mean nose_tip?); the reference's landmarks it lacks: nose_tip")
+               "does not have, ignored: nose_tpi (did you mean nose_tip?); the reference's required landmarks it lacks: nose_tip")
     assert json.loads((out / "anna_neutral_registered.json").read_text())["warnings"] == [warning]
     captured = capsys.readouterr()
     text = captured.err + captured.out

@@ -87,7 +87,7 @@ def test_import_landmarks_names_what_the_reference_lacks_and_suggests_the_closes
     assert bpy.ops.facemorph.import_landmarks(filepath=str(path)) == {"FINISHED"}
     report = capfd.readouterr().out
     assert f"read {len(landmarks)} landmarks onto '{scan.name}'; landmarks the reference does not have, ignored: " \
-           "nose_tpi (did you mean nose_tip?); the reference's landmarks it lacks: nose_tip" in report
+           "nose_tpi (did you mean nose_tip?); the reference's required landmarks it lacks: nose_tip" in report
     facemorph.facemorph_addon.registration.landmarks.write_landmarks(path, sample.landmarks())
     assert bpy.ops.facemorph.import_landmarks(filepath=str(path)) == {"FINISHED"}
     assert "the reference" not in capfd.readouterr().out

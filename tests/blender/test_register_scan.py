@@ -176,7 +176,7 @@ def test_register_scan_reports_a_misspelled_landmark_and_refuses_too_few_matchin
     capfd.readouterr()
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     warning = ("scan 'anna_smile': landmarks the reference does not have, ignored: nose_tpi (did you mean "
-               "nose_tip?); the reference's landmarks it lacks: nose_tip")
+               "nose_tip?); the reference's required landmarks it lacks: nose_tip")
     assert warning in capfd.readouterr().out
     result = bpy.data.objects["anna_smile_registered"]
     assert facemorph.operators.data.result_info.stored_info(result)["warnings"] == warning

@@ -38,8 +38,18 @@ def test_names_are_sorted_into_common_unknown_with_a_suggestion_and_missing():
     assert (names.common, names.unknown, names.missing) == (["chin"], ["nose_tpi", "zzz"], ["nose_tip", "nasion"])
     assert names.unknown_text() == "nose_tpi (did you mean nose_tip?), zzz"
     assert names.warning() == ("landmarks the reference does not have, ignored: nose_tpi (did you mean nose_tip?), "
-                               "zzz; the reference's landmarks it lacks: nose_tip, nasion")
+                               "zzz; the reference's required landmarks it lacks: nose_tip")
     assert match_landmark_names(["chin", "nasion"], ["nasion", "chin"]).warning() is None
+
+
+def test_a_long_list_of_names_is_cut_and_optional_landmarks_a_scan_lacks_are_no_warning():
+    names = match_landmark_names([f"n{index}" for index in range(30)], ["nose_tip", "chin", "nasion"])
+    assert "unknown: n0, n1, n2, n3, n4, n5, n6, n7, n8, n9 and 20 more; missing: nose_tip, chin, nasion" \
+        in names.too_few_text()
+    required = ["eye_outer_right", "eye_outer_left", "nose_tip", "mouth_corner_right", "mouth_corner_left"]
+    assert match_landmark_names(required, [*required, "nasion", "chin"]).warning() is None
+    assert match_landmark_names(required[1:], [*required, "nasion"]).warning() == \
+        "the reference's required landmarks it lacks: eye_outer_right"
 
 
 def test_a_misspelled_landmark_registers_with_a_warning_naming_it_and_its_file(reference, setup):
@@ -48,7 +58,7 @@ def test_a_misspelled_landmark_registers_with_a_warning_naming_it_and_its_file(r
                       name="scan 'anna'", landmark_source="landmarks from 'anna.landmarks.json'")
     assert result.warnings == [
         "scan 'anna' (landmarks from 'anna.landmarks.json'): landmarks the reference does not have, ignored: "
-        "nose_tpi (did you mean nose_tip?); the reference's landmarks it lacks: nose_tip"]
+        "nose_tpi (did you mean nose_tip?); the reference's required landmarks it lacks: nose_tip"]
     assert "nose_tip" not in result.alignment.names
 
 
