@@ -10,6 +10,7 @@ import zipfile
 
 import numpy as np
 
+from ..words import listed_names
 from .reads import regular_file_size
 
 MAX_ARRAY_BYTES = 1 << 30
@@ -88,10 +89,10 @@ def check_keys(arrays, name, error, what, version, required, optional_groups=())
         if keys & group:
             missing |= group - keys
     if missing:
-        raise error(f"{name}: missing arrays {sorted(missing)} (truncated or damaged file)")
+        raise error(f"{name}: missing arrays {listed_names(sorted(missing))} (truncated or damaged file)")
     unknown = keys - set(required) - set().union(*optional_groups)
     if unknown:
-        raise error(f"{name}: unknown arrays {sorted(unknown)}")
+        raise error(f"{name}: unknown arrays {listed_names(sorted(unknown))}")
 
 
 def expect(arrays, key, kind, ndim, name, error):

@@ -9,6 +9,7 @@ its person's neutral trains the expression model (section 2.1.1).
 import numpy as np
 
 from ..files.meshes import without_registered_suffix
+from ..words import listed_names
 from .expression_names import standard_name
 from .shape_import import model_from_examples
 
@@ -65,8 +66,9 @@ def group_examples(labels, names=None):
     lacking = [person for person in persons if person not in neutrals]
     if lacking:
         examples = [names[i] for i, (person, _) in enumerate(labels) if person in lacking]
-        raise ValueError(f"persons {lacking} have no neutral face (expression '{NEUTRAL}'); "
-                         f"their examples: {examples}")
+        who = f"person {lacking[0]} has" if len(lacking) == 1 else f"persons {listed_names(lacking)} have"
+        raise ValueError(f"{who} no neutral face (expression '{NEUTRAL}'); "
+                         f"their examples: {listed_names(examples)}")
     expression_indices = np.array([i for i, (_, e) in enumerate(labels) if e != NEUTRAL], dtype=np.int64)
     expression_persons = np.array([persons.index(labels[i][0]) for i in expression_indices], dtype=np.int64)
     return persons, np.array([neutrals[p] for p in persons], dtype=np.int64), expression_indices, expression_persons

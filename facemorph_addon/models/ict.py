@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import npz as npz_file
+from ..words import listed_names
 
 FACE_VERTEX_COUNT = 9409
 """The face sub-mesh of ICT-FaceKit is vertices 0 .. 9408."""
@@ -129,7 +130,7 @@ def load_ict_facekit(path):
     data = npz_file.read_arrays(path, IctFileError, "ICT-FaceKit npz")
     missing = sorted(set(ICT_ARRAYS) - set(data))
     if missing:
-        raise IctFileError(f"{path}: not an ICT-FaceKit npz (missing arrays {missing})")
+        raise IctFileError(f"{path}: not an ICT-FaceKit npz (missing arrays {listed_names(missing)})")
     try:
         return IctFaceKit(
             neutral=data["neutral"].astype(np.float64),

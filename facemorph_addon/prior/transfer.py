@@ -42,6 +42,7 @@ from ..geometry.mesh import (bounding_box_diagonal, median_edge_length, triangul
 from ..models.model_file import FaceModel, check_face_model
 from ..models.ppca import ppca_from_components
 from ..registration import RegistrationError, RegistrationOptions, register
+from ..words import listed_names
 from ..geometry.closest_points import closest_points
 from .bundled import prior_reference
 
@@ -145,8 +146,8 @@ def prior_landmarks(reference, prior, landmark_map):
     if len(common) < MIN_COMMON_LANDMARKS:
         raise TransferError(
             f"{reference.name}: only {len(common)} of its landmarks match the prior's names "
-            f"(at least {MIN_COMMON_LANDMARKS} needed); no counterpart for {ignored}; the prior's "
-            f"landmarks are {sorted(prior.landmarks)}; give a mapping (reference name -> prior "
+            f"(at least {MIN_COMMON_LANDMARKS} needed); no counterpart for {listed_names(ignored)}; the prior's "
+            f"landmarks are {listed_names(sorted(prior.landmarks))}; give a mapping (reference name -> prior "
             f"name) for the others")
     return common, ignored
 

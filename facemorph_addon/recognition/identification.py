@@ -34,6 +34,7 @@ import numpy as np
 from ..models.bilinear import BilinearModel, fit_bilinear, infer_bilinear
 from ..models.expression import combined_infer, expression_deltas, expression_free
 from ..models.ppca import PPCAModel, assemble, check_examples, decompose, infer, select_components
+from ..words import listed_names
 
 NORMS = ("l2", "angle")
 """Distances between feature vectors: Euclidean, and angle in radians."""
@@ -191,7 +192,7 @@ def identification_from_distances(distances, probe_names, gallery_names):
     probe_names = _check_names(probe_names, distances.shape[0], "probe names")
     missing = sorted(set(probe_names) - set(gallery_names))
     if missing:
-        raise ValueError(f"probes of persons not in the gallery: {missing}")
+        raise ValueError(f"probes of persons not in the gallery: {listed_names(missing)}")
     own = _own_mask(probe_names, gallery_names)
     true_distance = distances[own][:, None]
     ranks = 1 + np.sum((distances <= true_distance) & ~own, axis=1)

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..files.atomic import write_text_atomic
 from ..files.reads import read_json
+from ..words import listed_names
 
 MAX_LANDMARK_FILE_BYTES = 1 << 20
 """A landmark file larger than this (a few hundred bytes per landmark) is refused."""
@@ -58,7 +59,7 @@ class LandmarkNames:
 
     def unknown_text(self):
         """The unknown names with their suggestions: ``"nose_tpi (did you mean nose_tip?), x"``
-        (at most :data:`LISTED_NAMES` of them)."""
+        (at most :data:`~facemorph_addon.words.LISTED_NAMES` of them)."""
         return listed_names([f"{name} (did you mean {self.suggestions[name]}?)" if name in self.suggestions
                              else name for name in self.unknown])
 
@@ -67,11 +68,11 @@ class LandmarkNames:
         optional: a scan may well have fewer landmarks than its reference)."""
         return [name for name in self.missing if name in REQUIRED_LANDMARKS]
 
-    def warning(self):
-        """What a user should know about names that do not match, or None: the unknown names,
-        and the required landmarks the scan lacks."""
+    def warning(self, unknown_lead="landmarks the reference does not have, ignored"):
+        """What a user should know about names that do not match, or None: the unknown names
+        after ``unknown_lead`` (what becomes of them), and the required landmarks the scan lacks."""
         lacking = self.lacking_required()
-        parts = ([f"landmarks the reference does not have, ignored: {self.unknown_text()}"] if self.unknown else []) \
+        parts = ([f"{unknown_lead}: {self.unknown_text()}"] if self.unknown else []) \
             + ([f"the reference's required landmarks it lacks: {', '.join(lacking)}"] if lacking else [])
         return "; ".join(parts) or None
 
@@ -86,16 +87,6 @@ class LandmarkNames:
         if self.unknown:
             text += f"; unknown: {self.unknown_text()}"
         return text + (f"; missing: {listed_names(self.missing)}" if self.missing else "")
-
-
-LISTED_NAMES = 10
-"""A message lists at most this many landmark names, then how many more there are."""
-
-
-def listed_names(names):
-    """``names`` (list of str) for a message: the first :data:`LISTED_NAMES`, then a count of the rest."""
-    shown = ", ".join(names[:LISTED_NAMES])
-    return shown + (f" and {len(names) - LISTED_NAMES} more" if len(names) > LISTED_NAMES else "")
 
 
 def match_landmark_names(names, reference_names):

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..files.reads import read_json
 from ..files.vertex_indices import vertex_index_array
+from ..words import listed_names
 from .landmarks import missing_required
 from .pipeline import Reference
 
@@ -122,7 +123,7 @@ def read_reference_file(path, read_mesh, up=(0.0, 1.0, 0.0), landmark_map=None):
     info = read_reference_info(path)
     lacking = missing_required((landmark_map or {}).get(name, name) for name in info.landmarks)
     if lacking:
-        raise ReferenceLandmarksError(f"reference file '{path}' lacks the landmarks {lacking}")
+        raise ReferenceLandmarksError(f"reference file '{path}' lacks the landmarks {listed_names(lacking)}")
     vertices, faces, uv, uv_faces = read_mesh(info.mesh_path, "reference mesh")
     face_mask, eyes = (region_mask(info.regions.get(name), len(vertices), f"reference file '{path}': region '{name}'")
                        for name in (FACE_REGION, EYES_REGION))

@@ -98,6 +98,15 @@ def test_vertex_index_lists_refuse_what_would_be_coerced(value, message):
     assert vertex_index_array([0, 9, 3], 10, "region").tolist() == [0, 9, 3]
 
 
+def test_labelled_vertex_indices_name_only_the_wrong_ones():
+    labels = ["nose_tip", "nasion", "chin", "ear"]
+    with pytest.raises(ValueError, match=r"^landmarks nasion, ear: vertex index 10 is out of range for 10 "
+                                         r"vertices \(2 such\)$"):
+        vertex_index_array([0, 10, 3, -2], 10, "landmarks", labels=labels)
+    with pytest.raises(ValueError, match=r"^landmarks chin: vertex indices must be whole numbers, got 2.5$"):
+        vertex_index_array([0, 1, 2.5, 3], 10, "landmarks", labels=labels)
+
+
 def test_an_os_error_is_told_with_its_file_and_reason_but_no_errno(tmp_path):
     try:
         open(tmp_path / "gone.json")

@@ -138,7 +138,7 @@ def test_missing_array_is_reported(tmp_path):
     path, arrays = saved_arrays(tmp_path)
     del arrays["identity_sigma2"]
     rewrite(path, arrays)
-    with pytest.raises(ModelFileError, match="missing arrays \\['identity_sigma2'\\]"):
+    with pytest.raises(ModelFileError, match="missing arrays identity_sigma2 \\(truncated"):
         load_model(path)
 
 
@@ -183,7 +183,7 @@ def test_unknown_arrays_and_other_files_are_reported(tmp_path):
     path, arrays = saved_arrays(tmp_path)
     arrays["extra"] = np.zeros(3)
     rewrite(path, arrays)
-    with pytest.raises(ModelFileError, match="unknown arrays \\['extra'\\]"):
+    with pytest.raises(ModelFileError, match="unknown arrays extra$"):
         load_model(path)
     other = tmp_path / "other.npz"
     with zipfile.ZipFile(other, "w") as archive:

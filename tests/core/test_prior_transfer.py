@@ -132,7 +132,8 @@ def test_outside_the_prior_the_modes_fade_smoothly_and_loose_parts_are_reported(
 def test_landmarks_the_prior_does_not_know_are_named_and_a_mapping_fixes_them(prior):
     renamed = {f"my_{name}": index for name, index in prior.landmarks.items()}
     reference = replace(prior_reference(prior), landmarks=renamed, name="renamed face")
-    with pytest.raises(TransferError, match="my_nose_tip"):
+    with pytest.raises(TransferError, match=r"no counterpart for my_brow_left_2, .*, my_brow_right_outer and "
+                                            r"58 more; the prior's landmarks are brow_left_2, "):
         transfer_prior(prior, reference, units="mm")
     mapping = {f"my_{name}": name for name in ("nose_tip", "eye_outer_left", "eye_outer_right",
                                                "mouth_corner_left", "mouth_corner_right")}
