@@ -6,6 +6,7 @@ failure to write is a :class:`WriteError` that names the file asked for, never i
 temporary, and says why in words.
 """
 
+import errno
 import os
 import re
 import socket
@@ -74,6 +75,15 @@ def atomic_path(path):
         if isinstance(error, OSError) and not isinstance(error, (WriteError, IncompleteWriteError)):
             raise write_error(path, error) from error
         raise
+
+
+def check_file_targets(paths):
+    """Raise the :class:`WriteError` (``cannot write 'PATH': is a directory``) that moving a
+    temporary onto the first of ``paths`` that is a folder would give, before anything is
+    written: for a writer of several files that must write all of them or none."""
+    for path in paths:
+        if Path(path).is_dir():
+            raise write_error(path, IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR)))
 
 
 def this_host():

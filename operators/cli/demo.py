@@ -20,6 +20,7 @@ from mathutils import Matrix
 from ...facemorph_addon.geometry.alignment import align_landmarks
 from ...facemorph_addon.models.coefficients import fit_coefficients
 from ...facemorph_addon.models.model_file import save_model
+from ...facemorph_addon.words import listed_names
 from ..data import landmark_objects, mesh_data, model_head, reference, render, scene
 from ..ops import build_model
 from ..ops.registration import RegistrationJob
@@ -42,7 +43,7 @@ def load_samples(folder):
     references = scene.ensure_collection("Reference")
     closed = reference.import_reference(info.closed_path, "reference_closed", info, references)
     opened = reference.import_reference(info.open_path, "reference_open", info, references)
-    progress(f"reference heads: {len(closed.data.vertices)} vertices, landmarks {sorted(info.landmarks)}")
+    progress(f"reference heads: {len(closed.data.vertices)} vertices, landmarks {listed_names(sorted(info.landmarks))}")
     scans_collection = scene.ensure_collection("Scans")
     scan_objects = []
     for sample in samples.read_scans(folder):

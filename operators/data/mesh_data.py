@@ -218,14 +218,28 @@ def export_mesh_file(obj, path):
     """
     path = Path(path)
     check_mesh_suffix(path, "output mesh")
+    with atomic_path(path) as temporary:
+        export_mesh_to_temporary(obj, temporary, path)
+
+
+def export_mesh_to_temporary(obj, temporary, path):
+    """Write ``obj`` alone to ``temporary``, a temporary file of ``path`` (:func:`atomic_path`:
+    same suffix; ``path`` names it in messages), and read it back (:func:`check_written_mesh`);
+    for a caller that moves several files into place together.
+
+    Raises
+    ------
+    IncompleteWriteError
+        ``disk full writing 'PATH'`` when the file read back is not the mesh written.
+    """
     for other in bpy.context.view_layer.objects.selected:
         if other is not None:
             other.select_set(False)
     obj.select_set(True)
     bpy.context.view_layer.objects.active = obj
     axes = {"forward_axis": "Y", "up_axis": "Z"}
-    with atomic_path(path) as temporary, importer_output_discarded():
-        if path.suffix.lower() == ".ply":
+    with importer_output_discarded():
+        if Path(path).suffix.lower() == ".ply":
             bpy.ops.wm.ply_export(filepath=str(temporary), export_selected_objects=True, ascii_format=False,
                                   export_normals=False, export_colors="NONE", export_uv=False,
                                   export_attributes=False, **axes)

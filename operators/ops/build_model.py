@@ -30,6 +30,7 @@ from ...facemorph_addon.prior import BUNDLED_PRIORS, load_prior
 from ...facemorph_addon.registration.bootstrapping import grown_prior
 from ..cli.arguments import existing_path, output_file, positive_count
 from ..data import mesh_data, model_cache, model_head, model_texture, packed_model, reference, scene
+from ..data.object_labels import object_label
 from ..ui import preferences
 from ..ui.panels import FacemorphPanel
 from ..ui.progress import progress
@@ -40,12 +41,6 @@ MAX_CONFIG_BYTES = 1 << 20
 """An expression config larger than this is refused."""
 ICT_COMPONENTS = 100
 """Identity modes ``import-model --ict`` keeps by default."""
-
-
-def object_label(obj):
-    """``(person, expression)`` of a mesh: its tags, else parsed from its name."""
-    person, expression = label_from_name(obj.name)
-    return obj.facemorph_person or person, obj.facemorph_expression or expression
 
 
 def same_topology_arrays(objects):
@@ -84,6 +79,18 @@ def build_from_objects(objects, n_identity, units, standard_names=False, prior=N
     return model_from_labelled(shapes, [object_label(obj) for obj in objects], faces, n_identity=n_identity,
                                units=units, names=[f"'{obj.name}'" for obj in objects],
                                standard_names=standard_names, **topology)
+
+
+PRIOR_KEEPS = ("identity_components", "identity_variance", "standard_names")
+"""Build Model settings that a model grown from a prior does not take: it keeps the prior's
+components and slider names (``build-model --prior`` refuses their options)."""
+PRIOR_KEEPS_REASON = "the reference's prior keeps its own components and names"
+
+
+def ignored_by_prior(settings):
+    """The labels of the :data:`PRIOR_KEEPS` settings changed from their defaults."""
+    properties = settings.bl_rna.properties
+    return [properties[name].name for name in PRIOR_KEEPS if getattr(settings, name) != properties[name].default]
 
 
 def show_model_head(model, path):
@@ -154,8 +161,11 @@ class FACEMORPH_OT_build_model(bpy.types.Operator):
         expression = model.expression.n_components if model.expression is not None else 0
         textured = "" if texture is None else f" and a texture model of {texture.n_components} components"
         start = "" if prior is None else f"the reference's prior {prior_path.name} grown by "
-        self.report({"INFO"}, f"model of {start}{len(objects)} examples: {model.identity.n_components} identity "
-                              f"and {expression} expression components{textured}, written to {path}; new model head '{head.name}'")
+        ignored = ignored_by_prior(settings) if prior is not None else []
+        self.report({"WARNING"} if ignored else {"INFO"},
+                    f"model of {start}{len(objects)} examples: {model.identity.n_components} identity "
+                    f"and {expression} expression components{textured}, written to {path}; new model head "
+                    f"'{head.name}'" + (f"; {', '.join(ignored)} not applied: {PRIOR_KEEPS_REASON}" if ignored else ""))
         return {"FINISHED"}
 
 
@@ -167,12 +177,16 @@ class FACEMORPH_PT_build_model(FacemorphPanel, bpy.types.Panel):
         settings = context.scene.facemorph
         layout = self.layout
         layout.prop(settings, "examples")
-        row = layout.row(align=True)
+        grows_prior = starting_prior_path(context) is not None
+        kept = layout.column(align=True)
+        kept.active = not grows_prior
+        row = kept.row(align=True)
         row.prop(settings, "identity_components")
         row.prop(settings, "identity_variance")
-        row = layout.row(align=True)
-        row.prop(settings, "standard_names")
-        row.prop(settings, "pack_model")
+        kept.prop(settings, "standard_names")
+        if grows_prior:
+            kept.label(text=f"Not applied: {PRIOR_KEEPS_REASON}", icon="INFO")
+        layout.prop(settings, "pack_model")
         obj = context.active_object
         if obj is not None and obj.type == "MESH":
             person, expression = object_label(obj)

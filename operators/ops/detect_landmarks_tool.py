@@ -65,13 +65,8 @@ class FACEMORPH_OT_detect_landmarks(bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if polls.active_mesh(cls, context, "Select the scan to detect landmarks on") is None:
-            return False
-        reference_obj = context.scene.facemorph.reference
-        if reference_obj is None or reference_obj == context.active_object:
-            cls.poll_message_set("Make a reference first, then select a scan")
-            return False
-        return True
+        return (polls.scene_reference(cls, context) is not None
+                and polls.active_scan(cls, context, "Select the scan to detect landmarks on") is not None)
 
     def execute(self, context):
         scan = context.active_object

@@ -24,12 +24,13 @@ from ...facemorph_addon.models.example_sets import label_from_name
 from ...facemorph_addon.models.model_file import check_topology
 from ...facemorph_addon.recognition.identification import (NORMS, identification_from_distances, model_features,
                                                            pairwise_distances)
+from ...facemorph_addon.words import listed_names
 from ..cli.arguments import existing_path, output_file
 from ..data import mesh_data, model_cache
 from ..data.mesh_files import read_mesh_arrays
+from ..data.object_labels import object_label
 from ..ui.panels import FacemorphPanel
 from ..ui.progress import progress
-from .build_model import object_label
 
 NORM_ITEMS = [
     ("angle", "Angle", "Angle between the feature vectors, radians"),
@@ -277,7 +278,7 @@ def read_folder(model, inputs, what):
     """Paths, person labels and checked vertices (m, n, 3) of the mesh files of ``inputs``."""
     paths = mesh_paths(inputs, registered=True)
     if not paths:
-        raise ValueError(f"no .ply or .obj meshes in the {what} {[str(item) for item in inputs]}")
+        raise ValueError(f"no .ply or .obj meshes in the {what} {listed_names(repr(str(item)) for item in inputs)}")
     progress(f"reading {len(paths)} {what} meshes")
     return paths, [label_from_name(path.stem)[0] for path in paths], checked_shapes(model, file_meshes(paths))
 

@@ -15,6 +15,7 @@ from mathutils import Vector
 from ...facemorph_addon.files.reads import error_text
 from ...facemorph_addon.registration.landmarks import (OPTIONAL_LANDMARKS, REQUIRED_LANDMARKS, match_landmark_names,
                                                       missing_required, read_landmarks, write_landmarks)
+from ...facemorph_addon.words import listed_names
 from ..data import landmark_objects, mesh_data, reference
 from ..ui import polls
 from ..ui.panels import FacemorphPanel
@@ -162,7 +163,7 @@ class FACEMORPH_OT_make_reference(bpy.types.Operator):
         offer = ("Regions from Prior takes the face, eyes, lips and mouth-interior regions from the "
                  "bundled prior (or paint a 'face' group)")
         if lacking:
-            self.report({"WARNING"}, f"reference '{obj.name}' still needs landmarks {lacking}: place them "
+            self.report({"WARNING"}, f"reference '{obj.name}' still needs landmarks {listed_names(lacking)}: place them "
                                      "with Place Landmarks"
                         + (f"; {WITHOUT_FACE_REGION}: then {offer}" if prior.lacks_face_region(obj) else ""))
         elif prior.lacks_face_region(obj):
@@ -194,7 +195,8 @@ class FACEMORPH_OT_import_landmarks(bpy.types.Operator, ImportHelper):
             return {"CANCELLED"}
         for name, point in read.items():
             place_landmark(obj, name, point)
-        warning = None if reference.is_reference(obj) else match_landmark_names(read, landmark_order(context)).warning()
+        warning = None if reference.is_reference(obj) else match_landmark_names(read, landmark_order(context)).warning(
+            "not the reference's, so Register Scan ignores them until renamed")
         self.report({"WARNING"} if warning else {"INFO"}, f"read {len(read)} landmarks onto '{obj.name}'"
                     + (f"; {warning}" if warning else ""))
         return {"FINISHED"}

@@ -27,6 +27,7 @@ from ...facemorph_addon.prior import (BUNDLED_PRIORS, TransferOptions, load_prio
 from ...facemorph_addon.registration.reference_file import (FACE_REGION, ReferenceLandmarksError,
                                                             read_reference_file,
                                                             read_reference_info, region_mask)
+from ...facemorph_addon.words import listed_names
 from ..cli.arguments import existing_path, output_file
 from ..data import mesh_data, model_cache, reference
 from ..data.mesh_files import read_mesh_arrays
@@ -120,7 +121,7 @@ def run_make_prior(args):
     progress(f"wrote {args.output}: {model.n_vertices} vertices, {model.identity.n_components} "
              f"identity modes ({100 * explained:.2f}% of ICT's identity variance on the face), "
              f"{model.expression.n_components} blendshapes, {len(model.landmarks)} landmarks, "
-             f"regions {sorted(model.region_masks)}; {Path(args.output).stat().st_size / 1e6:.1f} MB")
+             f"regions {listed_names(sorted(model.region_masks))}; {Path(args.output).stat().st_size / 1e6:.1f} MB")
     return 0
 
 

@@ -16,6 +16,7 @@ from ...facemorph_addon.files.reads import error_text
 from ...facemorph_addon.models.model_file import save_model
 from ...facemorph_addon.prior import load_prior, prior_path, prior_reference, transfer_prior
 from ...facemorph_addon.registration.reference_file import ReferenceFile, read_reference_file
+from ...facemorph_addon.words import listed_names
 from ..data import mesh_data, model_cache, reference
 from ..data.mesh_files import read_mesh_arrays
 from ..ui.panels import FacemorphPanel
@@ -139,7 +140,7 @@ class FACEMORPH_OT_load_ict_reference(bpy.types.Operator):
         obj.select_set(True)
         context.view_layer.objects.active = obj
         self.report({"INFO"}, f"'{obj.name}' is the reference ({len(prior.landmarks)} landmarks, "
-                              f"regions {sorted(prior.region_masks)}); model {path}")
+                              f"regions {listed_names(sorted(prior.region_masks))}); model {path}")
         return {"FINISHED"}
 
 

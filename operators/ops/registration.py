@@ -25,12 +25,12 @@ from ...facemorph_addon.registration.pipeline import Reference
 from ...facemorph_addon.registration.reference_file import EYES_REGION, FACE_REGION, ReferenceLandmarksError
 from ...facemorph_addon.registration.results_folder import REGISTERED_SUFFIX
 from ...facemorph_addon.texture.scan_texture import register_scan_texture
-from ..data import (landmark_objects, mesh_data, model_cache, model_texture, reference, result_info, scan_source,
-                    texture_data)
+from ...facemorph_addon.words import listed_names
+from ..data import (landmark_objects, mesh_data, model_cache, model_texture, object_labels, reference, result_info,
+                    scan_source, texture_data)
 from ..ui import polls, preferences, scan_queue
 from ..ui.panels import FacemorphPanel
 from ..ui.scan_queue import RESULT_SCAN_PROPERTY
-from . import build_model
 
 BLENDER_UP = (0.0, 0.0, 1.0)
 DISTANCE_ATTRIBUTE = "facemorph_distance"
@@ -54,7 +54,7 @@ def core_reference(obj, landmark_map=None):
     stored = landmark_objects.reference_landmarks(obj)
     lacking = missing_required((landmark_map or {}).get(name, name) for name in stored)
     if lacking:
-        raise ReferenceLandmarksError(f"reference '{obj.name}' lacks the landmarks {lacking}: "
+        raise ReferenceLandmarksError(f"reference '{obj.name}' lacks the landmarks {listed_names(lacking)}: "
                          "place them with Place Landmarks")
     vertices, faces = mesh_data.mesh_vertices(obj.data), mesh_data.mesh_faces(obj.data)
     uv, uv_faces = mesh_data.mesh_uv(obj.data)
@@ -127,7 +127,7 @@ def result_object(scan, reference_obj, reference_core, result):
     obj = mesh_data.new_object(name, mesh, collection)
     obj.matrix_world = scan.matrix_world @ Matrix(result.pose.matrix().tolist())
     obj[RESULT_SCAN_PROPERTY] = scan.name
-    obj.facemorph_person, obj.facemorph_expression = build_model.object_label(scan)
+    obj.facemorph_person, obj.facemorph_expression = object_labels.object_label(scan)
     return obj
 
 
@@ -282,13 +282,7 @@ class FACEMORPH_OT_register_scan(bpy.types.Operator):
         uses_default = context.scene.facemorph.reference is None and preferences.default_reference(context)
         if not uses_default and polls.scene_reference(cls, context) is None:
             return False
-        hint = "Select the scan to register (not the reference)"
-        if polls.active_mesh(cls, context, hint, object_mode=True) is None:
-            return False
-        if not scan_queue.is_scan(context.active_object, context):
-            cls.poll_message_set(hint)
-            return False
-        return True
+        return polls.active_scan(cls, context, "Select the scan to register") is not None
 
     def prepare(self, context, name):
         try:

@@ -1,14 +1,34 @@
 """Shared ``poll()`` checks that explain in the status bar why an operator is unavailable."""
 
+from . import scan_queue
+
 
 def active_mesh(cls, context, hint, object_mode=False):
-    """The active mesh object, or None after showing ``hint`` (or the mode problem)."""
+    """The active mesh object, or None after showing ``hint`` (or what is active instead, or
+    the mode problem)."""
     obj = context.active_object
-    if obj is None or obj.type != "MESH":
+    if obj is None:
         cls.poll_message_set(hint)
+        return None
+    if obj.type != "MESH":
+        cls.poll_message_set(f"The active object '{obj.name}' is {with_article(obj.type.lower())}, "
+                             f"not a mesh: {lower_first(hint)}")
         return None
     if object_mode and obj.mode != "OBJECT":
         cls.poll_message_set("Switch to Object Mode first")
+        return None
+    return obj
+
+
+def active_scan(cls, context, hint):
+    """The active scan (a mesh in Object Mode, :func:`~.scan_queue.is_scan`), or None after
+    showing ``hint`` or what the active object is instead."""
+    obj = active_mesh(cls, context, hint, object_mode=True)
+    if obj is None:
+        return None
+    other = scan_queue.not_a_scan(obj, context)
+    if other is not None:
+        cls.poll_message_set(f"'{obj.name}' is {other}: {lower_first(hint)}")
         return None
     return obj
 
@@ -36,3 +56,13 @@ def scene_reference(cls, context):
         cls.poll_message_set(problem)
         return None
     return context.scene.facemorph.reference
+
+
+def lower_first(hint):
+    """``hint`` (a sentence) to follow a colon: its first letter in lower case."""
+    return hint[:1].lower() + hint[1:]
+
+
+def with_article(noun):
+    """``noun`` after "a" or "an": ``an empty``, ``a curve``."""
+    return f"{'an' if noun[:1] in 'aeiou' else 'a'} {noun}"

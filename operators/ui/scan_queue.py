@@ -11,11 +11,22 @@ RESULT_SCAN_PROPERTY = "facemorph_scan"
 """Object property of a registered result: the name of its scan."""
 
 
+def not_a_scan(obj, context):
+    """What the mesh object ``obj`` is instead of a scan (``"the reference"``, ...), or None for a scan."""
+    if obj == context.scene.facemorph.reference:
+        return "the reference"
+    if reference.is_reference(obj):
+        return "a reference"
+    if RESULT_SCAN_PROPERTY in obj:
+        return "a registered result"
+    if model_head.is_model_head(obj):
+        return "a model head"
+    return None
+
+
 def is_scan(obj, context):
     """Whether ``obj`` can be registered: a mesh that is no reference, result or model head."""
-    return (obj is not None and obj.type == "MESH" and obj != context.scene.facemorph.reference
-            and not reference.is_reference(obj) and RESULT_SCAN_PROPERTY not in obj
-            and not model_head.is_model_head(obj))
+    return obj is not None and obj.type == "MESH" and not_a_scan(obj, context) is None
 
 
 def selected_scans(context):

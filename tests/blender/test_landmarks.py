@@ -86,8 +86,10 @@ def test_import_landmarks_names_what_the_reference_lacks_and_suggests_the_closes
     capfd.readouterr()
     assert bpy.ops.facemorph.import_landmarks(filepath=str(path)) == {"FINISHED"}
     report = capfd.readouterr().out
-    assert f"read {len(landmarks)} landmarks onto '{scan.name}'; landmarks the reference does not have, ignored: " \
-           "nose_tpi (did you mean nose_tip?); the reference's required landmarks it lacks: nose_tip" in report
+    assert f"read {len(landmarks)} landmarks onto '{scan.name}'; not the reference's, so Register Scan ignores " \
+           "them until renamed: nose_tpi (did you mean nose_tip?); the reference's required landmarks it lacks: " \
+           "nose_tip" in report
+    assert "nose_tpi" in facemorph.operators.data.landmark_objects.scan_landmarks(scan), "kept to be renamed"
     facemorph.facemorph_addon.registration.landmarks.write_landmarks(path, sample.landmarks())
     assert bpy.ops.facemorph.import_landmarks(filepath=str(path)) == {"FINISHED"}
     assert "the reference" not in capfd.readouterr().out

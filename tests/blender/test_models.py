@@ -140,9 +140,27 @@ def test_build_model_refuses_persons_without_neutral(examples, tmp_path):
     bpy.data.objects.remove(bpy.data.objects["p2_neutral"])
     settings = bpy.context.scene.facemorph
     settings.examples, settings.model_path = examples, str(tmp_path / "model.npz")
-    with pytest.raises(RuntimeError, match="p2"):
+    with pytest.raises(RuntimeError, match="person p2 has no neutral face .*; their examples: "
+                                           "'p2_smile', 'p2_frown'$"):
         bpy.ops.facemorph.build_model()
     assert not (tmp_path / "model.npz").exists()
+
+
+def test_build_model_labels_ignore_blender_s_duplicate_suffix(examples, tmp_path):
+    """A second object of a name gets ``.001`` from Blender, before or after ``_registered``."""
+    for name in ("p0_neutral", "p1_smile"):
+        original = examples.objects[name]
+        duplicate = original.copy()
+        examples.objects.link(duplicate)
+        bpy.data.objects.remove(original)
+        assert duplicate.name == f"{name}.001"
+    examples.objects["p2_neutral"].name = "p2_neutral.001_registered"
+    examples.objects["p3_frown"].name = "p3_frown_registered.002"
+    settings = bpy.context.scene.facemorph
+    settings.examples, settings.model_path = examples, str(tmp_path / "model.npz")
+    assert bpy.ops.facemorph.build_model() == {"FINISHED"}
+    keys = bpy.context.view_layer.objects.active.data.shape_keys.key_blocks
+    assert [key.name for key in keys][-2:] == list(EXPRESSIONS)
 
 
 def test_poll_explains_why_an_operator_is_unavailable(facemorph, empty_scene):

@@ -221,6 +221,27 @@ def test_load_and_save_reference_round_trip_landmarks_regions_and_mesh(facemorph
                                ops.data.mesh_data.mesh_vertices(first.data), atol=1e-4)
 
 
+def test_save_reference_onto_a_folder_writes_nothing(facemorph, empty_scene, tmp_path):
+    assert bpy.ops.facemorph.load_reference(
+        filepath=str(SAMPLES / "reference" / "reference.json")) == {"FINISHED"}
+    (tmp_path / "adir.json").mkdir()
+    with pytest.raises(RuntimeError, match="cannot write '.*adir.json': is a directory"):
+        bpy.ops.facemorph.save_reference(filepath=str(tmp_path / "adir.json"))
+    assert [path.name for path in tmp_path.iterdir()] == ["adir.json"]
+    assert not any((tmp_path / "adir.json").iterdir())
+
+
+def test_save_reference_adds_json_so_that_two_names_cannot_share_a_mesh(facemorph, empty_scene, tmp_path):
+    assert bpy.ops.facemorph.load_reference(
+        filepath=str(SAMPLES / "reference" / "reference.json")) == {"FINISHED"}
+    for name in ("ref", "ref.txt"):
+        assert bpy.ops.facemorph.save_reference(filepath=str(tmp_path / name)) == {"FINISHED"}
+    assert sorted(path.name for path in tmp_path.iterdir()) == [
+        "ref.json", "ref.txt.json", "ref.txt_mesh.obj", "ref_mesh.obj"]
+    for name in ("ref.json", "ref.txt.json"):
+        assert bpy.ops.facemorph.load_reference(filepath=str(tmp_path / name)) == {"FINISHED"}
+
+
 def test_save_reference_keeps_the_reference_s_units_and_prior_and_load_reference_takes_them(
         facemorph, empty_scene, tmp_path):
     ops = facemorph.operators

@@ -100,3 +100,28 @@ def test_the_build_model_command_grows_a_prior_given_with_prior(facemorph, empty
     assert "p1_neutral.ply' is" in error and "it looks rotated by 90 degrees" in error, error
     assert "p0_neutral.ply' is" not in error and "Traceback" not in error
     assert not (tmp_path / "m.npz").exists()
+
+
+def test_settings_a_grown_prior_keeps_are_greyed_out_and_reported_as_not_applied(
+        facemorph, empty_scene, tmp_path, capfd):
+    import recording_layout
+
+    ops = facemorph.operators
+    panel_class = ops.ops.build_model.FACEMORPH_PT_build_model
+    settings = empty_scene.facemorph
+    assert recording_layout.draw(panel_class, bpy.context).inactive == []
+    assert bpy.ops.facemorph.load_ict_reference() == {"FINISHED"}
+    examples = bpy.data.collections.new("examples")
+    empty_scene.collection.children.link(examples)
+    base = ops.data.mesh_data.mesh_vertices(settings.reference.data)
+    for person, offset in (("p0", 0.3), ("p1", -0.3)):
+        example_object(ops, settings.reference, f"{person}_neutral", base + offset, examples)
+    settings.examples, settings.model_path = examples, str(tmp_path / "built.npz")
+    settings.standard_names = True
+    panel = recording_layout.draw(panel_class, bpy.context)
+    assert panel.inactive == ["identity_components", "identity_variance", "standard_names"]
+    assert any(label.startswith("Not applied: the reference's prior keeps") for label in panel.labels)
+    capfd.readouterr()
+    assert bpy.ops.facemorph.build_model() == {"FINISHED"}
+    assert ("; ARKit / FACS Names not applied: the reference's prior keeps its own components and names"
+            in capfd.readouterr().out)

@@ -108,6 +108,53 @@ def test_a_reference_in_edit_mode_is_refused_by_poll(sample_scene):
     assert "anna_smile_registered" not in bpy.data.objects
 
 
+SCAN_OPERATORS = ("register_scan", "detect_landmarks")
+"""The operators on the active scan with the scene's reference: one set of poll rules."""
+
+
+def poll_refusal(name):
+    """The message with which ``bpy.ops.facemorph.<name>`` refuses to run ('' if it ran)."""
+    try:
+        getattr(bpy.ops.facemorph, name)()
+    except RuntimeError as error:
+        return str(error)
+    return ""
+
+
+def test_the_scan_operators_refuse_a_deleted_reference_alike(sample_scene):
+    ref, scan, _ = sample_scene
+    select_only([ref], ref)
+    bpy.ops.object.delete()
+    select_only([scan], scan)
+    for name in SCAN_OPERATORS:
+        assert "The reference 'reference' is no longer in the scene" in poll_refusal(name), name
+
+
+def test_the_scan_operators_refuse_without_a_reference_alike(sample_scene):
+    bpy.context.scene.facemorph.reference = None
+    for name in SCAN_OPERATORS:
+        assert "Choose the reference (Load Reference, the ICT preset" in poll_refusal(name), name
+
+
+def test_the_scan_operators_refuse_a_scan_in_edit_mode_alike(sample_scene):
+    _, scan, _ = sample_scene
+    bpy.ops.object.mode_set(mode="EDIT")
+    for name in (*SCAN_OPERATORS, "fill_holes"):
+        assert "Switch to Object Mode first" in poll_refusal(name), name
+
+
+def test_the_scan_operators_say_what_the_active_object_is_instead_of_a_scan(sample_scene):
+    ref, scan, _ = sample_scene
+    empty = bpy.data.objects.new("marker", None)
+    bpy.context.scene.collection.objects.link(empty)
+    select_only([scan, empty], empty)
+    assert ("The active object 'marker' is an empty, not a mesh: select the scan to register"
+            in poll_refusal("register_scan"))
+    select_only([ref], ref)
+    for name, task in zip(SCAN_OPERATORS, ("register", "detect landmarks on")):
+        assert f"'reference' is the reference: select the scan to {task}" in poll_refusal(name), name
+
+
 def test_a_scan_removed_while_it_registers_cancels_cleanly(facemorph, sample_scene):
     _, scan, _ = sample_scene
     job = facemorph.operators.ops.registration.RegistrationJob.from_context(bpy.context)
@@ -144,7 +191,7 @@ def test_a_second_registration_keeps_the_label_and_the_report_names_units_rms_an
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     assert bpy.ops.facemorph.register_scan() == {"FINISHED"}
     second = bpy.data.objects["anna_smile_registered.001"]
-    assert facemorph.operators.ops.build_model.object_label(second) == ("anna", "smile")
+    assert facemorph.operators.data.object_labels.object_label(second) == ("anna", "smile")
     result_info = facemorph.operators.data.result_info
     info = result_info.stored_info(second)
     assert info["units"] == "mm" and info["scan_units"] == sample.units == "cm"

@@ -166,6 +166,8 @@ def test_n_gons_are_triangulated_on_import(facemorph, tmp_path):
     ('{"mesh": "head_closed.obj"}', "has no 'landmarks' entry (an object of name -> vertex index)"),
     ('{"mesh": "gone.obj", "landmarks": {}}', "names the mesh"),
     ('{"mesh": "head_closed.obj", "landmarks": {"nose_tip": "7"}}', "vertex indices must be whole numbers, got '7'"),
+    ('{"mesh": "head_closed.obj", "landmarks": {"nasion": 3, "nose_tip": 99999999, "chin": 5}}',
+     ": landmarks nose_tip: vertex index 99999999 is out of range for"),
 ])
 def test_load_reference_says_what_is_wrong_in_words_naming_the_file(empty_scene, tmp_path, content, message):
     reference = tmp_path / "reference.json"
