@@ -49,6 +49,7 @@ from ..geometry.mesh import (MeshError, check_faces, check_vertices, edge_face_c
 from ..geometry.stray_vertices import MAX_STRAY_FRACTION, stray_vertex_mask, without_vertices
 from ..models.model_file import FaceModel, ModelFileError, check_topology
 from ..texture.approximation import fit_scan_colors, vertex_texture_model
+from ..words import listed_names
 from .cancellation import cancellable, check_cancelled
 from .correspondence import estimate_correspondence
 from .energy import RegistrationEnergy, adaptive_weights, model_examples, residual_rigid_motion, stiffness_matrix
@@ -346,8 +347,8 @@ def align_scan(scan, scan_landmarks, reference, options=RegistrationOptions(), n
     fit : LandmarkFit
     warning : str or None
         Names the scan's landmarks that the reference does not have (with the closest
-        reference name) and the reference's it lacks (:class:`~.landmarks.LandmarkNames`);
-        None when the names match.
+        reference name) and the reference's required landmarks it lacks
+        (:meth:`~.landmarks.LandmarkNames.warning`); None when there is nothing to say.
 
     Raises
     ------
@@ -382,9 +383,15 @@ def align_scan(scan, scan_landmarks, reference, options=RegistrationOptions(), n
         raise RegistrationError(
             f"{name}: the landmarks do not match the reference's (RMS residual "
             f"{fit.rms / target_spread:.0%} of their spread after the best similarity); "
-            f"the scan is not a face like the reference or the landmarks are mislabelled: "
-            f"{ {k: round(v, 3) for k, v in fit.residual_by_name.items()} }")
+            f"the scan is not a face like the reference or the landmarks are mislabelled; residual "
+            f"per landmark, largest first: {_residuals_in_words(fit.residual_by_name)}")
     return fit, names.warning()
+
+
+def _residuals_in_words(residuals):
+    """``{name: residual}`` for a message, the largest first: ``chin 12.3, nose_tip 4.56``."""
+    ordered = sorted(residuals.items(), key=lambda item: -item[1])
+    return listed_names(f"{name} {residual:.3g}" for name, residual in ordered)
 
 
 def _scan_length(length, scale, units):

@@ -1,5 +1,6 @@
 """Transfer of a face prior onto other topologies: known answers and bad input."""
 
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -154,6 +155,11 @@ def test_a_reference_the_prior_does_not_fit_is_named_in_the_prior_s_terms_not_a_
                               "do not match the prior's (RMS residual ")
     assert "; the reference is not a face like the prior or the landmarks are mislabelled" in message
     assert "scan" not in message and message.count("mislabelled.json") == 1
+    listed = re.search(r"residual per landmark, largest first: (.*) and (\d+) more$", message)
+    assert listed is not None and "{" not in message, message
+    residuals = [float(entry.rsplit(" ", 1)[1]) for entry in listed[1].split(", ")]
+    assert len(residuals) == 10 and residuals == sorted(residuals, reverse=True)
+    assert int(listed[2]) == len(names) - 10
     positions = {name: reference.vertices[index] for name, index in shifted.items()}
     with pytest.raises(RegistrationError, match="the scan is not a face like the reference"):
         register(reference.vertices, reference.faces, positions, prior_reference(prior), prior)
