@@ -38,6 +38,7 @@ from ..files.atomic import atomic_path, write_text_atomic
 from ..files.folder_lock import folder_lock, remove_stale_temporaries
 from ..files.meshes import REGISTERED_SUFFIX
 from ..files.pictures import eight_bit, save_picture
+from ..words import listed_names
 from .batch import Finished
 from .debug import save_debug_pictures
 
@@ -149,9 +150,7 @@ class ResultsFolder:
             recorded = _read_summary(path).get("options")
             if recorded is not None and recorded != self.options:
                 differing = option_differences(recorded, self.options)
-                shown = ", ".join(differing[:MAX_LISTED_DIFFERENCES]) + (
-                    f" and {len(differing) - MAX_LISTED_DIFFERENCES} more"
-                    if len(differing) > MAX_LISTED_DIFFERENCES else "")
+                shown = listed_names(differing, MAX_LISTED_DIFFERENCES)
                 raise ResultsFolderError(
                     f"output folder '{self.folder}' holds scans registered with other options "
                     f"({path.name}: {shown}); pass --redo to register them "
